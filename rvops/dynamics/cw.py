@@ -1,0 +1,91 @@
+"""Hill-Clohessy-Wiltshire (HCW) relative motion about a circular chief, in RIC.
+
+Closed-form state-transition matrix (Clohessy & Wiltshire 1960; Fehse 2003 eq. 3.25-3.28),
+propagation of states and covariances to whole time grids in one call, two-impulse targeting
+and the radial-impulse hop used for Goggin's V-bar hops.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def cw_stm(n, t) -> np.ndarray:
+    """HCW state-transition matrix Phi(t) of shape (..., 6, 6); n (rad/s) and t (s) broadcast.
+
+    x = [x, y, z, vx, vy, vz] in RIC (x radial, y in-track, z cross-track).
+    """
+    n, t = np.broadcast_arrays(np.asarray(n, dtype=float), np.asarray(t, dtype=float))
+    nt = n * t
+    s, c = np.sin(nt), np.cos(nt)
+    # sin(nt)/n and (1-cos(nt))/n written to stay finite as n -> 0 is not needed: n > 0 always.
+    Phi = np.zeros(n.shape + (6, 6))
+    Phi[..., 0, 0] = 4.0 - 3.0 * c
+    Phi[..., 0, 3] = s / n
+    Phi[..., 0, 4] = 2.0 * (1.0 - c) / n
+    Phi[..., 1, 0] = 6.0 * (s - nt)
+    Phi[..., 1, 1] = 1.0
+    Phi[..., 1, 3] = -2.0 * (1.0 - c) / n
+    Phi[..., 1, 4] = (4.0 * s - 3.0 * nt) / n
+    Phi[..., 2, 2] = c
+    Phi[..., 2, 5] = s / n
+    Phi[..., 3, 0] = 3.0 * n * s
+    Phi[..., 3, 3] = c
+    Phi[..., 3, 4] = 2.0 * s
+    Phi[..., 4, 0] = -6.0 * n * (1.0 - c)
+    Phi[..., 4, 3] = -2.0 * s
+    Phi[..., 4, 4] = 4.0 * c - 3.0
+    Phi[..., 5, 2] = -n * s
+    Phi[..., 5, 5] = c
+    return Phi
+
+
+def cw_matrix(n: float) -> np.ndarray:
+    """The HCW system matrix A (6, 6): x_dot = A x."""
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    A[3, 0] = 3.0 * n * n
+    A[3, 4] = 2.0 * n
+    A[4, 3] = -2.0 * n
+    A[5, 2] = -n * n
+    return A
+
+
+def propagate_state(x0, n, t) -> np.ndarray:
+    """States on a time grid: x(t) = Phi(t) x0. x0 (..., 6) broadcasts against t's shape.
+
+    For one state and a grid t (T,), the result is (T, 6); for states (B, 6) use t (B, T)
+    or x0[:, None, :] with t (T,) to get (B, T, 6).
+    """
+    return np.einsum("...ij,...j->...i", cw_stm(n, t), np.asarray(x0, dtype=float))
+
+
+def propagate_covariance(P0, n, t) -> np.ndarray:
+    """Covariances on a time grid: P(t) = Phi(t) P0 Phi(t)^T, broadcast like propagate_state."""
+    Phi = cw_stm(n, t)
+    return Phi @ np.asarray(P0, dtype=float) @ np.swapaxes(Phi, -1, -2)
+
+
+def two_impulse_transfer(x0, r1, n: float, T: float, v1=None) -> tuple[np.ndarray, np.ndarray]:
+    """Delta-v pair to go from state x0 (6,) to position r1 (3,) in time T, arriving with v1.
+
+    Returns (dv_start, dv_arrival), each (3,). v1 defaults to zero (stop at r1). Undefined
+    where Phi_rv(T) is singular (T a multiple of the period for the in-plane block).
+    """
+    x0 = np.asarray(x0, dtype=float)
+    Phi = cw_stm(n, T)
+    Prr, Prv = Phi[:3, :3], Phi[:3, 3:]
+    Pvr, Pvv = Phi[3:, :3], Phi[3:, 3:]
+    v0_needed = np.linalg.solve(Prv, np.asarray(r1, float) - Prr @ x0[:3])
+    v_arrive = Pvr @ x0[:3] + Pvv @ v0_needed
+    v1 = np.zeros(3) if v1 is None else np.asarray(v1, dtype=float)
+    return v0_needed - x0[3:], v1 - v_arrive
+
+
+def radial_hop_dv(dy_m, n: float):
+    """Radial impulse that moves a V-bar point by dy_m in-track in half a revolution.
+
+    From Phi: y(pi/n) = y0 - 4 dvx / n, so dvx = -n dy / 4 (Fehse 2003, sec. 3.3.2).
+    The same impulse, applied again on arrival, stops the motion (vx(pi/n) = -dvx, vy = 0).
+    """
+    return -np.asarray(n * np.asarray(dy_m, float) / 4.0)

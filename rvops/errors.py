@@ -1,0 +1,57 @@
+"""Exceptions raised by rvops.
+
+Every error that can reach a user carries a message naming the file, the topic or record
+and what was wrong; the CLI prints ``str(error)`` on one line and exits non-zero.
+"""
+
+
+class RvopsError(Exception):
+    """Base class of every error rvops raises on purpose."""
+
+    exit_code = 1
+
+
+class InputError(RvopsError):
+    """Bad input data: a file, a record or a value that cannot be used."""
+
+
+class McapFormatError(InputError):
+    """Not an MCAP file, or an empty, truncated or corrupt one."""
+
+
+class SchemaError(InputError):
+    """A message that violates its JSON schema, or an unknown schema version."""
+
+
+class MissingTopicError(InputError):
+    """A topic the analysis needs is absent from the file."""
+
+
+class MeasurementError(InputError):
+    """A measurement with non-finite values or an impossible shape."""
+
+
+class CovarianceError(InputError):
+    """A covariance that is not finite, symmetric and positive definite."""
+
+
+class TimeOrderError(InputError):
+    """Timestamps that go backwards or repeat where that is not allowed."""
+
+
+class ConfigError(RvopsError):
+    """A scenario, trade, plan, nightly or analysis configuration that cannot be used."""
+
+    exit_code = 2
+
+
+class InfeasibleError(RvopsError):
+    """An optimisation problem with no feasible solution."""
+
+
+class SolverError(RvopsError):
+    """A solver that failed or timed out."""
+
+
+class LockError(RvopsError):
+    """Another process holds the lock (e.g. two nightly batches at once)."""

@@ -1,0 +1,187 @@
+"""Frame conversions: RIC (internal), Posch's LVLH (I/O only), inertial, Keplerian elements.
+
+RIC: x radial (outward), y in-track, z cross-track (orbit normal), origin at the target.
+Posch's LVLH: x along V-bar (= RIC y), y along -H-bar (= -RIC z), z along -R-bar (= -RIC x).
+All functions broadcast over leading axes; states are (..., 6) = position then velocity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Rows map RIC components to LVLH components: x_L = y_R, y_L = -z_R, z_L = -x_R (det = +1).
+R_LVLH_FROM_RIC = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+R_RIC_FROM_LVLH = R_LVLH_FROM_RIC.T
+
+
+def _rotate(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if v.shape[-1] == 3:
+        return v @ R.T
+    if v.shape[-1] == 6:
+        return np.concatenate([v[..., :3] @ R.T, v[..., 3:] @ R.T], axis=-1)
+    raise ValueError(f"expected a (..., 3) vector or a (..., 6) state, got shape {v.shape}")
+
+
+def _rotate_cov(R: np.ndarray, P: np.ndarray) -> np.ndarray:
+    P = np.asarray(P, dtype=float)
+    n = P.shape[-1]
+    if n == 6:
+        R = np.kron(np.eye(2), R)
+    elif n != 3:
+        raise ValueError(f"expected a (..., 3, 3) or (..., 6, 6) covariance, got {P.shape}")
+    return R @ P @ R.T
+
+
+def ric_to_lvlh(v):
+    """A (..., 3) vector or (..., 6) state from RIC to Posch's LVLH."""
+    return _rotate(R_LVLH_FROM_RIC, v)
+
+
+def lvlh_to_ric(v):
+    """A (..., 3) vector or (..., 6) state from Posch's LVLH to RIC."""
+    return _rotate(R_RIC_FROM_LVLH, v)
+
+
+def ric_to_lvlh_cov(P):
+    """A (..., 3, 3) or (..., 6, 6) covariance from RIC to LVLH: R P R^T."""
+    return _rotate_cov(R_LVLH_FROM_RIC, P)
+
+
+def lvlh_to_ric_cov(P):
+    """A (..., 3, 3) or (..., 6, 6) covariance from LVLH to RIC: R P R^T."""
+    return _rotate_cov(R_RIC_FROM_LVLH, P)
+
+
+def to_ric(v, frame: str):
+    """Convert a vector/state given in ``frame`` ('RIC' or 'LVLH') to RIC."""
+    frame = frame.upper()
+    if frame == "RIC":
+        return np.asarray(v, dtype=float)
+    if frame == "LVLH":
+        return lvlh_to_ric(v)
+    raise ValueError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
+
+
+def to_ric_cov(P, frame: str):
+    """Convert a covariance given in ``frame`` ('RIC' or 'LVLH') to RIC."""
+    frame = frame.upper()
+    if frame == "RIC":
+        return np.asarray(P, dtype=float)
+    if frame == "LVLH":
+        return lvlh_to_ric_cov(P)
+    raise ValueError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
+
+
+def ric_basis(chief_state) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation matrix C (..., 3, 3) whose rows are the RIC axes in inertial coordinates, and
+    the frame's angular velocity magnitude h / r^2 (...) about its z axis."""
+    chief_state = np.asarray(chief_state, dtype=float)
+    r, v = chief_state[..., :3], chief_state[..., 3:]
+    h = np.cross(r, v)
+    rn = np.linalg.norm(r, axis=-1, keepdims=True)
+    x_hat = r / rn
+    z_hat = h / np.linalg.norm(h, axis=-1, keepdims=True)
+    y_hat = np.cross(z_hat, x_hat)
+    C = np.stack([x_hat, y_hat, z_hat], axis=-2)
+    omega = np.linalg.norm(h, axis=-1) / rn[..., 0] ** 2
+    return C, omega
+
+
+def inertial_to_ric(chief_state, deputy_state) -> np.ndarray:
+    """Relative RIC state (..., 6) of the deputy with respect to the chief.
+
+    The velocity is the one seen in the rotating frame: C (v_d - v_c) - omega x rho, with the
+    frame rate omega = |r x v| / r^2 about the orbit normal (exact for a Keplerian chief of
+    any eccentricity; a perturbing acceleration's small out-of-plane frame rate is neglected).
+    """
+    C, omega = ric_basis(chief_state)
+    chief_state = np.asarray(chief_state, dtype=float)
+    deputy_state = np.asarray(deputy_state, dtype=float)
+    dr = deputy_state[..., :3] - chief_state[..., :3]
+    dv = deputy_state[..., 3:] - chief_state[..., 3:]
+    rho = np.einsum("...ij,...j->...i", C, dr)
+    w = np.zeros(rho.shape)
+    w[..., 2] = omega
+    rho_dot = np.einsum("...ij,...j->...i", C, dv) - np.cross(w, rho)
+    return np.concatenate([rho, rho_dot], axis=-1)
+
+
+def ric_to_inertial(chief_state, rel_state) -> np.ndarray:
+    """Inertial state (..., 6) of a deputy given the chief's inertial state and the RIC state."""
+    C, omega = ric_basis(chief_state)
+    chief_state = np.asarray(chief_state, dtype=float)
+    rel_state = np.asarray(rel_state, dtype=float)
+    rho, rho_dot = rel_state[..., :3], rel_state[..., 3:]
+    w = np.zeros(rho.shape)
+    w[..., 2] = omega
+    Ct = np.swapaxes(C, -1, -2)
+    dr = np.einsum("...ij,...j->...i", Ct, rho)
+    dv = np.einsum("...ij,...j->...i", Ct, rho_dot + np.cross(w, rho))
+    return np.concatenate([chief_state[..., :3] + dr, chief_state[..., 3:] + dv], axis=-1)
+
+
+def _rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def _rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+
+
+def kepler_to_inertial(mu, a, e, i, raan, argp, nu) -> np.ndarray:
+    """Inertial state (..., 6) from classical elements (m, -, rad ...), broadcast over inputs."""
+    a, e, i, raan, argp, nu = np.broadcast_arrays(*(np.asarray(x, float) for x in (a, e, i, raan, argp, nu)))
+    p = a * (1.0 - e**2)
+    r = p / (1.0 + e * np.cos(nu))
+    r_pf = np.stack([r * np.cos(nu), r * np.sin(nu), np.zeros_like(r)], -1)
+    k = np.sqrt(mu / p)
+    v_pf = np.stack([-k * np.sin(nu), k * (e + np.cos(nu)), np.zeros_like(r)], -1)
+    Q = _rot_z(raan) @ _rot_x(i) @ _rot_z(argp)  # perifocal -> inertial (3-1-3)
+    r_i = np.einsum("...ij,...j->...i", Q, r_pf)
+    v_i = np.einsum("...ij,...j->...i", Q, v_pf)
+    return np.concatenate([r_i, v_i], axis=-1)
+
+
+def inertial_to_kepler(mu, state) -> dict[str, np.ndarray]:
+    """Classical elements from an inertial state (..., 6).
+
+    Singular cases follow the usual conventions: an equatorial orbit has raan = 0 (argp then
+    measured from the x axis); a circular orbit has argp = 0 (nu is then the argument of
+    latitude, or the true longitude if also equatorial).
+    """
+    state = np.asarray(state, dtype=float)
+    r, v = state[..., :3], state[..., 3:]
+    rn = np.linalg.norm(r, axis=-1)
+    vn2 = np.sum(v * v, axis=-1)
+    h = np.cross(r, v)
+    hn = np.linalg.norm(h, axis=-1)
+    node = np.cross(np.array([0.0, 0.0, 1.0]), h)
+    nn = np.linalg.norm(node, axis=-1)
+    e_vec = ((vn2 - mu / rn)[..., None] * r - np.sum(r * v, -1)[..., None] * v) / mu
+    e = np.linalg.norm(e_vec, axis=-1)
+    energy = vn2 / 2.0 - mu / rn
+    a = -mu / (2.0 * energy)
+    i = np.arccos(np.clip(h[..., 2] / hn, -1.0, 1.0))
+    tiny = 1e-11
+    equatorial = nn < tiny * hn
+    circular = e < tiny
+    raan = np.where(equatorial, 0.0, np.arctan2(node[..., 1], node[..., 0]) % (2 * np.pi))
+    # Reference direction in the orbit plane: the node, or the inertial x axis if equatorial.
+    n_hat = np.where(
+        equatorial[..., None], np.array([1.0, 0.0, 0.0]), node / np.where(nn > 0, nn, 1.0)[..., None]
+    )
+    h_hat = h / hn[..., None]
+    m_hat = np.cross(h_hat, n_hat)
+
+    def angle_in_plane(vec):
+        return np.arctan2(np.sum(vec * m_hat, -1), np.sum(vec * n_hat, -1)) % (2 * np.pi)
+
+    argp = np.where(circular, 0.0, angle_in_plane(e_vec))
+    u = angle_in_plane(r)
+    nu = (u - argp) % (2 * np.pi)
+    return {"a": a, "e": e, "i": i, "raan": raan, "argp": argp, "nu": nu}
