@@ -1,0 +1,513 @@
+"""Streaming read and write of rvops runs in MCAP (layout: docs/mcap-schema.md).
+
+``RunWriter`` writes zstd-chunked MCAP under a temporary name and renames it when closed
+without error. ``open_run`` returns a ``RunReader`` whose ``iter_records`` yields typed records
+in log-time order without loading the file, validating every message against its schema.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from rvops.atomic import atomic_path
+from rvops.errors import (
+    CovarianceError,
+    MeasurementError,
+    MissingTopicError,
+    SchemaError,
+    TimeOrderError,
+)
+from rvops.telemetry import schema as sch
+from rvops.telemetry.mcap_source import LossReport, McapSource, topic_counts
+from rvops.telemetry.records import (
+    EventRecord,
+    ManeuverRecord,
+    MeasurementRecord,
+    OnboardEstimateRecord,
+    Record,
+    RunMetadata,
+    TruthRecord,
+)
+
+T_S_TOLERANCE_S = 1e-6  # |t_s - (log_time - epoch)/1e9| allowed: float t_s vs integer-ns log_time
+SYMMETRY_RTOL = 1e-9  # covariance asymmetry allowed, relative to its largest entry
+LIBRARY = "rvops"
+
+
+def label(path: Path | str, topic: str, index: int) -> str:
+    """Human label of a record for error messages: 'run.mcap /rvops/truth #12'."""
+    return f"{path} {topic} #{index}"
+
+
+def log_time_ns(epoch_ns: int, t_s: float) -> int:
+    """MCAP log_time (int ns) of ``t_s`` seconds after the run epoch."""
+    return int(epoch_ns) + int(round(float(t_s) * 1e9))
+
+
+# ---------------------------------------------------------------- record <-> message
+
+
+def _flat(a) -> list[float]:
+    return [float(v) for v in np.asarray(a, dtype=float).ravel()]
+
+
+def record_topic(record: Record) -> str:
+    return _TOPIC_OF[type(record)]
+
+
+def record_to_message(record: Record) -> dict:
+    """The JSON message (without schema_version/t_s) for ``record``."""
+    if isinstance(record, MeasurementRecord):
+        return {
+            "position_m": _flat(record.position_m),
+            "covariance_m2": _flat(record.covariance_m2),
+            "frame": record.frame,
+            "sensor_id": record.sensor_id,
+        }
+    if isinstance(record, ManeuverRecord):
+        out = {
+            "dv_mps": _flat(record.dv_mps),
+            "frame": record.frame,
+            "magnitude_sigma_frac": float(record.magnitude_sigma_frac),
+            "pointing_sigma_rad": float(record.pointing_sigma_rad),
+            "kind": record.kind,
+            "executed": bool(record.executed),
+        }
+        if record.executed_dv_mps is not None:
+            out["executed_dv_mps"] = _flat(record.executed_dv_mps)
+        return out
+    if isinstance(record, TruthRecord):
+        return {"state": _flat(record.state), "frame": record.frame}
+    if isinstance(record, OnboardEstimateRecord):
+        return {"x": _flat(record.x), "P": _flat(record.P), "frame": record.frame}
+    if isinstance(record, EventRecord):
+        out = {"kind": record.kind, "text": record.text}
+        if record.data:
+            out["data"] = dict(record.data)
+        return out
+    raise TypeError(f"not an rvops record: {type(record).__name__}")
+
+
+def check_covariance3(c: list[float], where: str) -> None:
+    """Symmetric positive definite 3x3 (row-major list): Sylvester's criterion on leading minors."""
+    scale = max(abs(v) for v in c) or 1.0
+    if max(abs(c[1] - c[3]), abs(c[2] - c[6]), abs(c[5] - c[7])) > SYMMETRY_RTOL * scale:
+        raise CovarianceError(f"{where}: covariance_m2 is not symmetric: {c}")
+    m1 = c[0]
+    m2 = c[0] * c[4] - c[1] * c[3]
+    m3 = (
+        c[0] * (c[4] * c[8] - c[5] * c[7])
+        - c[1] * (c[3] * c[8] - c[5] * c[6])
+        + c[2] * (c[3] * c[7] - c[4] * c[6])
+    )
+    if not (m1 > 0 and m2 > 0 and m3 > 0):
+        raise CovarianceError(f"{where}: covariance_m2 is not positive definite: {c}")
+
+
+def check_covariance(P: np.ndarray, name: str, where: str) -> None:
+    scale = float(np.max(np.abs(P))) or 1.0
+    if float(np.max(np.abs(P - P.T))) > SYMMETRY_RTOL * scale:
+        raise CovarianceError(f"{where}: {name} is not symmetric")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise CovarianceError(f"{where}: {name} is not positive definite") from None
+
+
+def message_to_record(topic: str, msg: dict, t_s: float, index: int, where: str) -> Record:
+    """Typed record from a schema-valid message; checks covariances (CovarianceError)."""
+    if topic == sch.TOPIC_RELATIVE_POSITION:
+        if "covariance_m2" in msg:
+            cov = msg["covariance_m2"]
+            check_covariance3(cov, where)
+        else:
+            cov = np.diag(np.square(msg["sigma_m"]))
+        return MeasurementRecord(
+            t_s, msg["position_m"], cov, msg["frame"], msg["sensor_id"], index, where
+        )
+    if topic == sch.TOPIC_MANEUVER:
+        return ManeuverRecord(
+            t_s,
+            msg["dv_mps"],
+            msg["frame"],
+            msg["magnitude_sigma_frac"],
+            msg["pointing_sigma_rad"],
+            msg["kind"],
+            msg["executed"],
+            msg.get("executed_dv_mps"),
+            index,
+            where,
+        )
+    if topic == sch.TOPIC_TRUTH:
+        return TruthRecord(t_s, msg["state"], msg["frame"], index, where)
+    if topic == sch.TOPIC_ONBOARD_ESTIMATE:
+        rec = OnboardEstimateRecord(t_s, msg["x"], msg["P"], msg["frame"], index, where)
+        check_covariance(rec.P, "P", where)
+        return rec
+    return EventRecord(t_s, msg["kind"], msg["text"], dict(msg.get("data", {})), index, where)
+
+
+_TOPIC_OF = {
+    MeasurementRecord: sch.TOPIC_RELATIVE_POSITION,
+    ManeuverRecord: sch.TOPIC_MANEUVER,
+    TruthRecord: sch.TOPIC_TRUTH,
+    OnboardEstimateRecord: sch.TOPIC_ONBOARD_ESTIMATE,
+    EventRecord: sch.TOPIC_EVENT,
+}
+
+
+class _NonFinite(ValueError):
+    pass
+
+
+def _reject_constant(name: str):
+    raise _NonFinite(name)
+
+
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+
+
+def decode_json(data: bytes, where: str) -> object:
+    """json.loads that rejects NaN/Infinity (MeasurementError) and bad JSON (SchemaError)."""
+    try:
+        return _DECODER.decode(data.decode("utf-8"))
+    except _NonFinite as e:
+        raise MeasurementError(f"{where}: non-finite value {e} in the message") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise SchemaError(f"{where}: message is not valid UTF-8 JSON ({e})") from None
+
+
+# ---------------------------------------------------------------- writer
+
+
+class RunWriter:
+    """Streaming writer of one run. Use as a context manager::
+
+        with RunWriter("run.mcap", metadata) as w:
+            w.write_measurement(MeasurementRecord(...))
+
+    The file appears under its final name only when the block ends without an exception.
+    ``t_s`` is quantised to integer nanoseconds (log_time); the message's t_s is the quantised value.
+    """
+
+    def __init__(
+        self, path: str | os.PathLike, metadata: RunMetadata, chunk_size: int = 1024 * 1024
+    ):
+        self.path = Path(path)
+        self.metadata = metadata
+        self._epoch_ns = metadata.epoch_ns
+        self._chunk_size = chunk_size
+        self._stack = contextlib.ExitStack()
+        self._channels: dict[str, int] = {}
+        self._sequence: Counter = Counter()
+        self._writer: Writer | None = None
+
+    def __enter__(self) -> RunWriter:
+        tmp = self._stack.enter_context(atomic_path(self.path))
+        stream = self._stack.enter_context(open(tmp, "wb"))
+        self._writer = Writer(stream, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=LIBRARY)
+        # Metadata first, outside any chunk, so a truncated file still carries it (salvage).
+        self._writer.add_metadata(sch.METADATA_NAME, self.metadata.to_mcap())
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            try:
+                self._writer.finish()
+            except BaseException as e:
+                self._stack.__exit__(type(e), e, e.__traceback__)
+                raise
+        return self._stack.__exit__(exc_type, exc, tb)
+
+    def _channel(self, topic: str) -> int:
+        if topic not in self._channels:
+            sid = self._writer.register_schema(
+                name=sch.schema_name(topic),
+                encoding=sch.SCHEMA_ENCODING,
+                data=sch.schema_text(topic).encode(),
+            )
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding=sch.MESSAGE_ENCODING, schema_id=sid
+            )
+        return self._channels[topic]
+
+    def write(self, record: Record) -> None:
+        """Write any rvops record on its topic (validated against the schema first)."""
+        if self._writer is None:
+            raise RuntimeError("RunWriter must be used as a context manager (with RunWriter(...))")
+        topic = record_topic(record)
+        log_time = log_time_ns(self._epoch_ns, record.t_s)
+        where = f"{self.path} {topic} record at t = {record.t_s} s"
+        if log_time < 0:
+            raise TimeOrderError(f"{where}: before 1970-01-01 (log_time would be negative)")
+        msg = {
+            "schema_version": sch.SCHEMA_VERSION,
+            "t_s": (log_time - self._epoch_ns) / 1e9,
+            **record_to_message(record),
+        }
+        try:
+            data = json.dumps(msg, allow_nan=False, separators=(",", ":")).encode()
+        except ValueError:
+            raise MeasurementError(f"{where}: non-finite value, not written") from None
+        sch.validate_message(topic, msg, where)
+        seq = self._sequence[topic]
+        self._sequence[topic] += 1
+        self._writer.add_message(
+            channel_id=self._channel(topic),
+            log_time=log_time,
+            data=data,
+            publish_time=log_time,
+            sequence=seq,
+        )
+
+    def _write_typed(self, record: Record, kind: type) -> None:
+        if not isinstance(record, kind):
+            raise TypeError(f"expected a {kind.__name__}, got {type(record).__name__}")
+        self.write(record)
+
+    def write_measurement(self, record: MeasurementRecord) -> None:
+        self._write_typed(record, MeasurementRecord)
+
+    def write_maneuver(self, record: ManeuverRecord) -> None:
+        self._write_typed(record, ManeuverRecord)
+
+    def write_truth(self, record: TruthRecord) -> None:
+        self._write_typed(record, TruthRecord)
+
+    def write_onboard_estimate(self, record: OnboardEstimateRecord) -> None:
+        self._write_typed(record, OnboardEstimateRecord)
+
+    def write_event(self, record: EventRecord) -> None:
+        self._write_typed(record, EventRecord)
+
+
+# ---------------------------------------------------------------- reader
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """Counts from the file's summary (no message is read). Times in s since the run epoch."""
+
+    message_counts: dict[str, int]  # rvops topics only
+    unknown_topics: dict[str, int]  # other topics (ignored by the reader)
+    start_time_s: float | None
+    end_time_s: float | None
+    counts_known: bool = True  # False for salvaged files and summaries without counts/channels
+
+
+def time_span(source: McapSource, epoch_ns: int) -> tuple[float | None, float | None]:
+    """First and last log_time in s since the epoch, from the summary statistics."""
+    stats = None if source.summary is None or source.salvage else source.summary.statistics
+    if stats is None or stats.message_count == 0:
+        return None, None
+    return (stats.message_start_time - epoch_ns) / 1e9, (stats.message_end_time - epoch_ns) / 1e9
+
+
+def open_run(
+    path: str | os.PathLike, recover: bool = False, default_metadata: RunMetadata | None = None
+) -> RunReader:
+    """Open an rvops MCAP for streaming reading.
+
+    ``recover``: salvage what is readable from a truncated or corrupt file (see ``.loss``).
+    ``default_metadata``: run parameters to use when the file has no ``rvops.run`` record.
+    Raises McapFormatError / SchemaError / TimeOrderError with a one-line message.
+    """
+    return RunReader(McapSource(path, recover=recover), default_metadata)
+
+
+class RunReader:
+    def __init__(self, source: McapSource, default_metadata: RunMetadata | None = None):
+        self.source = source
+        self.path = source.path
+        self.skipped: Counter = Counter()  # reason -> messages dropped in the last iteration
+        self.skipped_topics: Counter = Counter()  # unknown topic -> messages ignored
+        try:
+            self.metadata = self._find_metadata(default_metadata)
+            self._epoch_ns = self.metadata.epoch_ns
+            source.epoch_ns = self._epoch_ns
+            self._check_channels()
+            self.summary = self._make_summary()
+        except BaseException:
+            source.close()
+            raise
+
+    def __enter__(self) -> RunReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.source.close()
+
+    @property
+    def loss(self) -> LossReport:
+        return self.source.loss
+
+    @property
+    def reordered(self) -> int:
+        """Messages that were stored out of log-time order and were merged into order."""
+        return self.source.reordered
+
+    def _find_metadata(self, default: RunMetadata | None) -> RunMetadata:
+        found = [m for m in self.source.metadata_records if m.name == sch.METADATA_NAME]
+        if len(found) > 1:
+            raise SchemaError(
+                f"{self.path}: {len(found)} '{sch.METADATA_NAME}' metadata records, expected one"
+            )
+        if found:
+            return RunMetadata.from_mcap(dict(found[0].metadata), str(self.path))
+        if default is not None:
+            return default
+        raise SchemaError(
+            f"{self.path}: no '{sch.METADATA_NAME}' metadata record; give the run "
+            "parameters with --config"
+        )
+
+    def _check_channels(self) -> None:
+        summary = self.source.summary
+        if summary is None or self.source.salvage:
+            return  # checked per channel while reading
+        for ch in summary.channels.values():
+            self._check_channel(ch, summary.schemas.get(ch.schema_id))
+
+    def _check_channel(self, channel, schema) -> None:
+        if channel.topic not in sch.TOPICS:
+            return
+        if channel.message_encoding != sch.MESSAGE_ENCODING:
+            raise SchemaError(
+                f"{self.path} {channel.topic}: message encoding "
+                f"{channel.message_encoding!r}, expected 'json'"
+            )
+        if schema is not None and schema.encoding not in (sch.SCHEMA_ENCODING, ""):
+            raise SchemaError(
+                f"{self.path} {channel.topic}: schema encoding {schema.encoding!r}, "
+                "expected 'jsonschema'"
+            )
+
+    def _make_summary(self) -> RunSummary:
+        counts = topic_counts(self.source)
+        start, end = time_span(self.source, self._epoch_ns)
+        if counts is None:
+            return RunSummary({}, {}, start, end, counts_known=False)
+        known = {t: counts[t] for t in sch.TOPICS if t in counts}
+        unknown = {t: n for t, n in counts.items() if t not in sch.TOPICS}
+        return RunSummary(known, unknown, start, end)
+
+    def require_topics(self, *topics: str) -> None:
+        """MissingTopicError unless every topic has at least one message (needs the summary)."""
+        if not self.summary.counts_known:
+            return  # unknown until read; the caller sees an empty stream
+        missing = [t for t in topics if self.summary.message_counts.get(t, 0) == 0]
+        if missing:
+            present = ", ".join(sorted(self.summary.message_counts)) or "none"
+            raise MissingTopicError(
+                f"{self.path}: no messages on {', '.join(missing)} "
+                f"(rvops topics present: {present})"
+            )
+
+    def iter_records(self, topics: Iterable[str] | None = None) -> Iterator[Record]:
+        """Records of ``topics`` (default: all rvops topics) in log-time order, streaming.
+
+        Exact duplicates are dropped and counted in ``skipped['duplicate']``; conflicting
+        records at one instant raise TimeOrderError; unknown topics are counted in
+        ``skipped_topics`` (when ``topics`` is None).
+        """
+        wanted = set(sch.TOPICS) if topics is None else set(topics)
+        unknown = [t for t in wanted if t not in sch.TOPICS]
+        if unknown:
+            raise ValueError(f"not rvops topics: {unknown}")
+        count_unknown = topics is None
+        self.skipped.clear()
+        self.skipped_topics.clear()
+        self.source.loss.messages_read = 0
+        index: Counter = Counter()
+        checked: set[int] = set()
+        dedupe = _Deduplicator()
+
+        def want(channel) -> bool:
+            return channel.topic in wanted or (count_unknown and channel.topic not in sch.TOPICS)
+
+        for schema, channel, message in self.source.iter_raw(want):
+            topic = channel.topic
+            if topic not in sch.TOPICS:
+                self.skipped["unknown_topic"] += 1
+                self.skipped_topics[topic] += 1
+                continue
+            if channel.id not in checked:
+                self._check_channel(channel, schema)
+                checked.add(channel.id)
+            i = index[topic]
+            index[topic] += 1
+            where = label(self.path, topic, i)
+            msg = self._decode(topic, message, where)
+            if dedupe.is_duplicate(topic, message.log_time, msg, where):
+                self.skipped["duplicate"] += 1
+                continue
+            self.source.loss.messages_read += 1
+            yield message_to_record(topic, msg, (message.log_time - self._epoch_ns) / 1e9, i, where)
+        if self.source.dropped_out_of_order:
+            self.skipped["out_of_order"] = self.source.dropped_out_of_order
+
+    def _decode(self, topic: str, message, where: str) -> dict:
+        msg = decode_json(message.data, where)
+        if not isinstance(msg, dict):
+            raise SchemaError(
+                f"{where}: message is a JSON {type(msg).__name__}, expected an object"
+            )
+        sch.check_version(msg.get("schema_version"), where)
+        if msg["schema_version"] != self.metadata.schema_version:
+            raise SchemaError(
+                f"{where}: schema_version {msg['schema_version']!r} differs from the "
+                f"file's {self.metadata.schema_version!r}"
+            )
+        sch.validate_message(topic, msg, where)
+        t_log = (message.log_time - self._epoch_ns) / 1e9
+        if not math.isclose(msg["t_s"], t_log, rel_tol=0.0, abs_tol=T_S_TOLERANCE_S):
+            raise TimeOrderError(
+                f"{where}: t_s = {msg['t_s']} s disagrees with log_time "
+                f"{message.log_time} ns (= {t_log} s after the run epoch)"
+            )
+        return msg
+
+
+class _Deduplicator:
+    """Tracks the messages at the current log_time (input arrives in log-time order)."""
+
+    def __init__(self):
+        self._time = None
+        self._seen: dict = {}
+
+    @staticmethod
+    def _key(topic: str, msg: dict):
+        if topic == sch.TOPIC_RELATIVE_POSITION:
+            return topic, msg["sensor_id"]
+        if topic == sch.TOPIC_EVENT:  # several different events may share an instant
+            return topic, json.dumps(msg, sort_keys=True)
+        return topic
+
+    def is_duplicate(self, topic: str, log_time: int, msg: dict, where: str) -> bool:
+        if log_time != self._time:
+            self._time, self._seen = log_time, {}
+        key = self._key(topic, msg)
+        if key not in self._seen:
+            self._seen[key] = (msg, where)
+            return False
+        first, first_where = self._seen[key]
+        if first == msg:
+            return True
+        raise TimeOrderError(
+            f"{where}: a different record on the same topic at the same log_time "
+            f"{log_time} ns as {first_where}"
+        )

@@ -1,0 +1,328 @@
+"""MCAP container layer: open checks, summary, and raw messages in log-time order, streaming.
+
+Shared by the rvops JSON reader (mcap_io) and the ROS 2 reader (ros2). Every failure of the
+container (empty, not MCAP, truncated, corrupt chunk) becomes one McapFormatError line naming
+the file and the record (byte offset, chunk).
+
+Order policy (docs/mcap-schema.md §Time): an indexed file is read in log_time order by merging
+its chunks (memory: the chunks whose time ranges overlap); an unindexed file (no chunk index,
+or a salvaged one) is read in file order and a message older than its predecessor raises
+TimeOrderError (with ``recover``: dropped and counted).
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import os
+import struct
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, StreamReader, breakup_chunk
+
+from rvops.errors import McapFormatError, TimeOrderError
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# Everything that a damaged file can make the mcap library raise while decoding a record.
+DAMAGE_ERRORS = (
+    McapError,
+    zstandard.ZstdError,
+    CRCValidationError,
+    struct.error,
+    EOFError,
+    UnicodeDecodeError,
+    RuntimeError,
+    ValueError,
+    KeyError,
+)
+
+
+@dataclass
+class LossReport:
+    """How much of a damaged file was lost (filled while iterating with ``recover=True``)."""
+
+    damaged: bool = False
+    bytes_total: int = 0
+    bytes_readable: int = 0
+    messages_read: int = 0
+    messages_lost: int | None = 0  # None: unknown (the summary was lost with the tail)
+    chunks_skipped: int = 0
+    detail: str = ""
+
+    def describe(self) -> str:
+        if not self.damaged:
+            return "file intact, nothing lost"
+        lost = "an unknown number of" if self.messages_lost is None else str(self.messages_lost)
+        pct = 100.0 * (self.bytes_total - self.bytes_readable) / max(self.bytes_total, 1)
+        return (
+            f"{self.detail}; recovered {self.messages_read} messages, lost {lost} messages "
+            f"({self.bytes_total - self.bytes_readable} of {self.bytes_total} bytes, "
+            f"{pct:.1f} % unreadable; {self.chunks_skipped} chunks skipped)"
+        )
+
+
+def _fail(path: Path, what: str) -> McapFormatError:
+    return McapFormatError(f"{path}: {what}")
+
+
+class McapSource:
+    """An opened MCAP file; ``iter_raw`` yields (schema, channel, message) in log-time order."""
+
+    def __init__(self, path: str | os.PathLike, recover: bool = False):
+        self.path = Path(path)
+        self.recover = recover
+        self.loss = LossReport()
+        self.salvage = False
+        # messages stored in the file after a message with a later log_time (merged into order)
+        self.reordered = 0
+        self.dropped_out_of_order = 0
+        self.epoch_ns: int | None = None  # set by the reader once the run metadata is known
+        self._file = self._open_checked()
+        self.loss.bytes_total = self.loss.bytes_readable = self.size
+        self.summary = None
+        try:
+            self._read_summary_and_metadata()
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _read_summary_and_metadata(self) -> None:
+        if not self.salvage:
+            try:
+                self._file.seek(0)
+                self.summary = SeekingReader(self._file, record_size_limit=self.size).get_summary()
+            except DAMAGE_ERRORS as e:
+                self._damaged_tail(f"unreadable summary section ({type(e).__name__}: {e})")
+        self.metadata_records = self._read_metadata()
+
+    # ------------------------------------------------------------------ opening
+    def _open_checked(self):
+        try:
+            self.size = self.path.stat().st_size
+            f = open(self.path, "rb")  # noqa: SIM115 - closed in close()
+        except OSError as e:
+            raise _fail(self.path, f"cannot open ({e.strerror})") from None
+        if self.size == 0:
+            f.close()
+            raise _fail(self.path, "empty file (0 bytes), not an MCAP recording")
+        head = f.read(MAGIC_SIZE)
+        if head != MCAP_MAGIC:
+            f.close()
+            if MCAP_MAGIC.startswith(head):
+                raise _fail(self.path, f"truncated MCAP: only {self.size} bytes, no header record")
+            raise _fail(
+                self.path, f"not an MCAP file (starts with {head!r}, expected the MCAP magic)"
+            )
+        f.seek(-MAGIC_SIZE, io.SEEK_END)
+        if f.read(MAGIC_SIZE) != MCAP_MAGIC:
+            self._file = f
+            self._damaged_tail(f"truncated MCAP: no footer/end magic at byte {self.size}")
+        return f
+
+    def _damaged_tail(self, what: str) -> None:
+        if not self.recover:
+            self._file.close()
+            raise _fail(
+                self.path, f"{what}; use --recover (recover=True) to salvage the readable part"
+            )
+        self.salvage = True
+        self.loss.damaged = True
+        self.loss.messages_lost = None
+        self.loss.detail = what
+
+    @property
+    def indexed(self) -> bool:
+        return (
+            not self.salvage
+            and self.summary is not None
+            and bool(self.summary.chunk_indexes)
+            and bool(self.summary.channels)  # written with repeat_channels=False: scan instead
+        )
+
+    def _read_metadata(self) -> list[Metadata]:
+        summary = None if self.salvage else self.summary
+        stats = None if summary is None else summary.statistics
+        if summary is not None and (
+            summary.metadata_indexes or (stats is not None and stats.metadata_count == 0)
+        ):
+            # Indexed, or statistics say there is none: no need to scan the file.
+            out = []
+            for index in self.summary.metadata_indexes:
+                record = self._record_at(index.offset, f"metadata record at byte {index.offset}")
+                if isinstance(record, Metadata):
+                    out.append(record)
+            return out
+        # No index: scan the top-level records (chunks are not decompressed).
+        out = []
+        for record in self._scan(emit_chunks=True, note_end=True):
+            if isinstance(record, Metadata):
+                out.append(record)
+        return out
+
+    def _record_at(self, offset: int, what: str):
+        self._file.seek(offset)
+        try:
+            return next(
+                StreamReader(self._file, skip_magic=True, record_size_limit=self.size).records
+            )
+        except (*DAMAGE_ERRORS, StopIteration) as e:
+            raise _fail(self.path, f"corrupt {what} ({type(e).__name__}: {e})") from None
+
+    def _scan(self, emit_chunks: bool, note_end: bool = False) -> Iterator:
+        """Records in file order up to the first damage (which ends a salvage, else raises)."""
+        self._file.seek(0)
+        reader = StreamReader(self._file, emit_chunks=emit_chunks, record_size_limit=self.size)
+        try:
+            for record in reader.records:
+                if note_end and self.salvage:
+                    self.loss.bytes_readable = self._file.tell()
+                yield record
+        except DAMAGE_ERRORS as e:
+            if not self.salvage:
+                raise _fail(
+                    self.path,
+                    f"corrupt record after byte {self._file.tell()} ({type(e).__name__}: {e})",
+                ) from None
+
+    # ------------------------------------------------------------------ messages
+    def channel_topics(self) -> dict[int, str]:
+        return (
+            {}
+            if self.summary is None or self.salvage
+            else {cid: ch.topic for cid, ch in self.summary.channels.items()}
+        )
+
+    def iter_raw(self, want) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """Messages whose channel satisfies ``want(channel)``, in log-time order."""
+        if self.indexed:
+            yield from self._iter_indexed(want)
+        else:
+            yield from self._iter_file_order(want)
+
+    def _iter_indexed(self, want):
+        summary = self.summary
+        wanted_ids = {cid for cid, ch in summary.channels.items() if want(ch)}
+        heap: list = []
+        for ci in summary.chunk_indexes:
+            ids = set(ci.message_index_offsets)
+            if not ids or ids & wanted_ids:
+                heap.append((ci.message_start_time, ci.chunk_start_offset, -1, ci))
+        heapq.heapify(heap)
+        bounds: list[tuple[int, int, int]] = []  # (offset, first, last log_time) of read chunks
+        while heap:
+            log_time, offset, idx, item = heapq.heappop(heap)
+            if idx >= 0:
+                schema_id = summary.channels[item.channel_id].schema_id
+                yield summary.schemas.get(schema_id), summary.channels[item.channel_id], item
+                continue
+            messages = self._chunk_messages(item)
+            if messages is None:
+                continue
+            if messages:
+                bounds.append((offset, messages[0].log_time, messages[-1].log_time))
+            for i, m in enumerate(messages):
+                if i and m.log_time < messages[i - 1].log_time:
+                    self.reordered += 1
+                if m.channel_id in wanted_ids:
+                    heapq.heappush(heap, (m.log_time, offset, i, m))
+        bounds.sort()
+        self.reordered += sum(1 for a, b in zip(bounds, bounds[1:]) if b[1] < a[2])
+
+    def _chunk_messages(self, ci) -> list[Message] | None:
+        if self.epoch_ns is None:
+            span = f"log_time {ci.message_start_time}..{ci.message_end_time} ns"
+        else:
+            span = (
+                f"t = {(ci.message_start_time - self.epoch_ns) / 1e9}.."
+                f"{(ci.message_end_time - self.epoch_ns) / 1e9} s"
+            )
+        where = f"chunk at byte {ci.chunk_start_offset} ({span})"
+        try:
+            self._file.seek(ci.chunk_start_offset + 1 + 8)
+            chunk = Chunk.read(ReadDataStream(self._file))
+            records = breakup_chunk(chunk, validate_crc=True)
+        except DAMAGE_ERRORS as e:
+            if not self.recover:
+                raise _fail(
+                    self.path,
+                    f"corrupt {where} ({type(e).__name__}: {e}); use --recover "
+                    "(recover=True) to skip damaged chunks",
+                ) from None
+            self._note_skipped_chunk(ci, where)
+            return None
+        return [r for r in records if isinstance(r, Message)]
+
+    def _note_skipped_chunk(self, ci, where: str) -> None:
+        self.loss.damaged = True
+        self.loss.chunks_skipped += 1
+        self.loss.bytes_readable -= ci.chunk_length
+        self.loss.detail = self.loss.detail or f"corrupt {where}"
+        if self.loss.messages_lost is not None:
+            self.loss.messages_lost += self._count_indexed_messages(ci)
+
+    def _count_indexed_messages(self, ci) -> int:
+        n = 0
+        for offset in ci.message_index_offsets.values():
+            record = self._record_at(offset, f"message index at byte {offset}")
+            if isinstance(record, MessageIndex):
+                n += len(record.records)
+        return n
+
+    def _iter_file_order(self, want):
+        schemas: dict[int, Schema] = (
+            dict(self.summary.schemas) if self.summary and not self.salvage else {}
+        )
+        channels: dict[int, Channel] = (
+            dict(self.summary.channels) if self.summary and not self.salvage else {}
+        )
+        last = None
+        for record in self._scan(emit_chunks=False, note_end=True):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise _fail(
+                        self.path,
+                        f"message at log_time {record.log_time} refers to "
+                        f"unknown channel {record.channel_id}",
+                    )
+                if not want(channel):
+                    continue
+                if last is not None and record.log_time < last:
+                    if self.recover:
+                        self.dropped_out_of_order += 1
+                        continue
+                    raise TimeOrderError(
+                        f"{self.path} {channel.topic}: log_time {record.log_time} ns goes back "
+                        f"before {last} ns in an unindexed file (rvops sorts only indexed files)"
+                    )
+                last = record.log_time
+                yield schemas.get(channel.schema_id), channel, record
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def topic_counts(source: McapSource) -> Counter | None:
+    """Messages per topic from the summary statistics; None when the file does not tell."""
+    summary = None if source.salvage else source.summary
+    if summary is None or summary.statistics is None:
+        return None
+    topics = source.channel_topics()
+    counts: Counter = Counter()
+    for cid, n in summary.statistics.channel_message_counts.items():
+        if cid not in topics:
+            return None  # channels not repeated in the summary: topics unknown until read
+        counts[topics[cid]] += n
+    return counts

@@ -1,0 +1,192 @@
+"""Relative-position measurements from ROS 2 MCAP files (ros2msg schemas, CDR messages).
+
+Supported message types on the caller's topic (docs/mcap-schema.md §ROS 2 input):
+
+- ``geometry_msgs/msg/PoseWithCovarianceStamped``: position = pose.pose.position, covariance =
+  the 3x3 position block (rows/cols 0..2) of the row-major 6x6 pose.covariance; an all-zero
+  covariance (ROS's "unknown") is replaced by ``point_sigma_m`` if given, else rejected.
+- ``geometry_msgs/msg/PointStamped``: position = point, covariance = diag(point_sigma_m^2).
+
+Time = header.stamp (the measurement instant; log_time when the stamp is zero) minus the run
+epoch. Frame = ``frame`` override, else header.frame_id mapped by FRAME_IDS.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from collections.abc import Iterator
+
+import numpy as np
+from mcap_ros2.decoder import DecoderFactory
+
+from rvops.errors import (
+    ConfigError,
+    CovarianceError,
+    MeasurementError,
+    MissingTopicError,
+    SchemaError,
+    TimeOrderError,
+)
+from rvops.telemetry import schema as sch
+from rvops.telemetry.mcap_io import RunReader, RunSummary, check_covariance3, label, time_span
+from rvops.telemetry.mcap_source import DAMAGE_ERRORS, McapSource, topic_counts
+from rvops.telemetry.records import MeasurementRecord, RunMetadata
+
+POSE_WITH_COVARIANCE = "geometry_msgs/msg/PoseWithCovarianceStamped"
+POINT = "geometry_msgs/msg/PointStamped"
+SUPPORTED_TYPES = (POSE_WITH_COVARIANCE, POINT)
+
+# header.frame_id (lower-cased, leading '/' removed) -> rvops frame. LVLH is Posch's
+# (x V-bar, y -H-bar, z -R-bar); RSW/RTN/Hill are RIC's other names.
+FRAME_IDS = {
+    "ric": "RIC",
+    "target_ric": "RIC",
+    "rsw": "RIC",
+    "rtn": "RIC",
+    "hill": "RIC",
+    "target_hill": "RIC",
+    "lvlh": "LVLH",
+    "target_lvlh": "LVLH",
+}
+
+
+def frame_from_id(frame_id: str, where: str) -> str:
+    key = frame_id.strip().lstrip("/").lower()
+    if key not in FRAME_IDS:
+        raise SchemaError(
+            f"{where}: header.frame_id {frame_id!r} is not a relative frame rvops "
+            f"knows ({', '.join(sorted(FRAME_IDS))}); pass --frame RIC|LVLH"
+        )
+    return FRAME_IDS[key]
+
+
+def _sigma_cov(point_sigma_m) -> np.ndarray:
+    sigma = np.broadcast_to(np.asarray(point_sigma_m, dtype=float), (3,))
+    return np.diag(sigma**2)
+
+
+def open_ros2_run(
+    path: str | os.PathLike,
+    topic: str,
+    metadata: RunMetadata | None = None,
+    frame: str | None = None,
+    point_sigma_m=None,
+    recover: bool = False,
+    sensor_id: str = "",
+) -> Ros2RunReader:
+    """Open a ROS 2 MCAP; ``metadata`` is used when the file has no ``rvops.run`` record."""
+    if frame is not None and frame.upper() not in sch.FRAMES:
+        raise ConfigError(f"--frame {frame!r}: expected RIC or LVLH")
+    source = McapSource(path, recover=recover)
+    try:
+        return Ros2RunReader(source, topic, metadata, frame, point_sigma_m, sensor_id)
+    except BaseException:
+        source.close()
+        raise
+
+
+class Ros2RunReader(RunReader):
+    """RunReader over a ROS 2 topic: ``iter_records`` yields MeasurementRecords only."""
+
+    def __init__(
+        self,
+        source: McapSource,
+        topic: str,
+        default_metadata: RunMetadata | None,
+        frame: str | None,
+        point_sigma_m,
+        sensor_id: str,
+    ):
+        self.topic = topic
+        self.frame = None if frame is None else frame.upper()
+        self.point_sigma_m = point_sigma_m
+        self.sensor_id = sensor_id or topic
+        super().__init__(source, default_metadata)
+
+    def _check_channels(self) -> None:
+        summary = self.source.summary
+        if summary is None or self.source.salvage or not summary.channels:
+            return  # channels unknown until read: checked per message
+        channels = [c for c in summary.channels.values() if c.topic == self.topic]
+        if not channels:
+            present = ", ".join(sorted({c.topic for c in summary.channels.values()})) or "none"
+            raise MissingTopicError(f"{self.path}: no topic {self.topic!r} (topics: {present})")
+        for c in channels:
+            self._check_type(summary.schemas.get(c.schema_id), c)
+
+    def _check_type(self, schema, channel) -> str:
+        name = "" if schema is None else schema.name
+        if channel.message_encoding != "cdr" or name not in SUPPORTED_TYPES:
+            raise SchemaError(
+                f"{self.path} {channel.topic}: type {name or '<none>'!r} "
+                f"({channel.message_encoding}); rvops reads {' or '.join(SUPPORTED_TYPES)}"
+            )
+        if name == POINT and self.point_sigma_m is None:
+            raise ConfigError(
+                f"{self.path} {channel.topic}: PointStamped carries no covariance; "
+                "give the measurement sigma (point_sigma_m / config)"
+            )
+        return name
+
+    def _make_summary(self) -> RunSummary:
+        counts = topic_counts(self.source)
+        start, end = time_span(self.source, self._epoch_ns)
+        if counts is None:
+            return RunSummary({}, {}, start, end, counts_known=False)
+        known = {sch.TOPIC_RELATIVE_POSITION: counts.get(self.topic, 0)}
+        unknown = {t: n for t, n in counts.items() if t != self.topic}
+        return RunSummary(known, unknown, start, end)
+
+    def iter_records(self, topics=None) -> Iterator[MeasurementRecord]:
+        """Measurements on the ROS topic in log-time order (header stamps must not go back)."""
+        if topics is not None and sch.TOPIC_RELATIVE_POSITION not in topics:
+            return
+        self.skipped = Counter()
+        self.source.loss.messages_read = 0
+        factory = DecoderFactory()
+        last_stamp = None
+        index = 0
+        for schema, channel, message in self.source.iter_raw(lambda c: c.topic == self.topic):
+            where = label(self.path, self.topic, index)
+            index += 1
+            kind = self._check_type(schema, channel)
+            try:
+                ros = factory.decoder_for(channel.message_encoding, schema)(message.data)
+            except DAMAGE_ERRORS as e:
+                raise SchemaError(
+                    f"{where}: cannot decode {kind} ({type(e).__name__}: {e})"
+                ) from None
+            stamp = (
+                ros.header.stamp.sec * 1_000_000_000 + ros.header.stamp.nanosec or message.log_time
+            )
+            if last_stamp is not None and stamp <= last_stamp:
+                if stamp == last_stamp:
+                    self.skipped["duplicate"] += 1
+                    continue
+                raise TimeOrderError(
+                    f"{where}: header.stamp {stamp} ns goes back before {last_stamp} ns"
+                )
+            last_stamp = stamp
+            self.source.loss.messages_read += 1
+            yield self._measurement(kind, ros, (stamp - self._epoch_ns) / 1e9, index - 1, where)
+
+    def _measurement(self, kind: str, ros, t_s: float, index: int, where: str) -> MeasurementRecord:
+        frame = self.frame or frame_from_id(ros.header.frame_id, where)
+        if kind == POINT:
+            p = ros.point
+            cov = _sigma_cov(self.point_sigma_m)
+        else:
+            p = ros.pose.pose.position
+            full = np.asarray(ros.pose.covariance, dtype=float).reshape(6, 6)
+            cov = full[:3, :3]
+            if not np.any(full) and self.point_sigma_m is not None:
+                cov = _sigma_cov(self.point_sigma_m)
+        position = np.array([p.x, p.y, p.z], dtype=float)
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(cov))):
+            raise MeasurementError(f"{where}: non-finite position or covariance")
+        try:
+            check_covariance3([float(v) for v in cov.ravel()], where)
+        except CovarianceError as e:
+            raise CovarianceError(f"{e} (position block of pose.covariance)") from None
+        return MeasurementRecord(t_s, position, cov, frame, self.sensor_id, index, where)

@@ -1,0 +1,84 @@
+"""Every topic's messages validate against their JSON Schema (checked with jsonschema, an
+implementation independent of the fastjsonschema fast path), and invalid ones are rejected
+by both with the failing JSON path."""
+
+from __future__ import annotations
+
+import copy
+
+import jsonschema
+import pytest
+
+from rvops.errors import SchemaError
+from rvops.telemetry import schema as sch
+from rvops.telemetry.mcap_io import record_to_message, record_topic
+
+
+def full_message(record) -> dict:
+    return {"schema_version": sch.SCHEMA_VERSION, "t_s": record.t_s, **record_to_message(record)}
+
+
+@pytest.mark.parametrize("topic", list(sch.TOPICS))
+def test_shipped_schemas_are_valid_draft7(topic):
+    jsonschema.Draft7Validator.check_schema(sch.schema_dict(topic))
+
+
+def test_every_topic_message_validates(records):
+    seen = set()
+    for record in records:
+        topic = record_topic(record)
+        msg = full_message(record)
+        jsonschema.Draft7Validator(sch.schema_dict(topic)).validate(msg)
+        sch.validate_message(topic, msg, "test")
+        seen.add(topic)
+    assert seen == set(sch.TOPICS)
+
+
+def test_sigma_form_validates_and_both_forms_together_do_not():
+    msg = {
+        "schema_version": "1.0",
+        "t_s": 0.0,
+        "position_m": [1, 2, 3],
+        "sigma_m": [0.1, 0.1, 0.1],
+        "frame": "RIC",
+        "sensor_id": "",
+    }
+    sch.validate_message(sch.TOPIC_RELATIVE_POSITION, msg, "test")
+    both = {**msg, "covariance_m2": [1, 0, 0, 0, 1, 0, 0, 0, 1]}
+    with pytest.raises(SchemaError, match="rvops.RelativePosition"):
+        sch.validate_message(sch.TOPIC_RELATIVE_POSITION, both, "test")
+
+
+BAD = [  # (topic, mutation, expected JSON path fragment)
+    (sch.TOPIC_RELATIVE_POSITION, lambda m: m.update(position_m=[1, 2]), r"\$\.position_m"),
+    (sch.TOPIC_RELATIVE_POSITION, lambda m: m.update(frame="ECI"), r"\$\.frame"),
+    (sch.TOPIC_RELATIVE_POSITION, lambda m: m.update(sensor_id=3), r"\$\.sensor_id"),
+    (sch.TOPIC_RELATIVE_POSITION, lambda m: m.update(extra_field=1), r"\$: Additional properties"),
+    (sch.TOPIC_TRUTH, lambda m: m["state"].append(0.0), r"\$\.state"),
+    (sch.TOPIC_ONBOARD_ESTIMATE, lambda m: m.update(P=[0.0] * 35), r"\$\.P"),
+    (
+        sch.TOPIC_MANEUVER,
+        lambda m: m.update(magnitude_sigma_frac=-0.1),
+        r"\$\.magnitude_sigma_frac",
+    ),
+    (sch.TOPIC_MANEUVER, lambda m: m.pop("executed"), r"\$: 'executed' is a required property"),
+    (sch.TOPIC_EVENT, lambda m: m.update(kind="Bad Kind"), r"\$\.kind"),
+    (sch.TOPIC_TRUTH, lambda m: m.update(t_s="0"), r"\$\.t_s"),
+]
+
+
+@pytest.mark.parametrize("topic, mutate, path", BAD)
+def test_invalid_messages_are_rejected_with_their_path(records, topic, mutate, path):
+    record = next(r for r in records if record_topic(r) == topic)
+    msg = copy.deepcopy(full_message(record))
+    mutate(msg)
+    assert not jsonschema.Draft7Validator(sch.schema_dict(topic)).is_valid(msg)
+    with pytest.raises(SchemaError, match=f"rec #4: message violates the .* schema at {path}"):
+        sch.validate_message(topic, msg, "rec #4")
+
+
+def test_unknown_version_is_named():
+    with pytest.raises(
+        SchemaError, match=r"rec: unknown schema_version '2\.0'; this rvops reads 1\.0"
+    ):
+        sch.check_version("2.0", "rec")
