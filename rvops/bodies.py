@@ -105,6 +105,11 @@ class ChiefOrbit:
         from rvops.frames import kepler_to_inertial
 
         return kepler_to_inertial(
-            self.body.mu_m3_s2, self.a_m, self.e, self.i_rad, self.raan_rad, self.argp_rad,
+            self.body.mu_m3_s2,
+            self.a_m,
+            self.e,
+            self.i_rad,
+            self.raan_rad,
+            self.argp_rad,
             self.nu0_rad,
         )

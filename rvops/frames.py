@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rvops.errors import ConfigError, InputError
+
 # Rows map RIC components to LVLH components: x_L = y_R, y_L = -z_R, z_L = -x_R (det = +1).
 R_LVLH_FROM_RIC = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
 R_RIC_FROM_LVLH = R_LVLH_FROM_RIC.T
@@ -20,7 +22,9 @@ def _rotate(R: np.ndarray, v: np.ndarray) -> np.ndarray:
         return v @ R.T
     if v.shape[-1] == 6:
         return np.concatenate([v[..., :3] @ R.T, v[..., 3:] @ R.T], axis=-1)
-    raise ValueError(f"expected a (..., 3) vector or a (..., 6) state, got shape {v.shape}")
+    raise InputError(
+        f"frame rotation: expected a (..., 3) vector or a (..., 6) state, got shape {v.shape}"
+    )
 
 
 def _rotate_cov(R: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -29,7 +33,9 @@ def _rotate_cov(R: np.ndarray, P: np.ndarray) -> np.ndarray:
     if n == 6:
         R = np.kron(np.eye(2), R)
     elif n != 3:
-        raise ValueError(f"expected a (..., 3, 3) or (..., 6, 6) covariance, got {P.shape}")
+        raise InputError(
+            f"frame rotation: expected a (..., 3, 3) or (..., 6, 6) covariance, got {P.shape}"
+        )
     return R @ P @ R.T
 
 
@@ -60,7 +66,7 @@ def to_ric(v, frame: str):
         return np.asarray(v, dtype=float)
     if frame == "LVLH":
         return lvlh_to_ric(v)
-    raise ValueError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
+    raise ConfigError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
 
 
 def to_ric_cov(P, frame: str):
@@ -70,12 +76,12 @@ def to_ric_cov(P, frame: str):
         return np.asarray(P, dtype=float)
     if frame == "LVLH":
         return lvlh_to_ric_cov(P)
-    raise ValueError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
+    raise ConfigError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
 
 
 def ric_basis(chief_state) -> tuple[np.ndarray, np.ndarray]:
     """Rotation matrix C (..., 3, 3) whose rows are the RIC axes in inertial coordinates, and
-    the frame's angular velocity magnitude h / r^2 (...) about its z axis."""
+    the frame's angular velocity magnitude h / r^2 (...) about its z axis (rad/s)."""
     chief_state = np.asarray(chief_state, dtype=float)
     r, v = chief_state[..., :3], chief_state[..., 3:]
     h = np.cross(r, v)
@@ -88,54 +94,86 @@ def ric_basis(chief_state) -> tuple[np.ndarray, np.ndarray]:
     return C, omega
 
 
-def inertial_to_ric(chief_state, deputy_state) -> np.ndarray:
-    """Relative RIC state (..., 6) of the deputy with respect to the chief.
+def ric_angular_velocity(chief_state, chief_accel=None) -> tuple[np.ndarray, np.ndarray]:
+    """C (..., 3, 3) as in ric_basis and the RIC frame's angular velocity (..., 3) in RIC
+    components, rad/s: [r a_h / h, 0, h / r^2] (Schaub & Junkins, sec. 14.2). ``chief_accel``
+    (..., 3) inertial, m/s^2, is the chief's perturbing or total acceleration; only its
+    orbit-normal part a_h matters. Without it the frame turns about z only (Keplerian chief)."""
+    C, omega_z = ric_basis(chief_state)
+    w = np.zeros(C.shape[:-1])
+    w[..., 2] = omega_z
+    if chief_accel is not None:
+        chief_state = np.asarray(chief_state, dtype=float)
+        a_h = np.einsum("...j,...j->...", C[..., 2, :], np.asarray(chief_accel, dtype=float))
+        rn = np.linalg.norm(chief_state[..., :3], axis=-1)
+        h = np.linalg.norm(np.cross(chief_state[..., :3], chief_state[..., 3:]), axis=-1)
+        w[..., 0] = rn * a_h / h
+    return C, w
 
-    The velocity is the one seen in the rotating frame: C (v_d - v_c) - omega x rho, with the
-    frame rate omega = |r x v| / r^2 about the orbit normal (exact for a Keplerian chief of
-    any eccentricity; a perturbing acceleration's small out-of-plane frame rate is neglected).
+
+def inertial_delta_to_ric(chief_state, delta_state, chief_accel=None) -> np.ndarray:
+    """Relative RIC state (..., 6) from the inertial difference deputy - chief (..., 6).
+
+    rho = C dr; rho_dot = C dv - omega x rho, the velocity seen in the rotating frame. Taking
+    the difference directly (not two absolute states) keeps sub-millimetre precision.
     """
-    C, omega = ric_basis(chief_state)
-    chief_state = np.asarray(chief_state, dtype=float)
-    deputy_state = np.asarray(deputy_state, dtype=float)
-    dr = deputy_state[..., :3] - chief_state[..., :3]
-    dv = deputy_state[..., 3:] - chief_state[..., 3:]
-    rho = np.einsum("...ij,...j->...i", C, dr)
-    w = np.zeros(rho.shape)
-    w[..., 2] = omega
-    rho_dot = np.einsum("...ij,...j->...i", C, dv) - np.cross(w, rho)
+    C, w = ric_angular_velocity(chief_state, chief_accel)
+    delta_state = np.asarray(delta_state, dtype=float)
+    rho = np.einsum("...ij,...j->...i", C, delta_state[..., :3])
+    rho_dot = np.einsum("...ij,...j->...i", C, delta_state[..., 3:]) - np.cross(w, rho)
     return np.concatenate([rho, rho_dot], axis=-1)
 
 
-def ric_to_inertial(chief_state, rel_state) -> np.ndarray:
-    """Inertial state (..., 6) of a deputy given the chief's inertial state and the RIC state."""
-    C, omega = ric_basis(chief_state)
-    chief_state = np.asarray(chief_state, dtype=float)
+def ric_to_inertial_delta(chief_state, rel_state, chief_accel=None) -> np.ndarray:
+    """Inertial difference deputy - chief (..., 6) from the relative RIC state (..., 6)."""
+    C, w = ric_angular_velocity(chief_state, chief_accel)
     rel_state = np.asarray(rel_state, dtype=float)
     rho, rho_dot = rel_state[..., :3], rel_state[..., 3:]
-    w = np.zeros(rho.shape)
-    w[..., 2] = omega
     Ct = np.swapaxes(C, -1, -2)
     dr = np.einsum("...ij,...j->...i", Ct, rho)
     dv = np.einsum("...ij,...j->...i", Ct, rho_dot + np.cross(w, rho))
-    return np.concatenate([chief_state[..., :3] + dr, chief_state[..., 3:] + dv], axis=-1)
+    return np.concatenate([dr, dv], axis=-1)
+
+
+def inertial_to_ric(chief_state, deputy_state, chief_accel=None) -> np.ndarray:
+    """Relative RIC state (..., 6) of the deputy with respect to the chief (inertial states).
+
+    The velocity is the one seen in the rotating frame: C (v_d - v_c) - omega x rho, with the
+    frame rate omega = [r a_h / h, 0, |r x v| / r^2]. Without ``chief_accel`` the radial part
+    is zero, exact for a Keplerian chief of any eccentricity.
+    """
+    delta = np.asarray(deputy_state, dtype=float) - np.asarray(chief_state, dtype=float)
+    return inertial_delta_to_ric(chief_state, delta, chief_accel)
+
+
+def ric_to_inertial(chief_state, rel_state, chief_accel=None) -> np.ndarray:
+    """Inertial state (..., 6) of a deputy given the chief's inertial state and the RIC state."""
+    return np.asarray(chief_state, dtype=float) + ric_to_inertial_delta(
+        chief_state, rel_state, chief_accel
+    )
 
 
 def _rot_z(a):
     c, s = np.cos(a), np.sin(a)
     z, o = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+    return np.stack(
+        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
+    )
 
 
 def _rot_x(a):
     c, s = np.cos(a), np.sin(a)
     z, o = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+    return np.stack(
+        [np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2
+    )
 
 
 def kepler_to_inertial(mu, a, e, i, raan, argp, nu) -> np.ndarray:
     """Inertial state (..., 6) from classical elements (m, -, rad ...), broadcast over inputs."""
-    a, e, i, raan, argp, nu = np.broadcast_arrays(*(np.asarray(x, float) for x in (a, e, i, raan, argp, nu)))
+    a, e, i, raan, argp, nu = np.broadcast_arrays(
+        *(np.asarray(x, float) for x in (a, e, i, raan, argp, nu))
+    )
     p = a * (1.0 - e**2)
     r = p / (1.0 + e * np.cos(nu))
     r_pf = np.stack([r * np.cos(nu), r * np.sin(nu), np.zeros_like(r)], -1)
@@ -173,7 +211,9 @@ def inertial_to_kepler(mu, state) -> dict[str, np.ndarray]:
     raan = np.where(equatorial, 0.0, np.arctan2(node[..., 1], node[..., 0]) % (2 * np.pi))
     # Reference direction in the orbit plane: the node, or the inertial x axis if equatorial.
     n_hat = np.where(
-        equatorial[..., None], np.array([1.0, 0.0, 0.0]), node / np.where(nn > 0, nn, 1.0)[..., None]
+        equatorial[..., None],
+        np.array([1.0, 0.0, 0.0]),
+        node / np.where(nn > 0, nn, 1.0)[..., None],
     )
     h_hat = h / hn[..., None]
     m_hat = np.cross(h_hat, n_hat)
@@ -185,3 +225,23 @@ def inertial_to_kepler(mu, state) -> dict[str, np.ndarray]:
     u = angle_in_plane(r)
     nu = (u - argp) % (2 * np.pi)
     return {"a": a, "e": e, "i": i, "raan": raan, "argp": argp, "nu": nu}
+
+
+def true_to_mean_anomaly(nu, e):
+    """Mean anomaly (rad) from true anomaly nu (rad), eccentricity e < 1 (Vallado alg. 5)."""
+    nu, e = np.asarray(nu, dtype=float), np.asarray(e, dtype=float)
+    E = 2.0 * np.arctan2(np.sqrt(1.0 - e) * np.sin(nu / 2), np.sqrt(1.0 + e) * np.cos(nu / 2))
+    return E - e * np.sin(E)
+
+
+def mean_to_true_anomaly(M, e, iterations: int = 12):
+    """True anomaly (rad) from mean anomaly M (rad), e < 1: Newton on Kepler's equation
+    E - e sin E = M (quadratic convergence; 12 steps reach machine precision for e < 0.9)."""
+    M, e = np.broadcast_arrays(np.asarray(M, dtype=float), np.asarray(e, dtype=float))
+    turns = np.floor(M / (2 * np.pi))
+    M0 = M - 2 * np.pi * turns  # in [0, 2 pi): Danby's start converges for every e < 1
+    E = M0 + 0.85 * e * np.sign(np.sin(M0))  # Danby 1988, eq. 6.6.7
+    for _ in range(iterations):
+        E = E - (E - e * np.sin(E) - M0) / (1.0 - e * np.cos(E))
+    nu = 2.0 * np.arctan2(np.sqrt(1.0 + e) * np.sin(E / 2), np.sqrt(1.0 - e) * np.cos(E / 2))
+    return nu + 2 * np.pi * turns

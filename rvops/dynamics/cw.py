@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rvops.errors import InputError
+
 
 def cw_stm(n, t) -> np.ndarray:
     """HCW state-transition matrix Phi(t) of shape (..., 6, 6); n (rad/s) and t (s) broadcast.
@@ -16,9 +18,10 @@ def cw_stm(n, t) -> np.ndarray:
     x = [x, y, z, vx, vy, vz] in RIC (x radial, y in-track, z cross-track).
     """
     n, t = np.broadcast_arrays(np.asarray(n, dtype=float), np.asarray(t, dtype=float))
+    if not np.all(n > 0):
+        raise InputError("cw_stm: mean motion n must be > 0 rad/s (a bound chief orbit)")
     nt = n * t
     s, c = np.sin(nt), np.cos(nt)
-    # sin(nt)/n and (1-cos(nt))/n written to stay finite as n -> 0 is not needed: n > 0 always.
     Phi = np.zeros(n.shape + (6, 6))
     Phi[..., 0, 0] = 4.0 - 3.0 * c
     Phi[..., 0, 3] = s / n
