@@ -1,0 +1,184 @@
+"""The stateful shell shared by the CW Kalman filter and the J2 unscented filter.
+
+A filter holds the current epoch ``t_s``, state ``x`` (6,) and covariance ``P`` (6, 6) in RIC,
+and offers the incremental API the replay loop and onboard guidance use:
+
+    f.initialize(t_s, x0, P0)  or  f.initialize_from(first_measurement)
+    f.predict(t_s)                    time update to t_s (any gap, one call)
+    f.apply_maneuver(maneuver)        predict to the burn, add dv, add execution covariance
+    accepted, nis = f.update(meas)    gated measurement update at the filter's epoch
+    accepted, nis = f.step(meas)      predict to meas.t_s, then update
+
+Subclasses supply ``_propagate(t_new_s)`` (the time update) and ``_innovation(meas)``
+returning the innovation nu (3,), its covariance S (3, 3) and the state-measurement
+cross-covariance Pxz (6, 3); the gate and the correction are common.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.stats import chi2
+
+from rvops.errors import ConfigError, TimeOrderError
+from rvops.estimation.measurements import validate_covariance, validate_vector
+
+DEFAULT_GATE_PROBABILITY = 0.999  # chi2(3) threshold 16.27: 1 false rejection in 1000
+DEFAULT_VELOCITY_SIGMA_MPS = 0.01  # prior 1-sigma per axis on the velocity at the first fix
+DEFAULT_Q_M2_S3 = 1e-12  # white-acceleration PSD: velocity random walk 1e-6 m/s per sqrt(s)
+
+
+def gate_threshold(gate_probability: float | None, dim: int = 3) -> float:
+    """chi2(dim) quantile at ``gate_probability``; None disables the gate (threshold inf)."""
+    if gate_probability is None:
+        return np.inf
+    if not 0.0 < gate_probability < 1.0:
+        raise ConfigError(f"filter: gate_probability must be in (0, 1), got {gate_probability}")
+    return float(chi2.ppf(gate_probability, dim))
+
+
+def prior_from_position(position_m, position_cov_m2, velocity_mps, velocity_sigma_mps):
+    """Initial (x0 (6,), P0 (6, 6)): position fix with its covariance, velocity prior
+    ``velocity_mps`` (3,) with an independent 1-sigma ``velocity_sigma_mps`` per axis."""
+    x0 = np.concatenate([position_m, velocity_mps])
+    P0 = np.zeros((6, 6))
+    P0[:3, :3] = position_cov_m2
+    P0[3:, 3:] = np.eye(3) * velocity_sigma_mps**2
+    return x0, P0
+
+
+def inv3(S) -> np.ndarray:
+    """Inverse of a 3x3 matrix by its adjugate over the determinant (Cramer's rule), in
+    Python floats: ~3x cheaper than np.linalg.inv's LAPACK call at this size. For the SPD
+    innovation covariances used here the determinant is > 0."""
+    (a, b, c), (d, e, f), (g, h, i) = S.tolist()
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    return (
+        np.array(
+            [
+                [A, c * h - b * i, b * f - c * e],
+                [B, a * i - c * g, c * d - a * f],
+                [C, b * g - a * h, a * e - b * d],
+            ]
+        )
+        / det
+    )
+
+
+class SequentialFilter:
+    """Common state, time bookkeeping, initialisation, manoeuvres and gating (module doc)."""
+
+    def __init__(
+        self,
+        q_m2_s3: float = DEFAULT_Q_M2_S3,
+        gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
+        initial_velocity_mps=(0.0, 0.0, 0.0),
+        initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
+    ):
+        if not (np.isfinite(q_m2_s3) and q_m2_s3 >= 0.0):
+            raise ConfigError(f"filter: q_m2_s3 must be >= 0, got {q_m2_s3}")
+        if not (np.isfinite(initial_velocity_sigma_mps) and initial_velocity_sigma_mps > 0.0):
+            raise ConfigError(
+                f"filter: initial_velocity_sigma_mps must be > 0, got {initial_velocity_sigma_mps}"
+            )
+        self.q_m2_s3 = float(q_m2_s3)
+        self.gate_probability = gate_probability
+        self.gate = gate_threshold(gate_probability, 3)
+        self.initial_velocity_mps = np.asarray(initial_velocity_mps, dtype=float)
+        self.initial_velocity_sigma_mps = float(initial_velocity_sigma_mps)
+        self.t_s = np.nan
+        self.x = np.full(6, np.nan)
+        self.P = np.full((6, 6), np.nan)
+        self.last_innovation = np.full(3, np.nan)
+        self.last_nis = np.nan
+        self.initialized = False
+
+    # ---- initialisation ---------------------------------------------------------------
+
+    def initialize(self, t_s: float, x0, P0, record: str = "initial state") -> None:
+        """Start the filter at ``t_s`` with state x0 (6,) and covariance P0 (6, 6)."""
+        self.x = validate_vector(x0, (6,), "initial state", record).copy()
+        self.P = validate_covariance(P0, 6, "initial covariance", record).copy()
+        self.t_s = float(t_s)
+        self.initialized = True
+        self._on_initialize()
+
+    def initialize_from(self, measurement) -> None:
+        """Start at a measurement's epoch: position from the fix with the fix's covariance,
+        velocity from the prior ``initial_velocity_mps`` +- ``initial_velocity_sigma_mps``."""
+        r, Pr = measurement.position_estimate()
+        x0, P0 = prior_from_position(
+            r, Pr, self.initial_velocity_mps, self.initial_velocity_sigma_mps
+        )
+        self.initialize(measurement.t_s, x0, P0, measurement.record)
+
+    def _on_initialize(self) -> None:
+        """Hook for subclasses (e.g. the UKF fetches the chief state)."""
+
+    # ---- time update and manoeuvres ---------------------------------------------------
+
+    def _require_initialized(self, what: str) -> None:
+        if not self.initialized:
+            raise ConfigError(f"filter: {what} before initialize()")
+
+    def predict(self, t_s: float, record: str = "") -> None:
+        """Time update to ``t_s`` (>= the filter epoch) in one call, whatever the gap."""
+        self._require_initialized("predict")
+        t_s = float(t_s)
+        if not t_s >= self.t_s:  # also catches NaN
+            label = record or f"time update to t={t_s} s"
+            raise TimeOrderError(
+                f"{label}: t={t_s} s is before the filter epoch t={self.t_s} s (time went backwards)"
+            )
+        if t_s > self.t_s:
+            self._propagate(t_s)
+            self.t_s = t_s
+
+    def apply_maneuver(self, maneuver, record: str = "") -> None:
+        """Propagate to the burn time, add the commanded dv (RIC) to the velocity and the
+        execution-error covariance (rvops.dynamics.maneuvers) to the velocity block."""
+        self._require_initialized("apply_maneuver")
+        self.predict(maneuver.t_s, record or f"manoeuvre at t={maneuver.t_s} s")
+        self.x[3:] += maneuver.dv_ric_mps
+        self.P += maneuver.covariance_6x6()
+
+    # ---- measurement update -----------------------------------------------------------
+
+    def update(self, measurement) -> tuple[bool, float]:
+        """Gated update with a measurement at the filter epoch; returns (accepted, nis).
+
+        A measurement whose NIS exceeds the chi2(3) gate leaves x and P unchanged.
+        """
+        self._require_initialized("update")
+        if measurement.t_s != self.t_s:
+            raise TimeOrderError(
+                f"{measurement.record or 'measurement'}: t={measurement.t_s} s differs from the "
+                f"filter epoch {self.t_s} s; call predict() first"
+            )
+        nu, S, Pxz = self._innovation(measurement)
+        S_inv = inv3(S) if S.shape == (3, 3) else np.linalg.inv(S)
+        nis = float(nu @ S_inv @ nu)  # NIS = nu^T S^-1 nu (Bar-Shalom 2001, eq. 5.4.2-6)
+        self.last_innovation = nu
+        self.last_nis = nis
+        if not nis <= self.gate:
+            return False, nis
+        K = Pxz @ S_inv  # K = Pxz S^-1
+        self.x = self.x + K @ nu
+        self._correct(K, S, measurement)
+        return True, nis
+
+    def step(self, measurement) -> tuple[bool, float]:
+        """predict(measurement.t_s) then update(measurement)."""
+        self.predict(measurement.t_s, measurement.record)
+        return self.update(measurement)
+
+    def _correct(self, K, S, measurement) -> None:
+        # P+ = P - K S K^T (equal to (I - K H) P for the optimal gain)
+        P = self.P - K @ S @ K.T
+        self.P = 0.5 * (P + P.T)
+
+    def _propagate(self, t_new_s: float) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _innovation(self, measurement):  # pragma: no cover - abstract
+        raise NotImplementedError

@@ -1,0 +1,52 @@
+"""Filter consistency statistics: NEES (truth known) and NIS with their chi-square bounds.
+
+For a consistent filter the normalised estimation error squared eps = e^T P^-1 e of a d-dof
+error is chi2(d); averaged over M independent Monte Carlo runs, M * mean(eps) is chi2(M d),
+so the two-sided probability-p interval of the average is chi2.ppf((1 -+ p)/2, M d) / M
+(Bar-Shalom, Li & Kirubarajan 2001, sec. 5.4.2, eq. 5.4.2-5 to -9). The same holds for the
+NIS nu^T S^-1 nu with d the measurement dimension.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+
+def nees(error, P) -> np.ndarray:
+    """e^T P^-1 e (...) for errors (..., d) and covariances (..., d, d), broadcast."""
+    error = np.asarray(error, dtype=float)
+    sol = np.linalg.solve(np.asarray(P, dtype=float), error[..., None])[..., 0]
+    return np.sum(error * sol, axis=-1)
+
+
+def chi2_bounds(dof: int, n_runs: int = 1, probability: float = 0.95) -> tuple[float, float]:
+    """Two-sided ``probability`` interval of the average of ``n_runs`` chi2(dof) variables."""
+    lo, hi = chi2.ppf([(1.0 - probability) / 2.0, (1.0 + probability) / 2.0], n_runs * dof)
+    return float(lo / n_runs), float(hi / n_runs)
+
+
+@dataclass(frozen=True)
+class ConsistencySummary:
+    """An averaged NEES/NIS series over M runs and how much of it lies in its chi2 bounds."""
+
+    average: np.ndarray  # (N,) mean over runs at every epoch
+    lower: float
+    upper: float
+    fraction_inside: float  # of the N epochs
+    time_average: float  # mean of ``average`` over the epochs
+    dof: int
+    n_runs: int
+
+
+def summarize(series, dof: int, probability: float = 0.95) -> ConsistencySummary:
+    """Average ``series`` (M runs, N epochs) over runs (ignoring NaN) and compare with the
+    chi2(M dof)/M interval at ``probability`` (single run: M = 1)."""
+    series = np.atleast_2d(np.asarray(series, dtype=float))
+    M = series.shape[0]
+    avg = np.nanmean(series, axis=0)
+    lo, hi = chi2_bounds(dof, M, probability)
+    inside = (avg >= lo) & (avg <= hi)
+    return ConsistencySummary(avg, lo, hi, float(np.mean(inside)), float(np.mean(avg)), dof, M)

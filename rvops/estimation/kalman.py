@@ -1,0 +1,96 @@
+"""Goggin's "simplified model": a linear Kalman filter on the discrete CW dynamics.
+
+Time update with the closed-form HCW transition matrix (rvops.dynamics.cw.cw_stm) and the
+Van Loan process noise of a continuous white-acceleration model (rvops.estimation.process_noise);
+measurement update in Joseph form. Position fixes are linear (H = [I 0]); range/azimuth/
+elevation fixes are linearised about the prior (an extended-KF update).
+Pure functions ``kf_predict`` / ``kf_innovation`` / ``kf_joseph_update`` are the core;
+``CWKalmanFilter`` is the small stateful shell (see rvops.estimation.base).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.errors import ConfigError
+from rvops.estimation.base import (
+    DEFAULT_GATE_PROBABILITY,
+    DEFAULT_Q_M2_S3,
+    DEFAULT_VELOCITY_SIGMA_MPS,
+    SequentialFilter,
+)
+from rvops.estimation.measurements import PositionMeasurement
+from rvops.estimation.process_noise import cw_transition, white_acceleration_q
+
+_I6 = np.eye(6)
+_POSITION_H = PositionMeasurement.H
+
+
+def kf_predict(x, P, Phi, Q):
+    """x- = Phi x, P- = Phi P Phi^T + Q (Kalman 1960; Bar-Shalom 2001, eq. 5.2.3-4/5)."""
+    return Phi @ x, Phi @ P @ Phi.T + Q
+
+
+def kf_innovation(x, P, measurement):
+    """Innovation nu = z - h(x), its covariance S = H P H^T + R, P H^T and H for one measurement.
+
+    Position fixes (H = [I 0]) take a slicing fast path with the same result.
+    """
+    if measurement.is_position:
+        return measurement.z - x[:3], P[:3, :3] + measurement.R, P[:, :3], measurement.H
+    H = measurement.jacobian(x)
+    PHt = P @ H.T
+    nu = measurement.residual(measurement.z, measurement.predict(x))
+    return nu, H @ PHt + measurement.R, PHt, H
+
+
+def kf_joseph_update(P, K, H, R):
+    """P+ = (I - K H) P (I - K H)^T + K R K^T (Joseph form: symmetric PSD for any gain)."""
+    if H is _POSITION_H:  # K H = [K 0]
+        IKH = _I6.copy()
+        IKH[:, :3] -= K
+    else:
+        IKH = _I6 - K @ H
+    P = IKH @ P @ IKH.T + K @ R @ K.T
+    return 0.5 * (P + P.T)
+
+
+class CWKalmanFilter(SequentialFilter):
+    """Linear KF on CW dynamics about a circular chief of mean motion ``mean_motion_rad_s``.
+
+    ``q_m2_s3``: white-acceleration power spectral density per axis (tuning knob for
+    unmodelled accelerations); ``gate_probability``: chi2(3) gate (None = no gate);
+    ``initial_velocity_mps`` / ``initial_velocity_sigma_mps``: velocity prior at the first fix.
+    """
+
+    def __init__(
+        self,
+        mean_motion_rad_s: float,
+        q_m2_s3: float = DEFAULT_Q_M2_S3,
+        gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
+        initial_velocity_mps=(0.0, 0.0, 0.0),
+        initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
+    ):
+        super().__init__(
+            q_m2_s3, gate_probability, initial_velocity_mps, initial_velocity_sigma_mps
+        )
+        if not (np.isfinite(mean_motion_rad_s) and mean_motion_rad_s > 0.0):
+            raise ConfigError(f"CW filter: mean_motion_rad_s must be > 0, got {mean_motion_rad_s}")
+        self.n = float(mean_motion_rad_s)
+        self._H = None
+
+    def _propagate(self, t_new_s: float) -> None:
+        dt = t_new_s - self.t_s
+        self.x, self.P = kf_predict(
+            self.x,
+            self.P,
+            cw_transition(self.n, dt),
+            white_acceleration_q(self.n, dt, self.q_m2_s3),
+        )
+
+    def _innovation(self, measurement):
+        nu, S, PHt, self._H = kf_innovation(self.x, self.P, measurement)
+        return nu, S, PHt
+
+    def _correct(self, K, S, measurement) -> None:
+        self.P = kf_joseph_update(self.P, K, self._H, measurement.R)

@@ -1,0 +1,111 @@
+"""Nonlinear relative dynamics for the UKF time update: K deputies about a two-body + J2 chief.
+
+Why not ``rvops.dynamics.orbit.propagate_relative`` (DOP853 at rtol 1e-12) per time update: the
+UKF propagates 13 sigma points over a few seconds between fixes, where an adaptive integrator's
+set-up costs milliseconds per call. Here the same equations (Encke form: chief inertial state
+plus the inertial differences deputy - chief, accelerations from ``orbit.acceleration``) are
+integrated with fixed-step classical RK4, all K deputies and the chief as one vectorised
+system, with steps of at most ``max_step_s``. With n h <= 0.03 rad (h = 20 s in LEO) the
+RK4 local error is ~(n h)^5 / 120 ~ 2e-10 of the relative state per step, i.e. sub-millimetre
+over 3 LEO revolutions at 1 km; tests/estimation/test_relative_dynamics.py checks it against
+``propagate_relative``. RIC conversions use ``rvops.frames`` with the chief's J2 acceleration
+(the frame's small radial rotation rate), exactly as ``propagate_relative`` does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.bodies import Body
+from rvops.dynamics.orbit import acceleration
+
+DEFAULT_MAX_STEP_S = 20.0
+
+
+def _derivative(body: Body, c, d, j2: bool):
+    """Time derivative of the chief state c (6,) and the differences d (K, 6)."""
+    r = np.concatenate([c[None, :3], c[None, :3] + d[:, :3]])
+    acc = acceleration(body, r, None, j2)
+    dc = np.concatenate([c[3:], acc[0]])
+    dd = np.concatenate([d[:, 3:], acc[1:] - acc[0]], axis=1)
+    return dc, dd
+
+
+def rk4_encke(body: Body, c, d, dt_s: float, j2: bool, max_step_s: float = DEFAULT_MAX_STEP_S):
+    """Chief state (6,) and inertial differences (K, 6) after ``dt_s`` seconds (RK4, module doc)."""
+    n_steps = max(1, int(np.ceil(abs(dt_s) / max_step_s)))
+    h = dt_s / n_steps
+    for _ in range(n_steps):
+        k1c, k1d = _derivative(body, c, d, j2)
+        k2c, k2d = _derivative(body, c + 0.5 * h * k1c, d + 0.5 * h * k1d, j2)
+        k3c, k3d = _derivative(body, c + 0.5 * h * k2c, d + 0.5 * h * k2d, j2)
+        k4c, k4d = _derivative(body, c + h * k3c, d + h * k3d, j2)
+        c = c + (h / 6.0) * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
+        d = d + (h / 6.0) * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
+    return c, d
+
+
+def chief_frame_accel(body: Body, chief_state, j2: bool):
+    """The chief's acceleration for the RIC frame rate (None without J2: Keplerian frame)."""
+    if not j2:
+        return None
+    return acceleration(body, chief_state[..., :3], None, True)
+
+
+def propagate_relative_states(
+    body: Body,
+    chief_t0,
+    chief_t1,
+    rel_ric,
+    dt_s: float,
+    j2: bool = True,
+    max_step_s: float = DEFAULT_MAX_STEP_S,
+):
+    """Relative RIC states (K, 6) after ``dt_s`` s of RIC states ``rel_ric`` (K, 6) at t0.
+
+    ``chief_t0`` / ``chief_t1`` (6,) are the chief's inertial states at t0 and t0 + dt (from an
+    accurate reference, e.g. ``orbit.chief_state_at``) defining the RIC frames at both ends.
+    """
+    rel_ric = np.asarray(rel_ric, dtype=float)
+    d0 = _ric_to_delta(rel_ric, *_frame(body, chief_t0, j2))
+    _, d1 = rk4_encke(body, np.asarray(chief_t0, float), d0, dt_s, j2, max_step_s)
+    return _delta_to_ric(d1, *_frame(body, chief_t1, j2))
+
+
+def _cross(a, b):
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _frame(body: Body, chief_state, j2: bool):
+    """RIC rotation C (3, 3) (rows = axes) and the transpose of the skew matrix of the frame
+    rate w = [r a_h / h, 0, h / r^2], so that cross(w, rho) = rho @ Wt.
+
+    Same definition as rvops.frames.ric_angular_velocity, written for one chief state with
+    scalar cross products (np.cross costs ~50 us per call; tests compare the two).
+    """
+    r, v = chief_state[:3], chief_state[3:]
+    h = _cross(r, v)
+    rn, hn = np.sqrt(r @ r), np.sqrt(h @ h)
+    x_hat, z_hat = r / rn, h / hn
+    C = np.stack([x_hat, _cross(z_hat, x_hat), z_hat])
+    acc = chief_frame_accel(body, chief_state, j2)
+    w = np.array([0.0 if acc is None else rn * (z_hat @ acc) / hn, 0.0, hn / rn**2])
+    Wt = np.array([[0.0, w[2], -w[1]], [-w[2], 0.0, w[0]], [w[1], -w[0], 0.0]])
+    return C, Wt
+
+
+# The two conversions below are rvops.frames.ric_to_inertial_delta / inertial_delta_to_ric
+# specialised to one chief state and K stacked deputies (one 3x3 product each instead of
+# broadcast einsums: 4x faster at K = 13); tests check them against rvops.frames.
+def _ric_to_delta(rel, C, Wt):
+    rho, rho_dot = rel[:, :3], rel[:, 3:]
+    return np.concatenate(
+        [rho @ C, (rho_dot + rho @ Wt) @ C], axis=1
+    )  # C^T rho, C^T (rho' + w x rho)
+
+
+def _delta_to_ric(delta, C, Wt):
+    rho = delta[:, :3] @ C.T
+    return np.concatenate([rho, delta[:, 3:] @ C.T - rho @ Wt], axis=1)  # C dr, C dv - w x rho

@@ -1,0 +1,128 @@
+"""Goggin's "high-fidelity model": an unscented Kalman filter on nonlinear two-body + J2 relative
+dynamics (Julier & Uhlmann 1997; scaled sigma points after Julier 2002 / Wan & van der Merwe 2000).
+
+Scaled unscented transform for an n = 6 state (Wan & van der Merwe 2000, eq. 15):
+
+    lambda = alpha^2 (n + kappa) - n
+    X_0 = x,  X_i = x + [sqrt((n + lambda) P)]_i,  X_{n+i} = x - [sqrt((n + lambda) P)]_i
+    Wm_0 = lambda / (n + lambda),  Wc_0 = Wm_0 + 1 - alpha^2 + beta,  Wm_i = Wc_i = 1 / (2 (n + lambda))
+
+Defaults alpha = 1, beta = 2, kappa = 0: the points sit at +-sqrt(6) sigma, i.e. where the
+state actually is (a tiny alpha such as 1e-3 probes the dynamics only 2e-3 sigma from the
+mean and differences nearly equal numbers); every covariance weight is >= 0 (Wc_0 = 2), so the
+propagated covariance is positive semi-definite by construction; beta = 2 is optimal for a
+Gaussian prior. The matrix square root is the lower Cholesky factor.
+
+Time update: every sigma point is propagated through ``relative_dynamics`` (all 13 in one
+vectorised RK4 call together with the chief) and the additive process noise Q of the
+white-acceleration model is added (its CW form, rvops.estimation.process_noise, evaluated at
+the chief's mean motion: q is a tuning knob for unmodelled accelerations and the CW Q is an
+accurate enough shape for it). Measurement update: sigma points redrawn from the predicted
+(x, P) are pushed through the measurement model; angles use wrapped residuals.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.bodies import ChiefOrbit
+from rvops.dynamics.orbit import chief_state_at
+from rvops.errors import ConfigError, CovarianceError
+from rvops.estimation.base import (
+    DEFAULT_GATE_PROBABILITY,
+    DEFAULT_Q_M2_S3,
+    DEFAULT_VELOCITY_SIGMA_MPS,
+    SequentialFilter,
+)
+from rvops.estimation.process_noise import white_acceleration_q
+from rvops.estimation.relative_dynamics import DEFAULT_MAX_STEP_S, propagate_relative_states
+
+DEFAULT_ALPHA = 1.0
+DEFAULT_BETA = 2.0
+DEFAULT_KAPPA = 0.0
+
+
+def sigma_weights(n: int, alpha: float, beta: float, kappa: float):
+    """(lambda, Wm (2n+1,), Wc (2n+1,)) of the scaled unscented transform (module doc)."""
+    lam = alpha**2 * (n + kappa) - n
+    if n + lam <= 0.0:
+        raise ConfigError(f"UKF: alpha^2 (n + kappa) must be > 0, got {n + lam}")
+    Wm = np.full(2 * n + 1, 0.5 / (n + lam))
+    Wc = Wm.copy()
+    Wm[0] = lam / (n + lam)
+    Wc[0] = Wm[0] + 1.0 - alpha**2 + beta
+    return lam, Wm, Wc
+
+
+def sigma_points(x, P, lam: float, label: str = "UKF") -> np.ndarray:
+    """Sigma points (2n+1, n): x, x + columns of chol((n + lambda) P), x - the same columns."""
+    n = x.shape[0]
+    try:
+        L = np.linalg.cholesky((n + lam) * P)
+    except np.linalg.LinAlgError:
+        raise CovarianceError(f"{label}: state covariance lost positive definiteness") from None
+    return np.concatenate([x[None, :], x + L.T, x - L.T])
+
+
+def unscented_moments(Y, Wm, Wc):
+    """Weighted mean (m,) and covariance (m, m) of transformed points Y (2n+1, m)."""
+    mean = Wm @ Y
+    dY = Y - mean
+    return mean, (Wc[:, None] * dY).T @ dY
+
+
+class J2UnscentedFilter(SequentialFilter):
+    """UKF on the nonlinear relative motion about ``chief`` (two-body + J2 if ``j2``).
+
+    Same interface as CWKalmanFilter (rvops.estimation.base). ``alpha``, ``beta``, ``kappa``:
+    sigma-point scaling (module doc); ``max_step_s``: RK4 step bound of the time update.
+    """
+
+    def __init__(
+        self,
+        chief: ChiefOrbit,
+        q_m2_s3: float = DEFAULT_Q_M2_S3,
+        gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
+        initial_velocity_mps=(0.0, 0.0, 0.0),
+        initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
+        alpha: float = DEFAULT_ALPHA,
+        beta: float = DEFAULT_BETA,
+        kappa: float = DEFAULT_KAPPA,
+        j2: bool = True,
+        max_step_s: float = DEFAULT_MAX_STEP_S,
+    ):
+        super().__init__(
+            q_m2_s3, gate_probability, initial_velocity_mps, initial_velocity_sigma_mps
+        )
+        self.chief = chief
+        self.n = chief.mean_motion_rad_s
+        self.j2 = bool(j2)
+        self.max_step_s = float(max_step_s)
+        self.lam, self.Wm, self.Wc = sigma_weights(6, alpha, beta, kappa)
+        self.chief_state = np.full(6, np.nan)
+
+    def _on_initialize(self) -> None:
+        self.chief_state = chief_state_at(self.chief, self.t_s, self.j2)
+
+    def _propagate(self, t_new_s: float) -> None:
+        dt = t_new_s - self.t_s
+        X = sigma_points(self.x, self.P, self.lam, f"UKF at t={self.t_s} s")
+        chief_new = chief_state_at(self.chief, t_new_s, self.j2)
+        Y = propagate_relative_states(
+            self.chief.body, self.chief_state, chief_new, X, dt, self.j2, self.max_step_s
+        )
+        x, P = unscented_moments(Y, self.Wm, self.Wc)
+        P = P + white_acceleration_q(self.n, dt, self.q_m2_s3)  # additive process noise
+        self.x, self.P = x, 0.5 * (P + P.T)
+        self.chief_state = chief_new
+
+    def _innovation(self, measurement):
+        X = sigma_points(self.x, self.P, self.lam, f"UKF at t={self.t_s} s")
+        Z = measurement.predict(X)
+        # mean of residuals about the first point, so wrapped angles average correctly
+        z_hat = Z[0] + self.Wm @ measurement.residual(Z, Z[0])
+        dZ = measurement.residual(Z, z_hat)
+        dX = X - self.x
+        S = (self.Wc[:, None] * dZ).T @ dZ + measurement.R
+        Pxz = (self.Wc[:, None] * dX).T @ dZ
+        return measurement.residual(measurement.z, z_hat), S, Pxz
