@@ -1,0 +1,1 @@
+"""Scenario simulation: scenario files (``scenario``) and the closed-loop pass (``simulate``)."""

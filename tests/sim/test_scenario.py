@@ -1,0 +1,251 @@
+"""Scenario files: loading, units, dotted-key overrides and ConfigErrors that name the key."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rvops.bodies import EARTH, MARS
+from rvops.errors import ConfigError
+from rvops.sim.scenario import (
+    EiSpiralPhase,
+    HoldPhase,
+    RadialHopPhase,
+    StraightLinePhase,
+    VbarHopsPhase,
+    apply_overrides,
+    load_scenario,
+    scenario_from_dict,
+)
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios"
+SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.toml"))
+
+MINIMAL = {
+    "run": {"model": "cw"},
+    "chief": {"body": "mars", "altitude_m": 479e3},
+    "chaser": {"position_m": [0.0, 50.0, 0.0]},
+    "sensor": {"rate_hz": 0.1, "sigma_m": 0.1},
+    "safety": {"hardbody_radius_m": 2.0},
+    "phase": [
+        {"name": "hold", "type": "hold", "duration_revs": 0.5},
+        {"name": "hop", "type": "radial_hop"},
+    ],
+}
+
+
+def test_the_papers_scenarios_are_all_shipped():
+    assert set(SHIPPED) >= {
+        "msr_ballistic.toml",
+        "msr_four_hops_straight_line.toml",
+        "leo_far_range_ei_spiral.toml",
+        "safety_circle_hold.toml",
+        "msr_ballistic_fault.toml",
+        "msr_four_hops_straight_line_fault.toml",
+    }
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenarios_load_and_cite_their_source(name):
+    scn = load_scenario(SCENARIOS / name)
+    assert scn.run.name == name.removesuffix(".toml")
+    text = (SCENARIOS / name).read_text()
+    assert any(k in text for k in ("Exhibit", "sec.", "section")), "cite the source exhibit"
+
+
+def test_goggin_case_parameters_exhibit_4():
+    scn = load_scenario(SCENARIOS / "msr_ballistic.toml")
+    assert scn.chief.body is MARS
+    assert scn.chief.a_m == MARS.radius_m + 479e3
+    assert scn.chief.e == 0
+    assert scn.chief.i_rad == 0
+    np.testing.assert_array_equal(scn.chaser_state, [0, 50, 0, 0, 0, 0])
+    np.testing.assert_array_equal(scn.sensor.sigma_m, [0.1, 0.1, 0.1])
+    assert scn.execution.magnitude_sigma_frac == 0.015
+    assert scn.execution.pointing_sigma_rad == 0.015
+    hold, hop = scn.phases
+    assert isinstance(hold, HoldPhase)
+    assert hold.duration_s == pytest.approx(0.5 * scn.period_s)
+    assert isinstance(hop, RadialHopPhase)
+    assert hop.to_m == 0.0
+
+
+def test_case_2_has_four_hops_to_ten_metres_then_a_straight_line():
+    scn = load_scenario(SCENARIOS / "msr_four_hops_straight_line.toml")
+    _, hops, final = scn.phases
+    assert isinstance(hops, VbarHopsPhase)
+    assert (hops.n, hops.to_m) == (4, 10.0)
+    assert isinstance(final, StraightLinePhase)
+    assert final.to_m == 0.0
+
+
+def test_degrees_in_the_file_radians_inside():
+    scn = load_scenario(SCENARIOS / "leo_far_range_ei_spiral.toml")
+    assert scn.chief.body is EARTH
+    assert scn.chief.i_rad == pytest.approx(np.radians(85.0), rel=1e-15)
+    assert scn.chief.raan_rad == pytest.approx(np.radians(30.0), rel=1e-15)
+    assert scn.drag is not None
+    assert scn.sensor.frame == "LVLH"
+    assert isinstance(scn.phases[1], EiSpiralPhase)
+
+
+def test_breger_mean_motion_is_exact():
+    scn = load_scenario(SCENARIOS / "safety_circle_hold.toml")
+    assert scn.mean_motion_rad_s == pytest.approx(1e-3, rel=1e-12)
+    x = scn.chaser_state
+    assert np.hypot(x[0], x[2]) == pytest.approx(20.0)  # on the safety circle
+    assert x[4] == pytest.approx(-2 * scn.mean_motion_rad_s * x[0])  # drift-free: vy = -2 n x
+
+
+def test_dotted_overrides_reach_the_trade_parameters():
+    path = SCENARIOS / "msr_four_hops_straight_line.toml"
+    scn = load_scenario(
+        path,
+        {
+            "phase.hops.n": 7,
+            "phase.hops.to_m": 8.0,
+            "sensor.sigma_m": 0.3,
+            "sensor.rate_hz": 1.0,
+            "safety.p_fault_maneuver": 1e-3,
+            "run.seed": 11,
+        },
+    )
+    hops = scn.phases[1]
+    assert (hops.n, hops.to_m) == (7, 8.0)
+    np.testing.assert_array_equal(scn.sensor.sigma_m, [0.3] * 3)
+    assert scn.sensor.rate_hz == 1.0
+    assert scn.safety.p_fault_maneuver == 1e-3
+    assert scn.run.seed == 11
+    by_index = load_scenario(path, {"phase.1.n": 2})
+    assert by_index.phases[1].n == 2
+
+
+def test_override_creates_an_optional_table():
+    scn = load_scenario(SCENARIOS / "msr_ballistic.toml", {"fault.t_s": 5000.0})
+    assert scn.fault.t_s == 5000.0
+    assert not scn.fault.random
+
+
+def test_overrides_do_not_touch_the_input_document():
+    doc = {"phase": [{"name": "a", "n": 1}]}
+    out = apply_overrides(doc, {"phase.a.n": 5}, "x.toml")
+    assert doc["phase"][0]["n"] == 1
+    assert out["phase"][0]["n"] == 5
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"phase.nosuch.n": 3}, r"override 'phase.nosuch.n': no element 'nosuch'"),
+        ({"nosuch.key": 3}, r"override 'nosuch.key': no table 'nosuch'"),
+        ({"sensor.rate_hz.x": 3}, r"sensor.rate_hz is not a table"),
+    ],
+)
+def test_bad_override_paths(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        scenario_from_dict(MINIMAL, "base.toml", overrides)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"sensor.rate_hz": -1.0}, r"base\.toml: sensor\.rate_hz: must be > 0, got -1\.0"),
+        ({"sensor.rate_hz": "fast"}, r"sensor\.rate_hz: must be a number"),
+        ({"sensor.sigma_m": [0.1, 0.2]}, r"sensor\.sigma_m: must be a number or a list of 3"),
+        ({"sensor.rate_hx": 1.0}, r"sensor\.rate_hx: unknown key"),
+        ({"sensor.frame": "ECI"}, r"sensor\.frame: must be one of 'RIC', 'LVLH'"),
+        ({"sensor.dropouts_s": [[10.0, 5.0]]}, r"sensor\.dropouts_s\[0\]: must be \[t_start"),
+        ({"sensor.outlier_probability": 0.1}, r"sensor\.outlier_sigma_m: must be > 0"),
+        ({"run.model": "sgp4"}, r"run\.model: must be one of 'hifi', 'cw'"),
+        ({"run.seed": -2}, r"run\.seed: must be an integer >= 0"),
+        ({"run.epoch_utc": "yesterday"}, r"run\.epoch_utc: must be ISO-8601 UTC"),
+        ({"run.duration_s": 10.0, "run.duration_revs": 1.0}, r"run: give exactly one of"),
+        ({"chief.body": "pluto"}, r"chief\.body: unknown central body 'pluto'"),
+        ({"chief.a_m": 7e6}, r"chief: give exactly one of altitude_m, a_m, mean_motion_rad_s"),
+        ({"chief.e": 0.1}, r"chief\.e: the cw model needs a circular chief"),
+        ({"chief.altitude_m": -4e6}, r"chief\.altitude_m: must be > 0"),
+        ({"chaser.type": "halo"}, r"chaser\.type: must be one of"),
+        ({"chaser.position_m": [0, "a", 0]}, r"chaser\.position_m: must be a list of 3 numbers"),
+        ({"safety.hardbody_radius_m": 0.0}, r"safety\.hardbody_radius_m: must be > 0"),
+        ({"safety.p_fault_maneuver": 2.0}, r"safety\.p_fault_maneuver: must be <= 1\.0"),
+        ({"phase.hop.type": "teleport"}, r"phase\[1\] \(hop\)\.type: must be one of"),
+        ({"phase.hop.to_m": "here"}, r"phase\[1\] \(hop\)\.to_m: must be a number"),
+        ({"phase.hold.name": "hop"}, r"phase\[1\] \(hop\)\.name: duplicate phase name 'hop'"),
+        ({"phase.hold.duration_s": 5.0}, r"phase\[0\] \(hold\): give exactly one of duration_s"),
+        ({"onboard": {"filter": "ukf"}}, r"onboard\.filter: the ukf onboard filter needs"),
+        ({"fault": {"t_s": 5.0, "random": True}}, r"fault: give either t_s"),
+        ({"maneuver": [{"t_s": 5.0}]}, r"maneuver\[0\]\.dv_ric_mps: required key is missing"),
+        ({"drag": {"rho0_kg_m3": 1e-12}}, r"drag\.scale_height_m: required key is missing"),
+        ({"extra": {}}, r"base\.toml: extra: unknown key"),
+    ],
+)
+def test_bad_values_raise_config_error_naming_file_and_key(overrides, match):
+    doc = apply_overrides(MINIMAL, {}, "base.toml")
+    for key, value in overrides.items():
+        if "." not in key:
+            doc[key] = value
+            continue
+        head, _, rest = key.partition(".")
+        if head == "phase":
+            name, _, leaf = rest.partition(".")
+            next(p for p in doc["phase"] if p["name"] == name)[leaf] = value
+        else:
+            doc[head][rest] = value
+    with pytest.raises(ConfigError, match=match):
+        scenario_from_dict(doc, "base.toml")
+
+
+def test_vbar_hops_needs_at_least_one_hop():
+    doc = apply_overrides(MINIMAL, {}, "base.toml")
+    doc["phase"].append({"name": "hops", "type": "vbar_hops", "n": 0})
+    with pytest.raises(ConfigError, match=r"phase\[2\] \(hops\)\.n: must be an integer >= 1"):
+        scenario_from_dict(doc, "base.toml")
+
+
+def test_missing_required_table():
+    doc = apply_overrides(MINIMAL, {}, "base.toml")
+    del doc["sensor"]
+    with pytest.raises(ConfigError, match=r"base\.toml: sensor: required key is missing"):
+        scenario_from_dict(doc, "base.toml")
+
+
+def test_unreadable_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match="scenario file not found"):
+        load_scenario(tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run\nmodel = 'cw'\n")
+    with pytest.raises(ConfigError, match=r"bad\.toml: not valid TOML"):
+        load_scenario(bad)
+
+
+def test_ei_spiral_needs_an_ei_start():
+    doc = apply_overrides(MINIMAL, {}, "base.toml")
+    doc["phase"] = [
+        {
+            "type": "ei_spiral",
+            "to_along_track_m": -1000.0,
+            "to_radial_amplitude_m": 50.0,
+            "to_cross_track_amplitude_m": 50.0,
+            "duration_s": 1000.0,
+            "n_maneuvers": 3,
+        }
+    ]
+    with pytest.raises(ConfigError, match="ei_spiral phase needs chaser.type"):
+        scenario_from_dict(doc, "base.toml")
+
+
+def test_toml_datetime_epoch_and_lvlh_chaser(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        "[run]\nmodel='cw'\nepoch_utc=2031-05-06T07:08:09Z\n"
+        "[chief]\nbody='earth'\naltitude_m=400e3\n"
+        "[chaser]\nposition_m=[10.0, 0.0, -5.0]\nframe='LVLH'\n"
+        "[sensor]\nrate_hz=1.0\nsigma_m=[0.1,0.2,0.3]\n"
+        "[safety]\nhardbody_radius_m=1.0\n"
+        "[[phase]]\ntype='hold'\nduration_s=10.0\n"
+    )
+    scn = load_scenario(path)
+    assert scn.run.epoch_utc == "2031-05-06T07:08:09Z"
+    # LVLH x = V-bar = RIC y, LVLH z = -R-bar = -RIC x
+    np.testing.assert_array_equal(scn.chaser_state[:3], [5.0, 10.0, 0.0])
+    assert scn.phases[0].name == "hold0"
