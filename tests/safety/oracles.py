@@ -1,0 +1,129 @@
+"""Independent reference implementations for the safety tests (never used by rvops itself).
+
+- ``isotropic_pc``: the closed form for r ~ N(mu, s^2 I) (pc-references.md), tail-accurate.
+- ``ruben_pc``: gx2's Ruben series (Das, arXiv 2404.05062), exact positive series; converges
+  fast only for mild anisotropy (rate 1 - lambda_min/lambda_max), so used for cond <= ~30.
+- ``nested_quad_pc``: scipy adaptive quadrature in the principal frame (x1 outer, x2 inner,
+  x3 by erfc differences), with break points at the chord features; slow but independent of
+  rvops' fixed rules, frame choice and clipping.
+- ``brute_force_ellipsoid_distance``: dense surface parametrisation + local refinement.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy import integrate, optimize
+from scipy.special import erfc
+
+
+def _q(x):
+    return 0.5 * erfc(x / np.sqrt(2.0))
+
+
+def isotropic_pc(sigma: float, d: float, radius: float) -> float:
+    """P(|r| <= R), r ~ N(mu, sigma^2 I), |mu| = d (closed form; centred branch at d ~ 0)."""
+    a = radius / sigma
+    if d / sigma < 1e-6:
+        # d -> 0: erf(a/sqrt2) - sqrt(2/pi) a exp(-a^2/2)
+        return float(1.0 - 2.0 * _q(a) - np.sqrt(2.0 / np.pi) * a * np.exp(-0.5 * a * a))
+    lo, hi = (d - radius) / sigma, (d + radius) / sigma
+    # P = Q(lo) - Q(hi) - sigma/(d sqrt(2 pi)) [exp(-lo^2/2) - exp(-hi^2/2)]
+    gauss = (
+        sigma
+        / (d * np.sqrt(2.0 * np.pi))
+        * np.exp(-0.5 * lo * lo)
+        * -np.expm1(-0.5 * (hi * hi - lo * lo))
+    )
+    if lo > 0:
+        return float(_q(lo) - _q(hi) - gauss)
+    return float(1.0 - _q(-lo) - _q(hi) - gauss)
+
+
+def principal(mean, cov):
+    lam, vec = np.linalg.eigh(np.asarray(cov, float))
+    return vec.T @ np.asarray(mean, float), np.maximum(lam, 0.0)
+
+
+def ruben_pc(mean, cov, radius: float) -> float:
+    import gx2
+
+    m, lam = principal(mean, cov)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return float(gx2.cdf(radius**2, lam, np.ones(3), m**2 / lam, 0.0, 0.0, method="ruben"))
+
+
+def _interval_mass(m, s, h):
+    m = abs(m)
+    if h <= 0:
+        return 0.0
+    a, b = (m - h) / s, (m + h) / s
+    return _q(a) - _q(b) if a >= 0 else 1.0 - _q(-a) - _q(b)
+
+
+def nested_quad_pc(mean, cov, radius: float, epsrel: float = 1e-11) -> float:
+    """Adaptive nested quadrature: x1 outer, x2 inner, x3 closed form (principal axes with
+    x3 the smallest variance). Integration limits clipped to +-12 sigma of each coordinate."""
+    m, lam = principal(mean, cov)
+    s = np.sqrt(lam)
+    (m3, m1, m2), (s3, s1, s2) = m[[0, 2, 1]], s[[0, 2, 1]]
+
+    def pdf(x, mu, sd):
+        return np.exp(-0.5 * ((x - mu) / sd) ** 2) / (sd * np.sqrt(2.0 * np.pi))
+
+    def inner(x1):
+        w2 = radius**2 - x1 * x1
+        if w2 <= 0:
+            return 0.0
+        w = np.sqrt(w2)
+        lo, hi = max(-w, m2 - 12 * s2), min(w, m2 + 12 * s2)
+        if lo >= hi:
+            return 0.0
+        pts = [
+            p
+            for p in (m2, np.sqrt(max(w2 - m3 * m3, 0)), -np.sqrt(max(w2 - m3 * m3, 0)))
+            if lo < p < hi
+        ]
+        f = lambda x2: pdf(x2, m2, s2) * _interval_mass(m3, s3, np.sqrt(max(w2 - x2 * x2, 0.0)))  # noqa: E731
+        return integrate.quad(f, lo, hi, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
+
+    lo, hi = max(-radius, m1 - 12 * s1), min(radius, m1 + 12 * s1)
+    if lo >= hi:
+        return 0.0
+    rho = np.hypot(m2, m3)
+    edge = np.sqrt(max(radius**2 - rho**2, 0.0))
+    pts = [p for p in (m1, edge, -edge) if lo < p < hi]
+    f = lambda x1: pdf(x1, m1, s1) * inner(x1)  # noqa: E731
+    return integrate.quad(f, lo, hi, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
+
+
+def brute_force_ellipsoid_distance(point, center, half_sizes, rotation, n_grid: int = 150) -> float:
+    """Signed distance from point to the ellipsoid surface {center + R diag(a) u, |u| = 1}:
+    dense (theta, phi) grid, then Nelder-Mead refinement from the best grid points."""
+    a = np.asarray(half_sizes, float)
+    y = np.asarray(rotation, float).T @ (np.asarray(point, float) - np.asarray(center, float))
+
+    def surf(th, ph):
+        return np.stack(
+            [a[0] * np.sin(th) * np.cos(ph), a[1] * np.sin(th) * np.sin(ph), a[2] * np.cos(th)], -1
+        )
+
+    th, ph = np.meshgrid(
+        np.linspace(0, np.pi, n_grid), np.linspace(-np.pi, np.pi, 2 * n_grid), indexing="ij"
+    )
+    d2 = np.sum((surf(th, ph) - y) ** 2, axis=-1)
+    best = np.argsort(d2, axis=None)[:3]
+    dist = np.inf
+    for k in best:
+        i, j = np.unravel_index(k, d2.shape)
+        res = optimize.minimize(
+            lambda v: np.sum((surf(v[0], v[1]) - y) ** 2),
+            [th[i, j], ph[i, j]],
+            method="Nelder-Mead",
+            options={"xatol": 1e-13, "fatol": 1e-28, "maxiter": 4000},
+        )
+        dist = min(dist, np.sqrt(res.fun))
+    inside = np.sum((y / a) ** 2) < 1.0
+    return float(-dist if inside else dist)

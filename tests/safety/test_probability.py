@@ -1,0 +1,310 @@
+"""Collision probability: pc_sphere against closed forms, scipy ncx2, gx2 Ruben, an adaptive
+nested quadrature and Monte Carlo; MAD's agreement and breakdown; MC and box estimates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from oracles import isotropic_pc, nested_quad_pc, ruben_pc
+from scipy.stats import ncx2, norm
+
+from rvops.errors import CovarianceError, InputError
+from rvops.safety.probability import pc_box, pc_mad, pc_monte_carlo, pc_sphere
+
+# Specification (issue 5): relative error <= 1e-6 where Pc >= 1e-12, absolute <= 1e-15 below.
+REL_TOL = 1e-6
+ABS_TOL_TINY = 1e-15
+TINY = 1e-12
+# pc-references.md gives 13 significant digits.
+TABLE_REL_TOL = 1e-11
+# ncx2 (Ding/series in scipy) is itself good to ~1e-9 relative in the moderate range used here.
+NCX2_REL_TOL = 1e-6
+# Log-space comparison for tiny P (1e-20 .. 1e-90): relative 1e-6 in P = 1e-6 in log P / log P.
+LOG_REL_TOL = 1e-6
+# Monte Carlo agreement: 4 standard errors (computed from the predicted P).
+MC_SIGMAS = 4.0
+# MAD is an approximation: within 5 % of the accurate Pc for near-isotropic covariances, means
+# within 3 sigma (measured worst 3.6 %).
+MAD_ISOTROPIC_REL = 0.05
+
+
+def _check(value, ref):
+    value, ref = np.asarray(value, float), np.asarray(ref, float)
+    big = ref >= TINY
+    rel = np.abs(value - ref) / np.where(big, ref, 1.0)
+    assert np.all(np.where(big, rel <= REL_TOL, np.abs(value - ref) <= ABS_TOL_TINY)), (
+        f"worst rel {np.max(np.where(big, rel, 0.0)):.3g}, worst abs tiny {np.max(np.where(big, 0.0, np.abs(value - ref))):.3g}"
+    )
+
+
+def _rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))
+
+
+@pytest.mark.parametrize(
+    ("sigma", "d", "radius", "expected"),
+    [
+        (1, 0, 1, 1.987480430988e-01),
+        (1, 0, 2, 7.385358700509e-01),
+        (1, 3, 1, 4.766081943872e-03),
+        (10, 20, 5, 4.602888356920e-03),
+        (100, 50, 10, 2.340658165549e-04),
+    ],
+)
+def test_reference_table(sigma, d, radius, expected):
+    # Table "Isotropic closed form" in /work/shared/notes/pc-references.md; mean along a
+    # skew direction so the frame logic is exercised.
+    u = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    p = pc_sphere(d * u, sigma**2 * np.eye(3), radius)
+    assert abs(p / expected - 1) <= TABLE_REL_TOL * 10  # table rounded to 13 digits
+
+
+def test_isotropic_against_closed_form_all_regimes():
+    # sigma in [1e-3 R, 1e3 R], means up to 40 sigma outside the sphere, random directions.
+    rng = np.random.default_rng(11)
+    n = 300
+    sigma = 10 ** rng.uniform(-3, 3, n)
+    k = rng.uniform(0, 40, n)
+    d = np.where(rng.random(n) < 0.5, 1 + k * sigma, rng.uniform(0, 1, n) * (1 + k * sigma))
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    p = pc_sphere(d[:, None] * u, sigma[:, None, None] ** 2 * np.eye(3), 1.0)
+    _check(p, [isotropic_pc(s, dd, 1.0) for s, dd in zip(sigma, d, strict=True)])
+
+
+def test_isotropic_against_scipy_ncx2():
+    sig, dist, rad = np.meshgrid(
+        [0.3, 1.0, 3.0, 10.0], [0.0, 0.5, 2.0, 6.0], [0.5, 1.0, 4.0], indexing="ij"
+    )
+    sig, dist, rad = sig.ravel(), dist.ravel(), rad.ravel()
+    ref = ncx2.cdf(rad**2 / sig**2, 3, np.maximum(dist**2 / sig**2, 1e-300))
+    p = pc_sphere(
+        np.stack([dist, 0 * dist, 0 * dist], -1), sig[:, None, None] ** 2 * np.eye(3), rad
+    )
+    # scipy's ncx2 underflows to 0 in the deep tail (it returns 0 where P = 1.8e-76): compare
+    # those points with the closed form instead.
+    ok = ref > 1e-30
+    np.testing.assert_allclose(p[ok], ref[ok], rtol=NCX2_REL_TOL)
+    _check(
+        p[~ok],
+        [isotropic_pc(s, d, r) for s, d, r in zip(sig[~ok], dist[~ok], rad[~ok], strict=True)],
+    )
+
+
+def test_sigma_much_smaller_and_larger_than_radius():
+    for sigma, d in [
+        (1e-3, 0.9995),
+        (1e-3, 1.002),
+        (1e-3, 0.3),
+        (1e3, 0.0),
+        (1e3, 2e3),
+        (1e3, 4e4),
+    ]:
+        p = pc_sphere([0.0, d, 0.0], sigma**2 * np.eye(3), 1.0)
+        _check(p, isotropic_pc(sigma, d, 1.0))
+
+
+def test_tiny_probability_in_log_space():
+    # Means 10-18 sigma outside the sphere (P ~ 1e-20 .. 1e-90): compare log P.
+    for sigma, d, radius in [
+        (1.0, 40.0, 30.0),
+        (1.0, 45.0, 30.0),
+        (0.1, 2.8, 1.0),
+        (3.0, 60.0, 6.0),
+    ]:
+        ref = isotropic_pc(sigma, d, radius)
+        p = float(pc_sphere([d / np.sqrt(2), 0.0, -d / np.sqrt(2)], sigma**2 * np.eye(3), radius))
+        assert 0 < ref < 1e-15
+        assert abs(np.log(p) / np.log(ref) - 1) <= LOG_REL_TOL
+    # 40 sigma from the surface: below the double range of interest, must be ~0.
+    assert pc_sphere([41.0, 0, 0], np.eye(3), 1.0) <= ABS_TOL_TINY
+
+
+def test_radius_limits():
+    cov = np.diag([2.0, 1.0, 0.5])
+    assert pc_sphere([0.1, 0.2, 0.3], cov, 0.0) == 0.0
+    assert pc_sphere([0.1, 0.2, 0.3], cov, np.inf) == 1.0
+    # Zero covariance: the position is the mean.
+    assert pc_sphere([0.5, 0, 0], np.zeros((3, 3)), 1.0) == 1.0
+    assert pc_sphere([1.5, 0, 0], np.zeros((3, 3)), 1.0) == 0.0
+
+
+def test_anisotropic_against_gx2_ruben():
+    # Mild anisotropy (cond <= 30) where Ruben's positive series converges; includes tiny P.
+    rng = np.random.default_rng(3)
+    means, covs, refs = [], [], []
+    for _ in range(30):
+        lam = 10 ** rng.uniform(-1, 0.5, 3)
+        q = _rotation(rng)
+        cov = q @ np.diag(lam) @ q.T
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        mean = u * rng.uniform(0, 1.0 + 8.0 * np.sqrt(lam.max()))
+        means.append(mean)
+        covs.append(cov)
+        ref = ruben_pc(mean, cov, 1.0)
+        # gx2's Ruben returns NaN when its 1000-term series does not converge (tiny P): the
+        # adaptive nested quadrature stands in there.
+        refs.append(ref if np.isfinite(ref) else nested_quad_pc(mean, cov, 1.0))
+    _check(pc_sphere(np.array(means), np.array(covs), 1.0), refs)
+
+
+@pytest.mark.parametrize(
+    ("lam", "mean"),
+    [
+        ([4.0, 1.0, 0.25], [0.3, 0.4, 0.5]),
+        ([1e-2, 1e-4, 1e-6], [0.8, 0.2, 0.55]),  # cond 1e4, sigma << R, crossing the surface
+        ([100.0, 1e-2, 1e-6], [0.1, 0.2, 0.3]),  # cond 1e8, sigma_max >> R
+        ([1e-4, 1e-8, 1e-12], [0.577, 0.803, 0.183]),  # cond 1e8 needle across the surface
+        ([2e-2, 5e-5, 4e-7], [0.165, 0.136, 1.022]),  # cond 5e4, just outside
+    ],
+)
+def test_anisotropic_against_nested_quadrature(lam, mean):
+    q = _rotation(np.random.default_rng(int(1e6 * lam[1]) % 97))
+    cov = q @ np.diag(lam) @ q.T
+    cov = 0.5 * (cov + cov.T)
+    mean = q @ np.array(mean)
+    _check(pc_sphere(mean, cov, 1.0), nested_quad_pc(mean, cov, 1.0))
+
+
+def test_rank_deficient_covariances():
+    rng = np.random.default_rng(8)
+    q = _rotation(rng)
+    sigma = 0.4
+    # Rank 2: x3' fixed at m3, the rest a 2D isotropic disc problem of radius sqrt(R^2 - m3^2).
+    m = np.array([0.3, -0.2, 0.6])
+    cov = q @ np.diag([sigma**2, sigma**2, 0.0]) @ q.T
+    r2 = 1.0 - m[2] ** 2
+    ref = ncx2.cdf(r2 / sigma**2, 2, (m[0] ** 2 + m[1] ** 2) / sigma**2)
+    _check(pc_sphere(q @ m, cov, 1.0), ref)
+    # Rank 1: a segment; P = P(|m1 + sigma z| <= sqrt(R^2 - m2^2 - m3^2)).
+    cov1 = q @ np.diag([sigma**2, 0.0, 0.0]) @ q.T
+    half = np.sqrt(1.0 - m[1] ** 2 - m[2] ** 2)
+    ref1 = norm.cdf((half - m[0]) / sigma) - norm.cdf((-half - m[0]) / sigma)
+    _check(pc_sphere(q @ m, cov1, 1.0), ref1)
+
+
+def test_against_monte_carlo_200_cases():
+    # >= 200 random cases spanning sigma 1e-3..1e3 R, offsets to 40 sigma, cond to 1e8; 1e6
+    # samples each (independent sampler: Cholesky of the eigen-decomposition).
+    rng = np.random.default_rng(2026)
+    n_cases, n_samples = 200, 1_000_000
+    means, covs = [], []
+    for i in range(n_cases):
+        smax = 10 ** rng.uniform(-3, 3)
+        logcond = rng.uniform(0, 8)
+        lam = smax**2 * 10 ** (-logcond * np.array([0.0, rng.uniform(), 1.0]))
+        q = _rotation(rng)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        cov = q @ np.diag(lam) @ q.T
+        cov = 0.5 * (cov + cov.T)
+        k = rng.uniform(0, 40) if i % 4 == 0 else rng.uniform(0, 4)
+        d = 1.0 + k * np.sqrt(u @ cov @ u) if i % 2 else rng.uniform(0, 1.0)
+        means.append(d * u)
+        covs.append(cov)
+    p = pc_sphere(np.array(means), np.array(covs), 1.0)
+    # One pool of standard normals serves every case (common random numbers: each case's
+    # estimate is still an unbiased 1e6-sample MC estimate; only the cases are correlated),
+    # which keeps the test inside its runtime budget.
+    z = rng.standard_normal((3, n_samples), dtype=np.float32)  # float32: bias < 1e-7
+    for i in range(n_cases):
+        # |x|^2 is rotation invariant: sample in the principal frame.
+        lam, vec = np.linalg.eigh(covs[i])
+        m = vec.T @ means[i]
+        r2 = sum((m[j] + np.sqrt(max(lam[j], 0.0)) * z[j]) ** 2 for j in range(3))
+        est = np.count_nonzero(r2 <= 1.0) / n_samples
+        se = np.sqrt(max(p[i] * (1 - p[i]), 1.0 / n_samples) / n_samples)
+        assert abs(est - p[i]) <= MC_SIGMAS * se, (i, est, p[i], se)
+
+
+def test_broadcasting_over_leading_axes():
+    rng = np.random.default_rng(1)
+    means = rng.normal(size=(4, 5, 3))
+    cov = np.diag([1.0, 0.5, 0.2])
+    radii = np.linspace(0.5, 2.0, 5)
+    p = pc_sphere(means, cov, radii)
+    assert p.shape == (4, 5)
+    assert p[2, 3] == pytest.approx(pc_sphere(means[2, 3], cov, radii[3]), rel=1e-14)
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(CovarianceError, match="shape"):
+        pc_sphere([0, 0, 0], np.eye(2), 1.0)
+    with pytest.raises(CovarianceError, match="symmetric"):
+        pc_sphere([0, 0, 0], np.array([[1, 0.5, 0], [0, 1, 0], [0, 0, 1.0]]), 1.0)
+    with pytest.raises(CovarianceError, match="positive semi-definite"):
+        pc_sphere([0, 0, 0], np.diag([1.0, -1.0, 1.0]), 1.0)
+    with pytest.raises(InputError, match="radius_m"):
+        pc_sphere([0, 0, 0], np.eye(3), -1.0)
+    with pytest.raises(InputError, match="non-finite"):
+        pc_sphere([np.nan, 0, 0], np.eye(3), 1.0)
+
+
+def test_mad_agrees_for_near_isotropic():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        lam = 0.3**2 * rng.uniform(0.8, 1.25, 3)
+        q = _rotation(rng)
+        mean = q @ (rng.normal(size=3) * 0.3)
+        cov = q @ np.diag(lam) @ q.T
+        p, mad = pc_sphere(mean, cov, 1.0), pc_mad(mean, cov, 1.0)
+        assert abs(mad / p - 1) <= MAD_ISOTROPIC_REL
+
+
+def test_mad_breaks_for_elongated_covariances():
+    # Documented numbers (R = 1, sigma = 0.3 * (ratio, 1, 1), mean offset along a minor axis):
+    #   ratio 80, offset 0      -> MAD / Pc = 2.65 (too high)
+    #   ratio 80, offset 5 sig  -> MAD / Pc = 52   (too high)
+    #   ratio 3,  offset 5 sig  -> MAD / Pc = 1.9e-7 (far too low)
+    # Chan's approximation in Orekit's own tests is a factor 3 low at sigma ratio ~81 in 2D;
+    # the failure here is the same kind: the three-moment chi-square fit is poor.
+    def ratio(r, off):
+        sig = np.array([r, 1.0, 1.0]) * 0.3
+        mean = [0.0, off * 0.3, 0.0]
+        return pc_mad(mean, np.diag(sig**2), 1.0) / pc_sphere(mean, np.diag(sig**2), 1.0)
+
+    assert ratio(1, 0) == pytest.approx(1.0, rel=1e-3)
+    assert 2.3 < ratio(80, 0) < 3.0
+    assert ratio(80, 5) > 20
+    assert ratio(3, 5) < 1e-5
+
+
+def test_monte_carlo_estimator_and_error_bar():
+    rng = np.random.default_rng(5)
+    est, se = pc_monte_carlo(np.array([[0.0, 0, 0], [2.0, 0, 0]]), np.eye(3), 1.0, 400_000, rng)
+    ref = np.array([isotropic_pc(1, 0, 1), isotropic_pc(1, 2, 1)])
+    np.testing.assert_allclose(se, np.sqrt(est * (1 - est) / 400_000))
+    assert np.all(np.abs(est - ref) <= MC_SIGMAS * np.sqrt(ref * (1 - ref) / 400_000))
+    # More samples than one chunk: still consistent.
+    est2, _ = pc_monte_carlo([0.5, 0, 0], np.diag([1.0, 2.0, 0.0]), 1.0, 2_500_000, rng)
+    ref2 = float(pc_sphere([0.5, 0, 0], np.diag([1.0, 2.0, 0.0]), 1.0))
+    assert abs(est2 - ref2) <= MC_SIGMAS * np.sqrt(ref2 * (1 - ref2) / 2_500_000)
+    with pytest.raises(InputError, match="n_samples"):
+        pc_monte_carlo([0, 0, 0], np.eye(3), 1.0, 0, rng)
+
+
+def test_box_against_product_and_monte_carlo():
+    # Diagonal covariance: the box integral is a product of 1D normal masses (exact).
+    mean, var, half = (
+        np.array([0.5, 0.2, -0.1]),
+        np.array([1.0, 2.0, 3.0]),
+        np.array([1.0, 0.5, 2.0]),
+    )
+    exact = np.prod(
+        norm.cdf((half - mean) / np.sqrt(var)) - norm.cdf((-half - mean) / np.sqrt(var))
+    )
+    assert pc_box(mean, np.diag(var), half) == pytest.approx(exact, abs=1e-7)
+    # Correlated covariance: Monte Carlo with 2e6 samples, agreement within 4 standard errors
+    # (se ~ 2.7e-4 here).
+    rng = np.random.default_rng(6)
+    cov = np.array([[1.0, 0.6, 0.2], [0.6, 2.0, -0.4], [0.2, -0.4, 1.5]])
+    n = 2_000_000
+    x = rng.multivariate_normal(mean, cov, size=n)
+    est = np.mean(np.all(np.abs(x) <= half, axis=1))
+    p = pc_box(mean, cov, half)
+    assert abs(p - est) <= MC_SIGMAS * np.sqrt(est * (1 - est) / n)
+    assert pc_box(np.stack([mean, mean]), cov, half).shape == (2,)
+    with pytest.raises(InputError, match="half_extents_m"):
+        pc_box(mean, cov, [1.0, -1.0, 1.0])
