@@ -1,0 +1,55 @@
+"""``rvops plan``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rvops.atomic import atomic_path
+from rvops.guidance.safe_export import plan_document, scenario_document, to_toml
+from rvops.guidance.safe_lp import plan, plan_table
+from rvops.guidance.safe_modes import MODES, TABLE1_MODES, get_mode
+from rvops.guidance.safe_problem import load_problem
+
+
+def main(
+    plan_file: Annotated[Path, typer.Argument(help="PLAN.toml (docs/planning.md).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="PLAN.json to write.")],
+    mode: Annotated[str, typer.Option("--mode", help=f"One of: {', '.join(MODES)}.")] = (
+        "active_optimized"
+    ),
+    table: Annotated[
+        bool, typer.Option("--table", help="Also solve every Table 1 mode and print it.")
+    ] = False,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write a Fig. 5/6-like PNG of the plan.")
+    ] = None,
+    scenario_out: Annotated[
+        Path | None, typer.Option("--scenario-out", help="Write a scenario TOML.")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
+):
+    """Breger-How safe trajectory optimisation (MILP, HiGHS): write PLAN.json."""
+    problem = load_problem(plan_file)
+    result = plan(problem, get_mode(mode))
+    with atomic_path(output) as tmp:
+        tmp.write_text(json.dumps(plan_document(result), indent=2) + "\n")
+    if scenario_out is not None:
+        with atomic_path(scenario_out) as tmp:
+            tmp.write_text(to_toml(scenario_document(result)))
+    if plot is not None:
+        from rvops.report.plan_plot import plot_plan
+
+        plot_plan(result, plot)
+    if table:
+        typer.echo(plan_table(problem, TABLE1_MODES))
+    if not quiet:
+        typer.echo(
+            f"{output}: mode {result.mode}, nominal {result.nominal_cost_mmps:.2f} mm/s, safety "
+            f"{sum(result.safety_cost_mmps.values()):.2f} mm/s, P_col {result.p_col:.4f}, "
+            f"solved in {result.solve_time_s:.2f} s",
+            err=True,
+        )

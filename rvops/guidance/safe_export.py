@@ -1,0 +1,170 @@
+"""A solved plan as plain data: the PLAN.json document and a `rvops simulate` scenario.
+
+Pure functions returning dicts (and a small TOML formatter for the scenario); the command
+module does the file I/O. The scenario follows docs/scenario-format.md: model "cw", the plan's
+initial state as an explicit RIC chaser state, and the nominal inputs as `[[maneuver]]`
+impulses (a ZOH burn of one step is flown as ``zoh_subimpulses`` equal impulses at the
+midpoints of equal sub-intervals, which converges to the burn as their number grows).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rvops.guidance.safe_lp import PlanResult
+from rvops.guidance.safe_metrics import nominal_states
+
+PLAN_SCHEMA = "rvops.plan/1"
+
+
+def _round(x, digits: int = 12):
+    return np.round(np.asarray(x, float), digits).tolist()
+
+
+def plan_document(r: PlanResult) -> dict:
+    """PLAN.json: manoeuvres (t, dv RIC), safe sequences, costs (mm/s), P_col, solver report."""
+    p = r.problem
+    dt = p.dt_s
+    maneuvers = [
+        {
+            "step": k,
+            "t_s": k * dt,
+            "duration_s": dt if p.thrust_model == "zoh" else 0.0,
+            "dv_ric_mps": _round(r.dv_mps[k]),
+            "accel_ric_mps2": _round(r.dv_mps[k] / dt) if p.thrust_model == "zoh" else None,
+        }
+        for k in range(p.steps)
+        if np.any(np.abs(r.dv_mps[k]) > 1e-12)
+    ]
+    sequences = {
+        name: {
+            "dv_ric_mps": _round(dv),
+            "t_after_failure_s": [j * dt for j in range(len(dv))],
+            "cost_mmps": r.safety_cost_mmps[name],
+        }
+        for name, dv in r.safe_dv_mps.items()
+    }
+    return {
+        "schema": PLAN_SCHEMA,
+        "plan": p.name,
+        "mode": r.mode,
+        "label": r.label,
+        "frame": "RIC",
+        "units": {"t": "s", "dv": "m/s", "cost": "mm/s", "state": "m, m/s"},
+        "thrust_model": p.thrust_model,
+        "mean_motion_rad_s": p.n_rad_s,
+        "dt_s": dt,
+        "steps": p.steps,
+        "mass_kg": p.mass_kg,
+        "initial_state_ric": _round(p.x0),
+        "maneuvers": maneuvers,
+        "nominal_states_ric": _round(nominal_states(p, r.signed_mmps)),
+        "safe_sequences": sequences,
+        "fuel_cost_mmps": {
+            "nominal": r.nominal_cost_mmps,
+            "safety": r.safety_cost_mmps,
+            "safety_total": float(sum(r.safety_cost_mmps.values())),
+        },
+        "failure_steps": list(p.failure_steps),
+        "failure_probability": p.failure_probability,
+        "p_col": r.p_col,
+        "p_col_by_sequence": r.p_col_by_sequence,
+        "p_col_overbound": r.p_col_overbound,
+        "colliding_failure_steps": r.colliding_failure_steps,
+        "solver": {
+            "name": "HiGHS (scipy.optimize.milp)",
+            "status": r.status,
+            "solve_time_s": r.solve_time_s,
+            "iterations": r.iterations,
+            "binaries": r.n_binaries,
+            "time_limit_s": p.time_limit_s,
+            "mip_rel_gap": p.mip_rel_gap,
+        },
+    }
+
+
+def scenario_impulses(r: PlanResult, subimpulses: int) -> list[tuple[float, np.ndarray]]:
+    """(t_s, dv_ric_mps) impulses that fly the nominal plan."""
+    p = r.problem
+    out = []
+    for k in range(p.steps):
+        dv = r.dv_mps[k]
+        if not np.any(np.abs(dv) > 1e-12):
+            continue
+        if p.thrust_model == "impulsive":
+            out.append((k * p.dt_s, dv))
+            continue
+        for m in range(subimpulses):
+            out.append(((k + (m + 0.5) / subimpulses) * p.dt_s, dv / subimpulses))
+    return out
+
+
+def scenario_document(r: PlanResult) -> dict:
+    """A scenario (docs/scenario-format.md) that `rvops simulate` flies: the plan open loop.
+
+    After a fault `rvops simulate` stops all manoeuvres, i.e. the abort is passive drift; the
+    active modes' safe sequences are not flown (they appear in PLAN.json only).
+    """
+    p = r.problem
+    ex = p.export
+    rate = float(ex.get("sensor_rate_hz", 0.1))
+    sub = int(ex.get("zoh_subimpulses", 10))
+    # f is per plan step (eq. 21); spread it over the observations of a step
+    p_obs = p.failure_probability / max(rate * p.dt_s, 1.0)
+    duration = (p.steps + p.horizon_steps) * p.dt_s
+    return {
+        "run": {
+            "name": f"{p.name}_{r.mode}",
+            "description": f"rvops plan {p.name}, mode {r.mode} ({r.label})",
+            "seed": int(ex.get("seed", 1)),
+            "model": "cw",
+            "end": "duration",
+            "duration_s": duration,
+        },
+        "chief": {"body": "earth", "mean_motion_rad_s": p.n_rad_s},
+        "chaser": {
+            "type": "ric",
+            "position_m": _round(p.x0[:3]),
+            "velocity_mps": _round(p.x0[3:]),
+        },
+        "sensor": {"rate_hz": rate, "sigma_m": float(ex.get("sensor_sigma_m", 0.05))},
+        "safety": {
+            "hardbody_radius_m": float(
+                ex.get("hardbody_radius_m", float(np.max(p.target.half_extents_m)))
+            ),
+            "box_half_extents_m": _round(p.target.half_extents_m),
+            "p_fault_per_observation": p_obs,
+            "p_fault_maneuver": p_obs,
+        },
+        "maneuver": [
+            {"t_s": float(t), "dv_ric_mps": _round(dv)} for t, dv in scenario_impulses(r, sub)
+        ],
+    }
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"cannot write non-finite {v} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(doc: dict) -> str:
+    """Format a two-level dict (tables of scalars/arrays, lists of tables) as TOML."""
+    lines = []
+    for name, table in doc.items():
+        items = table if isinstance(table, list) else [table]
+        for item in items:
+            lines.append(f"[[{name}]]" if isinstance(table, list) else f"[{name}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in item.items()]
+            lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,57 @@
+"""Bad plans and solver failures raise the specific rvops errors with a useful message."""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rvops.errors import ConfigError, InfeasibleError, SolverError
+from rvops.guidance.safe_lp import plan
+from rvops.guidance.safe_modes import get_mode
+from rvops.guidance.safe_problem import load_problem, problem_from_dict
+
+PLAN = Path(__file__).parents[2] / "pipelines" / "plans" / "breger_table1.toml"
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem(PLAN)
+
+
+def test_unreachable_docking_names_the_input_bounds(problem):
+    # 1e-7 m/s^2 cannot cancel the safety circle's mm/s velocities within one orbit
+    weak = problem.with_(max_accel_mps2=np.full(problem.steps, 1e-7))
+    with pytest.raises(InfeasibleError, match="feasible only without: input_bounds"):
+        plan(weak, "none")
+
+
+def test_time_out_is_a_solver_error(problem):
+    with pytest.raises(SolverError, match=r"time limit 0\.001 s"):
+        plan(problem.with_(time_limit_s=1e-3), "passive")
+
+
+def test_unknown_mode():
+    with pytest.raises(ConfigError, match="unknown plan mode 'safest'"):
+        get_mode("safest")
+
+
+def _doc(**plan_changes):
+    doc = tomllib.loads(PLAN.read_text())
+    doc["plan"].update(plan_changes)
+    return doc
+
+
+def test_bad_thrust_model_names_file_and_key():
+    with pytest.raises(ConfigError, match=r"x\.toml \[plan\]\.thrust_model"):
+        problem_from_dict(_doc(thrust_model="ion"), source="x.toml")
+
+
+def test_accel_schedule_must_cover_the_plan():
+    with pytest.raises(ConfigError, match="summing to 20"):
+        problem_from_dict(_doc(max_accel_steps=[17, 2]), source="x.toml")
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="no such plan file"):
+        load_problem(tmp_path / "absent.toml")
