@@ -1,0 +1,99 @@
+"""The history table: one row per analysed run across nights (parquet).
+
+Rows are derived from the runs' markers and summaries, so a batch killed after analysing but
+before appending simply appends them next time. Appending rewrites the table under a temporary
+name and renames it (rvops.atomic): readers see the old table or the new one, never a mix.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import polars as pl
+
+from rvops.atomic import atomic_path
+from rvops.report.collect import RunEntry
+
+SCHEMA = {
+    "date": pl.Utf8,
+    "key": pl.Utf8,
+    "name": pl.Utf8,
+    "input": pl.Utf8,
+    "input_sha256": pl.Utf8,
+    "config_sha256": pl.Utf8,
+    "analysed_utc": pl.Utf8,
+    "run_id": pl.Utf8,
+    "scenario": pl.Utf8,
+    "model": pl.Utf8,
+    "epochs": pl.Int64,
+    "total_collision_probability": pl.Float64,
+    "goggin_eq12": pl.Float64,
+    "breger_eq21_exact": pl.Float64,
+    "breger_eq22_overbound": pl.Float64,
+    "peak_pc": pl.Float64,
+    "peak_pc_time_s": pl.Float64,
+    "time_on_collision_trajectory_s": pl.Float64,
+    "first_warning_time_s": pl.Float64,
+    "abort_time_s": pl.Float64,
+    "captured_time_s": pl.Float64,
+    "final_state": pl.Utf8,
+    "nis_fraction_inside": pl.Float64,
+}
+
+
+def history_row(run: RunEntry) -> dict:
+    """One history row from a nightly run (its marker must exist)."""
+    s, m = run.summary, run.marker or {}
+    formulas = s.get("total_collision_probability_formulas") or {}
+    return {
+        "date": m.get("date"),
+        "key": m.get("key"),
+        "name": run.name,
+        "input": m.get("input", s.get("input")),
+        "input_sha256": m.get("input_sha256", s.get("input_sha256")),
+        "config_sha256": m.get("config_sha256"),
+        "analysed_utc": m.get("analysed_utc"),
+        **{
+            k: s.get(k)
+            for k in (
+                "run_id",
+                "scenario",
+                "model",
+                "epochs",
+                "total_collision_probability",
+                "peak_pc",
+                "peak_pc_time_s",
+                "time_on_collision_trajectory_s",
+                "first_warning_time_s",
+                "abort_time_s",
+                "captured_time_s",
+                "final_state",
+            )
+        },
+        **{
+            k: formulas.get(k)
+            for k in ("goggin_eq12", "breger_eq21_exact", "breger_eq22_overbound")
+        },
+        "nis_fraction_inside": run.nis.fraction_inside,
+    }
+
+
+def read_history(path: Path) -> pl.DataFrame:
+    """The table, or an empty one with the schema if it does not exist yet."""
+    if not path.is_file():
+        return pl.DataFrame(schema=SCHEMA)
+    return pl.read_parquet(path)
+
+
+def append_history(path: Path, rows: list[dict]) -> int:
+    """Append rows whose key is not in the table yet; returns how many were appended."""
+    old = read_history(path)
+    known = set(old["key"].to_list()) if old.height else set()
+    fresh = [r for r in rows if r["key"] not in known]
+    if not fresh:
+        return 0
+    new = pl.DataFrame(fresh, schema=SCHEMA)
+    table = pl.concat([old.select(list(SCHEMA)).cast(SCHEMA), new], how="vertical")
+    with atomic_path(path) as tmp:
+        table.write_parquet(tmp)
+    return len(fresh)

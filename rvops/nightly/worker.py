@@ -1,0 +1,138 @@
+"""What one batch worker does with one pass: analyse, write outputs, optional screenshot, marker.
+
+Runs in a spawned worker process, so everything here is a top-level, picklable function of
+plain data. The marker ``NAME.nightly.json`` is written last: its presence means the run's
+outputs are complete and records the key they were made with.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime as dt
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rvops.atomic import atomic_path
+from rvops.errors import RvopsError
+from rvops.replay.analyze import AnalysisOptions, analyze_run, output_paths, write_outputs
+
+MARKER_SUFFIX = ".nightly.json"
+SCREENSHOT_SUFFIX = ".peak.png"
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+@dataclass(frozen=True)
+class Task:
+    input: Path  # the MCAP pass
+    name: str  # output stem inside the night's folder
+    night_dir: Path
+    key: str
+    content_sha256: str
+    config_sha256: str
+    date: str  # ISO date of the batch
+    options: AnalysisOptions
+    screenshot: bool
+
+
+@dataclass(frozen=True)
+class Outcome:
+    input: Path
+    name: str
+    key: str
+    ok: bool
+    error: str | None = None  # one line, naming the file
+    elapsed_s: float = 0.0
+    pid: int = 0  # worker process that ran it
+
+
+def one_line(exc: BaseException, path: Path) -> str:
+    """The error on one line; rvops errors already name the file, others get it prefixed."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, RvopsError):
+        return text if str(path) in text or path.name in text else f"{path}: {text}"
+    return f"{path}: {type(exc).__name__}: {text}"
+
+
+def die_with_parent() -> None:
+    """Worker initializer: ask Linux to SIGTERM this worker when the batch process dies, so a
+    killed batch does not leave workers writing into the night's folder."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
+def marker_path(night_dir: Path, name: str) -> Path:
+    return night_dir / f"{name}{MARKER_SUFFIX}"
+
+
+def analyse_task(task: Task) -> Outcome:
+    """Analyse one pass; never raises for a bad input (the Outcome carries the error)."""
+    start = time.perf_counter()
+    try:
+        result = analyze_run(task.input, task.options)
+        rrd, parquet, summary = write_outputs(result, task.night_dir / f"{task.name}.rrd")
+        shot = _screenshot(rrd, result, task) if task.screenshot else _no_shot()
+        _write_marker(task, rrd, parquet, summary, shot, time.perf_counter() - start)
+    except Exception as exc:  # a bad file must never stop the batch: report it, go on
+        return Outcome(
+            task.input,
+            task.name,
+            task.key,
+            False,
+            one_line(exc, task.input),
+            time.perf_counter() - start,
+            os.getpid(),
+        )
+    return Outcome(
+        task.input, task.name, task.key, True, None, time.perf_counter() - start, os.getpid()
+    )
+
+
+def _no_shot() -> dict:
+    return {"path": None, "note": "viewer screenshots are off ([nightly].screenshots = false)"}
+
+
+def _screenshot(rrd: Path, result, task: Task) -> dict:
+    """Rerun viewer PNG at the peak-Pc epoch; a renderer failure only becomes a note."""
+    from rvops.replay.tables import summary
+
+    png = task.night_dir / f"{task.name}{SCREENSHOT_SUFFIX}"
+    at_s = summary(result)["peak_pc_time_s"]
+    try:
+        from rvops.replay.viewer import screenshot
+
+        method = screenshot(rrd, png, at_s=at_s)
+    except Exception as exc:  # no renderer on this machine: the report says so
+        png.unlink(missing_ok=True)
+        return {"path": None, "note": f"no viewer screenshot: {' '.join(str(exc).split())[:300]}"}
+    when = "peak-Pc instant" if at_s is not None else "last epoch"
+    return {"path": png.name, "note": f"Rerun viewer at the {when} ({method})", "at_s": at_s}
+
+
+def _write_marker(task: Task, rrd, parquet, summary, shot: dict, elapsed_s: float) -> None:
+    marker = {
+        "key": task.key,
+        "input": str(task.input),
+        "input_sha256": task.content_sha256,
+        "config_sha256": task.config_sha256,
+        "date": task.date,
+        "name": task.name,
+        "outputs": {"rrd": rrd.name, "parquet": parquet.name, "summary": summary.name},
+        "screenshot": shot,
+        "analysed_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "elapsed_s": round(elapsed_s, 3),
+    }
+    final = marker_path(task.night_dir, task.name)
+    with atomic_path(final) as tmp:
+        tmp.write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
+
+
+def outputs_complete(night_dir: Path, name: str) -> bool:
+    """All three analysis outputs and the marker exist under their final names."""
+    rrd, parquet, summary = output_paths(night_dir / f"{name}.rrd")
+    return all(p.is_file() for p in (rrd, parquet, summary, marker_path(night_dir, name)))
