@@ -377,13 +377,119 @@ def _principal(mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return m, np.maximum(lam, 0.0)
 
 
-def _sphere_probability(mean: np.ndarray, cov: np.ndarray, r: np.ndarray) -> np.ndarray:
-    m, lam = _principal(mean, cov)
+def _sphere_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Nested quadrature for principal-frame mean m and eigenvalues lam."""
     frame, t = _frame(m, lam, r)
     mu = np.einsum("...ji,...j->...i", frame, m)
     c = np.einsum("...ki,...k,...kj->...ij", frame, lam, frame)
     floor = DEGENERATE_SIGMA_FRACTION * np.sqrt(np.max(lam, axis=-1))
     return _sphere_in_frame(mu, _semidefinite_cholesky(c, floor), r, t)
+
+
+# Polar branch (see module docstring): used when the middle principal sigma is >= this times R,
+# so the angular integrand at fixed rho is a smooth periodic function (few Fourier modes).
+POLAR_MIN_SIGMA = 0.1
+# Gauss-Legendre order per piece of the h = sqrt(R^2 - rho^2) integral (pieces split at
+# |m3| + k s3, where D changes; D is an erf, analytic on each piece).
+POLAR_NODES_PER_PIECE = 10
+POLAR_CUTS_SIGMAS = (-8.0, -3.0, 0.0, 3.0, 8.0)
+# Trapezoid orders available for the angular integral (chosen per case from its mode count).
+POLAR_ANGULAR_ORDERS = (16, 24, 32, 48, 64, 96, 128, 192, 256)
+# Largest log-slope x length of a uniform phi piece (see _polar_pieces).
+POLAR_PIECE_SLOPE = 4.5
+_POLAR_GL = np.polynomial.legendre.leggauss(POLAR_NODES_PER_PIECE)
+
+
+def _polar_modes(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Trapezoid order for the angular integral over rho <= r (aliasing error < ~1e-10 rel.).
+
+    In the (x1, x2) plane the exponent is const + z cos(t - phi) - w cos(2 t) with
+    z = rho |(m1/l1, m2/l2)| and w = rho^2 (1/l2 - 1/l1)/4 (l1 >= l2). The trapezoid rule with
+    N points errs by the Fourier modes at multiples of N; those of exp(z cos) are
+    I_k(z)/I_0(z) ~ exp(-k^2/(2z)) (< 1e-10 for k > 7 sqrt z; (z/2)^k/k! for small z, covered
+    by the constant), those of exp(w cos 2t) sit at 2j with j > 7 sqrt w; the product's modes
+    add. Non-exited cases have z <~ 36, w <= 9/4 (sigma_2 >= R/3, d_M <~ 8.7), so N <= ~80.
+    """
+    l1, l2 = lam[..., 2], lam[..., 1]
+    z = r * np.hypot(m[..., 2] / l1, m[..., 1] / l2)
+    w = 0.25 * r * r * (1.0 / l2 - 1.0 / l1)
+    return 8.0 + 7.0 * np.sqrt(z) + 2.0 * (4.0 + 7.0 * np.sqrt(w))
+
+
+def _polar_probability(
+    m: np.ndarray, lam: np.ndarray, r: np.ndarray, order: int, pieces: int
+) -> np.ndarray:
+    """P(|x| <= r) in principal coordinates with the thinnest axis x3 in closed form and polar
+    coordinates (rho, t) in the (x1, x2) plane:
+
+        P = int_0^r D(h(rho)) rho A(rho) drho,  h = sqrt(r^2 - rho^2),  D(h) = P(|x3| <= h),
+        A(rho) = int_0^2pi p1(rho cos t) p2(rho sin t) dt,
+
+    integrated in phi with h = r sin(phi), rho = r cos(phi) (integrand r^2 sin cos D A): both
+    maps have slope <= r, so D's erf layer (width s3 in h) and A's features (width >= sigma_2
+    in rho) keep their widths, and both ends are analytic (D sin(phi) at h = 0; A is even in
+    rho at rho = 0). D depends on h only (the sphere is exact); A is periodic in t (trapezoid
+    rule, exponentially convergent; order from _polar_modes)."""
+    s = np.sqrt(lam)
+    m3, s3 = np.abs(m[..., 0]), s[..., 0]
+    d_cuts = np.arcsin(
+        np.clip((m3[..., None] + s3[..., None] * np.array(POLAR_CUTS_SIGMAS)) / r[..., None], 0, 1)
+    )
+    u_cuts = np.broadcast_to(
+        0.5 * np.pi * np.arange(1, pieces) / pieces, r.shape + (pieces - 1,)
+    )
+    cuts = np.sort(np.concatenate([d_cuts, u_cuts], axis=-1), axis=-1)
+    edges = np.concatenate(
+        [np.zeros_like(r)[..., None], cuts, np.full(r.shape + (1,), 0.5 * np.pi)], axis=-1
+    )
+    start, length = edges[..., :-1], np.diff(edges, axis=-1)
+    # Drop the pieces that are empty in every case of the batch (clipped cuts).
+    order_ = np.argsort(length <= 0, axis=-1, kind="stable")
+    keep = max(int(np.max(np.sum(length > 0, axis=-1), initial=1)), 1)
+    order_ = order_[..., :keep]
+    start = np.take_along_axis(start, order_, -1)
+    length = np.take_along_axis(length, order_, -1)
+    g, wg = _POLAR_GL
+    phi = (start[..., None] + length[..., None] * 0.5 * (g + 1.0)).reshape(len(r), -1)
+    wphi = (length[..., None] * 0.5 * wg).reshape(len(r), -1)
+    h = r[..., None] * np.sin(phi)
+    rho = r[..., None] * np.cos(phi)
+    d = _interval_mass(m3[..., None], s3[..., None], h)
+    theta = 2.0 * np.pi * np.arange(order) / order
+    cos, sin = np.cos(theta), np.sin(theta)
+    # Exponent -((rho cos - m1)^2/l1 + (rho sin - m2)^2/l2)/2 = rho^2 q(t) + rho l(t) + c0.
+    l1, l2, m1, m2 = lam[..., 2:3], lam[..., 1:2], m[..., 2:3], m[..., 1:2]
+    quad = -0.5 * (cos * cos / l1 + sin * sin / l2)  # (n, order)
+    lin = cos * (m1 / l1) + sin * (m2 / l2)
+    c0 = -0.5 * (m1 * m1 / l1 + m2 * m2 / l2)  # (n, 1)
+    e = (rho * rho)[..., None] * quad[:, None, :] + rho[..., None] * lin[:, None, :]
+    a = np.mean(np.exp(e + c0[..., None]), axis=-1) / (s[..., 2] * s[..., 1])[..., None]
+    return np.sum(wphi * d * h * rho * a, axis=-1)
+
+
+def _polar_pieces(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Number of uniform phi pieces: the log-integrand's slope in phi is at most
+    kappa = r |grad E| <= r |(m1/l1, m2/l2)| + r^2 / l2 (E the plane exponent, |x| <= r), and
+    POLAR_NODES_PER_PIECE-point Gauss-Legendre integrates exp(kappa phi) over a piece of length
+    L to ~1e-11 while kappa L <= POLAR_PIECE_SLOPE."""
+    kappa = r * np.hypot(m[..., 2] / lam[..., 2], m[..., 1] / lam[..., 1]) + r * r / lam[..., 1]
+    return np.maximum(np.ceil(0.5 * np.pi * kappa / POLAR_PIECE_SLOPE), 4).astype(int)
+
+
+def _polar(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Polar branch over a batch: cases grouped by angular order and number of phi pieces."""
+    orders = np.array(POLAR_ANGULAR_ORDERS)
+    pick = np.minimum(np.searchsorted(orders, _polar_modes(m, lam, r)), len(orders) - 1)
+    pieces = _polar_pieces(m, lam, r)
+    # Round piece counts up to a few shared values so the batch splits into few groups.
+    pieces = np.where(pieces <= 8, pieces, 4 * np.ceil(pieces / 4).astype(int))
+    out = np.empty(len(r))
+    for k, n_pieces in set(zip(pick.tolist(), pieces.tolist(), strict=True)):
+        idx = np.nonzero((pick == k) & (pieces == n_pieces))[0]
+        for i in range(0, len(idx), PC_CHUNK):
+            j = idx[i : i + PC_CHUNK]
+            out[j] = _polar_probability(m[j], lam[j], r[j], int(orders[k]), n_pieces)
+    return out
 
 
 def _check_cov(cov: np.ndarray, what: str) -> None:
@@ -407,8 +513,8 @@ def _check_inputs(mean, cov, radius_m, what: str):
     _check_cov(cov, what)
     if np.any(np.isnan(r)) or np.any(r < 0):
         raise InputError(f"{what}: radius_m must be >= 0 (inf allowed), got {radius_m!r}")
-    lam_min = np.linalg.eigvalsh(cov)[..., 0]
-    lam_max = np.linalg.eigvalsh(cov)[..., -1]
+    eig = np.linalg.eigvalsh(cov)
+    lam_min, lam_max = eig[..., 0], eig[..., -1]
     if np.any(lam_min < -1e-9 * np.maximum(lam_max, 1e-300)):
         raise CovarianceError(
             f"{what}: covariance is not positive semi-definite (eigenvalue {lam_min.min():.3g})"
@@ -416,12 +522,66 @@ def _check_inputs(mean, cov, radius_m, what: str):
     return mean, cov, r
 
 
+# Fast exit "negligible": return 0 when the rigorous upper bound on P is below this (the
+# specification asks for 1e-15 absolute below P = 1e-12).
+NEGLIGIBLE_BOUND = 1e-16
+# Fast exit "certain": return the midpoint 1 - b/2 when the rigorous bound b on 1 - P is below
+# this (error <= b/2 = 1e-7 absolute, i.e. <= 1e-7 relative since P >= 1 - 2e-7).
+CERTAIN_BOUND = 2e-7
+# Conservative factor on the dual bound (covers rounding in its O(1)-term sum).
+_BOUND_SAFETY = 1.0 - 1e-12
+
+
+def _chi2_3_sf(x: np.ndarray) -> np.ndarray:
+    """P(chi^2_3 >= x) = 2 Q(sqrt x) + sqrt(2/pi) sqrt(x) exp(-x/2) (closed form, tail-accurate)."""
+    x = np.minimum(np.maximum(x, 0.0), 1e300)  # inf -> huge: same 0, no inf * 0
+    s = np.sqrt(x)
+    return 2.0 * _upper_tail(s) + np.sqrt(2.0 / np.pi) * s * np.exp(-0.5 * x)
+
+
+def _mahalanobis_gap_squared(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """A rigorous lower bound on d_M^2 = min over |x| <= r of (x - m)^T diag(lam)^-1 (x - m).
+
+    Weak Lagrange duality: for ANY t >= 0,
+        d_M^2 >= min_x (x - m)^T L^-1 (x - m) + t (|x|^2 - r^2)
+              = t (sum_i m_i^2 / (1 + t lam_i) - r^2)           (minimiser x_i = m_i/(1 + t lam_i)),
+    so the bound holds whether or not the secular Newton iteration converged (it only makes it
+    tight; at the converged t it equals d_M^2). lam_i = 0 is allowed (the term is t m_i^2).
+    """
+    _, t = _nearest_in_ball(m, lam, r)
+    with np.errstate(over="ignore", invalid="ignore"):
+        g = t * (np.sum(m * m / (1.0 + t[..., None] * lam), axis=-1) - r * r)
+    return np.maximum(np.nan_to_num(g, nan=0.0, posinf=np.finfo(float).max), 0.0) * _BOUND_SAFETY
+
+
+def _fast_exits(m: np.ndarray, lam: np.ndarray, r: np.ndarray):
+    """(negligible, certain, certain_value) from rigorous chi^2_3 bounds.
+
+    Negligible: every point of the ball has Mahalanobis distance >= d_M from the mean, so the
+    ball lies in {(x - m)^T S^-1 (x - m) >= d_M^2}, whose mass is P(chi^2_3 >= d_M^2) (the
+    squared Mahalanobis distance of a 3D Gaussian is chi^2_3; for singular S the mass sits on a
+    subspace where the same bound holds with the pseudo-inverse, which the dual form covers).
+    Certain: the Mahalanobis ball {m + S^(1/2) u, |u| <= D} has |x| <= |m| + sigma_max D, so
+    with D = (r - |m|) / sigma_max it lies inside the sphere and P >= F_chi2_3(D^2).
+    """
+    upper = _chi2_3_sf(_mahalanobis_gap_squared(m, lam, r))
+    sigma_max = np.sqrt(np.max(lam, axis=-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = (r - np.linalg.norm(m, axis=-1)) / sigma_max
+    depth = np.where(
+        sigma_max > 0, depth, np.where(r - np.linalg.norm(m, axis=-1) > 0, np.inf, 0.0)
+    )
+    outside_mass = np.where(depth > 0, _chi2_3_sf(np.where(depth > 0, depth, 0.0) ** 2), 1.0)
+    certain = outside_mass < CERTAIN_BOUND
+    return upper < NEGLIGIBLE_BOUND, certain, 1.0 - 0.5 * outside_mass
+
+
 def pc_sphere(mean, cov, radius_m) -> np.ndarray:
     """P(|r| <= radius_m) for r ~ N(mean, cov): the accurate instantaneous collision probability.
 
     mean: (..., 3) m, cov: (..., 3, 3) m^2 (positive semi-definite), radius_m: (...) m, >= 0,
     inf allowed. Returns (...) probability. Relative error <= 1e-6 where P >= 1e-12, absolute
-    <= 1e-15 below (see module docstring for the method).
+    <= 1e-15 below (see module docstring for the method; P < 1e-16 may be returned as 0).
     """
     mean, cov, r = _check_inputs(mean, cov, radius_m, "pc_sphere")
     shape = np.broadcast_shapes(mean.shape[:-1], cov.shape[:-2], r.shape)
@@ -430,18 +590,33 @@ def pc_sphere(mean, cov, radius_m) -> np.ndarray:
     r = np.broadcast_to(r, shape)
     finite_r = np.where(np.isfinite(r), r, 0.0)
     flat_m, flat_c, flat_r = mean.reshape(-1, 3), cov.reshape(-1, 3, 3), finite_r.reshape(-1)
-    # Chunks bound the ~10^4 quadrature nodes per case held in memory at once.
-    p = np.concatenate(
+    m, lam = _principal(flat_m, flat_c)
+    negligible, certain, certain_value = _fast_exits(m, lam, flat_r)
+    p = np.where(certain, certain_value, 0.0)
+    rest = ~negligible & ~certain
+    p[rest] = _full_quadrature(m[rest], lam[rest], flat_r[rest])
+    p = np.where(np.isinf(r), 1.0, p.reshape(shape))
+    return np.clip(p, 0.0, 1.0)
+
+
+def _full_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The quadrature branches without the fast exits (principal-frame m, lam; finite r)."""
+    polar = (np.sqrt(lam[..., 1]) >= POLAR_MIN_SIGMA * r) & (r > 0)
+    p = np.empty(len(r))
+    p[polar] = _polar(m[polar], lam[polar], r[polar])
+    p[~polar] = _quadrature(m[~polar], lam[~polar], r[~polar])
+    return p
+
+
+def _quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Full quadrature (principal-frame m, lam) in chunks bounding the nodes held in memory."""
+    return np.concatenate(
         [np.zeros(0)]
         + [
-            _sphere_probability(
-                flat_m[i : i + PC_CHUNK], flat_c[i : i + PC_CHUNK], flat_r[i : i + PC_CHUNK]
-            )
-            for i in range(0, len(flat_r), PC_CHUNK)
+            _sphere_probability(m[i : i + PC_CHUNK], lam[i : i + PC_CHUNK], r[i : i + PC_CHUNK])
+            for i in range(0, len(r), PC_CHUNK)
         ]
-    ).reshape(shape)
-    p = np.where(np.isinf(r), 1.0, p)
-    return np.clip(p, 0.0, 1.0)
+    )
 
 
 def pc_mad(mean, cov, radius_m) -> np.ndarray:

@@ -94,9 +94,40 @@ def nested_quad_pc(mean, cov, radius: float, epsrel: float = 1e-11) -> float:
         return 0.0
     rho = np.hypot(m2, m3)
     edge = np.sqrt(max(radius**2 - rho**2, 0.0))
-    pts = [p for p in (m1, edge, -edge) if lo < p < hi]
+    # Tangent points: where the inner chord's switch points (h = |m3|) merge.
+    tangent = np.sqrt(max(radius**2 - m3 * m3, 0.0))
+    pts = [p for p in (m1, edge, -edge, tangent, -tangent) if lo < p < hi]
     f = lambda x1: pdf(x1, m1, s1) * inner(x1)  # noqa: E731
     return integrate.quad(f, lo, hi, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
+
+
+def polar_quad_pc(mean, cov, radius: float, epsrel: float = 1e-11) -> float:
+    """Polar-coordinate oracle (for sigma_1, sigma_2 >~ R/10, where the angular integrand is
+    smooth): principal axes, x3 = smallest variance in closed form,
+        P = int_0^R D(rho) rho A(rho) drho,   A(rho) = int_0^2pi p1(rho cos t) p2(rho sin t) dt,
+    D(rho) = P(|x3| <= sqrt(R^2 - rho^2)); radial break at the switch radius sqrt(R^2 - m3^2)
+    and +-8 layer widths around it. Independent of the Cartesian nesting of nested_quad_pc."""
+    m, lam = principal(mean, cov)
+    s = np.sqrt(lam)
+    m3, s3 = m[0], s[0]
+    (m1, m2), (s1, s2) = m[[2, 1]], s[[2, 1]]
+
+    def ang(rho):
+        f = lambda t: np.exp(  # noqa: E731
+            -0.5 * ((rho * np.cos(t) - m1) / s1) ** 2 - 0.5 * ((rho * np.sin(t) - m2) / s2) ** 2
+        )
+        peak = np.arctan2(m2, m1) % (2 * np.pi)
+        pts = [p for p in (peak, np.pi / 2, np.pi, 1.5 * np.pi) if 0 < p < 2 * np.pi]
+        val = integrate.quad(f, 0, 2 * np.pi, points=pts, epsabs=0, epsrel=epsrel, limit=400)[0]
+        return val / (2 * np.pi * s1 * s2)
+
+    def g(rho):
+        return _interval_mass(m3, s3, np.sqrt(max(radius**2 - rho**2, 0.0))) * rho * ang(rho)
+
+    rs = np.sqrt(max(radius**2 - m3 * m3, 0.0))
+    width = s3 * abs(m3) / max(rs, 1e-300)
+    pts = sorted({p for k in (-8, -2, 0, 2, 8) for p in [rs + k * width] if 0 < p < radius})
+    return integrate.quad(g, 0, radius, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
 
 
 def brute_force_ellipsoid_distance(point, center, half_sizes, rotation, n_grid: int = 150) -> float:

@@ -5,11 +5,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from oracles import isotropic_pc, nested_quad_pc, ruben_pc
+from oracles import isotropic_pc, nested_quad_pc, polar_quad_pc, ruben_pc
 from scipy.stats import ncx2, norm
 
 from rvops.errors import CovarianceError, InputError
-from rvops.safety.probability import pc_box, pc_mad, pc_monte_carlo, pc_sphere
+from rvops.safety.probability import (
+    CERTAIN_BOUND,
+    NEGLIGIBLE_BOUND,
+    _chi2_3_sf,
+    _full_quadrature,
+    _mahalanobis_gap_squared,
+    pc_box,
+    pc_mad,
+    pc_monte_carlo,
+    pc_sphere,
+)
 
 # Specification (issue 5): relative error <= 1e-6 where Pc >= 1e-12, absolute <= 1e-15 below.
 REL_TOL = 1e-6
@@ -26,6 +36,11 @@ MC_SIGMAS = 4.0
 # MAD is an approximation: within 5 % of the accurate Pc for near-isotropic covariances, means
 # within 3 sigma (measured worst 3.6 %).
 MAD_ISOTROPIC_REL = 0.05
+# The polar and nested oracles are both adaptive (epsrel 1e-11); they agree to ~1e-13 on the
+# cases where both are well resolved.
+ORACLE_AGREEMENT = 1e-9
+# Batched vs scalar: same rules, only summation order of zero-padded pieces may differ.
+BATCH_SCALAR_REL = 1e-12
 
 
 def _check(value, ref):
@@ -106,19 +121,21 @@ def test_sigma_much_smaller_and_larger_than_radius():
 
 
 def test_tiny_probability_in_log_space():
-    # Means 10-18 sigma outside the sphere (P ~ 1e-20 .. 1e-90): compare log P.
-    for sigma, d, radius in [
-        (1.0, 40.0, 30.0),
-        (1.0, 45.0, 30.0),
-        (0.1, 2.8, 1.0),
-        (3.0, 60.0, 6.0),
-    ]:
+    # P between the negligible-exit threshold and 1e-12 (outside the relative-accuracy range,
+    # but still computed): compare log P against the closed form.
+    for sigma, d, radius in [(1.0, 8.5, 1.0), (0.1, 1.75, 1.0), (1.0, 37.0, 30.0)]:
         ref = isotropic_pc(sigma, d, radius)
         p = float(pc_sphere([d / np.sqrt(2), 0.0, -d / np.sqrt(2)], sigma**2 * np.eye(3), radius))
-        assert 0 < ref < 1e-15
+        assert 1e-16 < ref < 2e-12
         assert abs(np.log(p) / np.log(ref) - 1) <= LOG_REL_TOL
-    # 40 sigma from the surface: below the double range of interest, must be ~0.
-    assert pc_sphere([41.0, 0, 0], np.eye(3), 1.0) <= ABS_TOL_TINY
+    # Deeper (P ~ 1e-20 .. 1e-90, and 40 sigma): the negligible exit returns exactly 0, which
+    # is within the 1e-15 absolute specification.
+    for sigma, d, radius in [(1.0, 40.0, 30.0), (1.0, 45.0, 30.0), (0.1, 2.8, 1.0), (3.0, 60.0, 6.0)]:
+        ref = isotropic_pc(sigma, d, radius)
+        p = float(pc_sphere([d / np.sqrt(2), 0.0, -d / np.sqrt(2)], sigma**2 * np.eye(3), radius))
+        assert 0 < ref < NEGLIGIBLE_BOUND
+        assert p == 0.0
+    assert pc_sphere([41.0, 0, 0], np.eye(3), 1.0) == 0.0
 
 
 def test_radius_limits():
@@ -308,3 +325,156 @@ def test_box_against_product_and_monte_carlo():
     assert pc_box(np.stack([mean, mean]), cov, half).shape == (2,)
     with pytest.raises(InputError, match="half_extents_m"):
         pc_box(mean, cov, [1.0, -1.0, 1.0])
+
+
+# --- Regimes the polar branch fixed (previously up to 6e-3 off), against the polar oracle ---
+# Cases given in principal coordinates (sigmas, mean), then rotated at random.
+POLAR_REGIME_CASES = [
+    ((7.1, 1.8, 0.009), (0.3, 0.2, 0.1)),  # pancake, mean inside (was 6e-3 off)
+    ((3.0, 1.0, 0.01), (0.5, 0.1, 0.3)),  # pancake inside
+    ((50.0, 20.0, 0.005), (0.1, 0.1, -0.5)),  # cond 1e8, sigma >> R
+    ((2.0, 0.5, 0.002), (0.9, 0.1, 0.2)),  # cond 1e6, mean near the surface
+    ((5.0, 5.0, 0.001), (0.0, 0.0, 0.99)),  # thin axis radial, mean just inside
+    ((5.0, 2.0, 0.01), (0.0, 0.0, 1.02)),  # thin axis radial, mean outside (P ~ 8e-6)
+    ((3.0, 0.5, 3e-4), (0.2, 0.3, 0.4)),  # cond 1e8, sigma_max >~ R, inside
+    ((10.0, 0.3, 0.01), (0.5, 0.5, 1.2)),  # cond 1e6, outside
+    ((30.0, 0.12, 0.12), (0.4, 0.9, 0.3)),  # needle, sigma_max >> R, outside
+    ((0.3, 0.15, 3e-5), (0.2, 0.4, 1.01)),  # small pancake, cond 1e8, outside
+]
+
+
+def _rotated(sig, mean, rng):
+    q = _rotation(rng)
+    cov = q @ np.diag(np.square(sig)) @ q.T
+    return q @ np.array(mean, float), 0.5 * (cov + cov.T)
+
+
+@pytest.mark.parametrize(("sig", "mean"), POLAR_REGIME_CASES)
+def test_pancakes_and_ill_conditioned_against_polar_oracle(sig, mean):
+    mean, cov = _rotated(sig, mean, np.random.default_rng(int(1e3 * sig[0]) % 89))
+    _check(pc_sphere(mean, cov, 1.0), polar_quad_pc(mean, cov, 1.0))
+
+
+def test_polar_oracle_agrees_with_nested_oracle():
+    # The two oracles integrate in different coordinates (Cartesian x1-x2 vs polar rho-theta);
+    # on the well-behaved cases they must agree, so neither carries a shared error.
+    for sig, mean in POLAR_REGIME_CASES[:3] + POLAR_REGIME_CASES[4:6]:
+        mean, cov = _rotated(sig, mean, np.random.default_rng(0))
+        a, b = polar_quad_pc(mean, cov, 1.0), nested_quad_pc(mean, cov, 1.0)
+        assert abs(a / b - 1) <= ORACLE_AGREEMENT
+
+
+def test_random_polar_regime_against_polar_oracle():
+    # sigma_2 from 0.1 R to 1e3 R, sigma_1/sigma_2 to 100, sigma_3 down to 1e-4 sigma_1
+    # (condition to 1e8), means inside or up to 9 Mahalanobis units outside.
+    rng = np.random.default_rng(77)
+    means, covs = [], []
+    for _ in range(40):
+        s2 = 10 ** rng.uniform(-1, 3)
+        s1 = s2 * 10 ** rng.uniform(0, 2)
+        s3 = max(min(s2 * 10 ** -rng.uniform(0, 4), s2), s1 * 1e-4)
+        sig = np.array([s3, s2, s1])
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        k = rng.uniform(0, 9)
+        mean = u * rng.uniform(0, 1) if rng.random() < 0.3 else u * (1 + k * np.sqrt(u**2 @ sig**2))
+        m, c = _rotated(sig, mean, rng)
+        means.append(m)
+        covs.append(c)
+    p = pc_sphere(np.array(means), np.array(covs), 1.0)
+    _check(p, [polar_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)])
+
+
+# --- Fast exits: rigorous bounds, and agreement with the full quadrature across thresholds ---
+
+
+def test_mahalanobis_gap_bound_is_below_brute_force_minimum():
+    # The dual bound on d_M^2 must not exceed the minimum over a dense sample of the ball's
+    # surface (the minimum over the ball is on the surface when the mean is outside).
+    rng = np.random.default_rng(21)
+    u = rng.normal(size=(200_000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    for _ in range(20):
+        lam = 10 ** rng.uniform(-3, 1, 3)
+        m = rng.normal(size=3) * 3
+        m *= max(1.5, np.linalg.norm(m)) / np.linalg.norm(m)
+        brute = np.min(np.sum((u - m) ** 2 / lam, axis=1))
+        bound = float(_mahalanobis_gap_squared(m[None], lam[None], np.ones(1))[0])
+        assert bound <= brute * (1 + 1e-12)
+        # Tight: the exact minimum from the Lagrange point x = m / (1 + t lam), |x| = 1, with t
+        # found by bisection in log t (|x(t)| decreases monotonically).
+        lo, hi = -60.0, 60.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if np.linalg.norm(m / (1 + np.exp(mid) * lam)) > 1 else (lo, mid)
+        x = m / (1 + np.exp(lo) * lam)
+        exact = np.sum((x - m) ** 2 / lam)
+        assert bound >= exact * (1 - 1e-9)
+
+
+def test_exit_bounds_hold_against_closed_form_and_oracle():
+    # P <= P(chi2_3 >= d_M^2) and 1 - P <= P(chi2_3 >= D^2), checked against independent values.
+    rng = np.random.default_rng(22)
+    for _ in range(200):
+        sigma, d = 10 ** rng.uniform(-2, 1), rng.uniform(0, 12)
+        mean, lam = np.array([[d, 0.0, 0.0]]), np.full((1, 3), sigma**2)
+        ref = isotropic_pc(sigma, d, 1.0)
+        upper = _chi2_3_sf(_mahalanobis_gap_squared(mean, lam, np.ones(1)))[0]
+        assert ref <= upper * (1 + 1e-12)
+        depth = (1.0 - d) / sigma
+        if depth > 0:
+            assert 1.0 - ref <= _chi2_3_sf(depth**2) * (1 + 1e-9) + 1e-15
+    for sig, mean in POLAR_REGIME_CASES[:6]:
+        mean, cov = _rotated(sig, mean, rng)
+        lam, vec = np.linalg.eigh(cov)
+        m = vec.T @ mean
+        upper = _chi2_3_sf(_mahalanobis_gap_squared(m[None], lam[None], np.ones(1)))[0]
+        assert polar_quad_pc(mean, cov, 1.0) <= upper
+
+
+@pytest.mark.parametrize("sigma", [0.05, 0.3, 2.0])
+def test_negligible_exit_agrees_with_quadrature_across_threshold(sigma):
+    # Scan the mean outward so the bound crosses NEGLIGIBLE_BOUND; on both sides pc_sphere must
+    # agree with the closed form and with the full quadrature (forced, no exits) to spec.
+    d_m = np.linspace(7.0, 10.0, 31)  # Mahalanobis gap; chi2_3 tail = 1e-16 near d_M = 8.7
+    d = 1.0 + d_m * sigma
+    mean = np.stack([d, 0 * d, 0 * d], -1)
+    lam = np.full((len(d), 3), sigma**2)
+    bound = _chi2_3_sf(_mahalanobis_gap_squared(mean, lam, np.ones(len(d))))
+    assert np.any(bound < NEGLIGIBLE_BOUND) and np.any(bound > NEGLIGIBLE_BOUND)
+    p = pc_sphere(mean, sigma**2 * np.eye(3), 1.0)
+    full = _full_quadrature(mean, lam, np.ones(len(d)))
+    _check(p, [isotropic_pc(sigma, x, 1.0) for x in d])
+    _check(p, full)
+
+
+@pytest.mark.parametrize("sigma", [1e-3, 0.02, 0.1])
+def test_certain_exit_agrees_with_quadrature_across_threshold(sigma):
+    # Means moving towards the surface so the outside-mass bound crosses CERTAIN_BOUND.
+    depth = np.linspace(4.5, 6.5, 21)  # chi2_3 tail = 2e-7 near D = 5.6
+    d = 1.0 - depth * sigma
+    mean = np.stack([0 * d, d, 0 * d], -1)
+    lam = np.full((len(d), 3), sigma**2)
+    outside = _chi2_3_sf(depth**2)
+    assert np.any(outside < CERTAIN_BOUND) and np.any(outside > CERTAIN_BOUND)
+    p = pc_sphere(mean, sigma**2 * np.eye(3), 1.0)
+    _check(p, [isotropic_pc(sigma, x, 1.0) for x in d])
+    _check(p, _full_quadrature(mean, lam, np.ones(len(d))))
+
+
+def test_vectorised_equals_scalar_across_branches():
+    # One batch mixing every branch (negligible, certain, polar, Cartesian quadrature).
+    rng = np.random.default_rng(31)
+    means, covs = [], []
+    for sig, mean in POLAR_REGIME_CASES + [
+        ((0.01, 0.02, 0.03), (0.0, 0.0, 0.1)),  # certain
+        ((0.01, 0.02, 0.03), (0.0, 0.0, 2.0)),  # negligible
+        ((0.01, 0.02, 0.03), (0.0, 0.05, 1.01)),  # Cartesian (sigma_2 < POLAR_MIN_SIGMA R)
+        ((1e-3, 1e-3, 1e-3), (0.3, 0.3, 0.88)),
+    ]:
+        m, c = _rotated(sig, mean, rng)
+        means.append(m)
+        covs.append(c)
+    batch = pc_sphere(np.array(means), np.array(covs), 1.0)
+    scalar = [float(pc_sphere(m, c, 1.0)) for m, c in zip(means, covs, strict=True)]
+    np.testing.assert_allclose(batch, scalar, rtol=BATCH_SCALAR_REL, atol=1e-300)

@@ -1,0 +1,159 @@
+"""Free-drift prediction of the relative state and its position covariance over a horizon.
+
+At every epoch rvops asks "if the chaser stopped manoeuvring now, where would it go?"
+(Goggin & Spencer 2018, "Collision Probability"; Posch et al., sec. 3.1). This module answers
+it on a grid of relative times tau in [0, horizon], for a whole batch of epochs at once:
+
+- ``"cw"``: the HCW state-transition matrix. Phi(tau) depends only on the chief's mean motion
+  and the grid, so it is computed once per configuration (``prediction_grid``) and applied to
+  B epochs as one batched matrix product: means (B, G, 6), position covariances (B, G, 3, 3).
+- ``"roe"``: Posch eq. 1-4 (ROE with J2 and differential drag) through
+  ``rvops.dynamics.roe.roe_predict``, one call per epoch (its contract is per epoch).
+- Goggin's unscented-transform re-evaluation: sigma points of (x, P) pushed through the
+  nonlinear inertial J2 dynamics (``rvops.dynamics.orbit.propagate_relative``, all sigma
+  points as one stacked ODE system) to selected instants, then recombined.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from rvops.bodies import ChiefOrbit
+from rvops.dynamics.cw import cw_stm
+from rvops.errors import ConfigError, CovarianceError
+
+MODELS = ("cw", "roe")
+
+
+@dataclass(frozen=True)
+class PredictionGrid:
+    """Relative times ``tau_s`` (G,) and the HCW STM on them (G, 6, 6) for mean motion n."""
+
+    n_rad_s: float
+    tau_s: np.ndarray
+    phi: np.ndarray
+    phi_pos: np.ndarray  # position rows of Phi (G, 3, 6), contiguous: r(tau) = Phi_r x0
+    phi_pos_t: np.ndarray  # their transposes (G, 6, 3), contiguous
+
+
+@lru_cache(maxsize=32)
+def _cached_grid(n_rad_s: float, horizon_s: float, grid_points: int) -> PredictionGrid:
+    tau = np.linspace(0.0, horizon_s, grid_points)
+    phi = cw_stm(n_rad_s, tau)
+    phi_pos = np.ascontiguousarray(phi[:, :3, :])
+    phi_pos_t = np.ascontiguousarray(np.swapaxes(phi_pos, 1, 2))
+    for a in (tau, phi, phi_pos, phi_pos_t):
+        a.setflags(write=False)
+    return PredictionGrid(n_rad_s, tau, phi, phi_pos, phi_pos_t)
+
+
+def prediction_grid(chief: ChiefOrbit, horizon_revs: float = 1.0, grid_points: int = 1000):
+    """The (cached) grid of ``grid_points`` instants over ``horizon_revs`` chief periods."""
+    if not (np.isfinite(horizon_revs) and horizon_revs > 0):
+        raise ConfigError(f"assessment: horizon_revs must be > 0, got {horizon_revs!r}")
+    if int(grid_points) < 2:
+        raise ConfigError(f"assessment: grid_points must be >= 2, got {grid_points!r}")
+    horizon_s = float(horizon_revs) * chief.period_s
+    return _cached_grid(chief.mean_motion_rad_s, horizon_s, int(grid_points))
+
+
+def predict_cw(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
+    """HCW free drift of B epochs: x (B, 6) m, m/s; P (B, 6, 6) -> means (B, G, 6), C_r (B, G, 3, 3).
+
+    C_r(tau) = Phi_r(tau) P Phi_r(tau)^T (linear covariance propagation, Goggin "simplified
+    model"); only the position block is formed, never the (B, G, 6, 6) covariance.
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    G = grid.tau_s.size
+    means = (x @ grid.phi.reshape(G * 6, 6).T).reshape(-1, G, 6)  # one BLAS product
+    tmp = (grid.phi_pos.reshape(G * 3, 6) @ P).reshape(-1, G, 3, 6)  # Phi_r P, batched BLAS
+    cov = tmp @ grid.phi_pos_t  # (B, G, 3, 3)
+    return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+def predict_roe(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, **roe_kwargs):
+    """Posch's ROE + J2 + drag prediction for B epochs (loops over epochs: per-epoch contract)."""
+    from rvops.dynamics.roe import roe_predict
+
+    t0_s = np.atleast_1d(np.asarray(t0_s, dtype=float))
+    B, G = x.shape[0], grid.tau_s.size
+    means = np.empty((B, G, 6))
+    cov = np.empty((B, G, 3, 3))
+    for b in range(B):
+        m, c = roe_predict(x[b], P[b], chief, t0_s[b] + grid.tau_s, t0_s[b], **roe_kwargs)
+        means[b] = m
+        cov[b] = c[:, :3, :3]
+    return means, cov
+
+
+def predict(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, model: str = "cw"):
+    """Dispatch on ``model`` ("cw" or "roe"); returns means (B, G, 6) and C_r (B, G, 3, 3)."""
+    if model == "cw":
+        return predict_cw(x, P, grid)
+    if model == "roe":
+        return predict_roe(t0_s, x, P, chief, grid)
+    raise ConfigError(f"assessment: unknown prediction model {model!r}; known: {', '.join(MODELS)}")
+
+
+def sigma_points(x, P, kappa: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Julier's symmetric sigma points (2n+1, n) and weights (2n+1,) for x (n,), P (n, n).
+
+    chi_0 = x, chi_{+-i} = x +- sqrt(n + kappa) L_i with L L^T = P (Julier & Uhlmann 1997);
+    W_0 = kappa / (n + kappa), W_i = 1 / (2 (n + kappa)). kappa = 0 keeps every weight >= 0.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    L = _psd_sqrt(P)
+    scaled = np.sqrt(n + kappa) * L.T  # rows are the columns of L
+    chi = np.concatenate([x[None], x + scaled, x - scaled])
+    w = np.full(2 * n + 1, 0.5 / (n + kappa))
+    w[0] = kappa / (n + kappa)
+    return chi, w
+
+
+def _psd_sqrt(P) -> np.ndarray:
+    """A matrix square root L (L L^T = P) of a symmetric PSD matrix; Cholesky, else eigh."""
+    P = np.asarray(P, dtype=float)
+    try:
+        return np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(0.5 * (P + P.T))
+        if w.min() < -1e-9 * max(abs(w.max()), 1e-300):
+            raise CovarianceError(
+                f"unscented transform: covariance is not positive semi-definite (eig {w.min():.3g})"
+            ) from None
+        return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def unscented_positions(
+    t0_s: float,
+    x,
+    P,
+    chief: ChiefOrbit,
+    tau_s,
+    j2: bool = True,
+    drag=None,
+    kappa: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Goggin's UT re-evaluation: mean (K, 3) m and covariance (K, 3, 3) m^2 at tau_s (K,).
+
+    The 2n+1 sigma points of (x, P) at epoch t0_s are integrated through the nonlinear
+    inertial dynamics (J2, optional drag) as one stacked system, and recombined at each
+    requested relative time (Julier & Uhlmann 1997: mean = sum W chi, C = sum W dchi dchi^T).
+    """
+    from rvops.dynamics.orbit import propagate_relative
+
+    tau = np.atleast_1d(np.asarray(tau_s, dtype=float))
+    t_grid = np.unique(np.concatenate([[0.0], tau]))
+    chi, w = sigma_points(x, P, kappa)
+    states = propagate_relative(chief, chi, t0_s + t_grid, j2=j2, drag=drag, t0_s=t0_s)
+    idx = np.searchsorted(t_grid, tau)
+    pos = states[:, idx, :3]  # (2n+1, K, 3)
+    mean = np.einsum("s,ski->ki", w, pos)
+    d = pos - mean
+    cov = np.einsum("s,ski,skj->kij", w, d, d)
+    return mean, cov

@@ -1,0 +1,138 @@
+"""Total collision probability of a pass from its per-epoch instantaneous Pc.
+
+A fault (loss of manoeuvrability) can happen after any observation j; the chaser then drifts
+and collides with probability Pc_j (the epoch's instantaneous Pc). With a fault probability
+P_F_j per observation interval (larger at manoeuvre epochs, Goggin Exhibit 7: 1x and 10x) the
+probability that the *first* fault happens at j and leads to a collision is
+
+    P_ct^j = P_F_j Pc_j prod_{i<j} (1 - P_F_i)            (Goggin eq. 11; Breger eq. 21 with
+                                                          per-epoch f_i)
+
+Goggin eq. 12 then combines them as P_T = 1 - prod_j (1 - P_ct^j) (the paper prints
+"P_T = 1 = prod ..."; the intended 1 - prod is implemented). Breger eq. 20 sums them,
+P_col = sum_j P_ct^j, which is exact when the first fault ends manoeuvring: the events
+"first fault at j" are mutually exclusive. Goggin's product treats them as independent,
+so 1 - prod(1 - p_j) = sum p_j - sum_{i<j} p_i p_j + ... <= sum p_j: the two agree to first
+order and differ at second order in P_F (relative gap ~ P_T / 2 when many epochs contribute).
+They only differ noticeably when P_T itself is not small (tens of percent).
+Breger's overbound eq. 22 replaces Pc_j by 1 on every epoch that is not guaranteed safe
+(here: Pc_j > ``safe_pc``); it bounds P_col from above when ``safe_pc`` = 0.
+
+Which epochs count: Goggin sums from the first manoeuvre of the rendezvous sequence until
+the estimated range drops below the combined hard-body radius; pass ``start``/``end`` indices
+or a boolean ``mask`` to select that window.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rvops.errors import ConfigError, InputError
+
+
+@dataclass
+class TotalRisk:
+    """Totals (floats) and per-epoch series (N,) over the counted epochs (zeros elsewhere)."""
+
+    goggin_total: float  # eq. 12, 1 - prod(1 - P_ct^j)
+    breger_exact: float  # eq. 20-21, sum P_ct^j
+    breger_overbound: float  # eq. 22
+    p_ct: np.ndarray  # eq. 11 per epoch
+    p_fault: np.ndarray  # P_F_j used per epoch
+    cumulative_goggin: np.ndarray
+    cumulative_breger: np.ndarray
+    counted: np.ndarray  # bool mask of the epochs in the window
+
+
+def counting_window(n: int, start=None, end=None, mask=None) -> np.ndarray:
+    """Boolean mask (n,) of counted epochs: [start, end) intersected with ``mask``."""
+    window = np.zeros(n, bool)
+    window[slice(start, end)] = True
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (n,):
+            raise InputError(
+                f"total collision probability: mask must have shape ({n},), got {mask.shape}"
+            )
+        window &= mask
+    return window
+
+
+def goggin_window(
+    range_m, hardbody_radius_m: float, first_maneuver_index: int | None
+) -> np.ndarray:
+    """Goggin's window: from the first manoeuvre until the estimated range is below the CHR.
+
+    The epoch at which the range first drops below the CHR is the capture and is not counted.
+    """
+    range_m = np.asarray(range_m, dtype=float)
+    n = range_m.size
+    start = 0 if first_maneuver_index is None else int(first_maneuver_index)
+    inside = np.nonzero((range_m < hardbody_radius_m) & (np.arange(n) >= start))[0]
+    end = int(inside[0]) if inside.size else n
+    return counting_window(n, start, end)
+
+
+def _fault_probabilities(n, p_fault, is_maneuver_epoch, p_fault_maneuver) -> np.ndarray:
+    pf = np.broadcast_to(np.asarray(p_fault, dtype=float), (n,)).copy()
+    if is_maneuver_epoch is not None:
+        if p_fault_maneuver is None:
+            raise ConfigError(
+                "total collision probability: is_maneuver_epoch given without p_fault_maneuver"
+            )
+        man = np.asarray(is_maneuver_epoch, dtype=bool)
+        if man.shape != (n,):
+            raise InputError(
+                f"total collision probability: is_maneuver_epoch must have shape ({n},), got {man.shape}"
+            )
+        pf[man] = p_fault_maneuver
+    if not np.all((pf >= 0) & (pf <= 1)):
+        raise ConfigError("total collision probability: fault probabilities must lie in [0, 1]")
+    return pf
+
+
+def total_collision_probability(
+    pc,
+    p_fault,
+    is_maneuver_epoch=None,
+    p_fault_maneuver=None,
+    start: int | None = None,
+    end: int | None = None,
+    mask=None,
+    safe_pc: float = 0.0,
+) -> TotalRisk:
+    """Goggin eq. 11-12 and Breger eq. 20-22 over the counted epochs of a pass.
+
+    pc (N,) instantaneous Pc per observation; p_fault: P_F per observation interval (scalar
+    or (N,)); at epochs flagged by ``is_maneuver_epoch`` (N,) bool, ``p_fault_maneuver``
+    replaces it. ``start``/``end``/``mask`` select the counted epochs (see module docstring).
+    """
+    pc = np.atleast_1d(np.asarray(pc, dtype=float))
+    if pc.ndim != 1 or not np.all(np.isfinite(pc) & (pc >= 0) & (pc <= 1)):
+        raise InputError(
+            "total collision probability: pc must be a 1-D array of probabilities in [0, 1]"
+        )
+    n = pc.size
+    counted = counting_window(n, start, end, mask)
+    pf = np.where(
+        counted, _fault_probabilities(n, p_fault, is_maneuver_epoch, p_fault_maneuver), 0.0
+    )
+    survive = np.concatenate([[1.0], np.cumprod(1.0 - pf)[:-1]])  # prod_{i<j} (1 - P_F_i)
+    first_fault = pf * survive  # Breger eq. 21
+    p_ct = first_fault * pc  # Goggin eq. 11
+    with np.errstate(divide="ignore"):  # p_ct = 1 gives log 0 = -inf, and P_T = 1
+        cum_goggin = -np.expm1(np.cumsum(np.log1p(-p_ct)))  # eq. 12, 1 - prod(1 - P_ct^j)
+    cum_breger = np.cumsum(p_ct)  # Breger eq. 20
+    overbound = float(np.sum(first_fault[counted & (pc > safe_pc)]))  # Breger eq. 22
+    return TotalRisk(
+        goggin_total=float(cum_goggin[-1]) if n else 0.0,
+        breger_exact=float(cum_breger[-1]) if n else 0.0,
+        breger_overbound=overbound,
+        p_ct=p_ct,
+        p_fault=pf,
+        cumulative_goggin=cum_goggin,
+        cumulative_breger=cum_breger,
+        counted=counted,
+    )

@@ -1,0 +1,93 @@
+"""Monitor state machine on synthetic Pc series (Posch sec. 4.3, 5.3; Goggin capture) and the
+abort recommendation checked against an independent brute-force Pc scan."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rvops.bodies import MARS, ChiefOrbit
+from rvops.dynamics.cw import cw_stm, radial_hop_dv
+from rvops.dynamics.maneuvers import execution_covariance_6x6
+from rvops.errors import InputError
+from rvops.safety.assess import AssessmentConfig
+from rvops.safety.monitor import (
+    SafetyState,
+    abort_candidates,
+    classify_states,
+    recommend_abort,
+    run_monitor,
+)
+from rvops.safety.probability import pc_sphere
+
+S = SafetyState
+THRESHOLD = 1e-5
+
+
+def test_states_and_transitions_on_a_synthetic_series():
+    pc = np.array([0, 1e-7, 2e-5, 3e-5, 1e-7, 2e-5, 2e-5, 4e-5, 1e-3, 1e-9, 1e-9, 0.5])
+    hit = np.array([0, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 1], bool)
+    rng = np.array([50, 40, 30, 25, 20, 18, 15, 12, 10, 8, 1.5, 5.0])
+    states = classify_states(pc, hit, rng, 2.0, THRESHOLD, 3)
+    expected = [S.NOMINAL, S.CAUTION, S.WARNING, S.WARNING, S.CAUTION, S.WARNING, S.WARNING,
+                S.ABORT, S.ABORT, S.NOMINAL, S.CAPTURED, S.CAPTURED]  # fmt: skip
+    np.testing.assert_array_equal(states, expected)
+    t = np.arange(pc.size) * 10.0
+    fake = SimpleNamespace(max_pc=pc, ellipsoid_hit=hit)
+    x = np.zeros((pc.size, 6))
+    x[:, 1] = rng
+    cfg = AssessmentConfig(hardbody_radius_m=2.0)
+    res = run_monitor(t, x, np.zeros((pc.size, 6, 6)), fake, None, cfg, recommend=False)
+    got = [(tr.index, tr.from_state, tr.to_state) for tr in res.transitions]
+    assert got == [
+        (1, S.NOMINAL, S.CAUTION), (2, S.CAUTION, S.WARNING), (4, S.WARNING, S.CAUTION),
+        (5, S.CAUTION, S.WARNING), (7, S.WARNING, S.ABORT), (9, S.ABORT, S.NOMINAL),
+        (10, S.NOMINAL, S.CAPTURED),
+    ]  # fmt: skip
+    assert list(res.state_names[[0, 7, 11]]) == ["NOMINAL", "ABORT", "CAPTURED"]
+
+
+def test_threshold_is_inclusive_and_n_is_configurable():
+    states = classify_states([1e-5, 1e-5], [True, True], [9, 9], 2.0, 1e-5, 2)
+    np.testing.assert_array_equal(states, [S.WARNING, S.ABORT])
+    states = classify_states([1e-5] * 3, [True] * 3, [9] * 3, 2.0, 1e-5, 1)
+    np.testing.assert_array_equal(states, [S.ABORT] * 3)
+
+
+def _brute_max_pc(x, P, chief, cfg):
+    tau = np.linspace(0, cfg.horizon_revs * chief.period_s, cfg.grid_points)
+    phi = cw_stm(chief.mean_motion_rad_s, tau)[:, :3]
+    return pc_sphere(phi @ x, phi @ P @ np.swapaxes(phi, 1, 2), cfg.hardbody_radius_m).max()
+
+
+def test_abort_recommendation_is_the_smallest_safe_candidate():
+    chief = ChiefOrbit.circular(MARS, 480e3)
+    n = chief.mean_motion_rad_s
+    x0 = np.array([0, 30.0, 0, radial_hop_dv(-30.0, n), 0, 0])
+    x = cw_stm(n, 0.1 * chief.period_s) @ x0  # early on a collision hop
+    P = np.diag([0.05] * 3 + [2e-5] * 3) ** 2
+    cfg = AssessmentConfig(hardbody_radius_m=2.0, grid_points=300)
+    assert _brute_max_pc(x, P, chief, cfg) > 0.5
+    rec = recommend_abort(100.0, x, P, chief, cfg, index=4)
+    assert rec.found
+    assert rec.index == 4
+    dv6 = np.r_[np.zeros(3), rec.dv_ric_mps]
+    Pm = P + execution_covariance_6x6(rec.dv_ric_mps)
+    pc = _brute_max_pc(x + dv6, Pm, chief, cfg)
+    assert pc < THRESHOLD
+    assert rec.predicted_max_pc == pytest.approx(pc, rel=1e-9, abs=1e-15)
+    names, dvs = abort_candidates()
+    smaller = np.linalg.norm(dvs, axis=1) < rec.dv_mps * (1 - 1e-9)
+    for dv in dvs[smaller]:
+        pc_small = _brute_max_pc(
+            x + np.r_[np.zeros(3), dv], P + execution_covariance_6x6(dv), chief, cfg
+        )
+        assert pc_small >= THRESHOLD
+
+
+def test_monitor_rejects_mismatched_inputs():
+    fake = SimpleNamespace(max_pc=np.zeros(3), ellipsoid_hit=np.zeros(3, bool))
+    with pytest.raises(InputError, match="run_monitor"):
+        run_monitor(
+            np.zeros(3), np.zeros((2, 6)), np.zeros((2, 6, 6)), fake, None, AssessmentConfig()
+        )
