@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-SUITES = ("probability", "assessment", "filters", "analyze", "plan", "trade", "nightly")
+SUITES = ("probability", "assessment", "filters", "simulate", "analyze", "plan", "trade", "nightly")
 
 
 @dataclass

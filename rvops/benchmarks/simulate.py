@@ -1,0 +1,56 @@
+"""Benchmarks of `rvops simulate` (in memory) and of the MCAP reader on the shipped scenarios."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from rvops.benchmarks import BenchRow, median_seconds
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios"
+
+
+def run(quick: bool = False) -> list[BenchRow]:
+    from rvops.sim.scenario import load_scenario
+    from rvops.sim.simulate import simulate, write_run
+    from rvops.telemetry.mcap_io import open_run
+
+    repeat = 3 if quick else 5
+    rows = []
+    for name, model in (
+        ("msr_ballistic", "cw"),
+        ("msr_four_hops_straight_line", "cw"),
+        ("msr_four_hops_straight_line", "hifi"),
+    ):
+        scn = load_scenario(SCENARIOS / f"{name}.toml", {"run.model": model})
+        run_ = simulate(scn)
+        rows.append(
+            BenchRow(
+                "simulate",
+                f"{name} [{model}]",
+                median_seconds(lambda s=scn: simulate(s), repeat),
+                repeat,
+                "< 1 s (cw)",
+                f"{len(run_.records)} records",
+            )
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "run.mcap"
+        write_run(run_, path)
+
+        def read_all():
+            with open_run(path) as reader:
+                return sum(1 for _ in reader.iter_records())
+
+        n = read_all()
+        rows.append(
+            BenchRow(
+                "simulate",
+                "read MCAP (validated)",
+                median_seconds(read_all, repeat),
+                repeat,
+                "",
+                f"{n} records",
+            )
+        )
+    return rows
