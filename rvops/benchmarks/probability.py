@@ -1,14 +1,26 @@
 """Benchmarks of rvops.safety.probability and ellipsoid: medians per evaluation, and the naive
 reference (scipy nested quadrature of the multivariate normal pdf over the sphere) in the
-same run with the speed-up ratio."""
+same run with the speed-up ratio.
+
+Realistic batches: CW free drift over one revolution from a converged filter covariance
+(0.1 m, 1 mm/s per axis) at 10-50 m range, R = 2 m, split by which pc_sphere branch answers
+(negligible exit, ~1 exit, quadrature) and the unsplit mix."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from rvops.benchmarks import BenchRow, median_seconds
+from rvops.dynamics.cw import propagate_covariance, propagate_state
 from rvops.safety.ellipsoid import ellipsoid_distance
-from rvops.safety.probability import pc_mad, pc_sphere
+from rvops.safety.probability import _fast_exits, _principal, pc_mad, pc_sphere
+
+# Realistic-batch scenario (see module docstring).
+REAL_RADIUS_M = 2.0
+REAL_MEAN_MOTION = 2.0 * np.pi / 5554.0  # ~400 km LEO, rad/s
+REAL_P0 = np.diag([0.1**2] * 3 + [1e-3**2] * 3)  # m^2, (m/s)^2
+REAL_VELOCITY_SIGMA = 0.01  # m/s, drift velocities of the starting states
+REAL_GRID = 100  # instants per revolution
 
 SUITE = "probability"
 
@@ -44,6 +56,71 @@ def _naive_pc(mean, cov, radius):
     )[0]
 
 
+def _drift_cases(n_starts: int, range_m: tuple[float, float], revs: float, seed: int):
+    """Predicted means/covariances (n_starts * REAL_GRID, ...) of CW free drifts."""
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(n_starts, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pos = u * rng.uniform(*range_m, n_starts)[:, None]
+    x0 = np.concatenate([pos, rng.normal(size=(n_starts, 3)) * REAL_VELOCITY_SIGMA], 1)
+    t = np.linspace(0.0, revs * 2.0 * np.pi / REAL_MEAN_MOTION, REAL_GRID)
+    means = propagate_state(x0[:, None, :], REAL_MEAN_MOTION, t[None, :])[..., :3]
+    covs = propagate_covariance(REAL_P0, REAL_MEAN_MOTION, t)[..., :3, :3]
+    covs = np.broadcast_to(covs, (n_starts, REAL_GRID, 3, 3))
+    return means.reshape(-1, 3), covs.reshape(-1, 3, 3)
+
+
+def _realistic_batches(n: int):
+    """(mix of 3 n, then negligible, ~1, intermediate of about n each) batches."""
+    mix = _drift_cases(max(3 * n // REAL_GRID, 1), (10.0, 50.0), 1.0, seed=1)
+    # A larger pool to draw enough of each branch from; ~1 cases: drifts starting within the
+    # sphere, early in the revolution.
+    pool = _drift_cases(max(20 * n // REAL_GRID, 1), (10.0, 50.0), 1.0, seed=2)
+    near = _drift_cases(max(n // REAL_GRID, 1), (0.0, 0.8), 0.05, seed=3)
+    means = np.concatenate([pool[0], near[0]])
+    covs = np.concatenate([pool[1], near[1]])
+    m, lam = _principal(means, covs)
+    negligible, certain, _ = _fast_exits(m, lam, np.full(len(m), REAL_RADIUS_M))
+    middle = ~negligible & ~certain
+    pick = [np.nonzero(mask)[0][:n] for mask in (negligible, certain, middle)]
+    return [mix] + [(means[i], covs[i]) for i in pick]
+
+
+def _realistic_rows(n: int, repeat: int) -> list[BenchRow]:
+    rows = []
+    names = ("mix (as predicted)", "negligible exits", "~1 exits", "intermediate (quadrature)")
+    for name, (means, covs) in zip(names, _realistic_batches(n), strict=True):
+        per = median_seconds(lambda m=means, c=covs: pc_sphere(m, c, REAL_RADIUS_M), repeat=repeat)
+        per /= max(len(means), 1)
+        rows.append(
+            BenchRow(
+                SUITE,
+                f"pc_sphere realistic CW drift, {name} x{len(means)} (per eval)",
+                per,
+                repeat,
+                "<= 20-50 us (mix)",
+            )
+        )
+    means, covs = _realistic_batches(n)[3]
+    k = min(3, len(means))
+    naive = (
+        median_seconds(
+            lambda: [_naive_pc(means[i], covs[i], REAL_RADIUS_M) for i in range(k)], repeat=1
+        )
+        / k
+    )
+    rows.append(
+        BenchRow(
+            SUITE,
+            "naive tplquad, realistic intermediate cases (per eval)",
+            naive,
+            1,
+            note=f"speed-up vs pc_sphere intermediate batch {naive / rows[3].median_s:.0f}x",
+        )
+    )
+    return rows
+
+
 def run(quick: bool = False) -> list[BenchRow]:
     n_batch = 200 if quick else 1000
     repeat = 3 if quick else 5
@@ -71,4 +148,5 @@ def run(quick: bool = False) -> list[BenchRow]:
             note=f"speed-up vs pc_sphere batched {naive / batched:.0f}x, scalar {naive / scalar:.0f}x",
         )
     )
+    rows += _realistic_rows(300 if quick else 1000, repeat)
     return rows

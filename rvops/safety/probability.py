@@ -5,8 +5,34 @@ Method of ``pc_sphere`` (the accurate one) and why
 P = P(|r|^2 <= R^2) is a generalised non-central chi-square CDF (weights = eigenvalues of the
 covariance, non-centralities = squared principal-frame mean over eigenvalue); Goggin eq. 10
 integrated over the sphere (as printed eq. 10 lacks the "=", the minus in the exponent and the
-square root on |C_r|; the standard normal density is used). We evaluate it by nested quadrature with the last coordinate in
-closed form:
+square root on |C_r|; the standard normal density is used). Each case goes to one of five
+branches, chosen from the principal-frame mean m and eigenvalues l3 <= l2 <= l1 (sigma_i =
+sqrt(l_i)):
+
+1. Negligible exit (rigorous). d_M = minimum Mahalanobis distance from the mean to the ball;
+   every point of the ball has (x - m)^T S^-1 (x - m) >= d_M^2, and that quadratic form is
+   chi^2_3 distributed, so P <= P(chi^2_3 >= d_M^2). A lower bound on d_M^2 comes from weak
+   Lagrange duality (valid for any multiplier, so independent of solver convergence): see
+   ``_mahalanobis_gap_squared``. Bound < NEGLIGIBLE_BOUND (1e-16) -> return 0 (error < 1e-16).
+2. Certain exit (rigorous). The Mahalanobis ball of radius D = (R - |m|)/sigma_max around the
+   mean lies inside the sphere (triangle inequality), so 1 - P <= P(chi^2_3 >= D^2) =: b;
+   b < CERTAIN_BOUND (2e-7) -> return 1 - b/2 (error <= 1e-7 absolute and relative).
+3. Polar branch (sigma_2 >= POLAR_MIN_SIGMA R = 0.1 R): the thinnest principal axis x3 in
+   closed form, D(h) = P(|x3| <= h) from erfc (tail-accurate), polar coordinates in the
+   (x1, x2) plane: P = int D(sqrt(R^2 - rho^2)) rho A(rho) drho with A the angular integral of
+   the plane density (periodic, trapezoid rule, order from a Fourier-mode bound), integrated in
+   phi (h = R sin phi, rho = R cos phi), Gauss-Legendre on pieces split where D switches on
+   (h = |m3| + k s3) and on uniform pieces sized by the log-integrand's slope. The sphere is
+   exact (D depends on rho only), so pancakes (sigma_3 << R << sigma_1, the old worst case),
+   needles with sigma_2 >= 0.1 R and condition numbers to 1e8+ need nothing special.
+4. Needle branch (sigma_2 < 0.1 R <= 3 sigma_1, sigma_3 > 0): the LONG axis x1 in closed
+   form (D1(h) = P(|x1| <= h), smooth since sigma_1 >~ R), the small (x2, x3) blob integrated
+   in a plane frame rotated so that v points at the blob centre: outer u over +-10 sigma,
+   split at the mean, +-3 sigma and at the two points where the chord end crosses the
+   conditional mean of v (+-4 layer widths); inner v over the chord clipped to +-10 sigma,
+   split at the conditional mean +-3 sigma, beta-clustered at chord ends. The predicted
+   covariances of real passes are mostly such needles (along-track growth).
+5. Cartesian nested quadrature (the rest: small blobs with sigma_1 < R/3):
 
     P = int dx1 p(x1) int dx2 p(x2 | x1) D(h),   h = sqrt(R^2 - x1^2 - x2^2),
     D(h) = P(|x3| <= h | x1, x2) = Q((mu3 - h)/s3) - Q((mu3 + h)/s3),
@@ -31,12 +57,19 @@ Exactly singular directions: a zero conditional sigma turns that level into a po
 node, weight 1) or D into an indicator whose steps are split points, so rank-deficient
 covariances need no special path.
 
-Measured accuracy (against the isotropic closed form, gx2's Ruben series and an adaptive
-nested quadrature): isotropic, sigma 1e-3..1e3 R, means to 40 sigma: <= 6e-7 relative; mildly
-anisotropic and needle-like covariances: <= 1e-7. Known limit: "pancakes" (one eigenvalue far
-below the other two, sigma_min ~ 0.01 R, sigma_max >> R) with the mean inside the sphere can be
-off by up to ~6e-3 relative (the thin direction is not the closed-form axis there); see the
-helper report. Cost: ~10^3-10^4 nodes per case, ~1-5 ms per evaluation on this machine.
+Measured accuracy. Polar branch: <= 5e-10 relative on 350 random cases (sigma_2 0.1..1e3 R,
+sigma_1/sigma_2 to 100, sigma_3 to 1e-4 sigma_1, means to 9 Mahalanobis units outside) against
+an adaptive scipy quadrature in (rho, theta) (tests/safety/oracles.py, itself cross-checked
+against an adaptive Cartesian one). Needle branch: <= 1e-7 on 48 random needles (sigma_2
+1e-3..0.1 R, sigma_1 0.35..1e3 R) against an adaptive needle oracle (long axis closed form),
+and equal to a 60x60 Gauss-Hermite rule for a centred needle; the Cartesian branch was up to
+6e-6 off on the sample pass' needles. Cartesian branch: isotropic sigma 1e-3..0.1 R, means to
+40 sigma: <= 6e-7; near-isotropic blobs <= ~1e-7 (16 vs 24 nodes per piece).
+Known limit of the Cartesian branch: thin pancakes with sigma_3 << sigma_2 < 0.1 R and
+sigma_1 < R/3 (e.g. sigma = (1.2e-5, 0.037, 0.05) R near the surface) can be off by up to
+~1e-2 relative.
+Cost (this machine, batched, noisy): exits ~3-15 us, polar ~50-400 us, needle ~0.5-1 ms,
+Cartesian ~1-6 ms per case.
 
 Why not the alternatives: Imhof's inversion returns P as 1/2 minus an O(1) integral, so
 P ~ 1e-12 needs 1e-18 absolute accuracy (impossible in doubles); Ruben's series converges like
@@ -64,6 +97,7 @@ LAYER_WIDTHS = 6.0
 DEGENERATE_SIGMA_FRACTION = 1e-7
 # Newton steps of the secular equation (it places the frame and split points, not the answer).
 _SECULAR_NEWTON_STEPS = 30
+_SECULAR_CONVERGED = 1e-12  # |Newton step| in log t below which the iteration stops
 # Cases evaluated together in pc_sphere (memory: ~PC_CHUNK * 9000 nodes * ~20 temporaries).
 PC_CHUNK = 64
 # Split points closer than this fraction of the interval are one point (for the clustering).
@@ -139,8 +173,11 @@ def _nearest_in_ball(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarra
             q = 1.0 / (1.0 + t * lam)
             s0 = np.maximum(np.sum(m2 * q * q, axis=-1), 1e-300)
             slope = np.minimum(-2.0 * np.sum(m2 * lam * t * q**3, axis=-1) / s0, -1e-300)
-            step = np.nan_to_num((np.log(s0) - log_r2) / slope)
+            step = np.where(outside, np.nan_to_num((np.log(s0) - log_r2) / slope), 0.0)
             u = np.clip(u - np.clip(step, -5.0, 5.0), -700.0, 700.0)
+            # Converged everywhere (quadratic convergence: the next step would be ~1e-24).
+            if not np.any(np.abs(step) > _SECULAR_CONVERGED):
+                break
         x = m / (1.0 + np.exp(u)[..., None] * lam)
     return np.where(outside[..., None], x, m), np.where(outside, np.exp(u), 0.0)
 
@@ -391,33 +428,35 @@ def _sphere_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.nda
 POLAR_MIN_SIGMA = 0.1
 # Gauss-Legendre order per piece of the h = sqrt(R^2 - rho^2) integral (pieces split at
 # |m3| + k s3, where D changes; D is an erf, analytic on each piece).
-POLAR_NODES_PER_PIECE = 10
+POLAR_NODES_PER_PIECE = 16
 POLAR_CUTS_SIGMAS = (-8.0, -3.0, 0.0, 3.0, 8.0)
 # Trapezoid orders available for the angular integral (chosen per case from its mode count).
 POLAR_ANGULAR_ORDERS = (16, 24, 32, 48, 64, 96, 128, 192, 256)
+# Nodes (cases x phi nodes x angles) per evaluated block: bounds memory (~16 MB a temporary).
+POLAR_MAX_NODES = 2_000_000
 # Largest log-slope x length of a uniform phi piece (see _polar_pieces).
-POLAR_PIECE_SLOPE = 4.5
+POLAR_PIECE_SLOPE = 12.0
 _POLAR_GL = np.polynomial.legendre.leggauss(POLAR_NODES_PER_PIECE)
 
 
 def _polar_modes(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Trapezoid order for the angular integral over rho <= r (aliasing error < ~1e-10 rel.).
+    """Trapezoid order for the angular integral over rho <= r (aliasing error < ~1e-8 rel.).
 
     In the (x1, x2) plane the exponent is const + z cos(t - phi) - w cos(2 t) with
     z = rho |(m1/l1, m2/l2)| and w = rho^2 (1/l2 - 1/l1)/4 (l1 >= l2). The trapezoid rule with
     N points errs by the Fourier modes at multiples of N; those of exp(z cos) are
-    I_k(z)/I_0(z) ~ exp(-k^2/(2z)) (< 1e-10 for k > 7 sqrt z; (z/2)^k/k! for small z, covered
-    by the constant), those of exp(w cos 2t) sit at 2j with j > 7 sqrt w; the product's modes
-    add. Non-exited cases have z <~ 36, w <= 9/4 (sigma_2 >= R/3, d_M <~ 8.7), so N <= ~80.
+    I_k(z)/I_0(z) ~ exp(-k^2/(2z)) (< 2e-8 for k > 6 sqrt z; (z/2)^k/k! for small z, covered
+    by the constant), those of exp(w cos 2t) sit at 2j with j > 6 sqrt w; the product's modes
+    add. Measured: <= 2e-14 against a 12-sigma-cut, 20-node, 3-slope reference on 600 cases.
     """
     l1, l2 = lam[..., 2], lam[..., 1]
     z = r * np.hypot(m[..., 2] / l1, m[..., 1] / l2)
     w = 0.25 * r * r * (1.0 / l2 - 1.0 / l1)
-    return 8.0 + 7.0 * np.sqrt(z) + 2.0 * (4.0 + 7.0 * np.sqrt(w))
+    return 6.0 + 6.0 * np.sqrt(z) + 2.0 * (3.0 + 6.0 * np.sqrt(w))
 
 
 def _polar_probability(
-    m: np.ndarray, lam: np.ndarray, r: np.ndarray, order: int, pieces: int
+    m: np.ndarray, lam: np.ndarray, r: np.ndarray, order: int, pieces, n_max: int | None = None
 ) -> np.ndarray:
     """P(|x| <= r) in principal coordinates with the thinnest axis x3 in closed form and polar
     coordinates (rho, t) in the (x1, x2) plane:
@@ -435,9 +474,11 @@ def _polar_probability(
     d_cuts = np.arcsin(
         np.clip((m3[..., None] + s3[..., None] * np.array(POLAR_CUTS_SIGMAS)) / r[..., None], 0, 1)
     )
-    u_cuts = np.broadcast_to(
-        0.5 * np.pi * np.arange(1, pieces) / pieces, r.shape + (pieces - 1,)
-    )
+    # Uniform cuts pi/2 j / pieces (j < pieces) per case, padded with pi/2 up to n_max pieces.
+    pieces = np.broadcast_to(np.asarray(pieces), r.shape)[..., None]
+    n_max = int(np.max(pieces)) if n_max is None else n_max
+    j = np.arange(1, n_max)
+    u_cuts = np.where(j < pieces, 0.5 * np.pi * j / pieces, 0.5 * np.pi)
     cuts = np.sort(np.concatenate([d_cuts, u_cuts], axis=-1), axis=-1)
     edges = np.concatenate(
         [np.zeros_like(r)[..., None], cuts, np.full(r.shape + (1,), 0.5 * np.pi)], axis=-1
@@ -471,7 +512,7 @@ def _polar_pieces(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Number of uniform phi pieces: the log-integrand's slope in phi is at most
     kappa = r |grad E| <= r |(m1/l1, m2/l2)| + r^2 / l2 (E the plane exponent, |x| <= r), and
     POLAR_NODES_PER_PIECE-point Gauss-Legendre integrates exp(kappa phi) over a piece of length
-    L to ~1e-11 while kappa L <= POLAR_PIECE_SLOPE."""
+    L to ~1e-15 while kappa L <= POLAR_PIECE_SLOPE (measured <= 2e-14 on 600 cases)."""
     kappa = r * np.hypot(m[..., 2] / lam[..., 2], m[..., 1] / lam[..., 1]) + r * r / lam[..., 1]
     return np.maximum(np.ceil(0.5 * np.pi * kappa / POLAR_PIECE_SLOPE), 4).astype(int)
 
@@ -481,15 +522,110 @@ def _polar(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     orders = np.array(POLAR_ANGULAR_ORDERS)
     pick = np.minimum(np.searchsorted(orders, _polar_modes(m, lam, r)), len(orders) - 1)
     pieces = _polar_pieces(m, lam, r)
-    # Round piece counts up to a few shared values so the batch splits into few groups.
-    pieces = np.where(pieces <= 8, pieces, 4 * np.ceil(pieces / 4).astype(int))
+    # Group by angular order and by piece count rounded up to a power of two (each case keeps
+    # its own uniform cuts; the group's spare cuts are empty pieces), so a batch splits into
+    # few groups.
+    bucket = 2 ** np.ceil(np.log2(pieces)).astype(int)
     out = np.empty(len(r))
-    for k, n_pieces in set(zip(pick.tolist(), pieces.tolist(), strict=True)):
-        idx = np.nonzero((pick == k) & (pieces == n_pieces))[0]
-        for i in range(0, len(idx), PC_CHUNK):
-            j = idx[i : i + PC_CHUNK]
-            out[j] = _polar_probability(m[j], lam[j], r[j], int(orders[k]), n_pieces)
+    for k, n_max in set(zip(pick.tolist(), bucket.tolist(), strict=True)):
+        idx = np.nonzero((pick == k) & (bucket == n_max))[0]
+        nodes = (len(POLAR_CUTS_SIGMAS) + n_max) * POLAR_NODES_PER_PIECE * int(orders[k])
+        chunk = max(1, min(PC_CHUNK, POLAR_MAX_NODES // nodes))
+        for i in range(0, len(idx), chunk):
+            j = idx[i : i + chunk]
+            out[j] = _polar_probability(m[j], lam[j], r[j], int(orders[k]), pieces[j], n_max)
     return out
+
+
+# Needle branch (see module docstring): sigma_2 < POLAR_MIN_SIGMA R and sigma_1 >= this * R.
+NEEDLE_MIN_SIGMA = 1.0 / 3.0
+# Gauss-Legendre orders per piece, outer (u) and inner (v) levels.
+NEEDLE_OUTER_NODES, NEEDLE_INNER_NODES = 12, 16
+# Window half-width in sigmas (dropped Gaussian mass < 2e-23 relative) and bulk cuts.
+NEEDLE_CLIP_SIGMAS = 10.0
+NEEDLE_BULK_SIGMAS = 3.0
+# Pieces +-this many layer widths around each outer switch point.
+NEEDLE_LAYER_WIDTHS = 4.0
+_NEEDLE_OUTER_RULES = _piece_rules(NEEDLE_OUTER_NODES)
+_NEEDLE_INNER_RULES = _piece_rules(NEEDLE_INNER_NODES)
+
+
+def _rule_on_pieces(edges: np.ndarray, powers: np.ndarray, rules):
+    """Nodes/weights over sorted edges (..., K+1), clustered at each edge with its power."""
+    g_tab, w_tab = rules
+    start, length = edges[..., :-1], np.diff(edges, axis=-1)
+    p_left, p_right = powers[..., :-1], powers[..., 1:]
+    # Keep only as many pieces as the fullest row has non-empty ones (the rest add nothing).
+    order = np.argsort(length <= 0, axis=-1, kind="stable")
+    keep = max(int(np.max(np.sum(length > 0, axis=-1), initial=1)), 1)
+    order = order[..., :keep]
+    start, length = np.take_along_axis(start, order, -1), np.take_along_axis(length, order, -1)
+    p_left, p_right = np.take_along_axis(p_left, order, -1), np.take_along_axis(p_right, order, -1)
+    g = g_tab[p_left - 1, p_right - 1]
+    w = w_tab[p_left - 1, p_right - 1]
+    x = start[..., None] + length[..., None] * g
+    shape = x.shape[:-2] + (-1,)
+    return x.reshape(shape), (length[..., None] * w).reshape(shape)
+
+
+def _window_edges(lo, hi, chord, cuts):
+    """Edges [lo, sorted cuts clipped to [lo, hi], hi] and their clustering powers: 2 where an
+    edge is a chord end (|edge| = chord: sqrt behaviour there becomes analytic), else 1."""
+    cuts = np.sort(np.clip(cuts, lo[..., None], hi[..., None]), axis=-1)
+    edges = np.concatenate([lo[..., None], cuts, hi[..., None]], axis=-1)
+    at_end = np.abs(np.abs(edges) - chord[..., None]) <= 1e-12 * chord[..., None]
+    return edges, np.where(at_end, END_DISC_EDGE, END_PLAIN)
+
+
+def _needle_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """P(|x| <= r) for a needle (principal axes; l1 >= R^2/9, l2, l3 < (0.1 R)^2, l3 > 0):
+
+        P = int du p(u) int dv p(v | u) D1(sqrt(r^2 - u^2 - v^2)),  D1(h) = P(|x1| <= h),
+
+    with the long axis x1 in closed form (D1 smooth on the scale sigma_1 >~ R) and (u, v) the
+    (x2, x3) plane rotated so that v points at the plane mean (mean (0, rho0)). Inner: the chord
+    |v| <= sqrt(r^2 - u^2) clipped to +-10 conditional sigmas, split at the conditional mean
+    +-3 sigma, clustered at chord ends. Outer: +-10 sigma window, split at the mean, +-3
+    sigma and at the two points where the chord end crosses the conditional mean (where the
+    inner mass switches on; Sec. "outer switch" of the Cartesian branch), +-4 layer widths."""
+    s1, m1 = np.sqrt(lam[..., 2]), m[..., 2]
+    l2, l3, p2, p3 = lam[..., 1], lam[..., 0], m[..., 1], m[..., 0]
+    rho0 = np.hypot(p2, p3)
+    safe = np.where(rho0 > 0, rho0, 1.0)
+    cth, sth = np.where(rho0 > 0, p2 / safe, 0.0), np.where(rho0 > 0, p3 / safe, 1.0)
+    # u = -sth x2 + cth x3, v = cth x2 + sth x3 (v along the plane mean).
+    a = sth * sth * l2 + cth * cth * l3
+    c = sth * cth * (l3 - l2)
+    k = c / a  # E[v | u] = rho0 + k u
+    sv = np.sqrt(l2 * l3 / a)  # sd(v | u) = sqrt(det / a)
+    su = np.sqrt(a)
+    lo = np.maximum(-r, -NEEDLE_CLIP_SIGMAS * su)
+    hi = np.minimum(r, NEEDLE_CLIP_SIGMAS * su)
+    rt_lo, rt_hi, has = _quadratic_roots(1.0 + k * k, rho0 * k, rho0 * rho0 - r * r)
+    cuts = [np.zeros_like(r), -NEEDLE_BULK_SIGMAS * su, NEEDLE_BULK_SIGMAS * su]
+    for root in (rt_lo, rt_hi):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            chord = np.sqrt(np.maximum(r * r - root * root, 0.0))
+            width = np.nan_to_num(sv / np.abs(-root / chord - k), nan=0.0, posinf=0.0)
+        root = np.where(has, root, 0.0)
+        width = np.where(has, NEEDLE_LAYER_WIDTHS * width, 0.0)
+        cuts += [root, root - width, root + width]
+    edges, powers = _window_edges(lo, hi, r, np.stack(cuts, axis=-1))
+    u, wu = _rule_on_pieces(edges, powers, _NEEDLE_OUTER_RULES)
+    ex = (...,) + (None,)
+    wu = wu * _gauss_pdf(u, 0.0, su[ex])
+    chord = np.sqrt(np.maximum(r[ex] ** 2 - u * u, 0.0))
+    mv = rho0[ex] + k[ex] * u
+    sve = np.broadcast_to(sv[ex], u.shape)
+    vlo = np.maximum(-chord, mv - NEEDLE_CLIP_SIGMAS * sve)
+    vhi = np.maximum(np.minimum(chord, mv + NEEDLE_CLIP_SIGMAS * sve), vlo)
+    bulk = NEEDLE_BULK_SIGMAS * sve
+    v_edges, v_powers = _window_edges(vlo, vhi, chord, np.stack([mv - bulk, mv, mv + bulk], -1))
+    v, wv = _rule_on_pieces(v_edges, v_powers, _NEEDLE_INNER_RULES)
+    h = np.sqrt(np.maximum(chord[..., None] ** 2 - v * v, 0.0))
+    d1 = _interval_mass(m1[ex][..., None], s1[ex][..., None], h)
+    inner = np.sum(wv * _gauss_pdf(v, mv[..., None], sve[..., None]) * d1, axis=-1)
+    return np.sum(wu * inner, axis=-1)
 
 
 def _check_cov(cov: np.ndarray, what: str) -> None:
@@ -602,10 +738,24 @@ def pc_sphere(mean, cov, radius_m) -> np.ndarray:
 def _full_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     """The quadrature branches without the fast exits (principal-frame m, lam; finite r)."""
     polar = (np.sqrt(lam[..., 1]) >= POLAR_MIN_SIGMA * r) & (r > 0)
+    needle = ~polar & (np.sqrt(lam[..., 2]) >= NEEDLE_MIN_SIGMA * r) & (lam[..., 0] > 0) & (r > 0)
     p = np.empty(len(r))
     p[polar] = _polar(m[polar], lam[polar], r[polar])
-    p[~polar] = _quadrature(m[~polar], lam[~polar], r[~polar])
+    p[needle] = _chunked(_needle_probability, m[needle], lam[needle], r[needle])
+    rest = ~polar & ~needle
+    p[rest] = _quadrature(m[rest], lam[rest], r[rest])
     return p
+
+
+def _chunked(fn, m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """fn over PC_CHUNK-sized slices (bounds the nodes held in memory)."""
+    return np.concatenate(
+        [np.zeros(0)]
+        + [
+            fn(m[i : i + PC_CHUNK], lam[i : i + PC_CHUNK], r[i : i + PC_CHUNK])
+            for i in range(0, len(r), PC_CHUNK)
+        ]
+    )
 
 
 def _quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:

@@ -6,6 +6,10 @@
 - ``nested_quad_pc``: scipy adaptive quadrature in the principal frame (x1 outer, x2 inner,
   x3 by erfc differences), with break points at the chord features; slow but independent of
   rvops' fixed rules, frame choice and clipping.
+- ``polar_quad_pc``: scipy adaptive quadrature in (rho, theta) about the thinnest axis (closed
+  form); the oracle for the polar branch (sigma_2 >~ 0.1 R).
+- ``needle_quad_pc``: adaptive quadrature over the small (x2, x3) blob with the longest axis in
+  closed form; the oracle for needles (nested_quad_pc loses ~1e-5 on thin needles).
 - ``brute_force_ellipsoid_distance``: dense surface parametrisation + local refinement.
 """
 
@@ -128,6 +132,41 @@ def polar_quad_pc(mean, cov, radius: float, epsrel: float = 1e-11) -> float:
     width = s3 * abs(m3) / max(rs, 1e-300)
     pts = sorted({p for k in (-8, -2, 0, 2, 8) for p in [rs + k * width] if 0 < p < radius})
     return integrate.quad(g, 0, radius, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
+
+
+def needle_quad_pc(mean, cov, radius: float, epsrel: float = 1e-11) -> float:
+    """Needle oracle (for sigma_1 >~ R >> sigma_2, sigma_3): principal axes, the LARGEST
+    variance x1 in closed form (smooth there), adaptive quadrature over the small (x2, x3)
+    blob, unrotated: outer x2 (middle), inner x3 (smallest), limits +-12 sigma clipped to the
+    chord; break points at the means and where the chord end meets the x3 mean. Differs from
+    nested_quad_pc (which puts the smallest axis in closed form and can miss the blob-scale
+    curvature of a thin needle's cross-section) and from rvops' rotated fixed rules."""
+    m, lam = principal(mean, cov)
+    s = np.sqrt(lam)
+    (mb, ma, m1), (sb, sa, s1) = m, s
+
+    def pdf(x, mu, sd):
+        return np.exp(-0.5 * ((x - mu) / sd) ** 2) / (sd * np.sqrt(2.0 * np.pi))
+
+    def inner(xa):
+        w2 = radius**2 - xa * xa
+        if w2 <= 0:
+            return 0.0
+        w = np.sqrt(w2)
+        lo, hi = max(-w, mb - 12 * sb), min(w, mb + 12 * sb)
+        if lo >= hi:
+            return 0.0
+        f = lambda xb: pdf(xb, mb, sb) * _interval_mass(m1, s1, np.sqrt(max(w2 - xb * xb, 0.0)))  # noqa: E731
+        pts = [p for p in (mb,) if lo < p < hi]
+        return integrate.quad(f, lo, hi, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
+
+    lo, hi = max(-radius, ma - 12 * sa), min(radius, ma + 12 * sa)
+    if lo >= hi:
+        return 0.0
+    edge = np.sqrt(max(radius**2 - mb * mb, 0.0))
+    pts = [p for p in (ma, edge, -edge) if lo < p < hi]
+    f = lambda xa: pdf(xa, ma, sa) * inner(xa)  # noqa: E731
+    return integrate.quad(f, lo, hi, points=pts or None, epsabs=0, epsrel=epsrel, limit=400)[0]
 
 
 def brute_force_ellipsoid_distance(point, center, half_sizes, rotation, n_grid: int = 150) -> float:

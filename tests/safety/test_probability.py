@@ -1,11 +1,14 @@
-"""Collision probability: pc_sphere against closed forms, scipy ncx2, gx2 Ruben, an adaptive
-nested quadrature and Monte Carlo; MAD's agreement and breakdown; MC and box estimates."""
+"""Collision probability: pc_sphere against closed forms, scipy ncx2, gx2 Ruben, adaptive
+nested / polar / needle quadratures, Gauss-Hermite and Monte Carlo; the fast exits' bounds and
+their agreement with the full quadrature across the thresholds; batched == scalar; MAD's
+agreement and breakdown; MC and box estimates."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from oracles import isotropic_pc, nested_quad_pc, polar_quad_pc, ruben_pc
+from oracles import isotropic_pc, needle_quad_pc, nested_quad_pc, polar_quad_pc, ruben_pc
+from scipy.special import roots_hermitenorm
 from scipy.stats import ncx2, norm
 
 from rvops.errors import CovarianceError, InputError
@@ -130,7 +133,12 @@ def test_tiny_probability_in_log_space():
         assert abs(np.log(p) / np.log(ref) - 1) <= LOG_REL_TOL
     # Deeper (P ~ 1e-20 .. 1e-90, and 40 sigma): the negligible exit returns exactly 0, which
     # is within the 1e-15 absolute specification.
-    for sigma, d, radius in [(1.0, 40.0, 30.0), (1.0, 45.0, 30.0), (0.1, 2.8, 1.0), (3.0, 60.0, 6.0)]:
+    for sigma, d, radius in [
+        (1.0, 40.0, 30.0),
+        (1.0, 45.0, 30.0),
+        (0.1, 2.8, 1.0),
+        (3.0, 60.0, 6.0),
+    ]:
         ref = isotropic_pc(sigma, d, radius)
         p = float(pc_sphere([d / np.sqrt(2), 0.0, -d / np.sqrt(2)], sigma**2 * np.eye(3), radius))
         assert 0 < ref < NEGLIGIBLE_BOUND
@@ -441,7 +449,8 @@ def test_negligible_exit_agrees_with_quadrature_across_threshold(sigma):
     mean = np.stack([d, 0 * d, 0 * d], -1)
     lam = np.full((len(d), 3), sigma**2)
     bound = _chi2_3_sf(_mahalanobis_gap_squared(mean, lam, np.ones(len(d))))
-    assert np.any(bound < NEGLIGIBLE_BOUND) and np.any(bound > NEGLIGIBLE_BOUND)
+    assert np.any(bound < NEGLIGIBLE_BOUND)
+    assert np.any(bound > NEGLIGIBLE_BOUND)
     p = pc_sphere(mean, sigma**2 * np.eye(3), 1.0)
     full = _full_quadrature(mean, lam, np.ones(len(d)))
     _check(p, [isotropic_pc(sigma, x, 1.0) for x in d])
@@ -456,7 +465,8 @@ def test_certain_exit_agrees_with_quadrature_across_threshold(sigma):
     mean = np.stack([0 * d, d, 0 * d], -1)
     lam = np.full((len(d), 3), sigma**2)
     outside = _chi2_3_sf(depth**2)
-    assert np.any(outside < CERTAIN_BOUND) and np.any(outside > CERTAIN_BOUND)
+    assert np.any(outside < CERTAIN_BOUND)
+    assert np.any(outside > CERTAIN_BOUND)
     p = pc_sphere(mean, sigma**2 * np.eye(3), 1.0)
     _check(p, [isotropic_pc(sigma, x, 1.0) for x in d])
     _check(p, _full_quadrature(mean, lam, np.ones(len(d))))
@@ -470,6 +480,7 @@ def test_vectorised_equals_scalar_across_branches():
         ((0.01, 0.02, 0.03), (0.0, 0.0, 0.1)),  # certain
         ((0.01, 0.02, 0.03), (0.0, 0.0, 2.0)),  # negligible
         ((0.01, 0.02, 0.03), (0.0, 0.05, 1.01)),  # Cartesian (sigma_2 < POLAR_MIN_SIGMA R)
+        ((0.02, 0.03, 1.0), (0.5, 0.9, 0.2)),  # needle
         ((1e-3, 1e-3, 1e-3), (0.3, 0.3, 0.88)),
     ]:
         m, c = _rotated(sig, mean, rng)
@@ -478,3 +489,53 @@ def test_vectorised_equals_scalar_across_branches():
     batch = pc_sphere(np.array(means), np.array(covs), 1.0)
     scalar = [float(pc_sphere(m, c, 1.0)) for m, c in zip(means, covs, strict=True)]
     np.testing.assert_allclose(batch, scalar, rtol=BATCH_SCALAR_REL, atol=1e-300)
+
+
+# --- Needles (sigma_2 < 0.1 R <~ sigma_1), against the needle oracle ---
+NEEDLE_CASES = [
+    # principal sigmas (small, middle, long) and principal-frame mean, R = 1
+    ((0.0299, 0.0299, 63.5), (0.088, -0.0016, -5.49)),  # sample-pass needle (R = 2 scaled)
+    ((0.0101, 0.0198, 0.573), (-0.905, -0.410, -0.128)),  # blob at the chord edge
+    ((2.2e-3, 2.4e-3, 314.7), (4.2e-3, -9.2e-5, -5.7e-3)),  # through the centre
+    ((1e-3, 3e-3, 2.0), (0.2, 0.97, 0.1)),  # crossing the surface
+    ((1e-4, 0.05, 30.0), (0.3, 0.9, 5.0)),  # flat needle, cond 1e11, near the edge
+    ((0.02, 0.03, 1.0), (0.5, 0.9, 0.2)),  # outside, P small
+]
+
+
+@pytest.mark.parametrize(("sig", "mean"), NEEDLE_CASES)
+def test_needles_against_needle_oracle(sig, mean):
+    mean, cov = _rotated(sig, mean, np.random.default_rng(int(1e4 * sig[0]) % 83))
+    _check(pc_sphere(mean, cov, 1.0), needle_quad_pc(mean, cov, 1.0))
+
+
+def test_needle_through_centre_against_gauss_hermite():
+    # Blob far from the cross-section's edge: P = E[D1(sqrt(R^2 - x2^2 - x3^2))] with D1 the
+    # long axis' interval mass, a smooth integrand; 60 x 60 Gauss-Hermite is exact to ~1e-15.
+    sig, m = np.array([2.2e-3, 2.4e-3, 314.7]), np.array([4.2e-3, -9.2e-5, -5.7e-3])
+    x, w = roots_hermitenorm(60)
+    w = w / w.sum()
+    x3, x2 = m[0] + sig[0] * x[:, None], m[1] + sig[1] * x[None, :]
+    h = np.sqrt(1.0 - x3**2 - x2**2)
+    d1 = norm.cdf((h - m[2]) / sig[2]) - norm.cdf((-h - m[2]) / sig[2])
+    ref = np.sum(w[:, None] * w[None, :] * d1)
+    _check(pc_sphere(m, np.diag(sig**2), 1.0), ref)
+
+
+def test_random_needles_against_needle_oracle():
+    rng = np.random.default_rng(78)
+    means, covs = [], []
+    while len(means) < 12:
+        s2 = 10 ** rng.uniform(-3, -1)
+        sig = np.array([s2 * 10 ** -rng.uniform(0, 2), s2, 10 ** rng.uniform(-0.45, 3)])
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        k = rng.uniform(0, 8)
+        mean = u * rng.uniform(0, 1) if rng.random() < 0.4 else u * (1 + k * np.sqrt(u**2 @ sig**2))
+        m, c = _rotated(sig, mean, rng)
+        p = float(pc_sphere(m, c, 1.0))
+        if 0.0 < p < 1.0 - CERTAIN_BOUND:  # keep quadrature cases only
+            means.append(m)
+            covs.append(c)
+    p = pc_sphere(np.array(means), np.array(covs), 1.0)
+    _check(p, [needle_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)])
