@@ -1,0 +1,75 @@
+"""The operator's text log: state changes, rejected measurements, abort recommendations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.replay.result import AbortRecommendation, EpochArrays, Event, MeasurementSeries
+
+STATE_LEVEL = {
+    "NOMINAL": "INFO",
+    "CAUTION": "WARN",
+    "WARNING": "WARN",
+    "ABORT": "ERROR",
+    "CAPTURED": "INFO",
+}
+
+
+def state_change_events(e: EpochArrays) -> list[Event]:
+    """One event per change of safety state (the first epoch's state included)."""
+    if len(e) == 0:
+        return []
+    idx = np.flatnonzero(np.r_[True, e.state[1:] != e.state[:-1]])
+    out = []
+    for i in idx:
+        s = str(e.state[i])
+        prev = str(e.state[i - 1]) if i > 0 else "start"
+        out.append(
+            Event(
+                float(e.t_s[i]),
+                STATE_LEVEL.get(s, "INFO"),
+                f"state {prev} -> {s} at t = {e.t_s[i]:.1f} s: max Pc {e.pc_max[i]:.3g}, "
+                f"range {e.range_m[i]:.2f} m, ellipsoid distance {e.ellipsoid_distance_m[i]:.2f} m",
+            )
+        )
+    return out
+
+
+def rejected_measurement_events(m: MeasurementSeries) -> list[Event]:
+    return [
+        Event(
+            float(m.t_s[i]),
+            "WARN",
+            f"measurement rejected at t = {m.t_s[i]:.1f} s: NIS {m.nis[i]:.1f}",
+        )
+        for i in np.flatnonzero(~m.accepted)
+    ]
+
+
+def abort_events(aborts: list[AbortRecommendation]) -> list[Event]:
+    out = []
+    for a in aborts:
+        dv = np.asarray(a.dv_ric_mps, dtype=float)
+        out.append(
+            Event(
+                float(a.t_s),
+                "ERROR",
+                f"ABORT recommended at t = {a.t_s:.1f} s: {a.kind} dv = "
+                f"[{dv[0]:+.4f}, {dv[1]:+.4f}, {dv[2]:+.4f}] m/s RIC (|dv| = {np.linalg.norm(dv):.4f} m/s), "
+                f"predicted Pc after {a.pc_after:.2e}",
+            )
+        )
+    return out
+
+
+def build_events(
+    e: EpochArrays, m: MeasurementSeries, aborts: list[AbortRecommendation], notes: list[Event]
+) -> list[Event]:
+    """All events in time order; ``notes`` are extra lines (skipped records, recovery)."""
+    events = [
+        *notes,
+        *state_change_events(e),
+        *rejected_measurement_events(m),
+        *abort_events(aborts),
+    ]
+    return sorted(events, key=lambda ev: ev.t_s)

@@ -1,0 +1,426 @@
+"""The Rerun recording of an analysed pass: entity layout, styles, blueprint, columnar logging.
+
+Layout and conventions are documented in ``docs/recording-layout.md`` (keep them in step:
+``RECORDING_LAYOUT_VERSION`` goes up when an entity path or its meaning changes).
+Every series is sent with ``send_columns`` (one call per entity, ~100x faster than per-row
+logging); styles, the target and whole trajectories are static.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from scipy.spatial.transform import Rotation
+
+from rvops.replay.result import STATES, AnalysisResult
+
+RECORDING_LAYOUT_VERSION = 1
+APPLICATION_ID = "rvops"
+
+# RIC with radial up: x radial = Up, y in-track = Right, z cross-track = Forward (into the
+# screen). Right-handed (Up x Right = Forward), so the V-bar runs left-right and R-bar up-down
+# as in Goggin's and Breger's plots.
+VIEW_COORDINATES = rr.ViewCoordinates.URF
+
+# 0xRRGGBBAA as np.uint32: a plain list of three ints is read as ONE RGB colour by Rerun.
+STATE_COLORS = np.array(
+    [0x4CAF50FF, 0xFFEB3BFF, 0xFF9800FF, 0xF44336FF, 0x2196F3FF], dtype=np.uint32
+)
+STATE_LABELS = (
+    "Nominal",
+    "Caution (ellipsoid hit)",
+    "Warning (Pc > threshold)",
+    "Abort",
+    "Captured",
+)
+
+COLOR_ESTIMATE = [33, 150, 243]
+COLOR_TRUTH = [158, 158, 158]
+COLOR_ACCEPTED = [76, 175, 80]
+COLOR_REJECTED = [244, 67, 54]
+COLOR_ARC = [255, 152, 0]
+COLOR_ELLIPSOID = [33, 150, 243, 160]
+COLOR_MAX_PC = [244, 67, 54, 200]
+COLOR_ALONG = [255, 193, 7, 120]
+COLOR_HARDBODY = [244, 67, 54, 90]
+COLOR_BOX = [120, 144, 156]
+
+# log10 of a Pc that underflowed to 0: plotted at this floor so the series has no holes.
+LOG10_PC_FLOOR = -30.0
+
+# Entity paths (documented in docs/recording-layout.md).
+E_WORLD = "world"
+E_HARDBODY = "world/target/hardbody"
+E_BOX = "world/target/box"
+E_ESTIMATE = "world/chaser/estimate"
+E_COV = "world/chaser/estimate/cov3sigma"
+E_EST_TRAJ = "world/chaser/estimated_trajectory"
+E_TRUTH = "world/chaser/truth"
+E_TRUE_TRAJ = "world/chaser/true_trajectory"
+E_MEAS = "world/measurements/latest"
+E_MEAS_REJ = "world/measurements/rejected"
+E_ARC = "world/prediction/arc"
+E_ARC_MAXPC = "world/prediction/max_pc_cov3sigma"
+E_ARC_ALONG = "world/prediction/along_arc_cov3sigma"
+E_STATUS = "status"
+E_EVENTS = "events"
+
+SCALARS = {
+    # entity -> (series name, colour); drawn as lines
+    "metrics/log10_pc/max": ("log10 max Pc", [244, 67, 54]),
+    "metrics/log10_pc/mad": ("log10 MAD Pc", [156, 39, 176]),
+    "metrics/log10_pc/threshold": ("log10 warning threshold", [97, 97, 97]),
+    "metrics/pc/max": ("max Pc", [244, 67, 54]),
+    "metrics/pc/total_cumulative": ("cumulative total P (Goggin eq. 12)", [33, 33, 33]),
+    "metrics/distance/range_m": ("range [m]", [33, 150, 243]),
+    "metrics/distance/ellipsoid_distance_m": ("ellipsoid distance [m]", [255, 152, 0]),
+    "metrics/distance/projection_distance_m": ("projection distance [m]", [0, 150, 136]),
+    "metrics/statistics/mahalanobis_distance": ("Mahalanobis distance [-]", [103, 58, 183]),
+    "metrics/statistics/nis": ("NIS [-]", [96, 125, 139]),
+    "metrics/filter/position_error_m": ("|position error| vs truth [m]", [233, 30, 99]),
+}
+# Series that exist only at some epochs (box Pc where the ellipsoid test hits, horizon Pc
+# where computed): drawn as points so that no line bridges the epochs without a value.
+SPARSE_SCALARS = {
+    "metrics/log10_pc/box": ("log10 box Pc", [255, 152, 0]),
+    "metrics/log10_pc/horizon": ("log10 horizon Pc", [121, 85, 72]),
+}
+
+
+def ellipsoid_axes(cov: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """Half sizes (..., 3) and xyzw quaternions (..., 4) of {r: r' C^-1 r <= k}.
+
+    Eigen-decomposition C = V diag(w) V': semi-axis i has length sqrt(k w_i) along column i
+    of V; V is made a proper rotation (det +1) so it maps the ellipsoid's local axes onto
+    those columns, which is what Rerun's ``half_sizes`` + ``quaternions`` pair means.
+    """
+    cov = np.asarray(cov, dtype=float)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    w, V = np.linalg.eigh(cov)
+    V = V.copy()
+    V[..., :, 2] *= np.sign(np.linalg.det(V))[..., None]
+    half = np.sqrt(k * np.clip(w, 0.0, None))
+    flat = V.reshape(-1, 3, 3)
+    quat = Rotation.from_matrix(flat).as_quat().reshape((*V.shape[:-2], 4))  # xyzw = Rerun
+    return half, quat
+
+
+def log10_pc(pc: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.maximum(np.log10(np.clip(pc, 0.0, 1.0)), LOG10_PC_FLOOR)
+
+
+def _times(result: AnalysisResult, t_s: np.ndarray) -> list[rr.TimeColumn]:
+    utc = (result.epoch_utc_ns + np.round(t_s * 1e9).astype(np.int64)).astype("datetime64[ns]")
+    return [rr.TimeColumn("utc", timestamp=utc), rr.TimeColumn("met", duration=t_s)]
+
+
+def _ones(n: int) -> np.ndarray:
+    return np.ones(n, dtype=np.int64)
+
+
+def state_changes(states: np.ndarray) -> np.ndarray:
+    """Indices where the state differs from the previous epoch (always includes 0)."""
+    if states.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.r_[True, states[1:] != states[:-1]])
+
+
+_WHOLE = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+
+
+def blueprint(result: AnalysisResult | None = None) -> rrb.Blueprint:
+    """Default layout: 3D RIC view left; Pc, distances, filter plots, state lane, log right."""
+    eye = None
+    if result is not None and len(result.epochs):
+        pos = result.epochs.x[:, :3]
+        lo, hi = np.nanmin(pos, axis=0), np.nanmax(pos, axis=0)
+        lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)  # keep the target in the frame
+        centre = 0.5 * (lo + hi)
+        d = max(1.2 * float(np.max(hi - lo)), 10.0 * result.hardbody_radius_m, 1.0)
+        # Look from -cross-track (the viewer's "back"), a little above and behind, at the
+        # middle of the pass: the V-bar runs left-right, R-bar up-down.
+        eye = rrb.EyeControls3D(
+            position=(centre + [0.3 * d, -0.15 * d, -d]).tolist(),
+            look_target=centre.tolist(),
+            eye_up=[1.0, 0.0, 0.0],
+        )
+
+    def plot(origin: str, name: str) -> rrb.TimeSeriesView:
+        # The whole pass on the x axis (the default window follows the cursor).
+        return rrb.TimeSeriesView(origin=origin, name=name, axis_x=rrb.TimeAxis(view_range=_WHOLE))
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                origin="/world", name="Relative motion (RIC, radial up)", eye_controls=eye
+            ),
+            rrb.Vertical(
+                plot("/metrics/log10_pc", "log10 Pc"),
+                plot("/metrics/pc", "Pc (linear) & total"),
+                plot("/metrics/distance", "Distances"),
+                plot("/metrics/statistics", "Mahalanobis distance & NIS"),
+                plot("/metrics/filter", "Position error vs truth"),
+                rrb.StateTimelineView(
+                    origin="/status", name="Safety state", time_view=rrb.TimeAxis(view_range=_WHOLE)
+                ),
+                rrb.TextLogView(origin="/events", name="Events"),
+                row_shares=[3, 2, 2, 2, 1.5, 1.5, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="utc", play_state="paused", state="collapsed"),
+    )
+
+
+def write_recording(result: AnalysisResult, path: str | Path) -> None:
+    """Write the whole recording of ``result`` to ``path`` (an .rrd), blueprint embedded."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=result.run_id or None)
+    rec.save(str(path), default_blueprint=blueprint(result))
+    try:
+        _log_all(rec, result)
+        rec.flush()
+    finally:
+        rec.disconnect()
+
+
+def _log_all(rec: rr.RecordingStream, result: AnalysisResult) -> None:
+    _log_properties(rec, result)
+    _log_statics(rec, result)
+    _log_series(rec, result)
+    _log_geometry(rec, result)
+    _log_measurements(rec, result)
+    _log_arcs(rec, result)
+    _log_states(rec, result)
+    _log_events(rec, result)
+
+
+def _log_properties(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    rec.send_recording_name(f"{r.run_id} {r.scenario} ({r.model})".strip())
+    rec.send_recording_start_time_nanos(int(r.epoch_utc_ns))
+    cfg = r.config
+    rec.send_property(
+        "run",
+        rr.AnyValues(
+            scenario=r.scenario,
+            run_id=r.run_id,
+            model=r.model,
+            estimates=r.estimates,
+            rvops_version=r.rvops_version,
+            recording_layout_version=RECORDING_LAYOUT_VERSION,
+            input_file=str(r.input_path),
+            input_sha256=r.input_sha256,
+            epochs=len(r.epochs),
+        ),
+    )
+    rec.send_property(
+        "thresholds",
+        rr.AnyValues(
+            warning_threshold=cfg["warning_threshold"],
+            consecutive_warnings=cfg["consecutive_warnings"],
+            ellipsoid_k=cfg["ellipsoid_k"],
+            horizon_revs=cfg["horizon_revs"],
+            grid_points=cfg["grid_points"],
+            hardbody_radius_m=r.hardbody_radius_m,
+            p_fault_per_observation=r.p_fault_per_observation,
+            p_fault_at_maneuver=r.p_fault_at_maneuver,
+        ),
+    )
+
+
+def _log_statics(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    rec.log(E_WORLD, VIEW_COORDINATES, static=True)
+    rec.log(
+        E_HARDBODY,
+        rr.Ellipsoids3D(
+            centers=[[0.0, 0.0, 0.0]],
+            radii=[r.hardbody_radius_m],
+            colors=[COLOR_HARDBODY],
+            fill_mode=rr.components.FillMode.Solid,
+            labels=[f"combined hard body R = {r.hardbody_radius_m:g} m"],
+        ),
+        static=True,
+    )
+    rec.log(
+        E_BOX,
+        rr.Boxes3D(half_sizes=[r.box_half_extents_m], colors=[COLOR_BOX], labels=["target box"]),
+        static=True,
+    )
+    for entity, (name, color) in SCALARS.items():
+        rec.log(entity, rr.SeriesLines(names=name, colors=[color]), static=True)
+    for entity, (name, color) in SPARSE_SCALARS.items():
+        rec.log(
+            entity, rr.SeriesPoints(names=name, colors=[color], marker_sizes=[2.0]), static=True
+        )
+    rec.log(
+        E_STATUS,
+        rr.StateConfiguration(values=list(STATES), labels=list(STATE_LABELS), colors=STATE_COLORS),
+        static=True,
+    )
+
+
+def _send_scalar(rec, r: AnalysisResult, entity: str, t_s: np.ndarray, v: np.ndarray) -> None:
+    keep = np.isfinite(v)
+    if not np.any(keep):
+        return
+    rec.send_columns(
+        entity, indexes=_times(r, t_s[keep]), columns=rr.Scalars.columns(scalars=v[keep])
+    )
+
+
+def _log_series(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    e = r.epochs
+    t = e.t_s
+    series = {
+        "metrics/log10_pc/max": log10_pc(e.pc_max),
+        "metrics/log10_pc/mad": log10_pc(e.pc_mad),
+        "metrics/log10_pc/box": log10_pc(e.pc_box),
+        "metrics/log10_pc/horizon": np.where(
+            np.isfinite(e.horizon_pc), log10_pc(e.horizon_pc), np.nan
+        ),
+        "metrics/log10_pc/threshold": np.full(len(e), np.log10(r.config["warning_threshold"])),
+        "metrics/pc/max": e.pc_max,
+        "metrics/pc/total_cumulative": e.total_cumulative,
+        "metrics/distance/range_m": e.range_m,
+        "metrics/distance/ellipsoid_distance_m": e.ellipsoid_distance_m,
+        "metrics/distance/projection_distance_m": e.projection_distance_m,
+        "metrics/statistics/mahalanobis_distance": e.mahalanobis_distance,
+        "metrics/statistics/nis": e.nis,
+    }
+    if e.truth_x is not None:
+        series["metrics/filter/position_error_m"] = np.linalg.norm(
+            e.x[:, :3] - e.truth_x[:, :3], axis=-1
+        )
+    for entity, values in series.items():
+        _send_scalar(rec, r, entity, t, np.asarray(values, dtype=float))
+
+
+def _log_geometry(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    e = r.epochs
+    n = len(e)
+    if n == 0:
+        return
+    times = _times(r, e.t_s)
+    pos = e.x[:, :3].astype(np.float32)
+    rec.send_columns(
+        E_ESTIMATE,
+        indexes=times,
+        columns=rr.Points3D.columns(
+            positions=pos, colors=np.tile(COLOR_ESTIMATE, (n, 1))
+        ).partition(_ones(n)),
+    )
+    half, quat = ellipsoid_axes(e.P[:, :3, :3], r.config["ellipsoid_k"])
+    rec.send_columns(
+        E_COV,
+        indexes=times,
+        columns=rr.Ellipsoids3D.columns(
+            centers=pos, half_sizes=half.astype(np.float32), quaternions=quat.astype(np.float32)
+        ).partition(_ones(n)),
+    )
+    rec.log(E_COV, rr.Ellipsoids3D.from_fields(colors=[COLOR_ELLIPSOID]), static=True)
+    rec.log(E_EST_TRAJ, rr.LineStrips3D([pos], colors=[COLOR_ESTIMATE]), static=True)
+    if e.truth_x is not None:
+        truth = e.truth_x[:, :3].astype(np.float32)
+        rec.send_columns(
+            E_TRUTH,
+            indexes=times,
+            columns=rr.Points3D.columns(positions=truth).partition(_ones(n)),
+        )
+        rec.log(E_TRUTH, rr.Points3D.from_fields(colors=[COLOR_TRUTH]), static=True)
+        rec.log(E_TRUE_TRAJ, rr.LineStrips3D([truth], colors=[COLOR_TRUTH]), static=True)
+
+
+def _log_measurements(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    m = r.measurements
+    n = int(m.t_s.shape[0])
+    if n == 0:
+        return
+    colors = np.where(m.accepted[:, None], COLOR_ACCEPTED, COLOR_REJECTED).astype(np.uint8)
+    rec.send_columns(
+        E_MEAS,
+        indexes=_times(r, m.t_s),
+        columns=rr.Points3D.columns(
+            positions=m.position_m.astype(np.float32), colors=colors
+        ).partition(_ones(n)),
+    )
+    rejected = m.position_m[~m.accepted].astype(np.float32)
+    if rejected.size:
+        # All rejected measurements stay visible (static) so outliers are seen at any time.
+        rec.log(
+            E_MEAS_REJ,
+            rr.Points3D(rejected, colors=[COLOR_REJECTED], radii=[-4.0]),
+            static=True,
+        )
+
+
+def _log_arcs(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    a = r.arcs
+    m = int(a.epoch_index.shape[0])
+    if m == 0:
+        return
+    times = _times(r, r.epochs.t_s[a.epoch_index])
+    rec.log(E_ARC, rr.LineStrips3D.from_fields(colors=[COLOR_ARC]), static=True)
+    rec.send_columns(
+        E_ARC,
+        indexes=times,
+        columns=rr.LineStrips3D.columns(strips=a.positions_m.astype(np.float32)).partition(
+            _ones(m)
+        ),
+    )
+    k = r.config["ellipsoid_k"]
+    half, quat = ellipsoid_axes(a.max_pc_cov_m2, k)
+    rec.log(E_ARC_MAXPC, rr.Ellipsoids3D.from_fields(colors=[COLOR_MAX_PC]), static=True)
+    rec.send_columns(
+        E_ARC_MAXPC,
+        indexes=times,
+        columns=rr.Ellipsoids3D.columns(
+            centers=a.max_pc_center_m.astype(np.float32),
+            half_sizes=half.astype(np.float32),
+            quaternions=quat.astype(np.float32),
+        ).partition(_ones(m)),
+    )
+    j = int(a.along_center_m.shape[1])
+    if j == 0:
+        return
+    half, quat = ellipsoid_axes(a.along_cov_m2, k)
+    rec.log(E_ARC_ALONG, rr.Ellipsoids3D.from_fields(colors=[COLOR_ALONG]), static=True)
+    rec.send_columns(
+        E_ARC_ALONG,
+        indexes=times,
+        columns=rr.Ellipsoids3D.columns(
+            centers=a.along_center_m.reshape(-1, 3).astype(np.float32),
+            half_sizes=half.reshape(-1, 3).astype(np.float32),
+            quaternions=quat.reshape(-1, 4).astype(np.float32),
+        ).partition(np.full(m, j, dtype=np.int64)),
+    )
+
+
+def _log_states(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    e = r.epochs
+    idx = state_changes(e.state)
+    if idx.size == 0:
+        return
+    rec.send_columns(
+        E_STATUS,
+        indexes=_times(r, e.t_s[idx]),
+        columns=rr.StateChange.columns(state=[str(s) for s in e.state[idx]]),
+    )
+
+
+def _log_events(rec: rr.RecordingStream, r: AnalysisResult) -> None:
+    if not r.events:
+        return
+    events = sorted(r.events, key=lambda ev: ev.t_s)
+    t = np.array([ev.t_s for ev in events], dtype=float)
+    rec.send_columns(
+        E_EVENTS,
+        indexes=_times(r, t),
+        columns=rr.TextLog.columns(
+            text=[ev.text for ev in events], level=[ev.level for ev in events]
+        ),
+    )

@@ -1,0 +1,116 @@
+"""The in-memory result of one analysis: arrays over epochs, ready to log, tabulate or sweep.
+
+``analyze_run`` fills an :class:`AnalysisResult`; ``tables`` turns it into the epoch table and the
+summary, ``rerun_log`` into the recording. Nothing here does I/O. Times are float seconds since
+the run epoch (``epoch_utc_ns``), positions in metres in RIC (x radial, y in-track, z cross-track).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+STATES = ("NOMINAL", "CAUTION", "WARNING", "ABORT", "CAPTURED")
+
+# Which way the instant of maximum Pc was found (Goggin's three indicators, or the dense grid).
+INDICATORS = ("projection", "mahalanobis", "mad", "grid")
+
+
+@dataclass
+class EpochArrays:
+    """Per-epoch series, all of length N (one entry per filter epoch)."""
+
+    t_s: np.ndarray  # (N,) s since the run epoch
+    x: np.ndarray  # (N, 6) estimated state, m and m/s, RIC
+    P: np.ndarray  # (N, 6, 6) estimate covariance
+    range_m: np.ndarray  # (N,) |x̂ position|
+    pc_max: np.ndarray  # (N,) instantaneous maximum Pc over the horizon (accurate, sphere)
+    pc_max_time_s: np.ndarray  # (N,) absolute time (s since run epoch) of that maximum
+    pc_indicator: np.ndarray  # (N,) str, one of INDICATORS
+    projection_distance_m: np.ndarray  # (N,) Goggin eq. 1 minimum over the horizon
+    mahalanobis_distance: np.ndarray  # (N,) Goggin eq. 2 minimum (dimensionless)
+    pc_mad: np.ndarray  # (N,) Chan/MAD maximum (Goggin eq. 3-9)
+    ellipsoid_distance_m: np.ndarray  # (N,) signed, minimum over the horizon (Posch §4.2)
+    pc_box: np.ndarray  # (N,) Posch §4.3 box probability at the instant of max Pc
+    horizon_pc: np.ndarray  # (N,) any-time-in-horizon probability, NaN where not computed
+    state: np.ndarray  # (N,) str, one of STATES
+    p_fault: np.ndarray  # (N,) fault probability assigned to the epoch
+    in_risk_window: np.ndarray  # (N,) bool, epochs counted in the total probability
+    p_ct: np.ndarray  # (N,) Goggin eq. 11 per-epoch collision probability (0 outside window)
+    total_cumulative: np.ndarray  # (N,) Goggin eq. 12 running total
+    nis: np.ndarray  # (N,) normalised innovation squared, NaN without a measurement
+    accepted: np.ndarray  # (N,) bool, measurement accepted by the gate
+    maneuver: np.ndarray  # (N,) bool, a manoeuvre was applied at this epoch
+    truth_x: np.ndarray | None = None  # (N, 6) true state at the epochs, if the file has truth
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+@dataclass
+class PredictedArcs:
+    """Downsampled free-drift predictions for the recording (M epochs with an arc, M <= N)."""
+
+    epoch_index: np.ndarray  # (M,) int indices into the epochs
+    positions_m: np.ndarray  # (M, K, 3) float32 predicted mean positions along the arc
+    max_pc_center_m: np.ndarray  # (M, 3) predicted mean at the instant of max Pc
+    max_pc_cov_m2: np.ndarray  # (M, 3, 3) its position covariance
+    along_center_m: np.ndarray  # (M, J, 3) a few predicted means along the arc
+    along_cov_m2: np.ndarray  # (M, J, 3, 3) and their covariances
+
+
+@dataclass
+class MeasurementSeries:
+    """Measurements as replayed (RIC), with the gate's verdict."""
+
+    t_s: np.ndarray  # (L,)
+    position_m: np.ndarray  # (L, 3)
+    accepted: np.ndarray  # (L,) bool
+    nis: np.ndarray  # (L,)
+
+
+@dataclass
+class AbortRecommendation:
+    t_s: float
+    dv_ric_mps: np.ndarray  # (3,)
+    kind: str  # candidate family: radial, in-track, e/i-separating...
+    pc_after: float  # predicted Pc over the horizon after the manoeuvre
+
+
+@dataclass
+class Event:
+    t_s: float
+    level: str  # "INFO", "WARN" or "ERROR" (Rerun TextLog levels)
+    text: str
+
+
+@dataclass
+class AnalysisResult:
+    input_path: Path
+    input_sha256: str
+    run_id: str
+    scenario: str
+    model: str  # "simplified" or "hifi"
+    estimates: str  # "reprocess" or "onboard"
+    epoch_utc_ns: int  # absolute UTC of t = 0, integer ns since 1970
+    period_s: float  # chief orbital period
+    hardbody_radius_m: float
+    box_half_extents_m: np.ndarray  # (3,)
+    p_fault_per_observation: float
+    p_fault_at_maneuver: float
+    config: dict  # AnalysisConfig.as_dict()
+    epochs: EpochArrays
+    measurements: MeasurementSeries
+    arcs: PredictedArcs
+    totals: dict[str, float]  # formula name -> total collision probability for the pass
+    aborts: list[AbortRecommendation] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)  # reason -> records skipped
+    recovered: str | None = None  # what --recover salvaged/lost, or None
+    rvops_version: str = ""
+
+    @property
+    def rejected_count(self) -> int:
+        return int(np.count_nonzero(~self.measurements.accepted))

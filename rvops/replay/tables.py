@@ -1,0 +1,156 @@
+"""The epoch table (``OUT.epochs.parquet``, polars) and the pass summary (``OUT.summary.json``).
+
+Column and field meanings are documented in ``docs/recording-layout.md``.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from rvops.replay.result import AnalysisResult, EpochArrays
+
+SUMMARY_SCHEMA_VERSION = 1
+_AXES = ("x", "y", "z", "vx", "vy", "vz")
+
+
+def epoch_table(result: AnalysisResult) -> pl.DataFrame:
+    """One row per epoch: time, estimate, covariance diagonal, risk indicators, state."""
+    e = result.epochs
+    utc_ns = result.epoch_utc_ns + np.round(e.t_s * 1e9).astype(np.int64)
+    cols: dict[str, Any] = {
+        "t_s": e.t_s,
+        "utc": pl.Series("utc", utc_ns, dtype=pl.Int64).cast(pl.Datetime("ns", "UTC")),
+    }
+    cols |= {f"{a}_hat": e.x[:, i] for i, a in enumerate(_AXES)}
+    cols |= {f"var_{a}": e.P[:, i, i] for i, a in enumerate(_AXES)}
+    cols |= {
+        "range_m": e.range_m,
+        "pc_max": e.pc_max,
+        "pc_max_time_s": e.pc_max_time_s,
+        "pc_indicator": pl.Series("pc_indicator", e.pc_indicator.astype(str), dtype=pl.Utf8),
+        "projection_distance_m": e.projection_distance_m,
+        "mahalanobis_distance": e.mahalanobis_distance,
+        "pc_mad": e.pc_mad,
+        "ellipsoid_distance_m": e.ellipsoid_distance_m,
+        "pc_box": e.pc_box,
+        "horizon_pc": e.horizon_pc,
+        "state": pl.Series("state", e.state.astype(str), dtype=pl.Utf8),
+        "p_fault": e.p_fault,
+        "in_risk_window": e.in_risk_window.astype(bool),
+        "p_ct": e.p_ct,
+        "total_cumulative": e.total_cumulative,
+        "nis": e.nis,
+        "accepted": e.accepted.astype(bool),
+        "maneuver": e.maneuver.astype(bool),
+    }
+    if e.truth_x is not None:
+        cols["position_error_m"] = position_error_m(e)
+    return pl.DataFrame(cols)
+
+
+def position_error_m(e: EpochArrays) -> np.ndarray:
+    """|x̂ - x_true| position part, or NaN everywhere without truth."""
+    if e.truth_x is None:
+        return np.full(len(e), np.nan)
+    return np.linalg.norm(e.x[:, :3] - e.truth_x[:, :3], axis=-1)
+
+
+def _first_time(e: EpochArrays, mask: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return float(e.t_s[idx[0]]) if idx.size else None
+
+
+def time_on_collision_trajectory_s(e: EpochArrays, pc_level: float) -> float:
+    """Total time (s) of the epochs whose Pc >= ``pc_level``, each lasting until the next epoch.
+
+    The last epoch has no successor and counts for the median epoch spacing.
+    """
+    if len(e) == 0:
+        return 0.0
+    dt = np.diff(e.t_s)
+    last = float(np.median(dt)) if dt.size else 0.0
+    dt = np.append(dt, last)
+    return float(np.sum(dt[e.pc_max >= pc_level]))
+
+
+def summary(result: AnalysisResult) -> dict[str, Any]:
+    """The pass summary: DESIGN.md's fields plus both total-probability formulas and counts."""
+    e = result.epochs
+    cfg = result.config
+    n = len(e)
+    peak = int(np.nanargmax(e.pc_max)) if n and np.any(np.isfinite(e.pc_max)) else None
+    out: dict[str, Any] = {
+        "schema_version": SUMMARY_SCHEMA_VERSION,
+        "input": str(result.input_path),
+        "input_sha256": result.input_sha256,
+        "run_id": result.run_id,
+        "scenario": result.scenario,
+        "model": result.model,
+        "estimates": result.estimates,
+        "rvops_version": result.rvops_version,
+        "epochs": n,
+        "total_collision_probability": result.totals.get("goggin_eq12"),
+        "total_collision_probability_formulas": dict(result.totals),
+        "peak_pc": float(e.pc_max[peak]) if peak is not None else None,
+        "peak_pc_time_s": float(e.t_s[peak]) if peak is not None else None,
+        "time_on_collision_trajectory_s": time_on_collision_trajectory_s(
+            e, cfg["collision_trajectory_pc"]
+        ),
+        "first_caution_time_s": _first_time(e, e.state == "CAUTION"),
+        "first_warning_time_s": _first_time(e, e.state == "WARNING"),
+        "abort_time_s": _first_time(e, e.state == "ABORT"),
+        "captured_time_s": _first_time(e, e.state == "CAPTURED"),
+        "final_state": str(e.state[-1]) if n else None,
+        "abort_recommendations": [
+            {
+                "t_s": a.t_s,
+                "dv_ric_mps": [float(v) for v in a.dv_ric_mps],
+                "dv_mps": float(np.linalg.norm(a.dv_ric_mps)),
+                "kind": a.kind,
+                "pc_after": a.pc_after,
+            }
+            for a in result.aborts
+        ],
+        "rejected_measurements": result.rejected_count,
+        "measurements": int(result.measurements.t_s.shape[0]),
+        "skipped_records": dict(result.skipped),
+        "recovered": result.recovered,
+        "risk_window_epochs": int(np.count_nonzero(e.in_risk_window)),
+        "p_fault_per_observation": result.p_fault_per_observation,
+        "p_fault_at_maneuver": result.p_fault_at_maneuver,
+        "hardbody_radius_m": result.hardbody_radius_m,
+        "box_half_extents_m": [float(v) for v in result.box_half_extents_m],
+        "period_s": result.period_s,
+        "config": cfg,
+    }
+    return _json_clean(out)
+
+
+def _json_clean(v: Any) -> Any:
+    """NaN/inf -> None (JSON has neither); numpy scalars -> Python; dates -> ISO text."""
+    if isinstance(v, dict):
+        return {k: _json_clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, dt.datetime | dt.date):  # TOML dates in the config's [run] table
+        return v.isoformat()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def write_epoch_table(result: AnalysisResult, path: Path) -> None:
+    epoch_table(result).write_parquet(path)
+
+
+def write_summary(result: AnalysisResult, path: Path) -> None:
+    path.write_text(json.dumps(summary(result), indent=2) + "\n", encoding="utf-8")

@@ -1,0 +1,102 @@
+"""End to end on Posch's LEO far-range e/i spiral (Posch et al., sec. 5.1-5.4).
+
+``rvops simulate pipelines/scenarios/leo_far_range_ei_spiral.toml`` writes the pass (LEO
+~400 km, ~85 deg, J2 + drag, servicer spiralling in from ~10 km behind); ``rvops analyze`` with
+Posch's settings (8-orbit horizon, warning threshold 1e-5, 3 consecutive warnings, 3-sigma
+ellipsoid k = 14.157) replays it. Sec. 5.3: early on the ellipsoid test hits while Pc stays
+far below the threshold (CAUTION, no WARNING; Posch's max Pc ~ 8e-7). Sec. 5.4: when the
+separation shrinks both tests fail: WARNING, then ABORT after n warnings, and an abort
+manoeuvre is recommended and logged.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from rvops.cli import main as cli_main
+
+from . import rrd_read
+
+SCENARIO = (
+    Path(__file__).resolve().parents[2] / "pipelines" / "scenarios" / "leo_far_range_ei_spiral.toml"
+)
+ANALYSIS_CONFIG = """
+[prediction]
+horizon_revs = 8          # Posch sec. 3: 8 predicted orbits
+grid_points = 500       # 8 revs / 500 = 89 s steps (1/60 of an orbit); fewer points than Posch for test time
+[monitor]
+warning_threshold = 1e-5  # Posch sec. 4.3
+consecutive_warnings = 3
+ellipsoid_k = 14.157      # Posch sec. 4.2
+[filter]                  # the scenario's far-range navigation tuning (see its [onboard] table)
+q_m2_s3 = 1e-10
+initial_velocity_sigma_mps = 1.0
+"""
+MODEL = "simplified"
+THRESHOLD = 1e-5
+# "Early on": the first third of the pass (Posch's ellipsoid case is at t = 1200 s of 18000 s).
+EARLY_FRACTION = 1.0 / 3.0
+
+
+@pytest.fixture(scope="module")
+def posch(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("posch")
+    mcap = folder / "leo.mcap"
+    cfg = folder / "posch.toml"
+    cfg.write_text(ANALYSIS_CONFIG)
+    for args in (
+        ["simulate", str(SCENARIO), "-o", str(mcap), "--quiet"],
+        ["analyze", str(mcap), "--model", MODEL, "--config", str(cfg), "--quiet"],
+    ):
+        code = 0
+        try:
+            cli_main(args)
+        except SystemExit as exc:
+            code = exc.code or 0
+        assert code == 0, f"rvops {' '.join(args)} exited {code}"
+    return (
+        pl.read_parquet(folder / "leo.epochs.parquet"),
+        json.loads((folder / "leo.summary.json").read_text()),
+        folder / "leo.rrd",
+    )
+
+
+def test_early_ellipsoid_hit_with_acceptable_probability(posch):
+    """Sec. 5.3: CAUTION (ellipsoid hit) without WARNING early in the approach."""
+    df, _, _ = posch
+    t = df["t_s"].to_numpy()
+    early = t <= t[0] + EARLY_FRACTION * (t[-1] - t[0])
+    states = np.array(df["state"].to_list())
+    pc = df["pc_max"].to_numpy()
+    assert np.any(states[early] == "CAUTION")
+    assert not np.any(np.isin(states[early], ["WARNING", "ABORT"]))
+    caution = early & (states == "CAUTION")
+    assert pc[caution].max() < THRESHOLD
+    assert np.all(df["ellipsoid_distance_m"].to_numpy()[caution] <= 0.0)
+
+
+def test_warning_then_abort_when_the_separation_shrinks(posch):
+    """Sec. 5.4: WARNING -> ABORT later, at a smaller range than the early caution."""
+    df, s, _ = posch
+    assert s["first_warning_time_s"] is not None
+    assert s["abort_time_s"] is not None
+    assert s["first_warning_time_s"] < s["abort_time_s"]
+    t = df["t_s"].to_numpy()
+    r = df["range_m"].to_numpy()
+    states = np.array(df["state"].to_list())
+    first_caution = t[np.argmax(states == "CAUTION")]
+    assert np.interp(s["abort_time_s"], t, r) < np.interp(first_caution, t, r)
+
+
+def test_abort_recommendation_is_logged_with_its_dv(posch):
+    _, s, rrd = posch
+    assert s["abort_recommendations"], "no abort recommendation in the summary"
+    rec = s["abort_recommendations"][0]
+    assert rec["dv_mps"] > 0
+    texts = rrd_read.texts(rrd)
+    assert any(t.startswith("ABORT recommended") and "m/s RIC" in t for t in texts)

@@ -1,0 +1,84 @@
+"""Analysis config TOML: defaults, tables, and one-line ConfigErrors naming file and key."""
+
+from __future__ import annotations
+
+import pytest
+
+from rvops.errors import ConfigError
+from rvops.replay.config import AnalysisConfig, load_config
+
+
+def write(tmp_path, text: str):
+    p = tmp_path / "cfg.toml"
+    p.write_text(text)
+    return p
+
+
+def test_no_file_gives_defaults():
+    assert load_config(None) == AnalysisConfig()
+
+
+def test_tables_set_their_keys(tmp_path):
+    cfg = load_config(
+        write(
+            tmp_path,
+            """
+[prediction]
+horizon_revs = 8
+grid_points = 500
+[monitor]
+warning_threshold = 1e-6
+consecutive_warnings = 5
+[risk]
+p_fault_per_observation = 2e-5
+p_fault_at_maneuver = 2e-4
+[target]
+hardbody_radius_m = 1.5
+box_half_extents_m = [1, 2, 3]
+[ros2]
+topic = "/chaser/relpos"
+point_sigma_m = 0.1
+[run]
+central_body = "mars"
+""",
+        )
+    )
+    assert cfg.horizon_revs == 8.0
+    assert cfg.grid_points == 500
+    assert cfg.warning_threshold == 1e-6
+    assert cfg.consecutive_warnings == 5
+    assert cfg.p_fault_per_observation == 2e-5
+    assert cfg.p_fault_at_maneuver == 2e-4
+    assert cfg.hardbody_radius_m == 1.5
+    assert cfg.box_half_extents_m == (1.0, 2.0, 3.0)
+    assert cfg.topic == "/chaser/relpos"
+    assert cfg.point_sigma_m == (0.1, 0.1, 0.1)
+    assert cfg.run == {"central_body": "mars"}
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[prediction]\nhorizon = 1", r"cfg.toml: unknown key \[prediction\].horizon"),
+        ("[nonsense]\nx = 1", r"cfg.toml: unknown table or key 'nonsense'"),
+        ("[prediction]\ngrid_points = 1.5", r"\[prediction\].grid_points must be an integer"),
+        ("[monitor]\nwarning_threshold = 2.0", r"warning_threshold must be a probability"),
+        (
+            "[risk]\np_fault_per_observation = -1e-3",
+            r"p_fault_per_observation must be a probability",
+        ),
+        ("[target]\nhardbody_radius_m = 0", r"hardbody_radius_m must be a positive"),
+        ("[target]\nbox_half_extents_m = [1, 2]", r"box_half_extents_m must have 3 values"),
+        ('[ros2]\nframe = "ECI"', r"frame must be RIC or LVLH"),
+        ("[prediction\n", r"cfg.toml: not valid TOML"),
+    ],
+)
+def test_bad_config_is_one_line_config_error(tmp_path, text, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        load_config(write(tmp_path, text))
+    assert "\n" not in str(info.value).strip()
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"nope.toml: analysis config not found"):
+        load_config(tmp_path / "nope.toml")

@@ -1,0 +1,70 @@
+"""Epoch table and summary from a synthetic result: columns, values, DESIGN.md fields."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import polars as pl
+
+from rvops.replay import tables
+
+DESIGN_FIELDS = (
+    "schema_version", "input", "model", "epochs", "total_collision_probability", "peak_pc",
+    "peak_pc_time_s", "time_on_collision_trajectory_s", "first_warning_time_s", "abort_time_s",
+    "captured_time_s", "final_state",
+)  # fmt: skip
+
+
+def test_epoch_table_one_row_per_epoch_with_the_arrays(tmp_path, synth):
+    path = tmp_path / "e.parquet"
+    tables.write_epoch_table(synth, path)
+    df = pl.read_parquet(path)
+    e = synth.epochs
+    assert df.height == len(e)
+    np.testing.assert_array_equal(df["pc_max"].to_numpy(), e.pc_max)
+    np.testing.assert_array_equal(df["y_hat"].to_numpy(), e.x[:, 1])
+    np.testing.assert_array_equal(df["var_y"].to_numpy(), e.P[:, 1, 1])
+    assert df["state"].to_list() == list(e.state)
+    np.testing.assert_array_equal(df["total_cumulative"].to_numpy(), e.total_cumulative)
+    # utc = run epoch + t, at ns resolution
+    utc_ns = df["utc"].dt.epoch("ns").to_numpy()
+    np.testing.assert_array_equal(
+        utc_ns - synth.epoch_utc_ns, np.round(e.t_s * 1e9).astype(np.int64)
+    )
+    err = df["position_error_m"].to_numpy()
+    np.testing.assert_allclose(err, np.linalg.norm(e.x[:, :3] - e.truth_x[:, :3], axis=1))
+
+
+def test_summary_has_design_fields_and_derived_times(tmp_path, synth):
+    path = tmp_path / "s.json"
+    tables.write_summary(synth, path)
+    s = json.loads(path.read_text())
+    for key in DESIGN_FIELDS:
+        assert key in s
+    e = synth.epochs
+    n = len(e)
+    assert s["epochs"] == n
+    assert s["first_warning_time_s"] == e.t_s[n // 2]
+    assert s["abort_time_s"] == e.t_s[n // 2 + 3]
+    assert s["captured_time_s"] == e.t_s[n - 5]
+    assert s["final_state"] == "CAPTURED"
+    assert s["peak_pc"] == 1.0
+    assert s["rejected_measurements"] == 2
+    assert s["skipped_records"] == {"unknown_topic": 2}
+    assert s["total_collision_probability"] == synth.totals["goggin_eq12"]
+    assert s["abort_recommendations"][0]["dv_mps"] == 0.05
+
+
+def test_time_on_collision_trajectory_counts_epoch_durations(synth):
+    # Epochs are 10 s apart; Pc = logspace(-12, 0): count those >= 0.5 by hand.
+    level = 0.5
+    k = int(np.count_nonzero(synth.epochs.pc_max >= level))
+    assert tables.time_on_collision_trajectory_s(synth.epochs, level) == 10.0 * k
+
+
+def test_summary_without_truth_or_horizon_is_json_clean(synth):
+    synth.epochs.horizon_pc[:] = np.nan
+    s = tables.summary(synth)
+    text = json.dumps(s, allow_nan=False)  # raises if a NaN slipped through
+    assert "NaN" not in text
