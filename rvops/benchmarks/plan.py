@@ -1,4 +1,5 @@
-"""``rvops bench --only plan``: solve time of every Table 1 mode of the Breger-How planner."""
+"""``rvops bench --only plan``: solve time of every mode of the Breger-How planner on the Table 1
+scenario, and of the optimised active modes on the active-safety scenario (breger_active.toml)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,20 @@ from rvops.guidance.safe_lp import plan
 from rvops.guidance.safe_modes import MODES
 from rvops.guidance.safe_problem import load_problem
 
-PLAN = Path(__file__).parents[2] / "pipelines" / "plans" / "breger_table1.toml"
+PLANS = Path(__file__).parents[2] / "pipelines" / "plans"
+PLAN = PLANS / "breger_table1.toml"
+ACTIVE_PLAN = PLANS / "breger_active.toml"
+ACTIVE_MODES = ("passive", "active_optimized", "thruster_failure")
 
 
 def run(quick: bool) -> list[BenchRow]:
-    problem = load_problem(PLAN)
+    rows = _suite(load_problem(PLAN), MODES, quick, prefix="")
+    return rows + _suite(load_problem(ACTIVE_PLAN), ACTIVE_MODES, quick, prefix="active/")
+
+
+def _suite(problem, modes, quick: bool, prefix: str) -> list[BenchRow]:
     rows = []
-    for name in MODES:
+    for name in modes:
         repeat = 1 if quick else 3
         if name == "none":
             repeat = 3 if quick else 15
@@ -29,12 +37,12 @@ def run(quick: bool) -> list[BenchRow]:
         rows.append(
             BenchRow(
                 suite="plan",
-                name=name,
+                name=prefix + name,
                 median_s=t,
                 repeats=repeat,
                 target="< 1 s (LP)" if name == "none" else "",
                 note=f"{r.iterations} it, {r.n_binaries} binaries, "
-                f"{r.nominal_cost_mmps:.2f}+{sum(r.safety_cost_mmps.values()):.2f} mm/s",
+                f"{r.nominal_cost_mmps:.2f}+{sum(r.safety_cost_mmps.values()):.2f} mm/s, {r.strategy}",
             )
         )
     return rows

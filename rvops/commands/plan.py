@@ -50,6 +50,6 @@ def main(
         typer.echo(
             f"{output}: mode {result.mode}, nominal {result.nominal_cost_mmps:.2f} mm/s, safety "
             f"{sum(result.safety_cost_mmps.values()):.2f} mm/s, P_col {result.p_col:.4f}, "
-            f"solved in {result.solve_time_s:.2f} s",
+            f"solved in {result.solve_time_s:.2f} s ({result.strategy}: {result.status})",
             err=True,
         )

@@ -76,11 +76,14 @@ def plan_document(r: PlanResult) -> dict:
         "solver": {
             "name": "HiGHS (scipy.optimize.milp)",
             "status": r.status,
+            "strategy": r.strategy,
+            "mip_gap": None if np.isnan(r.mip_gap) else r.mip_gap,
             "solve_time_s": r.solve_time_s,
             "iterations": r.iterations,
             "binaries": r.n_binaries,
             "time_limit_s": p.time_limit_s,
             "mip_rel_gap": p.mip_rel_gap,
+            "iteration_time_limit_s": p.iteration_time_limit_s,
         },
     }
 

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import Bounds, LinearConstraint, milp
 
-from rvops.errors import InfeasibleError, SolverError
+from rvops.errors import ConfigError, InfeasibleError, SolverError
 from rvops.guidance import safe_lp_build as build
 from rvops.guidance.safe_metrics import collision_report
 from rvops.guidance.safe_modes import (
@@ -34,11 +34,14 @@ from rvops.guidance.safe_modes import (
     initial_state_samples,
     safe_sequences,
 )
-from rvops.guidance.safe_problem import PlanProblem
+from rvops.guidance.safe_problem import STRATEGIES, PlanProblem
 
 FAMILIES = ("input_bounds", "los", "terminal", "invariance", "safety")
 MAX_ITERATIONS = 60
 BUDGET_SLACK_MMPS = 2.0  # first objective cut: no-safety optimum + this; the excess triples
+# later cuts: the previous iteration's optimum (a lower bound, constraints are only added) + this;
+# a tight cut gives small Big-M values and fixes many binaries (the robust MILP needs it)
+ITER_SLACK_MMPS = 0.5
 MAX_BUDGET_MMPS = 1e5  # beyond this the objective cut is no longer a useful bound
 INSIDE_TOL_M = 1e-4  # a sample counts as inside the keep-out box if deeper than this
 
@@ -77,6 +80,8 @@ class PlanResult:
     mode_spec: Mode = field(repr=False, default=None)
     sequences: list[SafeSequence] = field(repr=False, default_factory=list)
     signed_mmps: np.ndarray = field(repr=False, default=None)  # the solver's signed vector s
+    strategy: str = "milp"  # how eq. 14 was solved: milp, milp_incumbent, fixed_faces (+ why)
+    mip_gap: float = 0.0  # relative MIP gap of the final solve (nan for the fixed_faces LP)
 
 
 def plan(
@@ -91,12 +96,20 @@ def plan(
 
     strategy "milp" (exact, eq. 9-10 Big-M binaries), "fixed_faces" (each generated safety
     sample must stay outside the face of the keep-out box nearest to it in the iterate that
-    violated it: an LP, safe but conservative, not optimal) or "auto" (fixed_faces for
-    the robust mode, whose many sampled initial states make the exact MILP slow; else milp).
+    violated it: an LP, safe but conservative, not optimal), "milp_incumbent" (the MILP with
+    at most ``iteration_time_limit_s`` per solve, continuing from the best incumbent when that
+    runs out: safe on the check grid, optimal only if the last solve was not cut short; the fixed_faces
+    LP if a solve finds no incumbent at all) or "auto" (the problem's [solver].strategy if set;
+    else fixed_faces for the robust mode, whose exact MILP takes minutes here, and milp
+    otherwise).
     """
     mode = get_mode(mode) if isinstance(mode, str) else mode
     if strategy == "auto":
+        strategy = p.strategy
+    if strategy == "auto":
         strategy = "fixed_faces" if mode.robust else "milp"
+    if strategy not in STRATEGIES:
+        raise ConfigError(f"unknown plan strategy {strategy!r}; expected one of {STRATEGIES}")
     start = time.perf_counter()
     seqs = safe_sequences(p, mode)
     nvar = build.n_signed(p, seqs)
@@ -107,11 +120,20 @@ def plan(
     budget = [None, None, {}]  # [no-safety optimum, objective cut, M cache], see _budget_loop
     for iteration in range(1, MAX_ITERATIONS + 1):
         remaining = p.time_limit_s - (time.perf_counter() - start)
+        if strategy == "milp_incumbent":
+            remaining = min(remaining, p.iteration_time_limit_s)
         res = _budget_loop(p, seqs, nvar, base, cuts, keepout, remaining, families, budget)
         if res.status == 2:
             detail = _diagnose(p, mode, families, strategy) if diagnose else "infeasible"
             raise InfeasibleError(detail)
-        if res.status == 1 or res.x is None:
+        if strategy == "milp_incumbent" and res.x is None:
+            # no incumbent in time: the conservative LP, from scratch on the remaining time
+            left = p.time_limit_s - (time.perf_counter() - start)
+            fallback = plan(p.with_(time_limit_s=max(left, 1.0)), mode, families, "fixed_faces")
+            fallback.solve_time_s = time.perf_counter() - start
+            fallback.strategy = "fixed_faces (fallback: the MILP found no incumbent in time)"
+            return fallback
+        if res.x is None or (res.status == 1 and strategy != "milp_incumbent"):
             raise SolverError(
                 f"plan {p.name!r} mode {mode.name}: solver stopped ({res.message.strip()}) after "
                 f"{time.perf_counter() - start:.1f} s (time limit {p.time_limit_s:g} s)"
@@ -122,7 +144,9 @@ def plan(
         if not new:
             n_bin = 6 * sum(c[0].shape[0] for c in cuts)
             elapsed = time.perf_counter() - start
-            return _result(p, mode, seqs, s, elapsed, iteration, n_bin, strategy)
+            # optimal iff the last solve was: a relaxation's optimum feasible for all of eq. 14
+            limited = res.status == 1
+            return _result(p, mode, seqs, s, elapsed, iteration, n_bin, strategy, limited, res)
         if strategy == "fixed_faces":
             base = _add_face_rows(base, new, s, keepout)
         else:
@@ -150,7 +174,9 @@ def _budget_loop(p, seqs, nvar, base, cuts, keepout, time_left, families, budget
 
     Exact: an optimum strictly below the cut is the optimum without it; when the cut binds or
     makes the problem infeasible, its excess over the no-safety optimum (a lower bound of
-    every mode) is tripled and the problem re-solved. ``budget`` = [floor, cut], updated in place.
+    every mode) is tripled and the problem re-solved. ``budget`` = [floor, cut, M cache], updated
+    in place; after an optimum the floor becomes it (every later iteration only adds constraints)
+    and the next cut is that floor + ITER_SLACK_MMPS.
     """
     t0 = time.perf_counter()
     if not cuts:
@@ -163,6 +189,9 @@ def _budget_loop(p, seqs, nvar, base, cuts, keepout, time_left, families, budget
         res = _solve(p, seqs, nvar, base, cuts, keepout, left, families, budget[1], budget[2])
         binding = res.x is not None and res.fun >= budget[1] - 1e-6 * max(1.0, abs(budget[1]))
         if res.status not in (0, 2) or not (binding or res.status == 2):
+            if res.status == 0:
+                budget[0] = res.fun * (1.0 - p.mip_rel_gap)
+                budget[1] = min(budget[1], res.fun + ITER_SLACK_MMPS)
             return res
         if budget[1] >= MAX_BUDGET_MMPS:
             return res
@@ -302,7 +331,17 @@ def _diagnose(p: PlanProblem, mode: Mode, families: tuple[str, ...], strategy: s
     )
 
 
-def _result(p, mode, seqs, s, elapsed, iterations, n_bin, strategy) -> PlanResult:
+def _status(strategy: str, limited: bool, res) -> tuple[str, float]:
+    """(status text, MIP gap of the final solve): 'optimal' only for a proven optimum."""
+    if strategy == "fixed_faces":
+        return "feasible (fixed_faces, not proven optimal)", float("nan")
+    gap = float(getattr(res, "mip_gap", 0.0) or 0.0)
+    if limited:
+        return f"feasible (MILP stopped at iteration_time_limit_s, gap {gap:.2%})", gap
+    return "optimal", gap
+
+
+def _result(p, mode, seqs, s, elapsed, iterations, n_bin, strategy, limited, res) -> PlanResult:
     dv = s[: 3 * p.steps].reshape(p.steps, 3) * build.MM
     safe = {}
     for seq in seqs:
@@ -314,10 +353,13 @@ def _result(p, mode, seqs, s, elapsed, iterations, n_bin, strategy) -> PlanResul
             safe[seq.name] = np.zeros((0, 3))
     costs = {k: float(np.abs(v).sum() / build.MM) for k, v in safe.items()}
     pc, by_seq, colliding = collision_report(p, mode, seqs, s)
+    status, gap = _status(strategy, limited, res)
     return PlanResult(
         mode=mode.name,
         label=mode.label,
-        status="optimal" if strategy == "milp" else "feasible (fixed_faces, not proven optimal)",
+        status=status,
+        strategy=strategy,
+        mip_gap=gap,
         solve_time_s=elapsed,
         iterations=iterations,
         n_binaries=n_bin,

@@ -74,7 +74,9 @@ class PlanProblem:
     robust_velocity_half_width_mps: np.ndarray  # (3,), sec. V.A initial-velocity uncertainty
     time_limit_s: float
     mip_rel_gap: float
+    iteration_time_limit_s: float  # per MILP solve, strategy milp_incumbent (robust mode)
     export: dict = field(default_factory=dict)
+    strategy: str = "auto"  # [solver].strategy, see rvops.guidance.safe_lp.plan
 
     @property
     def dt_s(self) -> float:
@@ -138,6 +140,15 @@ def _accel_schedule(table: dict, steps: int, where: str) -> np.ndarray:
             f"must have equal lengths, positive values and steps summing to {steps}"
         )
     return np.repeat(values, counts)
+
+
+STRATEGIES = ("auto", "milp", "milp_incumbent", "fixed_faces")
+
+
+def _strategy(value, where: str) -> str:
+    if value not in STRATEGIES:
+        raise ConfigError(f"{where}: expected one of {', '.join(STRATEGIES)}, got {value!r}")
+    return value
 
 
 def _failure_steps(value, steps: int, where: str) -> tuple[int, ...]:
@@ -211,7 +222,12 @@ def problem_from_dict(doc: dict, source: str = "PLAN.toml") -> PlanProblem:
         ),
         time_limit_s=_positive(sol.get("time_limit_s", 60.0), f"{source} [solver]"),
         mip_rel_gap=float(sol.get("mip_rel_gap", 1e-6)),
+        iteration_time_limit_s=_positive(
+            sol.get("iteration_time_limit_s", sol.get("time_limit_s", 60.0)),
+            f"{source} [solver].iteration_time_limit_s",
+        ),
         export=dict(_get(doc, "export", source, {})),
+        strategy=_strategy(sol.get("strategy", "auto"), f"{source} [solver].strategy"),
     )
 
 

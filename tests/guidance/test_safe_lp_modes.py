@@ -1,25 +1,27 @@
 """Breger & How Table 1 scenario (pipelines/plans/breger_table1.toml): every formulation mode,
 checked by propagating each failure / abort trajectory independently of the MILP's matrices:
 coast arcs with cw_stm, thrust arcs by integrating the HCW ODE (cw_matrix) with solve_ivp, on
-a grid twice as fine as the planner's check grid, for the whole safety horizon."""
+a grid twice as fine as the planner's check grid, for the whole safety horizon (safe_lp_truth).
+
+The thruster-failure mode (eq. 23) is tested on breger_active.toml (test_safe_lp_active.py):
+here passive safety is almost free and its safe sequences come out zero."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from safe_lp_truth import collides, truth_abort, truth_nominal_steps
 
-from rvops.dynamics.cw import cw_matrix, cw_stm
+from rvops.dynamics.cw import cw_stm
 from rvops.guidance.safe_lp import plan
 from rvops.guidance.safe_modes import MODES, horizon_steps, initial_state_samples
 from rvops.guidance.safe_problem import load_problem
 
 PLAN = Path(__file__).parents[2] / "pipelines" / "plans" / "breger_table1.toml"
-SAMPLES_PER_STEP = 40  # truth grid: 7.9 s, twice as fine as the planner's 20 per step
-ODE_TOL = 1e-11  # solve_ivp rtol/atol: position errors ~1e-8 m, far below the 0.1 m margin
 MIP_GAP_MMPS = 1e-3  # mip_rel_gap 1e-6 of ~15 mm/s is 1.5e-5 mm/s; costs compared to 1e-3
 INVARIANCE_TOL_M = 1e-5  # eq. 16 posed as 2x + vy/n = 0 to HiGHS feasibility 1e-7 m; x ~1e4 s
-SAFE_MODES = [m for m in MODES if m != "none"]
+TABLE_MODES = [m for m in MODES if m != "thruster_failure"]  # eq. 23: test_safe_lp_active.py
+SAFE_MODES = [m for m in TABLE_MODES if m != "none"]
 
 
 @pytest.fixture(scope="module")
@@ -29,63 +31,7 @@ def problem():
 
 @pytest.fixture(scope="module")
 def results(problem):
-    return {name: plan(problem, name) for name in MODES}
-
-
-def _arc(x, accel, duration, n_samples):
-    """Propagate one step of length duration from x with constant accel; states at the
-    n_samples equally spaced times in (0, duration] and the end state."""
-    t = np.arange(1, n_samples + 1) * duration / n_samples
-    if not np.any(accel):
-        states = np.einsum("tij,j->ti", cw_stm(problem_n(), t), x)
-        return states, states[-1]
-    A = cw_matrix(problem_n())
-    sol = solve_ivp(
-        lambda _, y: A @ y + np.concatenate([np.zeros(3), accel]),
-        (0.0, duration),
-        x,
-        t_eval=t,
-        rtol=ODE_TOL,
-        atol=ODE_TOL,
-        method="DOP853",
-    )
-    return sol.y.T, sol.y[:, -1]
-
-
-_N = {}
-
-
-def problem_n():
-    return _N["n"]
-
-
-def truth_abort(problem, x0, dv_nominal, T, safe_dv, steps_after):
-    """Positions (steps_after * SAMPLES_PER_STEP, 3) after a failure at step T: nominal ZOH
-    accelerations before T, then the safe sequence (per-step delta-v / dt), then coasting."""
-    _N["n"] = problem.n_rad_s
-    dt = problem.dt_s
-    x = np.asarray(x0, float)
-    for k in range(T):
-        _, x = _arc(x, dv_nominal[k] / dt, dt, 1)
-    out = []
-    for j in range(steps_after):
-        accel = safe_dv[j] / dt if j < len(safe_dv) else np.zeros(3)
-        states, x = _arc(x, accel, dt, SAMPLES_PER_STEP)
-        out.append(states[:, :3])
-    return (np.concatenate(out) if out else np.zeros((0, 3))), x
-
-
-def truth_nominal_steps(problem, dv_nominal):
-    """Nominal states x_0..x_N at the plan steps, propagated independently."""
-    _N["n"] = problem.n_rad_s
-    xs = [np.asarray(problem.x0, float)]
-    for k in range(problem.steps):
-        xs.append(_arc(xs[-1], dv_nominal[k] / problem.dt_s, problem.dt_s, 1)[1])
-    return np.array(xs)
-
-
-def collides(problem, positions) -> bool:
-    return bool(np.any(problem.target.contains(positions)))
+    return {name: plan(problem, name) for name in TABLE_MODES}
 
 
 def test_no_safety_plan_collides_after_some_failures(problem, results):
@@ -163,15 +109,6 @@ def test_invariant_aborts_end_on_closed_orbits(problem, results, mode):
         )
         one_rev = cw_stm(problem.n_rad_s, 2 * np.pi / problem.n_rad_s) @ x_end  # eq. 16
         np.testing.assert_allclose(one_rev[:3], x_end[:3], atol=INVARIANCE_TOL_M)
-
-
-def test_thruster_failure_sequences_use_one_axis_each(problem, results):
-    r = results["thruster_failure"]
-    assert set(r.safe_dv_mps) == {"x-thruster", "y-thruster"}
-    for name, axis in (("x-thruster", 0), ("y-thruster", 1)):
-        others = np.delete(r.safe_dv_mps[name], axis, axis=1)
-        assert np.all(others == 0.0)
-        assert r.safe_dv_mps[name].shape == (problem.optimized_steps, 3)
 
 
 def test_p_col_overbound_eq22(problem, results):
