@@ -335,6 +335,51 @@ def test_box_against_product_and_monte_carlo():
         pc_box(mean, cov, [1.0, -1.0, 1.0])
 
 
+# pc_box vs an adaptive 2D quadrature (scipy dblquad, x3 | x1, x2 in closed form): the
+# fixed-node Genz rule is measured to ~7e-6 absolute / 5e-4 relative on such random cases,
+# ample for a comparison with the 1e-5 warning threshold (Posch sec. 4.3).
+BOX_ABS_TOL = 2e-5
+BOX_REL_TOL = 2e-3
+
+
+def _box_dblquad(m, C, h):
+    from scipy import integrate
+    from scipy.special import ndtr
+
+    S11, S12 = C[:2, :2], C[2, :2]
+    S11_inv = np.linalg.inv(S11)
+    k = S12 @ S11_inv
+    s = np.sqrt(C[2, 2] - k @ S12)
+    norm2 = 2.0 * np.pi * np.sqrt(np.linalg.det(S11))
+
+    def f(x2, x1):
+        d = np.array([x1, x2]) - m[:2]
+        mu = m[2] + k @ d
+        return (
+            np.exp(-0.5 * d @ S11_inv @ d)
+            / norm2
+            * (ndtr((h[2] - mu) / s) - ndtr((-h[2] - mu) / s))
+        )
+
+    return integrate.dblquad(f, -h[0], h[0], -h[1], h[1], epsabs=1e-13, epsrel=1e-10)[0]
+
+
+def test_box_against_adaptive_quadrature_on_correlated_cases():
+    rng = np.random.default_rng(11)
+    means, covs, halves = [], [], []
+    for _ in range(20):
+        A = rng.normal(size=(3, 3)) * 10 ** rng.uniform(-1.5, 1.5, size=3)
+        covs.append(A @ A.T + 1e-6 * np.eye(3))
+        means.append(rng.normal(size=3) * 10 ** rng.uniform(-1, 1.5))
+        halves.append(np.array([1.5, 1.0, 0.8]) * 10 ** rng.uniform(-0.5, 0.5))
+    got = pc_box(np.array(means), np.array(covs), np.array(halves))
+    for p, m, C, h in zip(got, means, covs, halves, strict=True):
+        ref = _box_dblquad(m, C, h)
+        assert abs(p - ref) <= max(BOX_ABS_TOL, BOX_REL_TOL * ref)
+        if ref < 1e-6:
+            assert abs(p - ref) <= BOX_REL_TOL * ref + 1e-12
+
+
 # --- Regimes the polar branch fixed (previously up to 6e-3 off), against the polar oracle ---
 # Cases given in principal coordinates (sigmas, mean), then rotated at random.
 POLAR_REGIME_CASES = [
