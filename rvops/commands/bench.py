@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
 from rvops.benchmarks import SUITES, format_seconds, run_suites
 
+_SUITES_HELP = f"Suites to run (repeatable): {', '.join(SUITES)}."
+
 
 def main(
-    only: list[str] = typer.Option(None, "--only", help=f"Suites to run: {', '.join(SUITES)}."),
-    quick: bool = typer.Option(False, "--quick", help="Smaller sizes, fewer repeats."),
+    only: Annotated[list[str] | None, typer.Option("--only", help=_SUITES_HELP)] = None,
+    quick: Annotated[bool, typer.Option("--quick", help="Smaller sizes, fewer repeats.")] = False,
 ):
     """Run the performance benchmarks and print medians, targets and speed-up ratios."""
     rows = run_suites(only=only, quick=quick)
