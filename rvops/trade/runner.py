@@ -1,0 +1,273 @@
+"""Run a trade on Dask distributed, streaming finished batches to disk (docs/trade.md).
+
+``run_trade`` submits batches of tasks to a ``dask.distributed.Client`` (a ``LocalCluster``
+sized to the machine, or an existing scheduler). The client writes one parquet part file per
+finished batch, atomically, into ``OUT.parts/`` as results arrive (``as_completed``); at the
+end the parts are merged into ``OUT.parquet`` and ``OUT.points.parquet`` and the parts folder is
+removed. An interrupted sweep keeps its parts; ``resume=True`` runs only the tasks without a
+successful row. A worker that dies is handled by the scheduler (its tasks are recomputed
+elsewhere); because only the client writes, and each future completes once, no row is lost
+or written twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import polars as pl
+
+from rvops.atomic import atomic_path
+from rvops.errors import ConfigError
+from rvops.trade.spec import TradeSpec
+from rvops.trade.table import (
+    dedupe_tasks,
+    empty_frame,
+    point_aggregates,
+    read_fingerprint,
+    rows_to_frame,
+    write_parquet,
+)
+from rvops.trade.task import STATUS_FAILED, STATUS_OK, Task, make_tasks, run_batch
+
+BATCHES_PER_WORKER = 4  # enough batches for load balancing, few enough to amortise overhead
+MAX_AUTO_BATCH = 32
+MANIFEST = "manifest.json"
+PART_GLOB = "part-*.parquet"
+
+
+@dataclass
+class TradeOutputs:
+    tasks_path: Path  # OUT.parquet
+    points_path: Path  # OUT.points.parquet
+    tasks: pl.DataFrame
+    points: pl.DataFrame
+    ran: int  # tasks run by this call
+    skipped: int  # tasks already done (resume)
+    failed: int  # rows with status failed in the final table
+
+
+def output_paths(out: Path) -> tuple[Path, Path, Path]:
+    """(OUT.parquet, OUT.points.parquet, OUT.parts/) for ``-o OUT.parquet``."""
+    out = Path(out)
+    stem = out.with_suffix("") if out.suffix == ".parquet" else out
+    return (
+        stem.with_name(stem.name + ".parquet"),
+        stem.with_name(stem.name + ".points.parquet"),
+        stem.with_name(stem.name + ".parts"),
+    )
+
+
+def auto_batch_size(n_tasks: int, n_workers: int) -> int:
+    """~BATCHES_PER_WORKER batches per worker, at most MAX_AUTO_BATCH tasks each."""
+    per = math.ceil(n_tasks / max(1, n_workers * BATCHES_PER_WORKER))
+    return max(1, min(MAX_AUTO_BATCH, per))
+
+
+def batches(tasks: list[Task], size: int) -> list[list[Task]]:
+    return [tasks[i : i + size] for i in range(0, len(tasks), size)]
+
+
+# ------------------------------------------------------------------------ the parts folder
+
+
+def _prepare_parts(spec: TradeSpec, parts: Path, resume: bool, overwrite: bool) -> None:
+    fingerprint = spec.fingerprint()
+    if parts.exists() and not resume:
+        if not overwrite:
+            n = len(list(parts.glob(PART_GLOB)))
+            raise ConfigError(
+                f"{parts}: holds {n} part files of an earlier, unfinished sweep: "
+                "pass --resume to keep them or --overwrite to start over"
+            )
+        shutil.rmtree(parts)
+    if parts.exists():
+        manifest = json.loads((parts / MANIFEST).read_text()) if (parts / MANIFEST).exists() else {}
+        if manifest.get("fingerprint") != fingerprint:
+            raise ConfigError(
+                f"{parts}: written by a different trade (base scenario, fixed overrides, analysis "
+                "or metrics changed): --resume cannot mix them; use --overwrite"
+            )
+        return
+    parts.mkdir(parents=True)
+    with atomic_path(parts / MANIFEST) as tmp:
+        tmp.write_text(json.dumps({"fingerprint": fingerprint, "trade": spec.name}) + "\n")
+
+
+def _read_done(spec: TradeSpec, parts: Path, tasks_path: Path, resume: bool) -> pl.DataFrame:
+    """Rows already on disk: the part files, and OUT.parquet of a finished earlier run."""
+    frames = [pl.read_parquet(p) for p in sorted(parts.glob(PART_GLOB))]
+    if resume and tasks_path.exists():
+        if read_fingerprint(tasks_path) != spec.fingerprint():
+            raise ConfigError(
+                f"{tasks_path}: written by a different trade: --resume cannot extend it; "
+                "use --overwrite"
+            )
+        frames.insert(0, pl.read_parquet(tasks_path))
+    if not frames:
+        return empty_frame(spec)
+    return pl.concat(frames, how="vertical_relaxed")
+
+
+class _PartWriter:
+    """Writes each finished batch as part-<sequence>-<run>.parquet (atomic), in order."""
+
+    def __init__(self, spec: TradeSpec, parts: Path, points: dict[int, dict]):
+        self.spec, self.parts, self.points = spec, parts, points
+        self.run_id = uuid.uuid4().hex[:8]
+        existing = [int(p.name.split("-")[1]) for p in parts.glob(PART_GLOB)]
+        self.sequence = max(existing, default=-1) + 1
+
+    def write(self, rows: list[dict]) -> None:
+        frame = rows_to_frame(self.spec, rows, [self.points[r["point_index"]] for r in rows])
+        path = self.parts / f"part-{self.sequence:06d}-{self.run_id}.parquet"
+        write_parquet(frame, path, self.spec.fingerprint())
+        self.sequence += 1
+
+
+# ------------------------------------------------------------------------ Dask
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> Iterator:
+    """A Client on ``scheduler`` (tcp://host:port), else on a new LocalCluster with one
+    single-threaded worker process per core (``n_workers`` overrides the count)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except OSError as exc:
+            raise ConfigError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+        with client:
+            yield client
+        return
+    workers = n_workers or os.cpu_count() or 1
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port: 8787 may be taken
+            silence_logs=40,  # logging.ERROR: worker chatter would break the progress bar
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client
+
+
+def _worker_count(client) -> int:
+    return max(1, sum(client.nthreads().values()))
+
+
+def _failed_rows(batch: list[Task], exc: BaseException) -> list[dict]:
+    """Rows for a batch the cluster could not run at all (e.g. its workers kept dying)."""
+    text = f"{type(exc).__name__}: {exc}"
+    return [
+        {
+            "task_id": t.task_id,
+            "point_id": t.point_id,
+            "point_index": t.point_index,
+            "seed": t.seed,
+            "status": STATUS_FAILED,
+            "error": text,
+            "elapsed_s": None,
+        }
+        for t in batch
+    ]
+
+
+def execute(client, spec: TradeSpec, todo: list[Task], batch_size: int, on_rows) -> None:
+    """Submit the batches and hand each finished batch's rows to ``on_rows`` as it completes."""
+    from dask.distributed import as_completed
+
+    run = uuid.uuid4().hex[:8]
+    pending, futures = {}, []
+    for i, batch in enumerate(batches(todo, batch_size)):
+        fut = client.submit(run_batch, spec, batch, key=f"rvops-trade-{run}-{i}", pure=False)
+        pending[fut.key] = batch
+        futures.append(fut)
+    completed = as_completed(futures)
+    futures.clear()  # only as_completed holds them now: each is released once written
+    for fut in completed:
+        batch = pending.pop(fut.key)
+        try:
+            rows = fut.result()
+        except Exception as exc:
+            rows = _failed_rows(batch, exc)
+        fut.release()
+        on_rows(rows)
+
+
+# ------------------------------------------------------------------------ the trade
+
+
+def run_trade(
+    spec: TradeSpec,
+    out: Path,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    batch_size: int | None = None,
+    quiet: bool = True,
+    client=None,
+) -> TradeOutputs:
+    """Run every task of ``spec`` not yet done; write OUT.parquet and OUT.points.parquet."""
+    from rvops.progress import progress_bar
+
+    tasks_path, points_path, parts = output_paths(Path(out))
+    _prepare_parts(spec, parts, resume, overwrite)
+    tasks = make_tasks(spec)
+    done = _read_done(spec, parts, tasks_path, resume)
+    ok_ids = set(done.filter(pl.col("status") == STATUS_OK)["task_id"].to_list())
+    todo = [t for t in tasks if t.task_id not in ok_ids]
+    points = dict(enumerate(spec.points()))
+    writer = _PartWriter(spec, parts, points)
+    with progress_bar(len(tasks), f"trade {spec.name}", quiet, unit="task") as bar:
+        bar.update(len(tasks) - len(todo))
+
+        def on_rows(rows: list[dict]) -> None:
+            writer.write(rows)
+            bar.update(len(rows))
+
+        if todo:
+            with contextlib.ExitStack() as stack:
+                if client is None:
+                    client = stack.enter_context(dask_client(scheduler, n_workers))
+                size = (
+                    batch_size
+                    or spec.batch_size
+                    or auto_batch_size(len(todo), _worker_count(client))
+                )
+                execute(client, spec, todo, size, on_rows)
+    final = _merge(spec, parts, tasks_path, points_path, resume, {t.task_id for t in tasks})
+    failed = final.filter(pl.col("status") != STATUS_OK).height
+    outputs = TradeOutputs(
+        tasks_path,
+        points_path,
+        final,
+        pl.read_parquet(points_path),
+        ran=len(todo),
+        skipped=len(tasks) - len(todo),
+        failed=failed,
+    )
+    shutil.rmtree(parts)
+    return outputs
+
+
+def _merge(spec, parts: Path, tasks_path: Path, points_path: Path, resume: bool, ids: set):
+    """Parts (+ the previous OUT.parquet on resume) → one row per task of this trade."""
+    frame = _read_done(spec, parts, tasks_path, resume)
+    frame = dedupe_tasks(frame.filter(pl.col("task_id").is_in(list(ids))))
+    fingerprint = spec.fingerprint()
+    write_parquet(frame, tasks_path, fingerprint)
+    write_parquet(point_aggregates(spec, frame), points_path, fingerprint)
+    return frame
