@@ -108,6 +108,7 @@ def run(quick: bool) -> list[BenchRow]:
         )
         chief, t, x, P = benchmark_epochs(batch)
         batched = median_seconds(_assess_call(t, x, P, chief, cfg), repeat=repeat) / batch
+        evals = assess_epochs(t, x, P, chief, cfg).pc_evaluations.mean()
         unchecked = median_seconds(_assess_call(t, x, P, chief, no_check), repeat=repeat) / batch
         single = median_seconds(_assess_call(t[1:2], x[1:2], P[1:2], chief, cfg), repeat)
         t0 = time.perf_counter()
@@ -116,7 +117,7 @@ def run(quick: bool) -> list[BenchRow]:
         which = "Pc at the min-Mahalanobis instant" if quick else "Pc at the 3 indicator instants"
         rows += [
             BenchRow("assessment", f"{revs}rev_1000pt_batched", batched, repeat, TARGETS[revs],
-                     f"per epoch, amortised over {batch} epochs, with grid check; naive/this = {naive / batched:.0f}x"),
+                     f"per epoch, amortised over {batch} epochs, with grid check ({evals:.0f} pc_sphere calls/epoch); naive/this = {naive / batched:.0f}x"),
             BenchRow("assessment", f"{revs}rev_1000pt_batched_no_grid_check", unchecked, repeat,
                      TARGETS[revs], f"per epoch, indicator instants only; naive/this = {naive / unchecked:.0f}x"),
             BenchRow("assessment", f"{revs}rev_1000pt_single", single, repeat, "",

@@ -21,8 +21,20 @@ from rvops.bodies import ChiefOrbit
 from rvops.errors import ConfigError, CovarianceError, InputError
 from rvops.safety import horizon as horizon_mod
 from rvops.safety.ellipsoid import ellipsoid_distance
-from rvops.safety.indicators import INDICATOR_NAMES, evaluate_indicators, sym3_det_adj
-from rvops.safety.predictor import MODELS, predict, prediction_grid, unscented_positions
+from rvops.safety.indicators import (
+    INDICATOR_NAMES,
+    PC_FLOOR,
+    Arc,
+    ArcInvariants,
+    evaluate_arc,
+)
+from rvops.safety.predictor import (
+    MODELS,
+    predict_arc,
+    prediction_grid,
+    single_threaded_blas,
+    unscented_positions,
+)
 from rvops.safety.probability import pc_box, pc_sphere
 
 DEFAULT_K_3SIGMA = 14.157  # Posch sec. 4.2.1 (Maybeck 1979): P(inside) = 99.7 % in 3D
@@ -55,6 +67,7 @@ class AssessmentConfig:
     batch_points: int = 100_000
     neighbours: int = 1
     grid_check: bool = True
+    grid_check_floor: float | None = None
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -84,6 +97,11 @@ class AssessmentConfig:
         for name, (value, low) in integers.items():
             if int(value) != value or value < low:
                 raise ConfigError(f"assessment: {name} must be an integer >= {low}, got {value!r}")
+        floor = self.grid_check_floor
+        if floor is not None and not (np.isfinite(floor) and 0 <= floor < self.warning_threshold):
+            raise ConfigError(
+                f"assessment: grid_check_floor must be >= 0 and < warning_threshold, got {floor!r}"
+            )
         if self.box_half_extents_m is not None:
             box = np.asarray(self.box_half_extents_m, dtype=float)
             if box.shape != (3,) or not np.all(np.isfinite(box) & (box > 0)):
@@ -99,6 +117,23 @@ class AssessmentConfig:
         if name == "hifi":
             return cls(ut_reevaluation=True, **settings)
         raise ConfigError(f"assessment: --model must be 'simplified' or 'hifi', got {name!r}")
+
+    @property
+    def check_floor(self) -> float:
+        """Pc below which the whole-grid check does not refine (default 1e-3 x threshold).
+
+        Why this cannot change a decision: the check only raises max_pc, and it skips a point
+        only if the point's rigorous upper bound is <= max(running max, floor). If the
+        reported max_pc is >= floor it is therefore the exact grid maximum; if it is below,
+        the exact maximum is <= max_pc_upper <= floor < warning_threshold, so the epoch is
+        below the threshold either way (WARNING / ABORT unchanged; CAUTION and CAPTURED do not
+        use Pc). What can change is a sub-floor max_pc (reported with its bound
+        ``max_pc_upper``) and the total risk, by at most sum_j P_F,j floor. grid_check_floor
+        = 0 restores the check down to PC_FLOOR (pc_sphere's absolute accuracy).
+        """
+        if self.grid_check_floor is None:
+            return 1e-3 * self.warning_threshold
+        return max(float(self.grid_check_floor), PC_FLOOR)
 
     @property
     def box(self) -> np.ndarray:
@@ -122,6 +157,9 @@ class EpochAssessment:
       ``ellipsoid_hit`` (as Posch does); NaN elsewhere.
     - ``horizon_pc`` / ``horizon_pc_stderr``: any-time-in-horizon entry probability by Monte
       Carlo; NaN when ``horizon_mc_samples`` = 0.
+    - ``max_pc_upper``: rigorous upper bound on the whole-grid max Pc: equal to the scan's
+      max Pc where that is >= ``AssessmentConfig.check_floor``, <= the floor elsewhere (NaN
+      with ``grid_check`` off).
     - ``pc_evaluations``: pc_sphere calls per epoch (mean over the epoch's batch).
     - Recording: ``arc_means`` (N, A, 3) float32 at ``arc_tau_s`` (A,); ``max_pc_mean`` (N, 3)
       and ``max_pc_cov`` (N, 3, 3) at the max-Pc instant; ``ellipsoid_means`` (N, E, 3) and
@@ -157,6 +195,7 @@ class EpochAssessment:
     ellipsoid_means: np.ndarray
     ellipsoid_covs: np.ndarray
     pc_evaluations: np.ndarray
+    max_pc_upper: np.ndarray
     indicator_names: tuple[str, ...] = field(default=INDICATOR_NAMES)
 
     @property
@@ -198,65 +237,132 @@ def _allocate(N: int, A: int, E: int) -> dict:
         "horizon_pc": nan(), "horizon_pc_stderr": nan(),
         "arc_means": np.zeros((N, A, 3), np.float32), "max_pc_mean": nan(3),
         "max_pc_cov": nan(3, 3), "ellipsoid_means": nan(E, 3), "ellipsoid_covs": nan(E, 3, 3),
-        "pc_evaluations": np.zeros(N, np.int64),
+        "pc_evaluations": np.zeros(N, np.int64), "max_pc_upper": nan(),
     }  # fmt: skip
 
 
 def ellipsoid_distance_bounds(mean, cov, k: float):
-    """Cheap rigorous bounds (lower, upper) on the signed target-to-ellipsoid-surface distance.
+    """Cheap rigorous bounds (lower, upper, M) on the signed target-to-ellipsoid distance.
 
-    With M the Mahalanobis distance of the origin and lambda_min >= det / tr(adj C) (since
-    lambda_mid lambda_max <= the sum of principal 2x2 minors), lambda_max <= tr: outside (M > sqrt k) the surface point on the
-    segment mean->origin gives d <= |rho| (1 - sqrt(k) / M) and whitening gives
+    mean (..., 3) m, cov (..., 3, 3) m^2; see ``ellipsoid_bounds_from`` and
+    ``_supporting_planes`` (both applied here).
+    """
+    inv = ArcInvariants.of(mean, cov)
+    lower, upper, M = ellipsoid_bounds_from(inv, k)
+    return np.maximum(lower, _supporting_planes(inv, k)), upper, M
+
+
+def ellipsoid_bounds_from(inv: ArcInvariants, k: float):
+    """Bounds (lower, upper) on the signed distance from the origin to the k-ellipsoid surface
+    and the Mahalanobis distance M of the origin, from the shared invariants.
+
+    lambda_min >= det / tr(adj C) (since lambda_mid lambda_max <= the sum of principal 2x2
+    minors), lambda_max <= tr. Outside (M > sqrt k) the surface point on the segment
+    mean->origin gives d <= |rho| (1 - sqrt(k) / M) and whitening gives
     d >= (M - sqrt k) sqrt(lambda_min), and supporting planes normal to rho and to C^-1 rho
     give d >= u . rho - sqrt(k u^T C u); inside, d >= |rho| (1 - sqrt(k) / M) (ray through the
     origin), d >= -sqrt(k min_i C_ii) (minor semi-axis, Rayleigh) and
-    d <= -(sqrt k - M) sqrt(lambda_min); always d >= |rho| - sqrt(k lambda_max).
+    d <= -(sqrt k - M) sqrt(lambda_min); always |rho| - sqrt(k lambda_max) <= d <=
+    |rho| - sqrt(k lambda_min) (the ellipsoid lies between the balls of radii sqrt(k lambda)).
     """
-    rho = np.sqrt(np.einsum("...i,...i->...", mean, mean))
-    det, adj = sym3_det_adj(cov)
-    M = np.sqrt(np.clip(np.einsum("...i,...ij,...j->...", mean, adj, mean) / det, 0.0, None))
-    tr = np.trace(cov, axis1=-2, axis2=-1)
+    rho = np.sqrt(inv.rho2)
+    M = np.sqrt(inv.M2)
     sk = np.sqrt(k)
-    adj_tr = np.trace(adj, axis1=-2, axis2=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        sl = np.sqrt(np.clip(np.nan_to_num(det / adj_tr), 0.0, None))
-    with np.errstate(divide="ignore", invalid="ignore"):
+        sl = np.sqrt(np.clip(np.nan_to_num(inv.det / inv.tr_adj), 0.0, None))
         ray = np.where(M > 0, rho * (1.0 - sk / M), -np.inf)
     outside = sk < M
-    # inside, the nearest surface point is at most the minor semi-axis away:
-    # d >= -sqrt(k lambda_min) >= -sqrt(k min_i C_ii) (Rayleigh quotient)
-    min_diag = np.min(np.diagonal(cov, axis1=-2, axis2=-1), axis=-1)
-    inside_lower = np.maximum(ray, -np.sqrt(k * min_diag))
-    # outside, every supporting plane u . r = u . rho - sqrt(k u^T C u) separates: d >= that,
-    # for u along rho and along C^-1 rho (where it is M (M - sqrt k) / |C^-1 rho|)
-    quad = np.einsum("...i,...ij,...j->...", mean, cov, mean)
-    wn = np.linalg.norm(np.einsum("...ij,...j->...i", adj, mean), axis=-1) / np.abs(det)
+    # inside: the chord through the origin along a unit u meets the surface within
+    # (sqrt(b^2 + q (k - M^2)) - |b|) / q, q = u^T C^-1 u, b = u^T C^-1 rho; u = the axes
+    inside_lower = np.maximum(ray, -np.sqrt(k * inv.min_diag))
     with np.errstate(divide="ignore", invalid="ignore"):
-        planes = np.maximum(rho - np.sqrt(k * quad) / rho, M * (M - sk) / wn)
-    out_lower = np.maximum((M - sk) * sl, np.nan_to_num(planes, nan=-np.inf))
-    lower = np.maximum(rho - np.sqrt(k * tr), np.where(outside, out_lower, inside_lower))
-    upper = np.where(outside, ray, -(sk - M) * sl)
+        slack = np.clip(k - inv.M2, 0.0, None)
+        for A_ii, v_i in zip((inv.adj[0], inv.adj[3], inv.adj[5]), inv.v):
+            q, b = A_ii / inv.det, np.abs(v_i / inv.det)
+            chord = (np.sqrt(b * b + q * slack) - b) / q
+            inside_lower = np.maximum(inside_lower, np.nan_to_num(-chord, nan=-np.inf))
+    lower = np.maximum(rho - np.sqrt(k * inv.tr), np.where(outside, (M - sk) * sl, inside_lower))
+    upper = np.minimum(np.where(outside, ray, -(sk - M) * sl), rho - sk * sl)
     return lower, upper, M
 
 
-def _min_ellipsoid_distance(means, covs, k: float):
+def _supporting_planes(inv: ArcInvariants, k: float) -> np.ndarray:
+    """max over a few unit u of u . rho - sqrt(k u^T C u) <= the signed distance.
+
+    The ellipsoid lies in the half-space u . r >= u . rho - sqrt(k u^T C u) for every unit u,
+    so the origin is at least that far from it (and, inside, at most that far from the
+    surface). The maximum over u is the distance itself, attained at u ∝ (C + l I)^-1 rho for
+    the Lagrange multiplier l of the nearest point; we try u = rho, u = C^-1 rho (l = 0, inf)
+    and u = adj(C + l I) rho = adj(C) rho + l (tr C rho - C rho) + l^2 rho (3x3 identity) at
+    two estimates of l (isotropic nearest point l = s |rho| / sqrt(k) - s^2 with s^2 the
+    variance along rho, resp. |rho|^2 / M^2).
+    """
+    sk = np.sqrt(k)
+    rho2, M2 = inv.rho2, inv.M2
+    a, b, c, d, e, f = inv.c
+    best = np.full(rho2.shape, -np.inf)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s_rho = inv.quad / rho2
+        s_fis = rho2 / M2
+        lams = (0.0, None, np.sqrt(s_rho * rho2 / k) - s_rho, np.sqrt(s_fis * rho2 / k) - s_fis)
+        for lam in lams:
+            if lam is None:
+                u = inv.m
+            else:
+                lam = np.clip(np.nan_to_num(lam), 0.0, None)
+                u = tuple(
+                    v_i + lam * (inv.tr * m_i - u_i) + lam * lam * m_i
+                    for v_i, m_i, u_i in zip(inv.v, inv.m, inv.u)
+                )
+            un = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+            uCu = (a * u[0] * u[0] + d * u[1] * u[1] + f * u[2] * u[2]
+                   + 2.0 * (b * u[0] * u[1] + c * u[0] * u[2] + e * u[1] * u[2]))  # fmt: skip
+            urho = u[0] * inv.m[0] + u[1] * inv.m[1] + u[2] * inv.m[2]
+            plane = (urho - sk * np.sqrt(np.clip(uCu, 0.0, None))) / un
+            best = np.maximum(best, np.nan_to_num(plane, nan=-np.inf, posinf=-np.inf))
+    return best
+
+
+def _min_ellipsoid_distance(arc: Arc, k: float):
     """Exact min over the grid of the signed ellipsoid distance, evaluating few points.
 
-    Eberly's distance is computed only where the lower bound can beat the best upper bound.
+    Branch and bound: Eberly's distance is evaluated at the points with the lowest rigorous
+    lower bounds (2, 8, 32, ... per epoch and round, all epochs in one call); every exact
+    value is an upper bound on the minimum, and a point whose lower bound exceeds the best
+    value found (+ a rounding allowance) cannot hold the minimum and is dropped.
     """
-    lower, upper, M = ellipsoid_distance_bounds(means, covs, k)
-    best_upper = upper.min(1)
-    bi, gi = np.nonzero(lower <= best_upper[:, None] * (1 + 1e-12) + 1e-12)
-    d = ellipsoid_distance(np.zeros(3), means[bi, gi], covs[bi, gi], k)
-    B = means.shape[0]
-    dmin = np.full(B, np.inf)
-    np.minimum.at(dmin, bi, d)
-    at_min = d <= dmin[bi]
+    lower, upper, M = ellipsoid_bounds_from(arc.invariants, k)
+    B, G = arc.shape
+    cutoff = upper.min(1)  # rigorous: the minimum is <= every point's upper bound
+    # second stage: the supporting-plane bounds, only where the cheap bounds do not prune
+    bi, gi = np.nonzero(lower <= (cutoff + 1e-12 * (np.abs(cutoff) + 1.0))[:, None])
+    planes = _supporting_planes(ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi)), k)
+    lower[bi, gi] = np.maximum(lower[bi, gi], planes)
+    best = np.full(B, np.inf)  # smallest Eberly value so far
     idx = np.zeros(B, np.int64)
-    idx[bi[at_min]] = gi[at_min]
+    per_round = 2
+    while True:
+        cutoff = np.minimum(cutoff, best)
+        live_mask = lower <= (cutoff + 1e-12 * (np.abs(cutoff) + 1.0))[:, None]
+        lower = np.where(live_mask, lower, np.inf)
+        live = np.nonzero(live_mask.any(1))[0]
+        if live.size == 0:
+            break
+        kk = min(per_round, G)
+        top = np.argpartition(lower[live], kk - 1, axis=1)[:, :kk]
+        ok = np.isfinite(np.take_along_axis(lower[live], top, 1).ravel())
+        bi = np.repeat(live, kk)[ok]
+        gi = top.ravel()[ok]
+        d = ellipsoid_distance(np.zeros(3), arc.mean_at(bi, gi), arc.cov_at(bi, gi), k)
+        lower[bi, gi] = np.inf
+        order = np.lexsort((-d, bi))  # each epoch's smallest d comes last in its run
+        last = order[np.r_[bi[order][1:] != bi[order][:-1], True]]
+        better = d[last] < best[bi[last]]
+        best[bi[last][better]] = d[last][better]
+        idx[bi[last][better]] = gi[last][better]
+        per_round *= 4
     hit = (k >= M**2).any(1)
-    return dmin, idx, hit
+    return best, idx, hit
 
 
 def _downsample_indices(G: int, count: int) -> np.ndarray:
@@ -265,14 +371,15 @@ def _downsample_indices(G: int, count: int) -> np.ndarray:
 
 def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
     R = cfg.hardbody_radius_m
-    means6, covs = predict(t0, x, P, chief, grid, cfg.model)
-    means = means6[..., :3]
-    ind = evaluate_indicators(means, covs, R, cfg.neighbours, cfg.grid_check)
+    means6, cov6 = predict_arc(t0, x, P, chief, grid, cfg.model)
+    arc = Arc(means6[..., :3], cov6)
+    ind = evaluate_arc(arc, R, cfg.neighbours, cfg.grid_check, cfg.check_floor)
     tau = grid.tau_s
     b = np.arange(x.shape[0])
-    rng_m = np.sqrt(np.einsum("bgi,bgi->bg", means, means))
-    dmin, didx, hit = _min_ellipsoid_distance(means, covs, cfg.ellipsoid_k)
+    rng_m = np.sqrt(arc.invariants.rho2)
+    dmin, didx, hit = _min_ellipsoid_distance(arc, cfg.ellipsoid_k)
     best = ind.max_pc_idx
+    E = ell_idx.size
     values = {
         "max_pc": ind.max_pc, "max_pc_tau_s": tau[best], "max_pc_indicator": ind.max_pc_indicator,
         "indicator_max_pc": ind.indicator_max_pc, "grid_max_pc": ind.grid_max_pc,
@@ -282,9 +389,10 @@ def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
         "mad_tau_s": tau[ind.mad_idx], "min_range_m": rng_m.min(1),
         "min_range_tau_s": tau[rng_m.argmin(1)], "ellipsoid_min_distance_m": dmin,
         "ellipsoid_min_tau_s": tau[didx], "ellipsoid_hit": hit,
-        "arc_means": means[:, arc_idx].astype(np.float32), "max_pc_mean": means[b, best],
-        "max_pc_cov": covs[b, best], "ellipsoid_means": means[:, ell_idx],
-        "ellipsoid_covs": covs[:, ell_idx],
+        "arc_means": arc.means[:, arc_idx].astype(np.float32), "max_pc_mean": arc.mean_at(b, best),
+        "max_pc_cov": arc.cov_at(b, best), "ellipsoid_means": arc.means[:, ell_idx],
+        "ellipsoid_covs": arc.cov_at(np.repeat(b, E), np.tile(ell_idx, b.size)).reshape(-1, E, 3, 3),
+        "max_pc_upper": ind.max_pc_upper,
     }  # fmt: skip
     for key, value in values.items():
         out[key][sl] = value
@@ -333,9 +441,10 @@ def assess_epochs(t_s, x, P, chief: ChiefOrbit, cfg: AssessmentConfig | None = N
     out = _allocate(N, arc_idx.size, ell_idx.size)
     rng = np.random.default_rng(cfg.seed)
     batch = max(1, cfg.batch_points // G)
-    for start in range(0, N, batch):
-        sl = slice(start, min(N, start + batch))
-        _assess_batch(out, sl, t_s[sl], x[sl], P[sl], chief, grid, cfg, arc_idx, ell_idx, rng)
+    with single_threaded_blas(min(N, batch), G):
+        for start in range(0, N, batch):
+            sl = slice(start, min(N, start + batch))
+            _assess_batch(out, sl, t_s[sl], x[sl], P[sl], chief, grid, cfg, arc_idx, ell_idx, rng)
     return EpochAssessment(
         t_s=t_s, arc_tau_s=grid.tau_s[arc_idx], ellipsoid_tau_s=grid.tau_s[ell_idx], **out
     )

@@ -13,9 +13,12 @@ States, in increasing priority (each epoch takes the highest that applies):
 
 With every transition into ABORT, ``recommend_abort`` searches a small family of impulsive
 manoeuvres (radial +-, in-track +-, e/i-separating radial+cross-track combinations) over a
-geometric ladder of magnitudes, evaluates all candidates in one batched prediction (with the
-manoeuvre's execution-error covariance added, Goggin Exhibit 4) and returns the smallest
-Delta-v whose own predicted max Pc over the horizon is below the threshold.
+geometric ladder of magnitudes and returns the smallest Delta-v whose own predicted max Pc
+over the horizon (with the manoeuvre's execution-error covariance added, Goggin Exhibit 4)
+is below the threshold. All candidates of several abort epochs are predicted in one batch;
+deciding "max Pc < threshold" needs pc_sphere only where a rigorous bound reaches the
+threshold (and stops at the first grid point at or above it); only the chosen magnitude's
+safe candidates get their exact max Pc (``indicators.grid_max_pc``).
 """
 
 from __future__ import annotations
@@ -29,8 +32,8 @@ from rvops.bodies import ChiefOrbit
 from rvops.dynamics.maneuvers import execution_covariance_6x6
 from rvops.errors import InputError
 from rvops.safety.assess import AssessmentConfig
-from rvops.safety.indicators import evaluate_indicators
-from rvops.safety.predictor import predict, prediction_grid
+from rvops.safety.indicators import PC_FLOOR, Arc, evaluate_arc, grid_bounds, grid_max_pc
+from rvops.safety.predictor import predict_arc, prediction_grid, single_threaded_blas
 
 
 class SafetyState(IntEnum):
@@ -125,35 +128,105 @@ def abort_candidates(magnitudes=ABORT_MAGNITUDES_MPS) -> tuple[list[str], np.nda
     return names, np.asarray(dvs)
 
 
-def _candidate_max_pc(t_s, x, P, dv, chief, cfg) -> np.ndarray:
-    """Predicted max Pc over the horizon (K,) of (x, P) after each impulse dv (K, 3)."""
-    xs = np.asarray(x, dtype=float) + np.concatenate([np.zeros_like(dv), dv], 1)
-    Ps = np.asarray(P, dtype=float) + execution_covariance_6x6(dv)  # Goggin Exhibit 4 errors
+def _candidate_rows(x, P, dv):
+    """Post-impulse states (E K, 6) and covariances (E K, 6, 6) for E epochs x K candidates."""
+    E, K = x.shape[0], dv.shape[0]
+    dv6 = np.concatenate([np.zeros_like(dv), dv], 1)
+    xs = (x[:, None, :] + dv6[None]).reshape(E * K, 6)
+    Ps = (P[:, None] + execution_covariance_6x6(dv)[None]).reshape(E * K, 6, 6)  # Exhibit 4
+    return xs, Ps
+
+
+def _sub(arc: Arc, rows) -> Arc:
+    return Arc(arc.means[rows], arc.cov6[rows])
+
+
+def _exact_max_pc(arc: Arc, rows, pc0, idx0, R) -> np.ndarray:
+    """Exact grid max Pc (down to PC_FLOOR) of the given rows, from their running maxima."""
+    if rows.size == 0:
+        return np.empty(0)
+    return grid_max_pc(_sub(arc, rows), R, pc0[rows], idx0[rows], PC_FLOOR)[0]
+
+
+def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, dv, mag):
+    """Recommendations for E epochs at once (see ``recommend_aborts``)."""
+    E, K = x.shape[0], dv.shape[0]
+    R, thr = cfg.hardbody_radius_m, cfg.warning_threshold
     grid = prediction_grid(chief, cfg.horizon_revs, cfg.grid_points)
-    means, covs = predict(np.full(len(dv), t_s), xs, Ps, chief, grid, cfg.model)
-    return evaluate_indicators(means[..., :3], covs, cfg.hardbody_radius_m, cfg.neighbours).max_pc
+    xs, Ps = _candidate_rows(x, P, dv)
+    means6, cov6 = predict_arc(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model)
+    arc = Arc(means6[..., :3], cov6)
+    # running maxima from the three indicator instants (one pc_sphere call for all rows)
+    ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)
+    best_pc, best_idx = ind.max_pc.copy(), ind.max_pc_idx.copy()
+    bound = grid_bounds(arc, R, np.full(E * K, thr))
+    levels = np.unique(mag)
+    chosen = np.full(E, -1)
+    pc_rows = np.full(E * K, np.inf)
+    open_epochs = np.ones(E, bool)
+    for level in levels:  # ascending magnitudes; vectorised over epochs and directions
+        cols = np.nonzero(mag == level)[0]
+        rows = (np.nonzero(open_epochs)[0][:, None] * K + cols).ravel()
+        if rows.size == 0:
+            break
+        undecided = rows[best_pc[rows] < thr]
+        if undecided.size:
+            # decision only: is some grid point's Pc >= thr? Points whose bound is below the
+            # threshold cannot be; stop at the first point found at or above it.
+            pc_u, idx_u, _, _ = grid_max_pc(
+                _sub(arc, undecided), R, best_pc[undecided], best_idx[undecided],
+                floor=thr * (1 - 1e-12), stop=np.full(undecided.size, thr),
+                bound=bound[undecided],
+            )  # fmt: skip
+            best_pc[undecided], best_idx[undecided] = pc_u, idx_u
+        safe = rows[best_pc[rows] < thr]
+        pc_rows[safe] = _exact_max_pc(arc, safe, best_pc, best_idx, R)
+        for e in np.unique(safe // K):
+            r = safe[safe // K == e]
+            chosen[e] = r[np.argmin(pc_rows[r])] % K
+            open_epochs[e] = False
+    if open_epochs.any():  # no safe candidate: the lowest exact max Pc of all of them
+        rows = (np.nonzero(open_epochs)[0][:, None] * K + np.arange(K)).ravel()
+        pc_rows[rows] = _exact_max_pc(arc, rows, best_pc, best_idx, R)
+    out = []
+    for e in range(E):
+        found = chosen[e] >= 0
+        k = int(chosen[e]) if found else int(np.argmin(pc_rows[e * K : (e + 1) * K]))
+        out.append(
+            AbortRecommendation(
+                int(idx[e]), float(t_s[e]), bool(found), names[k], dv[k], float(mag[k]),
+                float(pc_rows[e * K + k]),
+            )
+        )  # fmt: skip
+    return out
+
+
+def recommend_aborts(t_s, x, P, chief: ChiefOrbit, cfg: AssessmentConfig, indices=None):
+    """Smallest safe candidate Delta-v for each of E epochs: t_s (E,), x (E, 6), P (E, 6, 6).
+
+    For each epoch: the smallest magnitude with a candidate whose exact predicted max Pc
+    (whole grid) is < threshold, and among those the lowest Pc; ``found`` False and the
+    lowest-Pc candidate of all when none is safe. Epochs are processed a few at a time
+    (bounded memory: about 4 ``batch_points`` grid points per chunk).
+    """
+    t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+    x = np.asarray(x, dtype=float).reshape(-1, 6)
+    P = np.asarray(P, dtype=float).reshape(-1, 6, 6)
+    idx = np.full(t_s.size, -1) if indices is None else np.asarray(indices)
+    names, dv = abort_candidates()
+    mag = np.linalg.norm(dv, axis=1)
+    per_chunk = max(1, 4 * cfg.batch_points // (len(names) * cfg.grid_points))
+    out = []
+    with single_threaded_blas(len(names), cfg.grid_points):
+        for s in range(0, t_s.size, per_chunk):
+            sl = slice(s, s + per_chunk)
+            out += _recommend_chunk(t_s[sl], x[sl], P[sl], idx[sl], chief, cfg, names, dv, mag)
+    return out
 
 
 def recommend_abort(t_s: float, x, P, chief: ChiefOrbit, cfg: AssessmentConfig, index=-1):
-    """Smallest candidate Delta-v at (x (6,), P (6, 6)) whose predicted max Pc < threshold.
-
-    Candidates are evaluated a few magnitudes at a time (all directions of those magnitudes
-    in one batch), stopping at the first magnitude that has a safe candidate.
-    """
-    names, dv = abort_candidates()
-    mag = np.linalg.norm(dv, axis=1)
-    per_chunk = 4 * len(ABORT_DIRECTIONS)
-    pc = np.full(len(names), np.inf)
-    for start in range(0, len(names), per_chunk):
-        sl = slice(start, start + per_chunk)
-        pc[sl] = _candidate_max_pc(t_s, x, P, dv[sl], chief, cfg)
-        if np.any(pc[sl] < cfg.warning_threshold):
-            break
-    safe = np.nonzero(pc < cfg.warning_threshold)[0]
-    k = safe[np.lexsort((pc[safe], mag[safe]))[0]] if safe.size else int(np.argmin(pc))
-    return AbortRecommendation(
-        int(index), float(t_s), bool(safe.size), names[k], dv[k], float(mag[k]), float(pc[k])
-    )
+    """Smallest candidate Delta-v at (x (6,), P (6, 6)) whose predicted max Pc < threshold."""
+    return recommend_aborts([t_s], x, P, chief, cfg, [index])[0]
 
 
 def run_monitor(t_s, x, P, assessment, chief: ChiefOrbit, cfg: AssessmentConfig, recommend=True):
@@ -179,8 +252,8 @@ def run_monitor(t_s, x, P, assessment, chief: ChiefOrbit, cfg: AssessmentConfig,
     transitions = transitions_of(t_s, states)
     aborts = []
     if recommend:
-        for tr in transitions:
-            if tr.to_state == SafetyState.ABORT:
-                i = tr.index
-                aborts.append(recommend_abort(t_s[i], x[i], P[i], chief, cfg, index=i))
+        i = np.array([tr.index for tr in transitions if tr.to_state == SafetyState.ABORT], int)
+        if i.size:
+            P = np.asarray(P, dtype=float)
+            aborts = recommend_aborts(t_s[i], x[i], P[i], chief, cfg, i)
     return MonitorResult(states, transitions, aborts)

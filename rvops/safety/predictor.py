@@ -16,6 +16,7 @@ it on a grid of relative times tau in [0, horizon], for a whole batch of epochs 
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -24,8 +25,31 @@ import numpy as np
 from rvops.bodies import ChiefOrbit
 from rvops.dynamics.cw import cw_stm
 from rvops.errors import ConfigError, CovarianceError
+from rvops.safety.indicators import COV_PAIRS, cov_to_pairs
 
 MODELS = ("cw", "roe")
+# OpenBLAS multithreads a GEMM above m n k = 4 x 65536 (its GEMM_MULTITHREAD_THRESHOLD x
+# SMP_THRESHOLD_MIN); our batch products are ~40 MFlop, where thread start-up and, on a
+# loaded machine, oversubscription cost 10-50x the single-thread time (measured: 0.4 ms vs
+# 0.02 ms per epoch at load 8 on 2 cores). Large batches therefore run BLAS single-threaded.
+_BLAS_THREAD_THRESHOLD = 4 * 65536
+
+
+@lru_cache(maxsize=1)
+def _blas_controller():
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # optional: without it BLAS keeps its default threading
+        return None
+    return ThreadpoolController()
+
+
+def single_threaded_blas(batch_epochs: int, grid_points: int):
+    """Context limiting BLAS to one thread when a batch's products would multithread."""
+    controller = _blas_controller()
+    if controller is None or batch_epochs * grid_points * 6 * 36 <= _BLAS_THREAD_THRESHOLD:
+        return nullcontext()
+    return controller.limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)
@@ -37,6 +61,10 @@ class PredictionGrid:
     phi: np.ndarray
     phi_pos: np.ndarray  # position rows of Phi (G, 3, 6), contiguous: r(tau) = Phi_r x0
     phi_pos_t: np.ndarray  # their transposes (G, 6, 3), contiguous
+    # cov_weights[p * G + g, 6 k + l] = Phi[g, i, k] Phi[g, j, l] for the p-th pair (i, j) of
+    # indicators.COV_PAIRS: C_ij(tau_g) = sum_kl Phi_ik P_kl Phi_jl becomes ONE matrix product
+    # (B, 36) @ (36, 6 G) for a whole batch (no small-matrix loops, no (B, G, 3, 6) temporary)
+    cov_weights_t: np.ndarray  # (36, 6 G)
 
 
 @lru_cache(maxsize=32)
@@ -45,9 +73,11 @@ def _cached_grid(n_rad_s: float, horizon_s: float, grid_points: int) -> Predicti
     phi = cw_stm(n_rad_s, tau)
     phi_pos = np.ascontiguousarray(phi[:, :3, :])
     phi_pos_t = np.ascontiguousarray(np.swapaxes(phi_pos, 1, 2))
-    for a in (tau, phi, phi_pos, phi_pos_t):
+    w = np.stack([np.einsum("gk,gl->gkl", phi_pos[:, i], phi_pos[:, j]) for i, j in COV_PAIRS])
+    cov_weights_t = np.ascontiguousarray(w.reshape(6 * grid_points, 36).T)
+    for a in (tau, phi, phi_pos, phi_pos_t, cov_weights_t):
         a.setflags(write=False)
-    return PredictionGrid(n_rad_s, tau, phi, phi_pos, phi_pos_t)
+    return PredictionGrid(n_rad_s, tau, phi, phi_pos, phi_pos_t, cov_weights_t)
 
 
 def prediction_grid(chief: ChiefOrbit, horizon_revs: float = 1.0, grid_points: int = 1000):
@@ -75,6 +105,21 @@ def predict_cw(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
     return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
+def predict_cw_arc(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
+    """HCW free drift as means (B, G, 6) and distinct position-covariance entries (B, 6, G).
+
+    Same C_r(tau) = Phi_r P Phi_r^T as ``predict_cw``, as two BLAS products for the batch;
+    the (B, 6, G) layout (indicators.COV_PAIRS order) feeds ``indicators.Arc`` directly.
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    B, G = x.shape[0], grid.tau_s.size
+    means = (x @ grid.phi.reshape(G * 6, 6).T).reshape(B, G, 6)
+    P_sym = 0.5 * (P + np.swapaxes(P, -1, -2))  # symmetric input -> exactly symmetric output
+    cov6 = (P_sym.reshape(B, 36) @ grid.cov_weights_t).reshape(B, 6, G)
+    return means, cov6
+
+
 def predict_roe(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, **roe_kwargs):
     """Posch's ROE + J2 + drag prediction for B epochs (loops over epochs: per-epoch contract)."""
     from rvops.dynamics.roe import roe_predict
@@ -97,6 +142,14 @@ def predict(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, model: str = "c
     if model == "roe":
         return predict_roe(t0_s, x, P, chief, grid)
     raise ConfigError(f"assessment: unknown prediction model {model!r}; known: {', '.join(MODELS)}")
+
+
+def predict_arc(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, model: str = "cw"):
+    """Like ``predict`` but returns (means (B, G, 6), cov6 (B, 6, G)) for ``indicators.Arc``."""
+    if model == "cw":
+        return predict_cw_arc(x, P, grid)
+    means, cov = predict(t0_s, x, P, chief, grid, model)
+    return means, np.moveaxis(cov_to_pairs(cov), -1, 1)
 
 
 def sigma_points(x, P, kappa: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -212,3 +212,57 @@ def test_cli_model_names_map_to_configs():
     assert not AssessmentConfig.for_model("simplified").ut_reevaluation
     with pytest.raises(ConfigError, match="--model must be"):
         AssessmentConfig.for_model("medium")
+
+
+def test_ellipsoid_distance_bounds_bracket_eberly():
+    """The screens' lower / upper bounds (cheap ones + supporting planes + chords) bracket
+    Eberly's signed distance (tested against brute force in test_ellipsoid.py) on random
+    ellipsoids up to condition number 1e8, the target inside and outside."""
+    from rvops.safety.assess import ellipsoid_distance_bounds
+
+    rng = np.random.default_rng(21)
+    n = 3000
+    Q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    s = 10.0 ** rng.uniform(-2, 2, (n, 3))
+    cov = np.einsum("nij,nj,nkj->nik", Q, s**2, Q)
+    mean = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-2, 2, (n, 1))
+    k = 14.157
+    d = ellipsoid_distance(np.zeros(3), mean, cov, k)
+    lo, up, M = ellipsoid_distance_bounds(mean, cov, k)
+    tol = 1e-9 * (np.abs(d) + np.sqrt(k * np.trace(cov, axis1=1, axis2=2)))
+    inside = k > M**2
+    assert 0.2 < inside.mean() < 0.8
+    assert np.all(lo <= d + tol)
+    assert np.all(d <= up + tol)
+
+
+def _floor_epochs():
+    """The hop epochs plus V-bar holds at 10-33 m whose Pc spans many decades."""
+    t, x, P = _hop_epochs()
+    holds = np.zeros((7, 6))
+    holds[:, 1] = [10.0, 15.0, 20.0, 24.0, 27.0, 30.0, 33.0]
+    Ph = np.broadcast_to(np.diag([0.1] * 3 + [1e-4] * 3) ** 2, (7, 6, 6))
+    return np.r_[t, t[-1] + 60.0 * np.arange(1, 8)], np.r_[x, holds], np.r_[P, Ph]
+
+
+def test_grid_check_floor_changes_no_state_and_no_value_above_it():
+    """check_floor (default 1e-3 x threshold) vs the check down to PC_FLOOR: identical states;
+    identical max Pc where the exact value is >= the floor; below it the reported value is a
+    lower bound and ``max_pc_upper`` (<= floor) an upper bound of the exact one."""
+    t, x, P = _floor_epochs()
+    fast = AssessmentConfig(hardbody_radius_m=R, grid_points=300)
+    exact = AssessmentConfig(hardbody_radius_m=R, grid_points=300, grid_check_floor=0.0)
+    assert fast.check_floor == pytest.approx(1e-8)
+    a, b = assess_epochs(t, x, P, CHIEF, fast), assess_epochs(t, x, P, CHIEF, exact)
+    above = b.max_pc >= fast.check_floor
+    assert above.sum() >= 7  # both sides of the floor are exercised
+    assert (~above & (b.max_pc > 1e-15)).sum() >= 2
+    np.testing.assert_allclose(a.max_pc[above], b.max_pc[above], rtol=1e-12)
+    assert np.all(a.max_pc[~above] <= b.max_pc[~above] * (1 + 1e-12))
+    assert np.all(b.max_pc[~above] <= a.max_pc_upper[~above] * (1 + 1e-6))
+    assert np.all(a.max_pc_upper[~above] <= fast.check_floor)
+    sa = run_monitor(t, x, P, a, CHIEF, fast, recommend=False).states
+    sb = run_monitor(t, x, P, b, CHIEF, exact, recommend=False).states
+    np.testing.assert_array_equal(sa, sb)
+    with pytest.raises(ConfigError, match="grid_check_floor"):
+        AssessmentConfig(grid_check_floor=1e-5)

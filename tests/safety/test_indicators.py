@@ -115,3 +115,37 @@ def test_mad_from_invariants_equals_pc_mad_in_principal_axes():
     mean = rng.normal(size=(300, 3)) * 2
     ref = pc_mad(mean, cov, 1.0)
     np.testing.assert_allclose(mad_pc(mean, cov, 1.0), ref, rtol=1e-8, atol=1e-14)
+
+
+# the whole-grid check's floor as AssessmentConfig derives it (1e-3 x the 1e-5 threshold)
+FLOOR = 1e-8
+
+
+def test_grid_max_with_floor_is_exact_above_and_bounded_below():
+    """grid_max_pc with a floor: exact (vs brute force) where the grid max exceeds the floor,
+    else the reported value and the brute-force max lie below the rigorous ``upper`` <= floor;
+    with ``stop`` it decides "max >= stop" exactly."""
+    from rvops.safety.indicators import GRID_CHECK_RTOL, Arc, grid_max_pc
+
+    rng = np.random.default_rng(12)
+    B, G, R = 24, 60, 2.0
+    means, covs = _random_arcs(rng, B, G)
+    means = means * rng.uniform(0.05, 1.0, (B, 1, 1))  # spread the Pc over many decades
+    brute = pc_sphere(means, covs, R).max(1)
+    assert (brute > FLOOR).sum() >= 4  # both sides of the floor are exercised
+    assert ((brute < FLOOR) & (brute > PC_FLOOR)).sum() >= 3
+    arc = Arc.from_covs(means, covs)
+    pc0, idx0 = pc_sphere(means[:, 0], covs[:, 0], R), np.zeros(B, int)  # grid point 0 as start
+    pc, idx, upper, _ = grid_max_pc(arc, R, pc0, idx0, floor=FLOOR)
+    big = brute > FLOOR
+    # exact to pc_sphere's own accuracy: the check does not refine by less than GRID_CHECK_RTOL
+    assert np.all(pc[big] <= brute[big] * (1 + 1e-12))
+    assert np.all(pc[big] * (1 + GRID_CHECK_RTOL) >= brute[big] * (1 - 1e-12))
+    assert np.all(upper[big] >= brute[big] * (1 - 1e-12))
+    np.testing.assert_allclose(upper[big], brute[big], rtol=2 * GRID_CHECK_RTOL)
+    assert np.all(pc[~big] <= brute[~big] * (1 + 1e-12))
+    assert np.all(brute[~big] <= upper[~big] * (1 + BOUND_SLACK_REL))
+    assert np.all(upper[~big] <= FLOOR)
+    thr = np.median(brute)
+    pc_s, *_ = grid_max_pc(arc, R, pc0, idx0, floor=thr * (1 - 1e-12), stop=np.full(B, thr))
+    np.testing.assert_array_equal(pc_s >= thr, brute >= thr)

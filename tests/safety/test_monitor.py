@@ -91,3 +91,20 @@ def test_monitor_rejects_mismatched_inputs():
         run_monitor(
             np.zeros(3), np.zeros((2, 6)), np.zeros((2, 6, 6)), fake, None, AssessmentConfig()
         )
+
+
+def test_vectorised_recommendations_equal_single_epoch_calls():
+    """recommend_aborts over several epochs (one batched prediction) = one call per epoch."""
+    from rvops.safety.monitor import recommend_aborts
+
+    chief = ChiefOrbit.circular(MARS, 480e3)
+    n = chief.mean_motion_rad_s
+    x0 = np.array([0, 30.0, 0, radial_hop_dv(-30.0, n), 0, 0])
+    x = cw_stm(n, np.array([0.1, 0.2, 0.3]) * chief.period_s) @ x0
+    P = np.broadcast_to(np.diag([0.05] * 3 + [2e-5] * 3) ** 2, (3, 6, 6))
+    cfg = AssessmentConfig(hardbody_radius_m=2.0, grid_points=200, batch_points=20_000)
+    many = recommend_aborts([1.0, 2.0, 3.0], x, P, chief, cfg, [4, 5, 6])
+    for e, rec in enumerate(many):
+        one = recommend_abort(float(e + 1), x[e], P[e], chief, cfg, index=e + 4)
+        assert (rec.index, rec.candidate, rec.found) == (one.index, one.candidate, one.found)
+        assert rec.predicted_max_pc == pytest.approx(one.predicted_max_pc, rel=1e-12, abs=1e-300)

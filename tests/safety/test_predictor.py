@@ -119,3 +119,23 @@ def test_bad_grid_configuration_raises():
         prediction_grid(CHIEF, 1.0, 1)
     with pytest.raises(ConfigError, match="unknown prediction model"):
         predict(np.zeros(1), X0[None], P0[None], CHIEF, prediction_grid(CHIEF, 1.0, 3), "sgp4")
+
+
+def test_arc_layout_equals_full_covariances_from_matrix_exponential():
+    """predict_cw_arc's single-GEMM covariance entries vs Phi P Phi^T with Phi = expm(A tau)
+    (independent of cw_stm and of the weight matrix)."""
+    from rvops.safety.indicators import COV_PAIRS
+    from rvops.safety.predictor import predict_cw_arc
+
+    grid = prediction_grid(CHIEF, 1.0, 9)
+    x = np.stack([X0, 2 * X0])
+    P = np.stack([P0, 3 * P0])
+    means, cov6 = predict_cw_arc(x, P, grid)
+    for g, tau in enumerate(grid.tau_s):
+        phi = expm(cw_matrix(CHIEF.mean_motion_rad_s) * tau)
+        for b in range(2):
+            ref = phi[:3] @ P[b] @ phi[:3].T
+            got = [cov6[b, p, g] for p in range(6)]
+            want = [ref[i, j] for i, j in COV_PAIRS]
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+            np.testing.assert_allclose(means[b, g], phi @ x[b], rtol=1e-9, atol=1e-9)
