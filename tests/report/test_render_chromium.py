@@ -22,7 +22,8 @@ from PIL import Image
 
 from rvops.report.build import build_report
 
-CHROMIUM_TIMEOUT_S = 120.0  # a loaded 2-core machine starts Chromium slowly
+CHROMIUM_TIMEOUT_S = 90.0  # a loaded 2-core machine starts Chromium slowly
+CHROMIUM_TRIES = 3  # a hung headless start is retried (the page itself is static)
 MIN_PIXEL_STD = 10.0  # grey levels (0-255): a blank or single-colour page is ~0
 WINDOW = "1280,2200"
 FLAGS = (
@@ -35,6 +36,8 @@ FLAGS = (
     "--disable-component-update",
     "--disable-sync",
     "--disable-default-apps",
+    "--disable-quic",
+    "--disable-dev-shm-usage",
     "--run-all-compositor-stages-before-draw",
     "--virtual-time-budget=5000",
     f"--window-size={WINDOW}",
@@ -69,23 +72,31 @@ def chromium() -> str:
     return exe
 
 
+def run_chromium(chromium: str, args: list[str], out: Path, text: bool = False):
+    """Run headless Chromium with its own fresh profile (two instances sharing the default
+    profile hand over to each other and hang), retrying a start that hangs."""
+    for attempt in range(CHROMIUM_TRIES):
+        profile = out / f"profile-{len(list(out.glob('profile-*')))}"
+        try:
+            return subprocess.run(
+                [chromium, *FLAGS, f"--user-data-dir={profile}", *args],
+                check=True,
+                capture_output=True,
+                text=text,
+                timeout=CHROMIUM_TIMEOUT_S,
+            )
+        except subprocess.TimeoutExpired:
+            if attempt == CHROMIUM_TRIES - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
 def render(chromium: str, page: Path, out: Path) -> tuple[bytes, str, set[str]]:
     """(screenshot PNG, rendered DOM, URLs in the NetLog) of ``page``."""
     png, netlog = out / "shot.png", out / "net.json"
     url = page.resolve().as_uri()
-    subprocess.run(
-        [chromium, *FLAGS, f"--screenshot={png}", f"--log-net-log={netlog}", url],
-        check=True,
-        capture_output=True,
-        timeout=CHROMIUM_TIMEOUT_S,
-    )
-    dom = subprocess.run(
-        [chromium, *FLAGS, "--dump-dom", url],
-        check=True,
-        capture_output=True,
-        text=True,
-        timeout=CHROMIUM_TIMEOUT_S,
-    ).stdout
+    run_chromium(chromium, [f"--screenshot={png}", f"--log-net-log={netlog}", url], out)
+    dom = run_chromium(chromium, ["--dump-dom", url], out, text=True).stdout
     log = json.loads(netlog.read_text())
     start_job = log["constants"]["logEventTypes"]["URL_REQUEST_START_JOB"]
     # Chromium's own services (clock, updates, spell-check dictionary) start requests with
