@@ -254,6 +254,7 @@ def _assessment_config(meta, options: AnalysisOptions):
         ellipsoid_k=cfg.ellipsoid_k,
         warning_threshold=cfg.warning_threshold,
         consecutive_warnings=cfg.consecutive_warnings,
+        arm_after_s=cfg.arm_after_revs * float(meta.chief_orbit().period_s),
         horizon_mc_samples=cfg.horizon_mc_samples,
         ut_reevaluation=ut,
         arc_log_points=cfg.arc_points,

@@ -27,6 +27,10 @@ class AnalysisConfig:
     grid_points: int = 1000  # time-grid points over the horizon
     warning_threshold: float = 1e-5  # Pc above which an epoch warns (Posch §4.3)
     consecutive_warnings: int = 3  # warnings in a row that make an ABORT (Posch §4.3)
+    # WARNING/ABORT are raised only from this many revolutions after the first fix: the filter
+    # converges from its prior within ~0.05 rev (Goggin Exhibit 6); before, alarm-level Pc is
+    # shown as CAUTION. 0 arms the monitor at the first fix.
+    arm_after_revs: float = 0.05
     ellipsoid_k: float = DEFAULT_ELLIPSOID_K  # squared Mahalanobis radius of the error ellipsoid
     collision_trajectory_pc: float = (
         0.5  # Pc at or above which an epoch counts as "on a collision trajectory"
@@ -58,6 +62,10 @@ class AnalysisConfig:
         _check_int_at_least("grid_points", self.grid_points, 2)
         _check_probability("warning_threshold", self.warning_threshold, open_low=True)
         _check_int_at_least("consecutive_warnings", self.consecutive_warnings, 1)
+        if not (math.isfinite(self.arm_after_revs) and self.arm_after_revs >= 0):
+            raise ConfigError(
+                f"arm_after_revs must be a finite number >= 0, got {self.arm_after_revs!r}"
+            )
         _check_positive("ellipsoid_k", self.ellipsoid_k)
         _check_probability("collision_trajectory_pc", self.collision_trajectory_pc, open_low=True)
         for name in ("p_fault_per_observation", "p_fault_at_maneuver"):
@@ -106,6 +114,7 @@ _TABLES = {
     "monitor": (
         "warning_threshold",
         "consecutive_warnings",
+        "arm_after_revs",
         "ellipsoid_k",
         "collision_trajectory_pc",
     ),

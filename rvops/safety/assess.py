@@ -58,6 +58,7 @@ class AssessmentConfig:
     ellipsoid_k: float = DEFAULT_K_3SIGMA
     warning_threshold: float = 1e-5
     consecutive_warnings: int = 3
+    arm_after_s: float = 0.0
     horizon_mc_samples: int = 0
     ut_reevaluation: bool = False
     ut_j2: bool = True
@@ -81,6 +82,10 @@ class AssessmentConfig:
         for name, value in positive.items():
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"assessment: {name} must be a finite number > 0, got {value!r}")
+        if not (np.isfinite(self.arm_after_s) and self.arm_after_s >= 0):
+            raise ConfigError(
+                f"assessment: arm_after_s must be finite and >= 0, got {self.arm_after_s!r}"
+            )
         if self.warning_threshold >= 1:
             raise ConfigError(
                 f"assessment: warning_threshold must be < 1, got {self.warning_threshold}"

@@ -93,15 +93,26 @@ class MonitorResult:
         return np.asarray(STATE_NAMES)[self.states]
 
 
-def classify_states(max_pc, ellipsoid_hit, range_m, hardbody_radius_m, threshold, n_consecutive):
-    """Pure state machine over N epochs -> states (N,) int8 (see the module docstring)."""
+def classify_states(
+    max_pc, ellipsoid_hit, range_m, hardbody_radius_m, threshold, n_consecutive, armed=None
+):
+    """Pure state machine over N epochs -> states (N,) int8 (see the module docstring).
+
+    ``armed`` (N,) bool, default all True: epochs where the monitor may raise WARNING/ABORT.
+    While the navigation filter is still converging from its prior (Goggin Exhibit 6: within
+    ~0.05 rev) its covariance is the prior's, not the vehicle's; an alarm-level Pc there is
+    shown as CAUTION instead of starting a WARNING/ABORT sequence.
+    """
     pc = np.asarray(max_pc, dtype=float)
-    warn = pc >= threshold
+    armed = np.ones(pc.shape, bool) if armed is None else np.asarray(armed, bool)
+    alarm = pc >= threshold
+    warn = alarm & armed
     # length of the run of consecutive warnings ending at each epoch
     idx = np.arange(pc.size)
     last_ok = np.maximum.accumulate(np.where(~warn, idx, -1))
     run = idx - last_ok
-    states = np.where(np.asarray(ellipsoid_hit, bool), SafetyState.CAUTION, SafetyState.NOMINAL)
+    caution = np.asarray(ellipsoid_hit, bool) | (alarm & ~armed)
+    states = np.where(caution, SafetyState.CAUTION, SafetyState.NOMINAL)
     states = np.where(warn, SafetyState.WARNING, states)
     states = np.where(warn & (run >= n_consecutive), SafetyState.ABORT, states)
     captured = np.maximum.accumulate(np.asarray(range_m, dtype=float) < hardbody_radius_m)
@@ -248,6 +259,7 @@ def run_monitor(t_s, x, P, assessment, chief: ChiefOrbit, cfg: AssessmentConfig,
         cfg.hardbody_radius_m,
         cfg.warning_threshold,
         cfg.consecutive_warnings,
+        armed=t_s >= t_s[0] + cfg.arm_after_s if t_s.size else None,
     )
     transitions = transitions_of(t_s, states)
     aborts = []

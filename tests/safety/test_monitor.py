@@ -108,3 +108,17 @@ def test_vectorised_recommendations_equal_single_epoch_calls():
         one = recommend_abort(float(e + 1), x[e], P[e], chief, cfg, index=e + 4)
         assert (rec.index, rec.candidate, rec.found) == (one.index, one.candidate, one.found)
         assert rec.predicted_max_pc == pytest.approx(one.predicted_max_pc, rel=1e-12, abs=1e-300)
+
+
+def test_unarmed_epochs_show_alarm_level_pc_as_caution_and_abort_counts_from_arming():
+    # Pc at alarm level from the first epoch; the monitor arms at epoch 4 (filter converged).
+    pc = np.array([0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 1e-9])
+    hit = np.zeros(pc.size, bool)
+    rng_m = np.full(pc.size, 50.0)
+    armed = np.arange(pc.size) >= 4
+    states = classify_states(pc, hit, rng_m, 2.0, 1e-5, 3, armed=armed)
+    names = [SafetyState(int(s)).name for s in states]
+    assert names == ["CAUTION"] * 4 + ["WARNING", "WARNING", "ABORT", "NOMINAL"]
+    # Without the mask the same series aborts at its third epoch.
+    unarmed = [SafetyState(int(s)).name for s in classify_states(pc, hit, rng_m, 2.0, 1e-5, 3)]
+    assert unarmed[:3] == ["WARNING", "WARNING", "ABORT"]
