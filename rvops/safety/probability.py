@@ -5,7 +5,7 @@ Method of ``pc_sphere`` (the accurate one) and why
 P = P(|r|^2 <= R^2) is a generalised non-central chi-square CDF (weights = eigenvalues of the
 covariance, non-centralities = squared principal-frame mean over eigenvalue); Goggin eq. 10
 integrated over the sphere (as printed eq. 10 lacks the "=", the minus in the exponent and the
-square root on |C_r|; the standard normal density is used). Each case goes to one of five
+square root on |C_r|; the standard normal density is used). Each case goes to one of six
 branches, chosen from the principal-frame mean m and eigenvalues l3 <= l2 <= l1 (sigma_i =
 sqrt(l_i)):
 
@@ -17,7 +17,17 @@ sqrt(l_i)):
 2. Certain exit (rigorous). The Mahalanobis ball of radius D = (R - |m|)/sigma_max around the
    mean lies inside the sphere (triangle inequality), so 1 - P <= P(chi^2_3 >= D^2) =: b;
    b < CERTAIN_BOUND (2e-7) -> return 1 - b/2 (error <= 1e-7 absolute and relative).
-3. Polar branch (sigma_2 >= POLAR_MIN_SIGMA R = 0.1 R): the thinnest principal axis x3 in
+3. Transverse Gauss-Hermite branch (tried first on every remaining case). In the principal
+   frame the three axes are independent, so with the long axis x1 in closed form
+   P = E[D1(sqrt(R^2 - x2^2 - x3^2))], an expectation over the (x2, x3) blob. Where that blob
+   lies inside the chord disc |(x2, x3)| < R by >= 5 of its largest sigma, the integrand is
+   analytic over the Gaussian's bulk (its only kink, the silhouette circle, sits in the far
+   tail) and a 16 x 16 probabilists' Gauss-Hermite rule converges geometrically; an embedded
+   12 x 12 rule must agree to 1e-9 relative (as Gauss-Kronrod does; it rejects a long axis so
+   short that D1 is a step across the blob), otherwise the case goes on to the branches below.
+   This covers the common collision-course needles (blob on the sphere's axis) and small blobs
+   and thin pancakes away from the silhouette, at ~10 us per case instead of 0.3-1 ms.
+4. Polar branch (sigma_2 >= POLAR_MIN_SIGMA R = 0.1 R): the thinnest principal axis x3 in
    closed form, D(h) = P(|x3| <= h) from erfc (tail-accurate), polar coordinates in the
    (x1, x2) plane: P = int D(sqrt(R^2 - rho^2)) rho A(rho) drho with A the angular integral of
    the plane density (periodic, trapezoid rule, order from a Fourier-mode bound), integrated in
@@ -25,14 +35,14 @@ sqrt(l_i)):
    (h = |m3| + k s3) and on uniform pieces sized by the log-integrand's slope. The sphere is
    exact (D depends on rho only), so pancakes (sigma_3 << R << sigma_1, the old worst case),
    needles with sigma_2 >= 0.1 R and condition numbers to 1e8+ need nothing special.
-4. Needle branch (sigma_2 < 0.1 R <= 3 sigma_1, sigma_3 > 0): the LONG axis x1 in closed
+5. Needle branch (sigma_2 < 0.1 R <= 3 sigma_1, sigma_3 > 0): the LONG axis x1 in closed
    form (D1(h) = P(|x1| <= h), smooth since sigma_1 >~ R), the small (x2, x3) blob integrated
    in a plane frame rotated so that v points at the blob centre: outer u over +-10 sigma,
    split at the mean, +-3 sigma and at the two points where the chord end crosses the
    conditional mean of v (+-4 layer widths); inner v over the chord clipped to +-10 sigma,
    split at the conditional mean +-3 sigma, beta-clustered at chord ends. The predicted
    covariances of real passes are mostly such needles (along-track growth).
-5. Cartesian nested quadrature (the rest: small blobs with sigma_1 < R/3):
+6. Cartesian nested quadrature (the rest: small blobs with sigma_1 < R/3):
 
     P = int dx1 p(x1) int dx2 p(x2 | x1) D(h),   h = sqrt(R^2 - x1^2 - x2^2),
     D(h) = P(|x3| <= h | x1, x2) = Q((mu3 - h)/s3) - Q((mu3 + h)/s3),
@@ -57,7 +67,10 @@ Exactly singular directions: a zero conditional sigma turns that level into a po
 node, weight 1) or D into an indicator whose steps are split points, so rank-deficient
 covariances need no special path.
 
-Measured accuracy. Polar branch: <= 5e-10 relative on 350 random cases (sigma_2 0.1..1e3 R,
+Measured accuracy. Transverse Gauss-Hermite branch: <= 5e-12 relative against the adaptive
+needle and nested oracles on random accepted needles, small blobs and thin pancakes
+(tests/safety/test_probability.py); on 1,576 random cases its results were closer to the oracle
+than the split rules' (which were up to 5e-4 off on thin pancakes now answered here). Polar branch: <= 5e-10 relative on 350 random cases (sigma_2 0.1..1e3 R,
 sigma_1/sigma_2 to 100, sigma_3 to 1e-4 sigma_1, means to 9 Mahalanobis units outside) against
 an adaptive scipy quadrature in (rho, theta) (tests/safety/oracles.py, itself cross-checked
 against an adaptive Cartesian one). Needle branch: <= 1e-7 on 48 random needles (sigma_2
@@ -68,7 +81,7 @@ and equal to a 60x60 Gauss-Hermite rule for a centred needle; the Cartesian bran
 Known limit of the Cartesian branch: thin pancakes with sigma_3 << sigma_2 < 0.1 R and
 sigma_1 < R/3 (e.g. sigma = (1.2e-5, 0.037, 0.05) R near the surface) can be off by up to
 ~1e-2 relative.
-Cost (this machine, batched, noisy): exits ~3-15 us, polar ~50-400 us, needle ~0.5-1 ms,
+Cost (this machine, batched, noisy): exits ~3-15 us, Gauss-Hermite ~10-30 us, polar ~50-400 us, needle ~0.5-1 ms,
 Cartesian ~1-6 ms per case.
 
 Why not the alternatives: Imhof's inversion returns P as 1/2 minus an O(1) integral, so
@@ -628,6 +641,70 @@ def _needle_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.nda
     return np.sum(wu * inner, axis=-1)
 
 
+# Transverse Gauss-Hermite branch (see module docstring): Gauss-Hermite orders of the rule and
+# of its embedded check, the gate (blob inside the chord disc by this many transverse sigmas)
+# and the agreement the two rules must reach for the result to be accepted.
+HERMITE_ORDERS = (12, 16)
+HERMITE_MARGIN_SIGMAS = 5.0
+HERMITE_AGREEMENT = 1e-9
+HERMITE_ABS_AGREEMENT = 1e-18
+# Cases per vectorised Hermite evaluation (memory: HERMITE_CHUNK * 16^2 nodes * ~10 temporaries).
+HERMITE_CHUNK = 4096
+
+
+def _hermite_rule(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Probabilists' Gauss-Hermite nodes and weights normalised to sum 1 (E[f(Z)], Z ~ N(0, 1))."""
+    z, w = np.polynomial.hermite_e.hermegauss(n)
+    return z, w / w.sum()
+
+
+_HERMITE_RULES = tuple(_hermite_rule(n) for n in HERMITE_ORDERS)
+
+
+def _hermite_expectation(m: np.ndarray, s: np.ndarray, r: np.ndarray, rule) -> np.ndarray:
+    """E[D1(sqrt(r^2 - x0^2 - x1^2))] over independent x0, x1 by a tensor Gauss-Hermite rule;
+    D1(h) = P(|x2| <= h) in closed form (principal frame: the three axes are independent)."""
+    z, w = rule
+    x0 = m[:, 0, None] + s[:, 0, None] * z
+    x1 = m[:, 1, None] + s[:, 1, None] * z
+    h = np.sqrt(np.maximum(r[:, None, None] ** 2 - x0[:, :, None] ** 2 - x1[:, None, :] ** 2, 0.0))
+    d1 = _interval_mass(m[:, 2, None, None], s[:, 2, None, None], h)
+    return np.einsum("i,j,bij->b", w, w, d1)
+
+
+def _transverse_hermite(m: np.ndarray, lam: np.ndarray, r: np.ndarray):
+    """(P, accepted) by the transverse Gauss-Hermite branch (principal frame, lam ascending).
+
+    Accepted where the two transverse axes' blob lies inside the disc |(x0, x1)| < r by
+    HERMITE_MARGIN_SIGMAS of its largest sigma (the integrand's only non-smooth place, the
+    silhouette circle, is then in the far Gaussian tail) and the order-12 and order-16 rules
+    agree to HERMITE_AGREEMENT relative (an embedded error check, as in Gauss-Kronrod: a sharp
+    D1, i.e. a long axis short compared with the chord's variation, fails it). P is the
+    order-16 value.
+    """
+    s = np.sqrt(lam)
+    margin = r - np.hypot(m[:, 0], m[:, 1]) - HERMITE_MARGIN_SIGMAS * s[:, 1]
+    gate = (margin > 0.0) & (r > 0.0)
+    p = np.zeros(len(r))
+    accepted = np.zeros(len(r), bool)
+    idx = np.nonzero(gate)[0]
+    if idx.size:
+        coarse, fine = (_hermite_expectation(m[idx], s[idx], r[idx], rl) for rl in _HERMITE_RULES)
+        ok = np.abs(fine - coarse) <= HERMITE_AGREEMENT * fine + HERMITE_ABS_AGREEMENT
+        p[idx] = fine
+        accepted[idx] = ok
+    return p, accepted
+
+
+def _hermite_chunked(m: np.ndarray, lam: np.ndarray, r: np.ndarray):
+    """``_transverse_hermite`` over HERMITE_CHUNK-sized slices."""
+    p, accepted = np.zeros(len(r)), np.zeros(len(r), bool)
+    for i in range(0, len(r), HERMITE_CHUNK):
+        sl = slice(i, i + HERMITE_CHUNK)
+        p[sl], accepted[sl] = _transverse_hermite(m[sl], lam[sl], r[sl])
+    return p, accepted
+
+
 def _check_cov(cov: np.ndarray, what: str) -> None:
     if cov.shape[-2:] != (3, 3):
         raise CovarianceError(f"{what}: covariance must have shape (..., 3, 3), got {cov.shape}")
@@ -736,7 +813,16 @@ def pc_sphere(mean, cov, radius_m) -> np.ndarray:
 
 
 def _full_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """The quadrature branches without the fast exits (principal-frame m, lam; finite r)."""
+    """The branches after the fast exits (principal-frame m, lam; finite r): the transverse
+    Gauss-Hermite rule where it is accepted, the adaptive-split quadratures elsewhere."""
+    p, accepted = _hermite_chunked(m, lam, r)
+    rest = ~accepted
+    p[rest] = _split_quadrature(m[rest], lam[rest], r[rest])
+    return p
+
+
+def _split_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The polar, needle and Cartesian branches (principal-frame m, lam; finite r)."""
     polar = (np.sqrt(lam[..., 1]) >= POLAR_MIN_SIGMA * r) & (r > 0)
     needle = ~polar & (np.sqrt(lam[..., 2]) >= NEEDLE_MIN_SIGMA * r) & (lam[..., 0] > 0) & (r > 0)
     p = np.empty(len(r))

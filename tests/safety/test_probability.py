@@ -14,10 +14,13 @@ from scipy.stats import ncx2, norm
 from rvops.errors import CovarianceError, InputError
 from rvops.safety.probability import (
     CERTAIN_BOUND,
+    HERMITE_MARGIN_SIGMAS,
     NEGLIGIBLE_BOUND,
     _chi2_3_sf,
     _full_quadrature,
     _mahalanobis_gap_squared,
+    _principal,
+    _transverse_hermite,
     pc_box,
     pc_mad,
     pc_monte_carlo,
@@ -584,3 +587,61 @@ def test_random_needles_against_needle_oracle():
             covs.append(c)
     p = pc_sphere(np.array(means), np.array(covs), 1.0)
     _check(p, [needle_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)])
+
+
+def _hermite_region_cases(rng, count: int):
+    """Random cases inside the transverse Gauss-Hermite branch's gate: needles (long axis
+    0.35..1e3 R) and small blobs / thin pancakes (long axis 0.02..0.3 R, smallest down to
+    1e-4 of the middle), transverse blob centred well inside the chord disc, the mean along
+    the long axis from the centre to ~8 long sigmas beyond the surface."""
+    means, covs = [], []
+    while len(means) < count:
+        s_mid = 10 ** rng.uniform(-3, -1.2)
+        s_long = (
+            10 ** rng.uniform(-0.45, 3) if rng.random() < 0.5 else s_mid * 10 ** rng.uniform(0.1, 1)
+        )
+        sig = np.array([s_mid * 10 ** -rng.uniform(0, 4), s_mid, s_long])
+        perp = rng.uniform(0, 1.0 - 7 * s_mid) * np.array(
+            [np.cos(t := rng.uniform(0, 6.3)), np.sin(t)]
+        )
+        along = rng.uniform(0, 1.0 + 8 * s_long) * rng.choice([-1, 1])
+        m, c = _rotated(sig, np.array([perp[0], perp[1], along]), rng)
+        p = float(pc_sphere(m, c, 1.0))
+        if 1e-14 < p < 1.0 - CERTAIN_BOUND:
+            means.append(m)
+            covs.append(c)
+    return np.array(means), np.array(covs)
+
+
+def test_hermite_branch_against_adaptive_oracles():
+    # The fast branch must be the one answering (accepted), and agree with the adaptive
+    # oracles: the needle oracle where the long axis is >~ R, the nested one for small blobs.
+    # Measured: <= 5e-12 relative against both (the old split rules were up to 5e-4 off on
+    # thin pancakes of this region).
+    means, covs = _hermite_region_cases(np.random.default_rng(2026), 24)
+    m, lam = _principal(means, covs)
+    _, accepted = _transverse_hermite(m, lam, np.ones(len(m)))
+    assert accepted.mean() > 0.9, f"only {accepted.mean():.0%} accepted: the test misses the branch"
+    ref = [
+        needle_quad_pc(mu, c, 1.0) if np.sqrt(lam_i[2]) >= 1 / 3 else nested_quad_pc(mu, c, 1.0)
+        for mu, c, lam_i in zip(means, covs, lam, strict=True)
+    ]
+    _check(pc_sphere(means, covs, 1.0), ref)
+
+
+def test_hermite_check_rejects_a_sharp_long_axis_and_falls_back():
+    # A small blob on the sphere surface near the silhouette (principal frame, sigmas
+    # (0.0035, 0.005, 0.005) R, mean (0, 0.94, 0.34) R): inside the gate, but the long axis is
+    # short compared with the chord's variation across the blob (|m_perp| / h ~ 2.8 times the
+    # transverse sigma), so D1 is a step across it. The Gauss-Hermite value is ~5e-4 off
+    # (measured); the order-12/16 rules disagree, the case is rejected and the split
+    # quadrature answers, matching the nested oracle.
+    mp = 0.94
+    m = np.array([[0.0, mp, np.sqrt(1.0 - mp**2)]])
+    lam = np.array([[0.5 * 0.005**2, 0.005**2, 0.005**2]])
+    assert 1.0 - mp - HERMITE_MARGIN_SIGMAS * 0.005 > 0  # the gate lets it through
+    hermite, accepted = _transverse_hermite(m, lam, np.ones(1))
+    assert not accepted[0]
+    ref = nested_quad_pc(m[0], np.diag(lam[0]), 1.0)
+    assert abs(hermite[0] - ref) / ref > 10 * REL_TOL  # the check is what protects accuracy
+    _check(pc_sphere(m[0], np.diag(lam[0]), 1.0), ref)
