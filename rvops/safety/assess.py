@@ -328,7 +328,7 @@ def _supporting_planes(inv: ArcInvariants, k: float) -> np.ndarray:
     return best
 
 
-def _min_ellipsoid_distance(arc: Arc, k: float):
+def _min_ellipsoid_distance(arc: Arc, k: float, radius_m: float):
     """Exact min over the grid of the signed ellipsoid distance, evaluating few points.
 
     Branch and bound: Eberly's distance is evaluated at the points with the lowest rigorous
@@ -336,7 +336,8 @@ def _min_ellipsoid_distance(arc: Arc, k: float):
     value is an upper bound on the minimum, and a point whose lower bound exceeds the best
     value found (+ a rounding allowance) cannot hold the minimum and is dropped.
     """
-    lower, upper, M = ellipsoid_bounds_from(arc.invariants, k)
+    scan = arc.scan(radius_m, k)
+    lower, upper, M = scan.ellipsoid_lower.copy(), scan.ellipsoid_upper, np.sqrt(scan.mahalanobis2)
     B, G = arc.shape
     cutoff = upper.min(1)  # rigorous: the minimum is <= every point's upper bound
     # second stage: the supporting-plane bounds, only where the cheap bounds do not prune
@@ -378,11 +379,12 @@ def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
     R = cfg.hardbody_radius_m
     means6, cov6 = predict_arc(t0, x, P, chief, grid, cfg.model)
     arc = Arc(means6[..., :3], cov6)
+    arc.scan(R, cfg.ellipsoid_k)  # one fused pass serves the indicators and the ellipsoid
     ind = evaluate_arc(arc, R, cfg.neighbours, cfg.grid_check, cfg.check_floor)
     tau = grid.tau_s
     b = np.arange(x.shape[0])
-    rng_m = np.sqrt(arc.invariants.rho2)
-    dmin, didx, hit = _min_ellipsoid_distance(arc, cfg.ellipsoid_k)
+    rng_m = arc.scan(R, cfg.ellipsoid_k).range_m
+    dmin, didx, hit = _min_ellipsoid_distance(arc, cfg.ellipsoid_k, R)
     best = ind.max_pc_idx
     E = ell_idx.size
     values = {

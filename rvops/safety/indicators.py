@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erfc, ndtr
 
+from rvops.safety.arc_scan import ArcScan, scan_arc
+from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.probability import pc_sphere
 
 INDICATOR_NAMES = ("projection", "mahalanobis", "mad", "grid_check")
@@ -290,6 +292,7 @@ class Arc:
     means: np.ndarray
     cov6: np.ndarray
     _inv: ArcInvariants | None = None
+    _scan: ArcScan | None = None
 
     @classmethod
     def from_covs(cls, means, covs) -> Arc:
@@ -306,6 +309,15 @@ class Arc:
             c = self.cov6
             self._inv = ArcInvariants.build(self.means, *(c[:, k] for k in range(6)))
         return self._inv
+
+    def scan(self, radius_m: float, k: float | None = None) -> ArcScan:
+        """The fused per-point scan (``arc_scan``) for this hard-body radius; ``k`` (the
+        ellipsoid scale, default 3-sigma) matters only for the ellipsoid bounds. Cached."""
+        s = self._scan
+        if s is None or s.radius_m != radius_m or (k is not None and s.k != k):
+            k = K_3SIGMA_3D if k is None else k
+            self._scan = s = scan_arc(self.means, self.cov6, radius_m, k, _BOUND_INFLATION)
+        return s
 
     def mean_at(self, bi, gi) -> np.ndarray:
         return self.means[bi, gi]
@@ -382,10 +394,8 @@ def evaluate_indicators(
 def evaluate_arc(arc: Arc, radius_m: float, neighbours: int = 1, grid_check=True, floor=PC_FLOOR):
     """Indicators and Pc of an ``Arc`` -> IndicatorResult (see ``grid_max_pc`` for ``floor``)."""
     B, G = arc.shape
-    inv = arc.invariants
-    dp = projection_from(inv)
-    mah = np.sqrt(inv.M2)
-    mad = mad_from(inv, radius_m)
+    scan = arc.scan(radius_m)
+    dp, mah, mad = scan.projection, np.sqrt(scan.mahalanobis2), scan.mad
     idx = np.stack([dp.argmin(1), mah.argmin(1), mad.argmax(1)], 1)  # (B, 3)
     cand = _candidate_indices(idx, G, neighbours)  # (B, 3, C)
     pc_cand, evaluations = _pc_at_unique(arc, radius_m, cand.reshape(B, -1))
@@ -425,14 +435,9 @@ def grid_bounds(arc: Arc, radius_m: float, above) -> np.ndarray:
     """Rigorous Pc upper bounds (B, G) in a cascade: a one-exp tail bound of the Fisher slab
     everywhere, the slab itself where that exceeds ``above`` (B,), the full
     ``pc_upper_bound`` where the slab still does."""
-    inv = arc.invariants
     # stage 0: Phi(-z) <= exp(-z^2 / 2) / 2 (z >= 0) for the Fisher slab's near edge
     # z = M - R |C^-1 rho| / M: one exp instead of two ndtr where the point is far
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        M = np.sqrt(inv.M2)
-        z = M - radius_m * inv.wn / M
-        bound = np.where(z > 0, 0.5 * np.exp(-0.5 * z * z), 1.0) * _BOUND_INFLATION + 1e-300
-    bound = np.where(np.isfinite(bound), bound, 1.0)
+    bound = arc.scan(radius_m).pc_bound.copy()
     bi, gi = np.nonzero(bound > above[:, None])
     if bi.size:
         sub = ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi))

@@ -22,8 +22,8 @@ sqrt(l_i)):
    P = E[D1(sqrt(R^2 - x2^2 - x3^2))], an expectation over the (x2, x3) blob. Where that blob
    lies inside the chord disc |(x2, x3)| < R by >= 5 of its largest sigma, the integrand is
    analytic over the Gaussian's bulk (its only kink, the silhouette circle, sits in the far
-   tail) and a 16 x 16 probabilists' Gauss-Hermite rule converges geometrically; an embedded
-   12 x 12 rule must agree to 1e-9 relative (as Gauss-Kronrod does; it rejects a long axis so
+   tail) and a 12 x 12 probabilists' Gauss-Hermite rule converges geometrically; an embedded
+   8 x 8 rule must agree to 1e-9 relative (as Gauss-Kronrod does; it rejects a long axis so
    short that D1 is a step across the blob), otherwise the case goes on to the branches below.
    This covers the common collision-course needles (blob on the sphere's axis) and small blobs
    and thin pancakes away from the silhouette, at ~10 us per case instead of 0.3-1 ms.
@@ -644,11 +644,11 @@ def _needle_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.nda
 # Transverse Gauss-Hermite branch (see module docstring): Gauss-Hermite orders of the rule and
 # of its embedded check, the gate (blob inside the chord disc by this many transverse sigmas)
 # and the agreement the two rules must reach for the result to be accepted.
-HERMITE_ORDERS = (12, 16)
+HERMITE_ORDERS = (8, 12)
 HERMITE_MARGIN_SIGMAS = 5.0
 HERMITE_AGREEMENT = 1e-9
 HERMITE_ABS_AGREEMENT = 1e-18
-# Cases per vectorised Hermite evaluation (memory: HERMITE_CHUNK * 16^2 nodes * ~10 temporaries).
+# Cases per vectorised Hermite evaluation (memory: HERMITE_CHUNK * 12^2 nodes * ~10 temporaries).
 HERMITE_CHUNK = 4096
 
 
@@ -677,10 +677,10 @@ def _transverse_hermite(m: np.ndarray, lam: np.ndarray, r: np.ndarray):
 
     Accepted where the two transverse axes' blob lies inside the disc |(x0, x1)| < r by
     HERMITE_MARGIN_SIGMAS of its largest sigma (the integrand's only non-smooth place, the
-    silhouette circle, is then in the far Gaussian tail) and the order-12 and order-16 rules
+    silhouette circle, is then in the far Gaussian tail) and the order-8 and order-12 rules
     agree to HERMITE_AGREEMENT relative (an embedded error check, as in Gauss-Kronrod: a sharp
     D1, i.e. a long axis short compared with the chord's variation, fails it). P is the
-    order-16 value.
+    order-12 value.
     """
     s = np.sqrt(lam)
     margin = r - np.hypot(m[:, 0], m[:, 1]) - HERMITE_MARGIN_SIGMAS * s[:, 1]
@@ -944,8 +944,10 @@ def pc_box(mean, cov, half_extents_m) -> np.ndarray:
     return np.clip(out, 0.0, 1.0).reshape(shape)
 
 
-# pc_box: Gauss-Legendre nodes per level of the 2D rule, and cases per vectorised chunk.
-BOX_NODES = 64
+# pc_box: Gauss-Legendre nodes per level of the 2D rule (24: <= 2e-6 abs, 2e-5 rel against
+# adaptive dblquad on the correlated test cases, the same as 64 within the reference's own
+# accuracy, at 1/7 of the cost), and cases per vectorised chunk.
+BOX_NODES = 24
 BOX_CHUNK = 512
 
 

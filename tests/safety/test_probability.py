@@ -634,7 +634,7 @@ def test_hermite_check_rejects_a_sharp_long_axis_and_falls_back():
     # (0.0035, 0.005, 0.005) R, mean (0, 0.94, 0.34) R): inside the gate, but the long axis is
     # short compared with the chord's variation across the blob (|m_perp| / h ~ 2.8 times the
     # transverse sigma), so D1 is a step across it. The Gauss-Hermite value is ~5e-4 off
-    # (measured); the order-12/16 rules disagree, the case is rejected and the split
+    # (measured); the order-8/12 rules disagree, the case is rejected and the split
     # quadrature answers, matching the nested oracle.
     mp = 0.94
     m = np.array([[0.0, mp, np.sqrt(1.0 - mp**2)]])

@@ -1,0 +1,160 @@
+"""One fused pass over a predicted arc: every per-point quantity the assessment scans.
+
+The indicators (``indicators.projection_from``, the Mahalanobis distance, ``mad_from``), the
+range, the cheap rigorous ellipsoid-distance bounds (``assess.ellipsoid_bounds_from``) and the
+first-stage Pc upper bound of the whole-grid check (``indicators.grid_bounds``) all derive from
+the same closed-form 3x3 invariants of (rho, C). In numpy each is a chain of ~150 whole-array
+temporaries over B x G points, bound by memory traffic; here one compiled loop computes them
+point by point in registers (the numpy functions stay the reference implementations, and
+tests/safety/test_arc_scan.py checks the two agree). Same formulas, same NaN conventions:
+the paper references are in those functions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+_MAX_FLOAT = float(np.finfo(float).max)
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class ArcScan:
+    """Per-point arrays (B, G) of one arc for one hard-body radius and ellipsoid scale k.
+
+    ``projection`` D_p (Goggin eq. 1, 1-sigma form), ``mahalanobis2`` M^2 = rho^T C^-1 rho
+    (eq. 2), ``mad`` Chan's Pc (eq. 3-9), ``range_m`` |rho|, ``ellipsoid_lower`` /
+    ``ellipsoid_upper`` rigorous bounds on the signed distance from the target to the
+    k-ellipsoid, ``pc_bound`` a rigorous upper bound on Pc (Fisher slab's one-exp tail).
+    """
+
+    radius_m: float
+    k: float
+    projection: np.ndarray
+    mahalanobis2: np.ndarray
+    mad: np.ndarray
+    range_m: np.ndarray
+    ellipsoid_lower: np.ndarray
+    ellipsoid_upper: np.ndarray
+    pc_bound: np.ndarray
+
+
+def scan_arc(means: np.ndarray, cov6: np.ndarray, radius_m: float, k: float, inflation: float):
+    """ArcScan of means (B, G, 3) m and cov6 (B, 6, G) m^2 (``indicators.COV_PAIRS`` order).
+
+    ``inflation`` multiplies the Pc bound (guards it against rounding, as in ``grid_bounds``).
+    """
+    B, G = means.shape[:2]
+    out = np.empty((7, B, G))
+    if B and G:
+        _scan(means, cov6, float(radius_m), float(k), float(inflation), out)
+    return ArcScan(float(radius_m), float(k), *out)
+
+
+@numba.njit(inline="always")
+def _nan_max(x, y):
+    """np.maximum for scalars: NaN if either is NaN."""
+    if x != x or y != y:
+        return math.nan
+    return x if x >= y else y
+
+
+@numba.njit(inline="always")
+def _nan_min(x, y):
+    if x != x or y != y:
+        return math.nan
+    return x if x <= y else y
+
+
+@numba.njit(inline="always")
+def _nan_to_num(x, nan):
+    """np.nan_to_num for a scalar with the given NaN replacement."""
+    if x != x:
+        return nan
+    if x > _MAX_FLOAT:
+        return _MAX_FLOAT
+    if x < -_MAX_FLOAT:
+        return -_MAX_FLOAT
+    return x
+
+
+@numba.njit(inline="always")
+def _cbrt(x):
+    return math.copysign(abs(x) ** (1.0 / 3.0), x)
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _chord_bound(A_ii, v_i, det, slack):
+    """-(chord from the origin along axis i to the ellipsoid surface), NaN -> -inf."""
+    qq, bb = A_ii / det, abs(v_i / det)
+    return _nan_to_num(-(np.sqrt(bb * bb + qq * slack) - bb) / qq, -math.inf)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _scan(means, cov6, R, k, inflation, out):
+    B, G = means.shape[0], means.shape[1]
+    sk = np.sqrt(k)
+    for bi in range(B):
+        for gi in range(G):
+            m0, m1, m2 = means[bi, gi, 0], means[bi, gi, 1], means[bi, gi, 2]
+            a, b, c = cov6[bi, 0, gi], cov6[bi, 1, gi], cov6[bi, 2, gi]
+            d, e, f = cov6[bi, 3, gi], cov6[bi, 4, gi], cov6[bi, 5, gi]
+            # invariants (indicators.ArcInvariants.build)
+            A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
+            A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
+            det = a * A00 + b * A01 + c * A02
+            v0 = A00 * m0 + A01 * m1 + A02 * m2
+            v1 = A01 * m0 + A11 * m1 + A12 * m2
+            v2 = A02 * m0 + A12 * m1 + A22 * m2
+            u0, u1, u2 = (
+                a * m0 + b * m1 + c * m2,
+                b * m0 + d * m1 + e * m2,
+                c * m0 + e * m1 + f * m2,
+            )
+            q = (m0 * v0 + m1 * v1 + m2 * v2) / det
+            M2 = q if not (q < 0.0) else 0.0  # clip at 0, NaN stays NaN
+            rho2 = m0 * m0 + m1 * m1 + m2 * m2
+            quad = m0 * u0 + m1 * u1 + m2 * u2
+            tr = a + d + f
+            tr_adj = A00 + A11 + A22
+            rho = np.sqrt(rho2)
+            M = np.sqrt(M2)
+            # projection (indicators.projection_from)
+            out[0, bi, gi] = rho2 / np.sqrt(quad) if rho2 > 0 else 0.0
+            out[1, bi, gi] = M2
+            out[3, bi, gi] = rho
+            # MAD (indicators.mad_from; Goggin eq. 3-9)
+            s00, s11, s22 = a * a + b * b + c * c, b * b + d * d + e * e, c * c + e * e + f * f
+            s01, s02, s12 = a * b + b * d + c * e, a * c + b * e + c * f, b * c + d * e + e * f
+            tr2 = s00 + s11 + s22
+            tr3 = a * s00 + d * s11 + f * s22 + 2.0 * (b * s01 + c * s02 + e * s12)
+            mu = tr + rho2
+            mu2 = 2.0 * (tr2 + 2.0 * quad)
+            mu3 = 8.0 * (tr3 + 3.0 * (u0 * u0 + u1 * u1 + u2 * u2))
+            n_dof = 8.0 * mu2**3 / (mu3 * mu3)
+            chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
+            t = (_cbrt(chi2 / n_dof) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
+            mad = 0.5 * math.erfc(-t * _INV_SQRT2)
+            out[2, bi, gi] = mad if mad == mad else 0.0
+            # ellipsoid-distance bounds (assess.ellipsoid_bounds_from)
+            sl = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
+            ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
+            inside_lower = _nan_max(ray, -np.sqrt(k * _nan_min(_nan_min(a, d), f)))
+            slack = k - M2
+            slack = slack if not (slack < 0.0) else 0.0
+            inside_lower = _nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
+            inside_lower = _nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
+            inside_lower = _nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
+            outside = sk < M
+            inner = (M - sk) * sl if outside else inside_lower
+            out[4, bi, gi] = _nan_max(rho - np.sqrt(k * tr), inner)
+            out[5, bi, gi] = _nan_min(ray if outside else -(sk - M) * sl, rho - sk * sl)
+            # Pc bound, stage 0 of indicators.grid_bounds
+            wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
+            z = M - R * wn / M
+            bound = (0.5 * np.exp(-0.5 * z * z) if z > 0 else 1.0) * inflation + 1e-300
+            out[6, bi, gi] = bound if abs(bound) <= _MAX_FLOAT else 1.0

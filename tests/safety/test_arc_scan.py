@@ -1,0 +1,87 @@
+"""The fused arc scan (numba) against the numpy reference implementations it fuses.
+
+The numpy functions (``ArcInvariants``, ``projection_from``, ``mad_from``,
+``ellipsoid_bounds_from``, the stage-0 grid bound) are themselves tested against independent
+references in test_indicators.py / test_assess.py; here the compiled loop must give the same
+numbers, including at the degenerate points (zero mean, singular and zero covariances).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rvops.safety.arc_scan import scan_arc
+from rvops.safety.assess import ellipsoid_bounds_from
+from rvops.safety.indicators import (
+    _BOUND_INFLATION,
+    Arc,
+    ArcInvariants,
+    mad_from,
+    projection_from,
+)
+
+# Same formulas in a different evaluation order (fused scalar code vs whole-array temporaries,
+# cbrt via pow): agreement to a few ulps of the operands, relative.
+REL = 1e-11
+K = 14.157
+
+
+def _random_arc(rng, B=7, G=300):
+    means = rng.normal(0, 1, (B, G, 3)) * 10 ** rng.uniform(-2, 3, (B, G, 1))
+    L = rng.normal(size=(B, G, 3, 3)) * 10 ** rng.uniform(-3, 2, (B, G, 1, 1))
+    covs = L @ np.swapaxes(L, -1, -2)
+    # degenerate points: zero mean, rank-1 and rank-0 covariances, a huge condition number
+    means[0, :5] = 0.0
+    v = rng.normal(size=3)
+    covs[1, :5] = np.outer(v, v)
+    covs[2, :5] = 0.0
+    covs[3, :5] = np.diag([1e-8, 1.0, 1e4])
+    return Arc.from_covs(means, covs)
+
+
+def _same(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    assert np.array_equal(np.isinf(a), np.isinf(b))
+    ok = np.isfinite(a)
+    np.testing.assert_allclose(a[ok], b[ok], rtol=REL, atol=1e-300)
+
+
+@pytest.mark.parametrize("radius", [0.5, 2.0, 50.0])
+def test_scan_matches_numpy_reference(radius):
+    arc = _random_arc(np.random.default_rng(int(radius * 10)))
+    inv = ArcInvariants.build(arc.means, *(arc.cov6[:, k] for k in range(6)))
+    with np.errstate(all="ignore"):
+        scan = scan_arc(arc.means, arc.cov6, radius, K, _BOUND_INFLATION)
+        _same(scan.projection, projection_from(inv))
+        _same(scan.mahalanobis2, inv.M2)
+        _same(scan.mad, mad_from(inv, radius))
+        _same(scan.range_m, np.sqrt(inv.rho2))
+        lower, upper, _ = ellipsoid_bounds_from(inv, K)
+        _same(scan.ellipsoid_lower, lower)
+        _same(scan.ellipsoid_upper, upper)
+        M = np.sqrt(inv.M2)
+        z = M - radius * inv.wn / M
+        bound = np.where(z > 0, 0.5 * np.exp(-0.5 * z * z), 1.0) * _BOUND_INFLATION + 1e-300
+        _same(scan.pc_bound, np.where(np.isfinite(bound), bound, 1.0))
+
+
+def test_scan_on_strided_views_and_empty_arcs():
+    # predictor returns means as a view of (B, G, 6); the scan must read strided input
+    rng = np.random.default_rng(3)
+    arc = _random_arc(rng, B=5, G=50)
+    six = np.concatenate([arc.means, np.zeros_like(arc.means)], axis=-1)
+    strided = scan_arc(six[..., :3], arc.cov6, 2.0, K, _BOUND_INFLATION)
+    dense = scan_arc(np.ascontiguousarray(arc.means), arc.cov6, 2.0, K, _BOUND_INFLATION)
+    np.testing.assert_array_equal(strided.mad, dense.mad)
+    empty = scan_arc(np.zeros((0, 10, 3)), np.zeros((0, 6, 10)), 2.0, K, _BOUND_INFLATION)
+    assert empty.mad.shape == (0, 10)
+
+
+def test_arc_scan_cache_follows_radius_and_k():
+    arc = _random_arc(np.random.default_rng(4), B=5, G=20)
+    first = arc.scan(2.0, K)
+    assert arc.scan(2.0) is first  # indicator callers do not care about k
+    assert arc.scan(3.0) is not first
+    assert arc.scan(3.0, 9.0).k == 9.0
