@@ -1,9 +1,14 @@
 """The replay pipeline: read → filter → predict/assess → monitor → risk → (outputs).
 
-``analyze_run(path, options)`` does everything in memory and returns an AnalysisResult (the
-trade helper uses it without writing anything); ``write_outputs(result, out_rrd)`` writes
-``OUT.rrd``, ``OUT.epochs.parquet`` and ``OUT.summary.json`` together (all or none).
-Each stage is a function of another module; this one only wires them and keeps records.
+One code path, two entries: ``analyze_run(path, options)`` opens an MCAP and streams its
+validated records, ``analyze_records(metadata, records, options)`` validates records already
+in memory (a simulated pass, for trade studies) with the reader's own policies; both hand the
+records to the same core and return an AnalysisResult without writing anything.
+``write_outputs(result, out_rrd)`` writes ``OUT.rrd``, ``OUT.epochs.parquet`` and
+``OUT.summary.json`` together (all or none). Each stage is a function of another module; this
+one only wires them and keeps records. The wiring pieces other modules reuse (trade fault
+Monte Carlo) are public: ``estimate_records``, ``assessment_config_for``,
+``fault_probabilities_for``, ``maneuver_epochs``, ``risk_window``.
 
 Models: ``simplified`` = CW Kalman filter + CW prediction (Goggin's simplified model);
 ``hifi`` = J2 unscented filter + ROE prediction with J2 (Posch eq. 1-2; without differential
@@ -15,6 +20,10 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import json
+import math
+from collections import Counter
+from collections.abc import Iterable, Iterator, Sized
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -22,7 +31,13 @@ import numpy as np
 
 from rvops import __version__
 from rvops.atomic import atomic_group
-from rvops.errors import ConfigError, MissingTopicError
+from rvops.errors import (
+    ConfigError,
+    MeasurementError,
+    MissingTopicError,
+    SchemaError,
+    TimeOrderError,
+)
 from rvops.replay.config import AnalysisConfig
 from rvops.replay.events import build_events
 from rvops.replay.result import (
@@ -83,6 +98,8 @@ def sha256_file(path: Path, block: int = 1 << 20) -> str:
 
 # ---------------------------------------------------------------- reading
 
+MEMORY_SOURCE = "<memory>"  # the input name of records analysed in memory
+
 
 @dataclass
 class _Telemetry:
@@ -95,6 +112,17 @@ class _Telemetry:
     truth_x: list = field(default_factory=list)
     onboard: list = field(default_factory=list)  # OnboardEstimateRecord
     events: list = field(default_factory=list)  # EventRecord
+
+
+@dataclass(frozen=True)
+class _Origin:
+    """Where the records came from (names the input in errors, the summary, the recording)."""
+
+    path: Path  # the MCAP file, or Path(source) for records given in memory
+    sha256: str  # of the file's bytes, or of the validated records (RecordStream.sha256)
+    stem: str  # run id stem
+    skipped: dict  # reason -> records dropped or reordered while reading
+    recovered: str | None = None  # what --recover salvaged and lost, None if undamaged
 
 
 def _default_metadata(cfg: AnalysisConfig, source: str):
@@ -117,6 +145,7 @@ def _toml_value(v):
 
 
 def _open_reader(path: Path, options: AnalysisOptions):
+    """RunReader of an rvops MCAP, or of a ROS 2 topic (--topic / [ros2] topic)."""
     cfg = options.config
     default = _default_metadata(cfg, "--config")
     topic = options.topic or cfg.topic
@@ -130,13 +159,25 @@ def _open_reader(path: Path, options: AnalysisOptions):
             frame=options.frame or cfg.frame,
             point_sigma_m=cfg.point_sigma_m,
             recover=options.recover,
-        ), True
+        )
+    if options.frame:
+        raise ConfigError("--frame applies to ROS 2 input only: give the topic with --topic")
     from rvops.telemetry.mcap_io import open_run
 
-    return open_run(path, recover=options.recover, default_metadata=default), False
+    return open_run(path, recover=options.recover, default_metadata=default)
 
 
-def _read(reader, is_ros2: bool, options: AnalysisOptions) -> _Telemetry:
+def _reader_skipped(reader) -> dict[str, int]:
+    """What the reader dropped or reordered during the last iteration, as summary counts."""
+    skipped = {k: int(v) for k, v in reader.skipped.items()}
+    skipped |= {f"unknown_topic:{t}": int(v) for t, v in reader.skipped_topics.items()}
+    if reader.reordered:
+        skipped["reordered_in_file"] = int(reader.reordered)
+    return skipped
+
+
+def _collect(records, total: int | None, quiet: bool) -> _Telemetry:
+    """Sort validated records by kind into the estimation layer's objects (progress bar)."""
     from rvops.progress import progress_bar
     from rvops.telemetry.records import (
         EventRecord,
@@ -148,10 +189,9 @@ def _read(reader, is_ros2: bool, options: AnalysisOptions) -> _Telemetry:
         to_position_measurement,
     )
 
-    total = sum(reader.summary.message_counts.values()) or None
     tel = _Telemetry()
-    with progress_bar(total, "read", options.quiet, unit="msg") as bar:
-        for rec in reader.iter_records():
+    with progress_bar(total, "read", quiet, unit="msg") as bar:
+        for rec in records:
             bar.update(1)
             if isinstance(rec, MeasurementRecord):
                 tel.measurements.append(to_position_measurement(rec))
@@ -170,19 +210,133 @@ def _read(reader, is_ros2: bool, options: AnalysisOptions) -> _Telemetry:
     return tel
 
 
-def _require_data(path: Path, tel: _Telemetry, reader, options: AnalysisOptions) -> None:
+def _require_data(tel: _Telemetry, options: AnalysisOptions, where, lost: str | None) -> None:
     from rvops.telemetry import schema as sch
 
     if options.estimates == "onboard":
         if not tel.onboard:
             raise MissingTopicError(
-                f"{path}: no messages on {sch.TOPIC_ONBOARD_ESTIMATE} (needed by --estimates onboard)"
+                f"{where}: no messages on {sch.TOPIC_ONBOARD_ESTIMATE} (needed by --estimates onboard)"
             )
         return
     if not tel.measurements:
-        where = options.topic or options.config.topic or sch.TOPIC_RELATIVE_POSITION
-        lost = f" ({reader.loss.describe()})" if reader.loss.damaged else ""
-        raise MissingTopicError(f"{path}: no measurements on {where}{lost}")
+        topic = options.topic or options.config.topic or sch.TOPIC_RELATIVE_POSITION
+        raise MissingTopicError(
+            f"{where}: no measurements on {topic}{f' ({lost})' if lost else ''}"
+        )
+
+
+# ---------------------------------------------------------------- in-memory input
+
+
+class RecordStream:
+    """Records given in memory, checked with the MCAP reader's policies (docs/mcap-schema.md).
+
+    Each record becomes the JSON message ``RunWriter`` would write and goes through the
+    reader's own checks: non-finite values -> MeasurementError (JSON has no NaN); the topic's
+    JSON Schema -> SchemaError; covariance symmetric positive definite -> CovarianceError
+    (``message_to_record``); exact duplicates at one instant dropped and counted in
+    ``skipped["duplicate"]``, conflicting ones -> TimeOrderError. Times are quantised to
+    integer ns like MCAP log_time. Records must come in non-decreasing time (the unindexed-
+    file policy: there is no index to merge by, and silently reordering would hide a producer
+    bug); one older than its predecessor -> TimeOrderError. The metadata gets the reader's
+    checks too (round trip through the ``rvops.run`` map). Iterating yields records equal to
+    what ``open_run`` yields for the same pass written with ``RunWriter``; ``sha256()`` is then
+    the hash of the metadata map and of the validated messages.
+    """
+
+    def __init__(self, metadata, records: Iterable, source: str = MEMORY_SOURCE):
+        from rvops.telemetry.records import RunMetadata
+
+        if not isinstance(metadata, RunMetadata):
+            raise SchemaError(
+                f"{source}: metadata is a {type(metadata).__name__}, expected a RunMetadata"
+            )
+        run_map = metadata.to_mcap()
+        self.metadata = RunMetadata.from_mcap(run_map, source)
+        self.source = source
+        self.skipped: Counter = Counter()
+        self.total = len(records) if isinstance(records, Sized) else None
+        self._records = records
+        self._hash = hashlib.sha256(json.dumps(run_map, sort_keys=True).encode())
+
+    def sha256(self) -> str:
+        """Hash of the metadata and of every record yielded so far (hex)."""
+        return self._hash.hexdigest()
+
+    def __iter__(self) -> Iterator:
+        from rvops.telemetry.mcap_io import _Deduplicator, label, message_to_record
+
+        epoch_ns = self.metadata.epoch_ns
+        index: Counter = Counter()
+        dedupe = _Deduplicator()  # the reader's duplicate policy, on the same messages
+        previous: tuple[int, str] | None = None  # (log_time, label) of the last record
+        for n, rec in enumerate(self._records):
+            topic = _record_topic(rec, f"{self.source} record #{n}")
+            where = label(self.source, topic, index[topic])
+            index[topic] += 1
+            log_time = _record_log_time(rec, epoch_ns, where)
+            if previous is not None and log_time < previous[0]:
+                raise TimeOrderError(
+                    f"{where}: t_s = {rec.t_s} s goes back before {previous[1]} at "
+                    f"{(previous[0] - epoch_ns) / 1e9} s (records must be in time order)"
+                )
+            previous = (log_time, where)
+            t_s = (log_time - epoch_ns) / 1e9
+            msg, data = self._message(topic, rec, t_s, where)
+            if dedupe.is_duplicate(topic, log_time, msg, where):
+                self.skipped["duplicate"] += 1
+                continue
+            self._hash.update(f"{topic} {log_time} ".encode() + data + b"\n")
+            yield message_to_record(topic, msg, t_s, index[topic] - 1, where)
+
+    def _message(self, topic: str, rec, t_s: float, where: str) -> tuple[dict, bytes]:
+        """The validated message of ``rec`` and its JSON bytes (as RunWriter writes them)."""
+        from rvops.telemetry import schema as sch
+        from rvops.telemetry.mcap_io import record_to_message
+
+        msg = {"schema_version": self.metadata.schema_version, "t_s": t_s}
+        msg |= record_to_message(rec)
+        try:
+            data = json.dumps(msg, allow_nan=False, separators=(",", ":")).encode()
+        except ValueError:
+            bad = ", ".join(k for k, v in msg.items() if not _all_finite(v))
+            raise MeasurementError(f"{where}: non-finite value in {bad or 'the record'}") from None
+        sch.validate_message(topic, msg, where)
+        return msg, data
+
+
+def _record_topic(rec, where: str) -> str:
+    from rvops.telemetry.mcap_io import record_topic
+
+    try:
+        return record_topic(rec)
+    except KeyError:
+        raise SchemaError(f"{where}: a {type(rec).__name__} is not an rvops record") from None
+
+
+def _record_log_time(rec, epoch_ns: int, where: str) -> int:
+    """MCAP log_time (int ns) of a record, with the writer's checks."""
+    from rvops.telemetry.mcap_io import log_time_ns
+
+    try:
+        t = float(rec.t_s)
+    except (TypeError, ValueError):
+        raise SchemaError(f"{where}: t_s {rec.t_s!r} is not a number") from None
+    if not math.isfinite(t):
+        raise MeasurementError(f"{where}: non-finite value in t_s ({t})")
+    log_time = log_time_ns(epoch_ns, t)
+    if log_time < 0:
+        raise TimeOrderError(f"{where}: t_s = {t} s is before 1970-01-01 (negative log_time)")
+    return log_time
+
+
+def _all_finite(value) -> bool:
+    if isinstance(value, dict):
+        return all(_all_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return all(_all_finite(v) for v in value)
+    return not isinstance(value, float) or math.isfinite(value)
 
 
 # ---------------------------------------------------------------- estimation
@@ -204,21 +358,23 @@ def _make_filter(model: str, chief, cfg: AnalysisConfig):
 
 
 @dataclass
-class _Estimates:
-    t_s: np.ndarray
-    x: np.ndarray
-    P: np.ndarray
-    nis: np.ndarray
-    accepted: np.ndarray
-    maneuver_epochs_s: np.ndarray
-    unapplied_maneuvers: int
+class Estimates:
+    """The state estimates the analysis assesses (filter re-run, or the onboard ones)."""
+
+    t_s: np.ndarray  # (N,) epochs, s since the run epoch
+    x: np.ndarray  # (N, 6) RIC state, m and m/s
+    P: np.ndarray  # (N, 6, 6) its covariance, m^2, m^2/s, m^2/s^2
+    nis: np.ndarray  # (N,) normalised innovation squared (NaN for onboard estimates)
+    accepted: np.ndarray  # (N,) bool, measurement passed the gate
+    maneuver_epochs_s: np.ndarray  # (M,) times of the burns applied, s
+    unapplied_maneuvers: int  # burns outside the measurement span
 
 
-def _estimate(tel: _Telemetry, chief, options: AnalysisOptions) -> _Estimates:
+def _estimate(tel: _Telemetry, chief, options: AnalysisOptions) -> Estimates:
     if options.estimates == "onboard":
         x, P = zip(*(r.in_ric() for r in tel.onboard), strict=True)
         n = len(tel.onboard)
-        return _Estimates(
+        return Estimates(
             np.array([r.t_s for r in tel.onboard]),
             np.array(x),
             np.array(P),
@@ -232,15 +388,28 @@ def _estimate(tel: _Telemetry, chief, options: AnalysisOptions) -> _Estimates:
     h = run_filter(
         _make_filter(options.model, chief, options.config), tel.measurements, tel.maneuvers
     )
-    return _Estimates(
+    return Estimates(
         h.t_s, h.x, h.P, h.nis, h.accepted, h.maneuver_epochs_s, len(h.unapplied_maneuver_epochs_s)
     )
+
+
+def estimate_records(
+    metadata, records: Iterable, options: AnalysisOptions | None = None, *, source=MEMORY_SOURCE
+) -> Estimates:
+    """The estimates ``analyze_records`` would assess, without assessing them (records
+    validated as in ``analyze_records``; MissingTopicError without measurements)."""
+    options = options or AnalysisOptions()
+    stream = RecordStream(metadata, records, source)
+    tel = _collect(stream, stream.total, quiet=True)
+    _require_data(tel, options, source, None)
+    return _estimate(tel, stream.metadata.chief_orbit(), options)
 
 
 # ---------------------------------------------------------------- assessment
 
 
-def _assessment_config(meta, options: AnalysisOptions):
+def assessment_config_for(meta, options: AnalysisOptions):
+    """The AssessmentConfig of a pass with run metadata ``meta`` analysed with ``options``."""
     from rvops.safety.assess import AssessmentConfig
 
     cfg = options.config
@@ -278,7 +447,7 @@ def _box(meta, cfg: AnalysisConfig) -> tuple[float, float, float]:
     return tuple(float(v) for v in box)
 
 
-def _assess(est: _Estimates, chief, acfg, quiet: bool):
+def _assess(est: Estimates, chief, acfg, quiet: bool):
     """assess_epochs in batches (progress bar), concatenated into one EpochAssessment."""
     from dataclasses import replace
 
@@ -306,14 +475,38 @@ def _assess(est: _Estimates, chief, acfg, quiet: bool):
     return EpochAssessment(**values)
 
 
-def _maneuver_epochs(t_s: np.ndarray, burn_t: np.ndarray) -> np.ndarray:
-    """Epoch k is a manoeuvre epoch if a burn happened in (t_{k-1}, t_k] (the filter applies
-    burns before the next measurement update)."""
+def fault_probabilities_for(meta, options: AnalysisOptions) -> tuple[float, float]:
+    """(P_F per observation, P_F at a manoeuvre): the config's overrides, else the run's."""
+    cfg = options.config
+    p_obs = cfg.p_fault_per_observation
+    p_man = cfg.p_fault_at_maneuver
+    return (
+        float(meta.p_fault_per_observation if p_obs is None else p_obs),
+        float(meta.p_fault_per_maneuver if p_man is None else p_man),
+    )
+
+
+def maneuver_epochs(t_s: np.ndarray, burn_t: np.ndarray) -> np.ndarray:
+    """(N,) bool: epoch k is a manoeuvre epoch if a burn happened in (t_{k-1}, t_k] (the
+    filter applies burns before the next measurement update)."""
     flags = np.zeros(t_s.size, bool)
+    burn_t = np.asarray(burn_t, dtype=float)
     if burn_t.size and t_s.size:
         idx = np.searchsorted(t_s, burn_t, side="left")
         flags[idx[idx < t_s.size]] = True
     return flags
+
+
+_maneuver_epochs = maneuver_epochs  # the former private name (tests/replay/test_outputs.py)
+
+
+def risk_window(range_m: np.ndarray, is_maneuver: np.ndarray, hardbody_radius_m: float):
+    """(N,) bool: Goggin's counting window, from the first manoeuvre epoch until the
+    estimated range (m) is inside the hard-body radius (``rvops.safety.risk.goggin_window``)."""
+    from rvops.safety.risk import goggin_window
+
+    first = int(np.argmax(is_maneuver)) if is_maneuver.any() else None
+    return goggin_window(range_m, hardbody_radius_m, first)
 
 
 def _truth_at(tel: _Telemetry, t_s: np.ndarray) -> np.ndarray | None:
@@ -335,40 +528,66 @@ def _truth_at(tel: _Telemetry, t_s: np.ndarray) -> np.ndarray | None:
 def analyze_run(path: str | Path, options: AnalysisOptions | None = None) -> AnalysisResult:
     """Analyse one MCAP pass in memory (no output files) and return its AnalysisResult.
 
-    Raises the specific rvops.errors exception (one line naming file and record) on bad input.
+    Open + read (the reader validates every message) -> the core shared with
+    ``analyze_records``. Raises the specific rvops.errors exception (one line naming file and
+    record) on bad input.
     """
-    from rvops.safety.monitor import run_monitor
-    from rvops.safety.risk import goggin_window, total_collision_probability
-
     options = options or AnalysisOptions()
     path = Path(path)
-    reader, is_ros2 = _open_reader(path, options)
-    with reader:
-        tel = _read(reader, is_ros2, options)
-        _require_data(path, tel, reader, options)
-        skipped = {k: int(v) for k, v in reader.skipped.items()}
-        skipped |= {f"unknown_topic:{t}": int(v) for t, v in reader.skipped_topics.items()}
-        if reader.reordered:
-            skipped["reordered_in_file"] = int(reader.reordered)
+    with _open_reader(path, options) as reader:
+        total = sum(reader.summary.message_counts.values()) or None
+        tel = _collect(reader.iter_records(), total, options.quiet)
         recovered = reader.loss.describe() if reader.loss.damaged else None
+        origin = _Origin(path, sha256_file(path), path.stem, _reader_skipped(reader), recovered)
         meta = reader.metadata
+    return _analyze(tel, meta, options, origin)
+
+
+def analyze_records(
+    metadata,
+    records: Iterable,
+    options: AnalysisOptions | None = None,
+    *,
+    source: str = MEMORY_SOURCE,
+) -> AnalysisResult:
+    """Analyse a pass given in memory: ``metadata`` (RunMetadata) and ``records`` (the record
+    dataclasses ``open_run(...).iter_records()`` yields, in time order), e.g. a simulated pass.
+
+    The records get the reader's validation (``RecordStream``; errors name ``source`` and the
+    record, e.g. "<memory> /rvops/relative_position #12") and then the same core as
+    ``analyze_run``. ``source`` is the result's input name; ``input_sha256`` is the hash of the
+    metadata and records (``RecordStream.sha256``), not of a file. ``options.topic``,
+    ``frame`` and ``recover`` concern reading files and are not used.
+    """
+    options = options or AnalysisOptions()
+    stream = RecordStream(metadata, records, source)
+    tel = _collect(stream, stream.total, options.quiet)
+    meta = stream.metadata
+    stem = (meta.scenario or "in-memory") if source == MEMORY_SOURCE else Path(source).stem
+    origin = _Origin(Path(source), stream.sha256(), stem, dict(stream.skipped))
+    return _analyze(tel, meta, options, origin)
+
+
+def _analyze(tel: _Telemetry, meta, options: AnalysisOptions, origin: _Origin) -> AnalysisResult:
+    """The pipeline after reading: estimate -> assess -> monitor -> risk -> AnalysisResult."""
+    from rvops.safety.monitor import run_monitor
+    from rvops.safety.risk import total_collision_probability
+
+    _require_data(tel, options, origin.path, origin.recovered)
+    skipped = dict(origin.skipped)
     chief = meta.chief_orbit()
     est = _estimate(tel, chief, options)
     if est.unapplied_maneuvers:
         skipped["maneuver_outside_measurements"] = est.unapplied_maneuvers
-    acfg = _assessment_config(meta, options)
+    acfg = assessment_config_for(meta, options)
     assessment = _assess(est, chief, acfg, options.quiet)
     mon = run_monitor(est.t_s, est.x, est.P, assessment, chief, acfg)
 
     cfg = options.config
-    p_obs = cfg.p_fault_per_observation
-    p_obs = float(meta.p_fault_per_observation if p_obs is None else p_obs)
-    p_man = cfg.p_fault_at_maneuver
-    p_man = float(meta.p_fault_per_maneuver if p_man is None else p_man)
-    is_man = _maneuver_epochs(est.t_s, est.maneuver_epochs_s)
+    p_obs, p_man = fault_probabilities_for(meta, options)
+    is_man = maneuver_epochs(est.t_s, est.maneuver_epochs_s)
     range_m = np.linalg.norm(est.x[:, :3], axis=1)
-    first_man = int(np.argmax(is_man)) if is_man.any() else None
-    window = goggin_window(range_m, acfg.hardbody_radius_m, first_man)
+    window = risk_window(range_m, is_man, acfg.hardbody_radius_m)
     pc = np.clip(np.nan_to_num(assessment.max_pc, nan=0.0), 0.0, 1.0)
     risk = total_collision_probability(pc, p_obs, is_man, p_man, mask=window)
 
@@ -407,11 +626,11 @@ def analyze_run(path: str | Path, options: AnalysisOptions | None = None) -> Ana
         )
         for a in mon.aborts
     ]
-    notes = _notes(tel, skipped, recovered)
+    notes = _notes(tel, skipped, origin.recovered)
     return AnalysisResult(
-        input_path=path,
-        input_sha256=sha256_file(path),
-        run_id=_run_id(path, meta),
+        input_path=origin.path,
+        input_sha256=origin.sha256,
+        run_id=_run_id(origin.stem, meta),
         scenario=meta.scenario,
         model=options.model,
         estimates=options.estimates,
@@ -433,17 +652,17 @@ def analyze_run(path: str | Path, options: AnalysisOptions | None = None) -> Ana
         aborts=aborts,
         events=build_events(epochs, measurements, aborts, notes),
         skipped=skipped,
-        recovered=recovered,
+        recovered=origin.recovered,
         rvops_version=__version__,
     )
 
 
-def _run_id(path: Path, meta) -> str:
+def _run_id(stem: str, meta) -> str:
     seed = "" if meta.seed is None else f"-seed{meta.seed}"
-    return f"{path.stem}{seed}"
+    return f"{stem}{seed}"
 
 
-def _measurement_series(tel: _Telemetry, est: _Estimates, options) -> MeasurementSeries:
+def _measurement_series(tel: _Telemetry, est: Estimates, options) -> MeasurementSeries:
     m = tel.measurements
     t = np.array([x.t_s for x in m], dtype=float)
     pos = np.array([x.z for x in m], dtype=float).reshape(-1, 3)

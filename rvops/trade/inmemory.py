@@ -1,24 +1,18 @@
 """Simulate → analyse one case in memory (docs/architecture.md, "In-memory path for trade studies").
 
 A thin adapter over the public functions of ``rvops.sim.simulate`` and
-``rvops.replay.analyze``: it uses ``analyze_records(metadata, records, options)`` when the
-replay module provides it; until then it writes the simulated pass to a temporary MCAP
-(in RAM under /dev/shm when available) and calls ``analyze_run`` on it, then deletes it.
+``rvops.replay.analyze``: the simulated records go straight to ``analyze_records`` (validated
+there as the MCAP reader would validate them); nothing is written to disk.
 """
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
 from typing import Any
 
-from rvops.replay import analyze as _analyze
-from rvops.replay.analyze import AnalysisOptions
+from rvops.replay.analyze import AnalysisOptions, analyze_records
 from rvops.replay.config import AnalysisConfig
 from rvops.sim.scenario import Scenario
-from rvops.sim.simulate import SimulatedRun, simulate, write_run
-
-_RAM_DIR = Path("/dev/shm")
+from rvops.sim.simulate import SimulatedRun, simulate
 
 
 def analysis_options(model: str, analysis: dict[str, Any]) -> AnalysisOptions:
@@ -27,15 +21,8 @@ def analysis_options(model: str, analysis: dict[str, Any]) -> AnalysisOptions:
 
 
 def analyze_simulated(sim: SimulatedRun, options: AnalysisOptions):
-    """AnalysisResult of a simulated pass, without leaving any file behind."""
-    analyze_records = getattr(_analyze, "analyze_records", None)
-    if analyze_records is not None:
-        return analyze_records(sim.metadata, sim.records, options)
-    folder = _RAM_DIR if _RAM_DIR.is_dir() else None
-    with tempfile.TemporaryDirectory(prefix="rvops-trade-", dir=folder) as tmp:
-        path = Path(tmp) / f"{sim.scenario.run.name}-seed{sim.seed}.mcap"
-        write_run(sim, path)
-        return _analyze.analyze_run(path, options)
+    """AnalysisResult of a simulated pass (input name "<memory>", run id scenario-seedN)."""
+    return analyze_records(sim.metadata, sim.records, options)
 
 
 def summary_of(result) -> dict[str, Any]:
