@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.special import erfc
 
 _MAX_FLOAT = float(np.finfo(float).max)
-_INV_SQRT2 = 1.0 / math.sqrt(2.0)
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,9 @@ class ArcScan:
     """Per-point arrays (B, G) of one arc for one hard-body radius and ellipsoid scale k.
 
     ``projection`` D_p (Goggin eq. 1, 1-sigma form), ``mahalanobis2`` M^2 = rho^T C^-1 rho
-    (eq. 2), ``mad`` Chan's Pc (eq. 3-9), ``range_m`` |rho|, ``ellipsoid_lower`` /
+    (eq. 2), ``mad_t`` the Wilson-Hilferty variate t of Chan's MAD (eq. 8; MAD Pc =
+    Phi(t), monotone in t, so the maximum is found on t and ``mad_pc`` evaluated only there;
+    -inf where MAD is undefined), ``range_m`` |rho|, ``ellipsoid_lower`` /
     ``ellipsoid_upper`` rigorous bounds on the signed distance from the target to the
     k-ellipsoid, ``pc_bound`` a rigorous upper bound on Pc (Fisher slab's one-exp tail).
     """
@@ -36,7 +38,7 @@ class ArcScan:
     k: float
     projection: np.ndarray
     mahalanobis2: np.ndarray
-    mad: np.ndarray
+    mad_t: np.ndarray
     range_m: np.ndarray
     ellipsoid_lower: np.ndarray
     ellipsoid_upper: np.ndarray
@@ -84,7 +86,7 @@ def _nan_to_num(x, nan):
 
 @numba.njit(inline="always")
 def _cbrt(x):
-    return math.copysign(abs(x) ** (1.0 / 3.0), x)
+    return np.cbrt(x)
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -138,8 +140,7 @@ def _scan(means, cov6, R, k, inflation, out):
             n_dof = 8.0 * mu2**3 / (mu3 * mu3)
             chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
             t = (_cbrt(chi2 / n_dof) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
-            mad = 0.5 * math.erfc(-t * _INV_SQRT2)
-            out[2, bi, gi] = mad if mad == mad else 0.0
+            out[2, bi, gi] = t if t == t else -math.inf
             # ellipsoid-distance bounds (assess.ellipsoid_bounds_from)
             sl = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
             ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
@@ -158,3 +159,63 @@ def _scan(means, cov6, R, k, inflation, out):
             z = M - R * wn / M
             bound = (0.5 * np.exp(-0.5 * z * z) if z > 0 else 1.0) * inflation + 1e-300
             out[6, bi, gi] = bound if abs(bound) <= _MAX_FLOAT else 1.0
+
+
+def mad_pc_from_t(t: np.ndarray) -> np.ndarray:
+    """Chan's MAD Pc = Phi(t) (Goggin eq. 9) from ``ArcScan.mad_t``; 0 where t = -inf."""
+    return 0.5 * erfc(-np.asarray(t, dtype=float) / np.sqrt(2.0))
+
+
+def supporting_planes_at(means, cov6, bi, gi, k: float) -> np.ndarray:
+    """``assess._supporting_planes`` (a rigorous lower bound on the signed distance from the
+    origin to the k-ellipsoid) at the points (bi, gi) of an arc, read in place."""
+    out = np.empty(len(bi))
+    if len(bi):
+        _planes(means, cov6, np.asarray(bi, np.int64), np.asarray(gi, np.int64), float(k), out)
+    return out
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _plane(u0, u1, u2, m0, m1, m2, a, b, c, d, e, f, sk):
+    """(u . rho - sqrt(k u^T C u)) / |u|, NaN and +inf -> -inf."""
+    un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    uCu = a * u0 * u0 + d * u1 * u1 + f * u2 * u2 + 2.0 * (b * u0 * u1 + c * u0 * u2 + e * u1 * u2)
+    urho = u0 * m0 + u1 * m1 + u2 * m2
+    plane = (urho - sk * np.sqrt(max(uCu, 0.0) if uCu == uCu else uCu)) / un
+    if plane != plane or plane > _MAX_FLOAT:
+        return -math.inf
+    return plane if plane >= -_MAX_FLOAT else -_MAX_FLOAT
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _planes(means, cov6, bi, gi, k, out):
+    sk = np.sqrt(k)
+    for n in range(bi.size):
+        i, j = bi[n], gi[n]
+        m0, m1, m2 = means[i, j, 0], means[i, j, 1], means[i, j, 2]
+        a, b, c = cov6[i, 0, j], cov6[i, 1, j], cov6[i, 2, j]
+        d, e, f = cov6[i, 3, j], cov6[i, 4, j], cov6[i, 5, j]
+        A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
+        A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * A00 + b * A01 + c * A02
+        v0 = A00 * m0 + A01 * m1 + A02 * m2
+        v1 = A01 * m0 + A11 * m1 + A12 * m2
+        v2 = A02 * m0 + A12 * m1 + A22 * m2
+        u0, u1, u2 = a * m0 + b * m1 + c * m2, b * m0 + d * m1 + e * m2, c * m0 + e * m1 + f * m2
+        q = (m0 * v0 + m1 * v1 + m2 * v2) / det
+        M2 = q if not (q < 0.0) else 0.0
+        rho2 = m0 * m0 + m1 * m1 + m2 * m2
+        quad = m0 * u0 + m1 * u1 + m2 * u2
+        tr = a + d + f
+        best = -math.inf
+        # u along rho (lambda = inf)
+        best = max(best, _plane(m0, m1, m2, m0, m1, m2, a, b, c, d, e, f, sk))
+        # u = adj(C + l I) rho at l = 0 and the two isotropic estimates of the multiplier
+        s_rho, s_fis = quad / rho2, rho2 / M2
+        for lam in (0.0, np.sqrt(s_rho * rho2 / k) - s_rho, np.sqrt(s_fis * rho2 / k) - s_fis):
+            lam = max(_nan_to_num(lam, 0.0), 0.0)
+            w0 = v0 + lam * (tr * m0 - u0) + lam * lam * m0
+            w1 = v1 + lam * (tr * m1 - u1) + lam * lam * m1
+            w2 = v2 + lam * (tr * m2 - u2) + lam * lam * m2
+            best = max(best, _plane(w0, w1, w2, m0, m1, m2, a, b, c, d, e, f, sk))
+        out[n] = best

@@ -20,6 +20,7 @@ import numpy as np
 from rvops.bodies import ChiefOrbit
 from rvops.errors import ConfigError, CovarianceError, InputError
 from rvops.safety import horizon as horizon_mod
+from rvops.safety.arc_scan import supporting_planes_at
 from rvops.safety.ellipsoid import ellipsoid_distance
 from rvops.safety.indicators import (
     INDICATOR_NAMES,
@@ -342,7 +343,7 @@ def _min_ellipsoid_distance(arc: Arc, k: float, radius_m: float):
     cutoff = upper.min(1)  # rigorous: the minimum is <= every point's upper bound
     # second stage: the supporting-plane bounds, only where the cheap bounds do not prune
     bi, gi = np.nonzero(lower <= (cutoff + 1e-12 * (np.abs(cutoff) + 1.0))[:, None])
-    planes = _supporting_planes(ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi)), k)
+    planes = supporting_planes_at(arc.means, arc.cov6, bi, gi, k)
     lower[bi, gi] = np.maximum(lower[bi, gi], planes)
     best = np.full(B, np.inf)  # smallest Eberly value so far
     idx = np.zeros(B, np.int64)

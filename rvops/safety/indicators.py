@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erfc, ndtr
 
-from rvops.safety.arc_scan import ArcScan, scan_arc
+from rvops.safety.arc_scan import ArcScan, mad_pc_from_t, scan_arc
 from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.probability import pc_sphere
 
@@ -395,8 +395,8 @@ def evaluate_arc(arc: Arc, radius_m: float, neighbours: int = 1, grid_check=True
     """Indicators and Pc of an ``Arc`` -> IndicatorResult (see ``grid_max_pc`` for ``floor``)."""
     B, G = arc.shape
     scan = arc.scan(radius_m)
-    dp, mah, mad = scan.projection, np.sqrt(scan.mahalanobis2), scan.mad
-    idx = np.stack([dp.argmin(1), mah.argmin(1), mad.argmax(1)], 1)  # (B, 3)
+    dp, mah, mad_t = scan.projection, np.sqrt(scan.mahalanobis2), scan.mad_t
+    idx = np.stack([dp.argmin(1), mah.argmin(1), mad_t.argmax(1)], 1)  # (B, 3)
     cand = _candidate_indices(idx, G, neighbours)  # (B, 3, C)
     pc_cand, evaluations = _pc_at_unique(arc, radius_m, cand.reshape(B, -1))
     pc_cand = pc_cand.reshape(cand.shape)
@@ -417,7 +417,7 @@ def evaluate_arc(arc: Arc, radius_m: float, neighbours: int = 1, grid_check=True
         projection_idx=idx[:, 0],
         mahalanobis_min=mah[b, idx[:, 1]],
         mahalanobis_idx=idx[:, 1],
-        mad_max=mad[b, idx[:, 2]],
+        mad_max=mad_pc_from_t(mad_t[b, idx[:, 2]]),
         mad_idx=idx[:, 2],
         indicator_max_pc=ind_pc,
         indicator_max_idx=ind_idx,

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rvops.safety.arc_scan import scan_arc
-from rvops.safety.assess import ellipsoid_bounds_from
+from rvops.safety.arc_scan import mad_pc_from_t, scan_arc, supporting_planes_at
+from rvops.safety.assess import _supporting_planes, ellipsoid_bounds_from
 from rvops.safety.indicators import (
     _BOUND_INFLATION,
     Arc,
@@ -56,7 +56,7 @@ def test_scan_matches_numpy_reference(radius):
         scan = scan_arc(arc.means, arc.cov6, radius, K, _BOUND_INFLATION)
         _same(scan.projection, projection_from(inv))
         _same(scan.mahalanobis2, inv.M2)
-        _same(scan.mad, mad_from(inv, radius))
+        _same(mad_pc_from_t(scan.mad_t), mad_from(inv, radius))
         _same(scan.range_m, np.sqrt(inv.rho2))
         lower, upper, _ = ellipsoid_bounds_from(inv, K)
         _same(scan.ellipsoid_lower, lower)
@@ -74,9 +74,9 @@ def test_scan_on_strided_views_and_empty_arcs():
     six = np.concatenate([arc.means, np.zeros_like(arc.means)], axis=-1)
     strided = scan_arc(six[..., :3], arc.cov6, 2.0, K, _BOUND_INFLATION)
     dense = scan_arc(np.ascontiguousarray(arc.means), arc.cov6, 2.0, K, _BOUND_INFLATION)
-    np.testing.assert_array_equal(strided.mad, dense.mad)
+    np.testing.assert_array_equal(strided.mad_t, dense.mad_t)
     empty = scan_arc(np.zeros((0, 10, 3)), np.zeros((0, 6, 10)), 2.0, K, _BOUND_INFLATION)
-    assert empty.mad.shape == (0, 10)
+    assert empty.mad_t.shape == (0, 10)
 
 
 def test_arc_scan_cache_follows_radius_and_k():
@@ -85,3 +85,16 @@ def test_arc_scan_cache_follows_radius_and_k():
     assert arc.scan(2.0) is first  # indicator callers do not care about k
     assert arc.scan(3.0) is not first
     assert arc.scan(3.0, 9.0).k == 9.0
+
+
+def test_supporting_planes_at_matches_numpy_reference():
+    arc = _random_arc(np.random.default_rng(9))
+    B, G = arc.shape
+    bi, gi = np.nonzero(np.random.default_rng(1).random((B, G)) < 0.3)
+    bi, gi = (
+        np.r_[bi, np.arange(5) * 0 + 1, np.zeros(5, int)],
+        np.r_[gi, np.arange(5), np.arange(5)],
+    )
+    with np.errstate(all="ignore"):
+        ref = _supporting_planes(ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi)), K)
+        _same(supporting_planes_at(arc.means, arc.cov6, bi, gi, K), ref)
