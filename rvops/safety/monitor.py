@@ -12,8 +12,9 @@ States, in increasing priority (each epoch takes the highest that applies):
   the counted sequence). Terminal: every later epoch stays CAPTURED.
 
 With every transition into ABORT, ``recommend_abort`` searches a small family of impulsive
-manoeuvres (radial +-, in-track +-, e/i-separating radial+cross-track combinations) over a
-geometric ladder of magnitudes and returns the smallest Delta-v whose own predicted max Pc
+manoeuvres (radial +-, in-track +-, fixed radial+cross-track combinations, over a geometric
+ladder of magnitudes, plus e/i-separating impulses designed from the epoch's own relative
+e/i vectors, ``ei_separating_dv``) and returns the smallest Delta-v whose own predicted max Pc
 over the horizon (with the manoeuvre's execution-error covariance added, Goggin Exhibit 4)
 is below the threshold. All candidates of several abort epochs are predicted in one batch;
 deciding "max Pc < threshold" needs pc_sphere only where a rigorous bound reaches the
@@ -58,6 +59,10 @@ ABORT_DIRECTIONS = {
     "ei-r-c": (-_S, 0.0, -_S),
 }
 ABORT_MAGNITUDES_MPS = tuple(np.geomspace(1e-3, 1.0, 16))
+# e/i-separating candidates: fractions of the largest radial/cross-track separation one
+# impulse can give at this epoch, each with both senses of the R-N ellipse.
+EI_SEPARATION_FRACTIONS = (0.5, 1.0)
+EI_NAMES = tuple(f"ei-parallel{sign}{f:g}" for f in EI_SEPARATION_FRACTIONS for sign in "+-")
 
 
 @dataclass(frozen=True)
@@ -139,12 +144,39 @@ def abort_candidates(magnitudes=ABORT_MAGNITUDES_MPS) -> tuple[list[str], np.nda
     return names, np.asarray(dvs)
 
 
+def ei_separating_dv(x, n_rad_s: float, fractions=EI_SEPARATION_FRACTIONS) -> np.ndarray:
+    """Radial + cross-track impulses (E, 2 F, 3) m/s that make the e/i vectors parallel.
+
+    Linear (HCW) relative motion: the radial oscillation is x_osc = E_c cos nt + E_s sin nt
+    and the cross-track one z = I_c cos nt + I_s sin nt, with (E_c, I_c) = (-(3 x + 2 vy / n),
+    z) and (E_s, I_s) = (vx, vz) / n (the relative eccentricity and inclination vectors, a de
+    and a di, in the epoch's phase). The radial/cross-track separation over a revolution is
+    M (cos nt, sin nt) with M = [[E_c, E_s], [I_c, I_s]]; its minimum is the smallest singular
+    value of M. An impulse (dvx, 0, dvz) moves only the second column (it keeps the position,
+    i.e. the first column, and the drift). Parallel e/i (Montenbruck et al. 2004; the "safe e/i
+    separation" Posch sec. 4.3 aborts to) = orthogonal columns: target second column
+    +- f J (E_c, I_c), J the 90-degree rotation, giving min separation f |(E_c, I_c)|, f <= 1.
+    Names in ``EI_NAMES`` order (fraction-major, + then -).
+    """
+    x = np.asarray(x, dtype=float).reshape(-1, 6)
+    c1 = np.stack([-(3.0 * x[:, 0] + 2.0 * x[:, 4] / n_rad_s), x[:, 2]], -1)  # (E_c, I_c)
+    c2 = np.stack([x[:, 3], x[:, 5]], -1) / n_rad_s  # (E_s, I_s)
+    j_c1 = np.stack([-c1[:, 1], c1[:, 0]], -1)
+    out = []
+    for f in fractions:
+        for sign in (1.0, -1.0):
+            d = (sign * f * j_c1 - c2) * n_rad_s
+            out.append(np.stack([d[:, 0], np.zeros(len(x)), d[:, 1]], -1))
+    return np.stack(out, 1)
+
+
 def _candidate_rows(x, P, dv):
-    """Post-impulse states (E K, 6) and covariances (E K, 6, 6) for E epochs x K candidates."""
-    E, K = x.shape[0], dv.shape[0]
-    dv6 = np.concatenate([np.zeros_like(dv), dv], 1)
-    xs = (x[:, None, :] + dv6[None]).reshape(E * K, 6)
-    Ps = (P[:, None] + execution_covariance_6x6(dv)[None]).reshape(E * K, 6, 6)  # Exhibit 4
+    """Post-impulse states (E K, 6) and covariances (E K, 6, 6) for E epochs x K candidates
+    (dv (E, K, 3) m/s, per epoch)."""
+    E, K = dv.shape[:2]
+    dv6 = np.concatenate([np.zeros_like(dv), dv], -1)
+    xs = (x[:, None, :] + dv6).reshape(E * K, 6)
+    Ps = (P[:, None] + execution_covariance_6x6(dv)).reshape(E * K, 6, 6)  # Exhibit 4
     return xs, Ps
 
 
@@ -159,9 +191,16 @@ def _exact_max_pc(arc: Arc, rows, pc0, idx0, R) -> np.ndarray:
     return grid_max_pc(_sub(arc, rows), R, pc0[rows], idx0[rows], PC_FLOOR)[0]
 
 
-def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, dv, mag):
+def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, fixed_dv):
     """Recommendations for E epochs at once (see ``recommend_aborts``)."""
-    E, K = x.shape[0], dv.shape[0]
+    E = x.shape[0]
+    ladder = np.unique(np.linalg.norm(fixed_dv, axis=1))
+    ei = ei_separating_dv(x, chief.mean_motion_rad_s)
+    dv = np.concatenate([np.broadcast_to(fixed_dv, (E,) + fixed_dv.shape), ei], 1)  # (E, K, 3)
+    K = dv.shape[1]
+    mag = np.linalg.norm(dv, axis=-1)  # (E, K)
+    # each candidate is searched with the smallest ladder level >= its magnitude
+    level_of = np.searchsorted(ladder, mag * (1.0 - 1e-12))
     R, thr = cfg.hardbody_radius_m, cfg.warning_threshold
     grid = prediction_grid(chief, cfg.horizon_revs, cfg.grid_points)
     xs, Ps = _candidate_rows(x, P, dv)
@@ -171,15 +210,16 @@ def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, dv, mag):
     ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)
     best_pc, best_idx = ind.max_pc.copy(), ind.max_pc_idx.copy()
     bound = grid_bounds(arc, R, np.full(E * K, thr))
-    levels = np.unique(mag)
     chosen = np.full(E, -1)
     pc_rows = np.full(E * K, np.inf)
     open_epochs = np.ones(E, bool)
-    for level in levels:  # ascending magnitudes; vectorised over epochs and directions
-        cols = np.nonzero(mag == level)[0]
-        rows = (np.nonzero(open_epochs)[0][:, None] * K + cols).ravel()
-        if rows.size == 0:
+    flat_mag = mag.ravel()
+    for level in range(ladder.size):  # ascending magnitudes; vectorised over epochs, directions
+        if not open_epochs.any():
             break
+        rows = np.nonzero((open_epochs[:, None] & (level_of == level)).ravel())[0]
+        if rows.size == 0:
+            continue
         undecided = rows[best_pc[rows] < thr]
         if undecided.size:
             # decision only: is some grid point's Pc >= thr? Points whose bound is below the
@@ -194,7 +234,8 @@ def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, dv, mag):
         pc_rows[safe] = _exact_max_pc(arc, safe, best_pc, best_idx, R)
         for e in np.unique(safe // K):
             r = safe[safe // K == e]
-            chosen[e] = r[np.argmin(pc_rows[r])] % K
+            r = r[flat_mag[r] <= flat_mag[r].min() * (1.0 + 1e-9)]  # smallest Delta-v first
+            chosen[e] = r[np.argmin(pc_rows[r])] % K  # then the lowest Pc
             open_epochs[e] = False
     if open_epochs.any():  # no safe candidate: the lowest exact max Pc of all of them
         rows = (np.nonzero(open_epochs)[0][:, None] * K + np.arange(K)).ravel()
@@ -205,7 +246,7 @@ def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, dv, mag):
         k = int(chosen[e]) if found else int(np.argmin(pc_rows[e * K : (e + 1) * K]))
         out.append(
             AbortRecommendation(
-                int(idx[e]), float(t_s[e]), bool(found), names[k], dv[k], float(mag[k]),
+                int(idx[e]), float(t_s[e]), bool(found), names[k], dv[e, k], float(mag[e, k]),
                 float(pc_rows[e * K + k]),
             )
         )  # fmt: skip
@@ -225,13 +266,13 @@ def recommend_aborts(t_s, x, P, chief: ChiefOrbit, cfg: AssessmentConfig, indice
     P = np.asarray(P, dtype=float).reshape(-1, 6, 6)
     idx = np.full(t_s.size, -1) if indices is None else np.asarray(indices)
     names, dv = abort_candidates()
-    mag = np.linalg.norm(dv, axis=1)
+    names = names + list(EI_NAMES)
     per_chunk = max(1, 4 * cfg.batch_points // (len(names) * cfg.grid_points))
     out = []
     with single_threaded_blas(len(names), cfg.grid_points):
         for s in range(0, t_s.size, per_chunk):
             sl = slice(s, s + per_chunk)
-            out += _recommend_chunk(t_s[sl], x[sl], P[sl], idx[sl], chief, cfg, names, dv, mag)
+            out += _recommend_chunk(t_s[sl], x[sl], P[sl], idx[sl], chief, cfg, names, dv)
     return out
 
 

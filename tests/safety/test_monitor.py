@@ -15,6 +15,7 @@ from rvops.safety.monitor import (
     SafetyState,
     abort_candidates,
     classify_states,
+    ei_separating_dv,
     recommend_abort,
     run_monitor,
 )
@@ -77,6 +78,7 @@ def test_abort_recommendation_is_the_smallest_safe_candidate():
     assert pc < THRESHOLD
     assert rec.predicted_max_pc == pytest.approx(pc, rel=1e-9, abs=1e-15)
     names, dvs = abort_candidates()
+    dvs = np.concatenate([dvs, ei_separating_dv(x, n)[0]])  # the family includes designed e/i
     smaller = np.linalg.norm(dvs, axis=1) < rec.dv_mps * (1 - 1e-9)
     for dv in dvs[smaller]:
         pc_small = _brute_max_pc(
@@ -122,3 +124,32 @@ def test_unarmed_epochs_show_alarm_level_pc_as_caution_and_abort_counts_from_arm
     # Without the mask the same series aborts at its third epoch.
     unarmed = [SafetyState(int(s)).name for s in classify_states(pc, hit, rng_m, 2.0, 1e-5, 3)]
     assert unarmed[:3] == ["WARNING", "WARNING", "ABORT"]
+
+
+# Radial/cross-track separation of the designed e/i candidates: sampled on 4,000 points of a
+# revolution, so the sampled minimum is within (2 pi / 4000)^2 / 2 ~ 1.2e-6 relative of the true one.
+EI_SEPARATION_REL = 1e-5
+
+
+@pytest.mark.parametrize("fraction_index", [0, 1])
+def test_ei_separating_impulse_gives_parallel_ei_and_the_designed_separation(fraction_index):
+    # Independent check by HCW propagation: after the impulse the radial/cross-track motion
+    # is an ellipse whose minimum distance from the V-bar axis is f |(E_c, I_c)| (parallel
+    # e/i), where it was ~0 before (perpendicular-ish e/i of an arbitrary state).
+    chief = ChiefOrbit.circular(MARS, 480e3)
+    n = chief.mean_motion_rad_s
+    rng = np.random.default_rng(fraction_index)
+    for _ in range(5):
+        x0 = rng.normal(0, 20.0, 3)
+        v = rng.normal(0, 0.01, 3)
+        v[1] = -2.0 * n * x0[0]  # no drift (x_c = 0), so the R-N motion is a closed ellipse
+        x = np.r_[x0, v]
+        dv = ei_separating_dv(x, n)[0]
+        assert np.all(dv[:, 1] == 0.0)  # radial + cross-track only: drift unchanged
+        c1 = np.hypot(-(3 * x0[0] + 2 * v[1] / n), x0[2])
+        tau = np.linspace(0, chief.period_s, 4000)
+        for k in (2 * fraction_index, 2 * fraction_index + 1):
+            after = cw_stm(n, tau) @ (x + np.r_[0, 0, 0, dv[k]])
+            sep = np.hypot(after[:, 0], after[:, 2]).min()
+            f = (0.5, 1.0)[fraction_index]
+            assert sep == pytest.approx(f * c1, rel=EI_SEPARATION_REL)
