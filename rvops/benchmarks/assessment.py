@@ -12,6 +12,7 @@ Pc would take hours). Epochs: a converged hold on V-bar and a radial hop to the 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import integrate, stats
@@ -97,6 +98,40 @@ def _assess_call(t, x, P, chief, cfg):
     return lambda: assess_epochs(t, x, P, chief, cfg)
 
 
+SAMPLE_SCENARIO = (
+    Path(__file__).resolve().parents[2] / "pipelines/scenarios/msr_four_hops_straight_line.toml"
+)
+
+
+def sample_pass_estimates(seed: int = 1):
+    """(chief, t_s, x, P) of the shipped sample pass' filter estimates (simulated in memory:
+    the scenario and seed of recordings/sample_pass.mcap), i.e. a real pass' epoch mix."""
+    from rvops.replay.analyze import estimate_records
+    from rvops.sim.scenario import load_scenario
+    from rvops.sim.simulate import simulate
+
+    sim = simulate(load_scenario(SAMPLE_SCENARIO), seed=seed)
+    est = estimate_records(sim.metadata, sim.records)
+    return sim.metadata.chief_orbit(), est.t_s, est.x, est.P
+
+
+def _sample_pass_rows(repeat: int) -> list[BenchRow]:
+    chief, t, x, P = sample_pass_estimates()
+    rows = []
+    for check in (False, True):
+        cfg = AssessmentConfig(horizon_revs=1, grid_points=1000, grid_check=check)
+        per_epoch = median_seconds(_assess_call(t, x, P, chief, cfg), repeat=repeat) / t.size
+        a = assess_epochs(t, x, P, chief, cfg)
+        risky = np.mean(a.max_pc > 1e-12)
+        label = "with grid check" if check else "indicator instants only"
+        rows.append(BenchRow(
+            "assessment", f"1rev_1000pt_sample_pass{'' if check else '_no_grid_check'}",
+            per_epoch, repeat, TARGETS[1],
+            f"per epoch over the sample pass' {t.size} epochs ({label}; {risky:.0%} of epochs with Pc > 1e-12, {a.pc_evaluations.mean():.1f} pc_sphere calls/epoch)",
+        ))  # fmt: skip
+    return rows
+
+
 def run(quick: bool) -> list[BenchRow]:
     batch = 20 if quick else 100
     repeat = 3 if quick else 5
@@ -125,4 +160,4 @@ def run(quick: bool) -> list[BenchRow]:
             BenchRow("assessment", f"{revs}rev_1000pt_naive", naive, 1, "",
                      f"python loop + multivariate_normal + tplquad, {which} (1 run)"),
         ]  # fmt: skip
-    return rows
+    return rows + _sample_pass_rows(repeat)
