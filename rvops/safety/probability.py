@@ -41,7 +41,11 @@ sqrt(l_i)):
    split at the mean, +-3 sigma and at the two points where the chord end crosses the
    conditional mean of v (+-4 layer widths); inner v over the chord clipped to +-10 sigma,
    split at the conditional mean +-3 sigma, beta-clustered at chord ends. The predicted
-   covariances of real passes are mostly such needles (along-track growth).
+   covariances of real passes are mostly such needles (along-track growth). First tried with
+   the outer level by Gauss-Hermite (orders 8/12, the same embedded check as branch 3): the
+   outer integrand is smooth unless the chord end crosses the conditional mean within the
+   blob (a strongly tilted blob), so blobs straddling the silhouette circle, which branch 3
+   rejects, are mostly answered at ~1/15 of the split rule's cost.
 6. Cartesian nested quadrature (the rest: small blobs with sigma_1 < R/3):
 
     P = int dx1 p(x1) int dx2 p(x2 | x1) D(h),   h = sqrt(R^2 - x1^2 - x2^2),
@@ -73,7 +77,8 @@ needle and nested oracles on random accepted needles, small blobs and thin panca
 than the split rules' (which were up to 5e-4 off on thin pancakes now answered here). Polar branch: <= 5e-10 relative on 350 random cases (sigma_2 0.1..1e3 R,
 sigma_1/sigma_2 to 100, sigma_3 to 1e-4 sigma_1, means to 9 Mahalanobis units outside) against
 an adaptive scipy quadrature in (rho, theta) (tests/safety/oracles.py, itself cross-checked
-against an adaptive Cartesian one). Needle branch: <= 1e-7 on 48 random needles (sigma_2
+against an adaptive Cartesian one). Needle branch (split rule): <= 1.1e-8 on 80 needles tilted
+and straddling the silhouette (it was 1.7e-4 before the inner tail cuts), <= 1e-7 on 48 random needles (sigma_2
 1e-3..0.1 R, sigma_1 0.35..1e3 R) against an adaptive needle oracle (long axis closed form),
 and equal to a 60x60 Gauss-Hermite rule for a centred needle; the Cartesian branch was up to
 6e-6 off on the sample pass' needles. Cartesian branch: isotropic sigma 1e-3..0.1 R, means to
@@ -553,12 +558,14 @@ def _polar(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
 # Needle branch (see module docstring): sigma_2 < POLAR_MIN_SIGMA R and sigma_1 >= this * R.
 NEEDLE_MIN_SIGMA = 1.0 / 3.0
 # Gauss-Legendre orders per piece, outer (u) and inner (v) levels.
-NEEDLE_OUTER_NODES, NEEDLE_INNER_NODES = 12, 16
+NEEDLE_OUTER_NODES, NEEDLE_INNER_NODES = 16, 16
 # Window half-width in sigmas (dropped Gaussian mass < 2e-23 relative) and bulk cuts.
 NEEDLE_CLIP_SIGMAS = 10.0
 NEEDLE_BULK_SIGMAS = 3.0
 # Pieces +-this many layer widths around each outer switch point.
 NEEDLE_LAYER_WIDTHS = 4.0
+# Inner cuts at these multiples of the tail decay length before the chord end.
+NEEDLE_TAIL_CUTS = (0.5, 2.0, 8.0, 32.0)
 _NEEDLE_OUTER_RULES = _piece_rules(NEEDLE_OUTER_NODES)
 _NEEDLE_INNER_RULES = _piece_rules(NEEDLE_INNER_NODES)
 
@@ -590,17 +597,10 @@ def _window_edges(lo, hi, chord, cuts):
     return edges, np.where(at_end, END_DISC_EDGE, END_PLAIN)
 
 
-def _needle_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """P(|x| <= r) for a needle (principal axes; l1 >= R^2/9, l2, l3 < (0.1 R)^2, l3 > 0):
-
-        P = int du p(u) int dv p(v | u) D1(sqrt(r^2 - u^2 - v^2)),  D1(h) = P(|x1| <= h),
-
-    with the long axis x1 in closed form (D1 smooth on the scale sigma_1 >~ R) and (u, v) the
-    (x2, x3) plane rotated so that v points at the plane mean (mean (0, rho0)). Inner: the chord
-    |v| <= sqrt(r^2 - u^2) clipped to +-10 conditional sigmas, split at the conditional mean
-    +-3 sigma, clustered at chord ends. Outer: +-10 sigma window, split at the mean, +-3
-    sigma and at the two points where the chord end crosses the conditional mean (where the
-    inner mass switches on; Sec. "outer switch" of the Cartesian branch), +-4 layer widths."""
+def _needle_frame(m: np.ndarray, lam: np.ndarray):
+    """Long axis (s1, m1) and the (u, v) plane of a needle: u ~ N(mu_u, su^2),
+    v | u ~ N(mv0 + k (u - mu_u), sv^2), with v along the plane mean (mean (0, rho0)) and u
+    across it (mu_u = 0)."""
     s1, m1 = np.sqrt(lam[..., 2]), m[..., 2]
     l2, l3, p2, p3 = lam[..., 1], lam[..., 0], m[..., 1], m[..., 0]
     rho0 = np.hypot(p2, p3)
@@ -609,36 +609,80 @@ def _needle_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.nda
     # u = -sth x2 + cth x3, v = cth x2 + sth x3 (v along the plane mean).
     a = sth * sth * l2 + cth * cth * l3
     c = sth * cth * (l3 - l2)
-    k = c / a  # E[v | u] = rho0 + k u
-    sv = np.sqrt(l2 * l3 / a)  # sd(v | u) = sqrt(det / a)
-    su = np.sqrt(a)
-    lo = np.maximum(-r, -NEEDLE_CLIP_SIGMAS * su)
-    hi = np.minimum(r, NEEDLE_CLIP_SIGMAS * su)
-    rt_lo, rt_hi, has = _quadratic_roots(1.0 + k * k, rho0 * k, rho0 * rho0 - r * r)
-    cuts = [np.zeros_like(r), -NEEDLE_BULK_SIGMAS * su, NEEDLE_BULK_SIGMAS * su]
-    for root in (rt_lo, rt_hi):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            chord = np.sqrt(np.maximum(r * r - root * root, 0.0))
-            width = np.nan_to_num(sv / np.abs(-root / chord - k), nan=0.0, posinf=0.0)
-        root = np.where(has, root, 0.0)
-        width = np.where(has, NEEDLE_LAYER_WIDTHS * width, 0.0)
-        cuts += [root, root - width, root + width]
-    edges, powers = _window_edges(lo, hi, r, np.stack(cuts, axis=-1))
-    u, wu = _rule_on_pieces(edges, powers, _NEEDLE_OUTER_RULES)
+    return s1, m1, np.zeros_like(rho0), rho0, c / a, np.sqrt(l2 * l3 / a), np.sqrt(a)
+
+
+def _needle_inner(u, r, s1, m1, mu_u, mv0, k, sv):
+    """int dv p(v | u) D1(sqrt(r^2 - u^2 - v^2)) at outer nodes u (..., Q): the chord
+    |v| <= sqrt(r^2 - u^2) clipped to +-10 conditional sigmas, split at the conditional mean
+    +-3 sigma, clustered at chord ends."""
     ex = (...,) + (None,)
-    wu = wu * _gauss_pdf(u, 0.0, su[ex])
     chord = np.sqrt(np.maximum(r[ex] ** 2 - u * u, 0.0))
-    mv = rho0[ex] + k[ex] * u
+    mv = mv0[ex] + k[ex] * (u - mu_u[ex])
     sve = np.broadcast_to(sv[ex], u.shape)
     vlo = np.maximum(-chord, mv - NEEDLE_CLIP_SIGMAS * sve)
     vhi = np.maximum(np.minimum(chord, mv + NEEDLE_CLIP_SIGMAS * sve), vlo)
     bulk = NEEDLE_BULK_SIGMAS * sve
-    v_edges, v_powers = _window_edges(vlo, vhi, chord, np.stack([mv - bulk, mv, mv + bulk], -1))
+    # Where the chord end lies in the conditional tail (mv > chord), the integrand decays from
+    # the end over l = sv^2 / (mv - chord): geometric cuts at chord - (0.5, 2, 8, 32) l keep each
+    # piece within a few e-folds (the mass there is all of the inner integral).
+    ell = sve * sve / np.maximum(mv - chord, sve)
+    tail = [chord - f * ell for f in NEEDLE_TAIL_CUTS]
+    v_edges, v_powers = _window_edges(
+        vlo, vhi, chord, np.stack([mv - bulk, mv, mv + bulk, *tail], -1)
+    )
     v, wv = _rule_on_pieces(v_edges, v_powers, _NEEDLE_INNER_RULES)
     h = np.sqrt(np.maximum(chord[..., None] ** 2 - v * v, 0.0))
     d1 = _interval_mass(m1[ex][..., None], s1[ex][..., None], h)
-    inner = np.sum(wv * _gauss_pdf(v, mv[..., None], sve[..., None]) * d1, axis=-1)
-    return np.sum(wu * inner, axis=-1)
+    return np.sum(wv * _gauss_pdf(v, mv[..., None], sve[..., None]) * d1, axis=-1)
+
+
+def _needle_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """P(|x| <= r) for a needle (principal axes; l1 >= R^2/9, l2, l3 < (0.1 R)^2, l3 > 0):
+
+        P = int du p(u) int dv p(v | u) D1(sqrt(r^2 - u^2 - v^2)),  D1(h) = P(|x1| <= h),
+
+    with the long axis x1 in closed form (D1 smooth on the scale sigma_1 >~ R) and (u, v) the
+    (x2, x3) plane rotated so that v points at the plane mean (``_needle_frame``); inner rule
+    in ``_needle_inner``. Outer: +-10 sigma window, split at the mean, +-3 sigma and at the two
+    points where the chord end crosses the conditional mean (where the inner mass switches
+    on; Sec. "outer switch" of the Cartesian branch), +-4 layer widths."""
+    s1, m1, mu_u, mv0, k, sv, su = _needle_frame(m, lam)
+    lo = np.maximum(-r, mu_u - NEEDLE_CLIP_SIGMAS * su)
+    hi = np.minimum(r, mu_u + NEEDLE_CLIP_SIGMAS * su)
+    # chord end meets the conditional mean: r^2 - (w + mu_u)^2 = (mv0 + k w)^2, w = u - mu_u
+    rt_lo, rt_hi, has = _quadratic_roots(1.0 + k * k, mu_u + mv0 * k, mu_u**2 + mv0**2 - r * r)
+    cuts = [mu_u, mu_u - NEEDLE_BULK_SIGMAS * su, mu_u + NEEDLE_BULK_SIGMAS * su]
+    for w in (rt_lo, rt_hi):
+        root = mu_u + w
+        with np.errstate(divide="ignore", invalid="ignore"):
+            chord = np.sqrt(np.maximum(r * r - root * root, 0.0))
+            width = np.nan_to_num(sv / np.abs(-root / chord - k), nan=0.0, posinf=0.0)
+        root = np.where(has, root, mu_u)
+        width = np.where(has, NEEDLE_LAYER_WIDTHS * width, 0.0)
+        cuts += [root, root - width, root + width]
+    edges, powers = _window_edges(lo, hi, r, np.stack(cuts, axis=-1))
+    u, wu = _rule_on_pieces(edges, powers, _NEEDLE_OUTER_RULES)
+    wu = wu * _gauss_pdf(u, mu_u[..., None], su[..., None])
+    return np.sum(wu * _needle_inner(u, r, s1, m1, mu_u, mv0, k, sv), axis=-1)
+
+
+def _needle_hermite(m: np.ndarray, lam: np.ndarray, r: np.ndarray):
+    """(P, accepted): the needle integral with the OUTER (across-the-mean) level by
+    Gauss-Hermite instead of split pieces (the inner stays ``_needle_inner``). The outer
+    integrand is smooth where the chord end c(u) = sqrt(r^2 - u^2) and the conditional mean
+    rho0 + k u do not cross within the blob (small k: principal axes of the blob roughly
+    along and across the mean), which covers blobs straddling the silhouette circle, the
+    cases the transverse Hermite branch rejects. Accepted where orders 8 and 12 agree to
+    HERMITE_AGREEMENT relative; P is the order-12 value."""
+    s1, m1, mu_u, mv0, k, sv, su = _needle_frame(m, lam)
+    values = []
+    for z, w in _HERMITE_RULES:
+        u = mu_u[:, None] + su[:, None] * z
+        values.append(np.sum(w * _needle_inner(u, r, s1, m1, mu_u, mv0, k, sv), axis=-1))
+    coarse, fine = values
+    ok = np.abs(fine - coarse) <= HERMITE_AGREEMENT * fine + HERMITE_ABS_AGREEMENT
+    return fine, ok
 
 
 # Transverse Gauss-Hermite branch (see module docstring): Gauss-Hermite orders of the rule and
@@ -827,9 +871,18 @@ def _split_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarr
     needle = ~polar & (np.sqrt(lam[..., 2]) >= NEEDLE_MIN_SIGMA * r) & (lam[..., 0] > 0) & (r > 0)
     p = np.empty(len(r))
     p[polar] = _polar(m[polar], lam[polar], r[polar])
-    p[needle] = _chunked(_needle_probability, m[needle], lam[needle], r[needle])
+    p[needle] = _chunked(_needle, m[needle], lam[needle], r[needle])
     rest = ~polar & ~needle
     p[rest] = _quadrature(m[rest], lam[rest], r[rest])
+    return p
+
+
+def _needle(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Needle branch: the outer level by Gauss-Hermite where its check accepts, else split."""
+    p, accepted = _needle_hermite(m, lam, r)
+    rest = ~accepted
+    if rest.any():
+        p[rest] = _needle_probability(m[rest], lam[rest], r[rest])
     return p
 
 

@@ -19,6 +19,8 @@ from rvops.safety.probability import (
     _chi2_3_sf,
     _full_quadrature,
     _mahalanobis_gap_squared,
+    _needle_hermite,
+    _needle_probability,
     _principal,
     _transverse_hermite,
     pc_box,
@@ -645,3 +647,51 @@ def test_hermite_check_rejects_a_sharp_long_axis_and_falls_back():
     ref = nested_quad_pc(m[0], np.diag(lam[0]), 1.0)
     assert abs(hermite[0] - ref) / ref > 10 * REL_TOL  # the check is what protects accuracy
     _check(pc_sphere(m[0], np.diag(lam[0]), 1.0), ref)
+
+
+def test_needle_hermite_on_silhouette_needles_against_needle_oracle():
+    # Needles whose blob straddles the silhouette circle (|m_perp| ~ R, rejected by the
+    # transverse branch): the outer-Hermite needle rule must answer most of them and agree
+    # with the adaptive needle oracle (measured <= 5e-11 relative).
+    rng = np.random.default_rng(515)
+    m, lam = [], []
+    while len(m) < 16:
+        s_mid = 10 ** rng.uniform(-2.5, -1.05)
+        sig = np.array([s_mid * 10 ** -rng.uniform(0, 1), s_mid, 10 ** rng.uniform(-0.45, 2)])
+        t = rng.uniform(0, 2 * np.pi)
+        rho = 1.0 + rng.uniform(-4, 3) * s_mid
+        mu = np.array([rho * np.cos(t), rho * np.sin(t), rng.uniform(-1, 1) * (1 + 3 * sig[2])])
+        if 1e-12 < float(pc_sphere(mu, np.diag(sig**2), 1.0)) < 1.0 - CERTAIN_BOUND:
+            m.append(mu)
+            lam.append(sig**2)
+    m, lam = np.array(m), np.array(lam)
+    _, transverse = _transverse_hermite(m, lam, np.ones(len(m)))
+    assert not transverse.any()  # these are the cases the fast transverse branch cannot take
+    p, accepted = _needle_hermite(m, lam, np.ones(len(m)))
+    # measured: 50 % of these randomly tilted blobs (the check rejects strongly tilted ones,
+    # which go on to the split rule), 97 % of the benchmark's hop needles
+    assert accepted.mean() >= 0.4, f"only {accepted.mean():.0%} accepted"
+    ref = [needle_quad_pc(mu, np.diag(li), 1.0) for mu, li in zip(m, lam, strict=True)]
+    _check(p[accepted], np.array(ref)[accepted])
+    _check(pc_sphere(m, lam[:, None, :] * np.eye(3), 1.0), ref)
+
+
+def test_split_needle_rule_on_tilted_silhouette_needles():
+    # Regression: blobs tilted against the radial direction and straddling the silhouette
+    # circle, mean often just outside it (P from the conditional tail at the chord end). The
+    # split rule was up to 1.7e-4 off here before its inner tail cuts and 16 outer nodes
+    # (measured now <= 1.1e-8 on 80 such cases); checked directly, without the Hermite path.
+    rng = np.random.default_rng(7)
+    m, lam = [], []
+    while len(m) < 20:
+        s_mid = 10 ** rng.uniform(-2.5, -1.05)
+        sig = np.array([s_mid * 10 ** -rng.uniform(0, 1.5), s_mid, 10 ** rng.uniform(-0.45, 2)])
+        t = rng.uniform(0, 2 * np.pi)
+        rho = 1.0 + rng.uniform(-5, 4) * s_mid
+        mu = np.array([rho * np.cos(t), rho * np.sin(t), rng.uniform(-1, 1) * (1 + 3 * sig[2])])
+        if 1e-12 < float(pc_sphere(mu, np.diag(sig**2), 1.0)) < 1.0 - CERTAIN_BOUND:
+            m.append(mu)
+            lam.append(sig**2)
+    m, lam = np.array(m), np.array(lam)
+    ref = [needle_quad_pc(mu, np.diag(li), 1.0) for mu, li in zip(m, lam, strict=True)]
+    _check(_needle_probability(m, lam, np.ones(len(m))), ref)
