@@ -329,46 +329,53 @@ def _supporting_planes(inv: ArcInvariants, k: float) -> np.ndarray:
     return best
 
 
+def _within(lower, cutoff):
+    """lower <= cutoff up to a rounding allowance (the bounds and Eberly's value are computed
+    differently, so a point equal to the minimum must not be pruned by its last ulp)."""
+    return lower <= cutoff + 1e-12 * (np.abs(cutoff) + 1.0)
+
+
 def _min_ellipsoid_distance(arc: Arc, k: float, radius_m: float):
     """Exact min over the grid of the signed ellipsoid distance, evaluating few points.
 
     Branch and bound: Eberly's distance is evaluated at the points with the lowest rigorous
     lower bounds (2, 8, 32, ... per epoch and round, all epochs in one call); every exact
     value is an upper bound on the minimum, and a point whose lower bound exceeds the best
-    value found (+ a rounding allowance) cannot hold the minimum and is dropped.
+    value found (+ a rounding allowance) cannot hold the minimum and is dropped. The points
+    that survive the first screen are kept as a list sorted by bound within each epoch, so a
+    round touches only them (not the B x G grid).
     """
     scan = arc.scan(radius_m, k)
-    lower, upper, M = scan.ellipsoid_lower.copy(), scan.ellipsoid_upper, np.sqrt(scan.mahalanobis2)
-    B, G = arc.shape
-    cutoff = upper.min(1)  # rigorous: the minimum is <= every point's upper bound
+    B = arc.shape[0]
+    cutoff = scan.ellipsoid_upper.min(1)  # rigorous: the minimum is <= every upper bound
+    bi, gi = np.nonzero(_within(scan.ellipsoid_lower, cutoff[:, None]))
     # second stage: the supporting-plane bounds, only where the cheap bounds do not prune
-    bi, gi = np.nonzero(lower <= (cutoff + 1e-12 * (np.abs(cutoff) + 1.0))[:, None])
-    planes = supporting_planes_at(arc.means, arc.cov6, bi, gi, k)
-    lower[bi, gi] = np.maximum(lower[bi, gi], planes)
+    lower = np.maximum(
+        scan.ellipsoid_lower[bi, gi], supporting_planes_at(arc.means, arc.cov6, bi, gi, k)
+    )
+    keep = _within(lower, cutoff[bi])
+    order = np.lexsort((lower[keep], bi[keep]))  # by epoch, then by lower bound
+    bi, gi, lower = bi[keep][order], gi[keep][order], lower[keep][order]
+    rank = np.arange(bi.size) - np.searchsorted(bi, bi)  # position within its epoch
     best = np.full(B, np.inf)  # smallest Eberly value so far
     idx = np.zeros(B, np.int64)
-    per_round = 2
-    while True:
+    start, per_round = 0, 2
+    while bi.size:
+        sel = rank < start + per_round  # the next lowest bounds of every live epoch
+        d = ellipsoid_distance(
+            np.zeros(3), arc.mean_at(bi[sel], gi[sel]), arc.cov_at(bi[sel], gi[sel]), k
+        )
+        eb, eg = bi[sel], gi[sel]
+        first = np.lexsort((d, eb))  # each epoch's smallest d comes first in its run
+        first = first[np.r_[True, eb[first][1:] != eb[first][:-1]]]
+        better = d[first] < best[eb[first]]
+        best[eb[first][better]] = d[first][better]
+        idx[eb[first][better]] = eg[first][better]
         cutoff = np.minimum(cutoff, best)
-        live_mask = lower <= (cutoff + 1e-12 * (np.abs(cutoff) + 1.0))[:, None]
-        lower = np.where(live_mask, lower, np.inf)
-        live = np.nonzero(live_mask.any(1))[0]
-        if live.size == 0:
-            break
-        kk = min(per_round, G)
-        top = np.argpartition(lower[live], kk - 1, axis=1)[:, :kk]
-        ok = np.isfinite(np.take_along_axis(lower[live], top, 1).ravel())
-        bi = np.repeat(live, kk)[ok]
-        gi = top.ravel()[ok]
-        d = ellipsoid_distance(np.zeros(3), arc.mean_at(bi, gi), arc.cov_at(bi, gi), k)
-        lower[bi, gi] = np.inf
-        order = np.lexsort((-d, bi))  # each epoch's smallest d comes last in its run
-        last = order[np.r_[bi[order][1:] != bi[order][:-1], True]]
-        better = d[last] < best[bi[last]]
-        best[bi[last][better]] = d[last][better]
-        idx[bi[last][better]] = gi[last][better]
-        per_round *= 4
-    hit = (k >= M**2).any(1)
+        rest = ~sel & _within(lower, cutoff[bi])
+        bi, gi, lower, rank = bi[rest], gi[rest], lower[rest], rank[rest]
+        start, per_round = start + per_round, per_round * 4
+    hit = (k >= scan.mahalanobis2).any(1)
     return best, idx, hit
 
 
