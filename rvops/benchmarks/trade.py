@@ -1,10 +1,13 @@
 """``rvops bench --only trade``: the Dask layer of ``rvops trade``.
 
-Target (issue 8): the hops trade (pipelines/trades/goggin_hops.toml, hops 1..10 at the 1x
-manoeuvre fault probability) with 10 points x 20 seeds in <= 5 min on this 2-core machine,
-LocalCluster with 2 single-threaded worker processes (cluster start-up included). Reported:
-wall time, tasks per second, and the per-task overhead of the Dask layer (submission,
-scheduling, transfer, part-file writing) against calling the task function directly.
+Target (issue 8): the hops trade (pipelines/trades/goggin_hops.toml at the 1x manoeuvre fault
+probability) with 10 points x 20 seeds in <= 5 min on this 2-core machine. The trade sweeps
+n = 1..25 hops; the benchmark takes 10 of them evenly spaced over that range (BENCH_POINTS),
+so its mix of cheap (few hops) and costly (many hops, Pc > 0 near the OS) tasks is the
+trade's. LocalCluster with 2 single-threaded worker processes (cluster start-up included).
+Reported: wall time, tasks per second, and the per-task overhead of the Dask layer
+(submission, scheduling, transfer, part-file writing) against calling the task function
+directly.
 ``quick`` runs 10 points x 2 seeds at a 5x sparser measurement rate (a smoke test; the
 numbers do not answer the target).
 """
@@ -19,6 +22,7 @@ from rvops.benchmarks import BenchRow
 
 TARGET_S = 300.0
 HOPS = Path(__file__).parents[2] / "pipelines" / "trades" / "goggin_hops.toml"
+BENCH_POINTS = 10  # hop counts taken from the trade's sweep, evenly spaced (ends included)
 OVERHEAD_TASKS = 8  # cheap tasks timed directly and through Dask, one worker, batch size 1
 
 
@@ -28,12 +32,25 @@ def _hops_spec(quick: bool):
     from rvops.trade.spec import load_trade
 
     spec = load_trade(HOPS)
-    keep = [p for p in spec.parameters if p.key != "safety.p_fault_maneuver"]
+    keep = [_spaced(p) for p in spec.parameters if p.key != "safety.p_fault_maneuver"]
     fixed = dict(spec.fixed) | {"safety.p_fault_maneuver": 1e-4}
     seeds = spec.seeds[:2] if quick else spec.seeds
     if quick:
         fixed["sensor.rate_hz"] = fixed.get("sensor.rate_hz", 0.1) / 5
     return dataclasses.replace(spec, fixed=fixed, parameters=tuple(keep), seeds=seeds)
+
+
+def _spaced(parameter):
+    """The parameter with BENCH_POINTS of its values, evenly spaced by index, ends included."""
+    import dataclasses
+
+    import numpy as np
+
+    values = parameter.values
+    if len(values) <= BENCH_POINTS:
+        return parameter
+    picks = np.unique(np.round(np.linspace(0, len(values) - 1, BENCH_POINTS)).astype(int))
+    return dataclasses.replace(parameter, values=tuple(values[i] for i in picks))
 
 
 def _cheap_spec():

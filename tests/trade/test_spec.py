@@ -97,7 +97,7 @@ def test_shipped_trades_load():
     for path in sorted(PIPELINES.glob("*.toml")):
         spec = load_trade(path)
         counts[path.stem] = (len(spec.points()), len(spec.seeds))
-    assert counts["goggin_hops"] == (20, 20)  # hops 1..10 x {1x, 10x} manoeuvre fault prob.
+    assert counts["goggin_hops"] == (50, 20)  # hops 1..25 x {1x, 10x} manoeuvre fault prob.
     n_transition, _ = counts["goggin_transition"]
     transition = load_trade(PIPELINES / "goggin_transition.toml").parameters[0].values
     assert min(transition) == 2.0
