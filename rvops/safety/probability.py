@@ -83,9 +83,12 @@ and straddling the silhouette (it was 1.7e-4 before the inner tail cuts), <= 1e-
 and equal to a 60x60 Gauss-Hermite rule for a centred needle; the Cartesian branch was up to
 6e-6 off on the sample pass' needles. Cartesian branch: isotropic sigma 1e-3..0.1 R, means to
 40 sigma: <= 6e-7; near-isotropic blobs <= ~1e-7 (16 vs 24 nodes per piece).
-Known limit of the Cartesian branch: thin pancakes with sigma_3 << sigma_2 < 0.1 R and
-sigma_1 < R/3 (e.g. sigma = (1.2e-5, 0.037, 0.05) R near the surface) can be off by up to
-~1e-2 relative.
+Thin pancakes (sigma_3 <= 0.2 sigma_2 < 0.02 R, sigma_1 < R/3), where the Cartesian rule was
+off by up to ~1e-3 near the surface, go to the polar rule (``_split_quadrature``; angular
+order up to 1024, 10-200 ms for such a case): <= 2e-14 against the nested oracle. A stress run
+of 750 random cases over the specified range (sigma 1e-3..1e3 R, condition numbers to 1e8,
+means to ~12 sigma) against the oracle matching each regime found no case above 1e-6 after
+these changes (largest 3.7e-7).
 Cost (this machine, batched, noisy): exits ~3-15 us, Gauss-Hermite ~10-30 us, polar ~50-400 us, needle ~0.5-1 ms,
 Cartesian ~1-6 ms per case.
 
@@ -449,7 +452,7 @@ POLAR_MIN_SIGMA = 0.1
 POLAR_NODES_PER_PIECE = 16
 POLAR_CUTS_SIGMAS = (-8.0, -3.0, 0.0, 3.0, 8.0)
 # Trapezoid orders available for the angular integral (chosen per case from its mode count).
-POLAR_ANGULAR_ORDERS = (16, 24, 32, 48, 64, 96, 128, 192, 256)
+POLAR_ANGULAR_ORDERS = (16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024)
 # Nodes (cases x phi nodes x angles) per evaluated block: bounds memory (~16 MB a temporary).
 POLAR_MAX_NODES = 2_000_000
 # Largest log-slope x length of a uniform phi piece (see _polar_pieces).
@@ -554,6 +557,10 @@ def _polar(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
             out[j] = _polar_probability(m[j], lam[j], r[j], int(orders[k]), pieces[j], n_max)
     return out
 
+
+# Small blobs thinner than this (sigma_3 / sigma_2) go to the polar rule instead of the
+# Cartesian one (see ``_split_quadrature``).
+PANCAKE_SIGMA_RATIO = 0.2
 
 # Needle branch (see module docstring): sigma_2 < POLAR_MIN_SIGMA R and sigma_1 >= this * R.
 NEEDLE_MIN_SIGMA = 1.0 / 3.0
@@ -873,6 +880,13 @@ def _split_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarr
     p[polar] = _polar(m[polar], lam[polar], r[polar])
     p[needle] = _chunked(_needle, m[needle], lam[needle], r[needle])
     rest = ~polar & ~needle
+    # Thin pancakes (sigma_3 << sigma_2 < 0.1 R): the Cartesian rule can be off by 1e-5..1e-3
+    # near the surface; the polar rule is exact there (D in closed form along the thin axis,
+    # a sharp switch at one radius) at a few ms per case where its angular order is bounded.
+    thin = rest & (np.sqrt(lam[..., 0]) <= PANCAKE_SIGMA_RATIO * np.sqrt(lam[..., 1]))
+    thin &= _polar_modes(m, lam, r) <= POLAR_ANGULAR_ORDERS[-1]
+    p[thin] = _polar(m[thin], lam[thin], r[thin])
+    rest &= ~thin
     p[rest] = _quadrature(m[rest], lam[rest], r[rest])
     return p
 

@@ -695,3 +695,28 @@ def test_split_needle_rule_on_tilted_silhouette_needles():
     m, lam = np.array(m), np.array(lam)
     ref = [needle_quad_pc(mu, np.diag(li), 1.0) for mu, li in zip(m, lam, strict=True)]
     _check(_needle_probability(m, lam, np.ones(len(m))), ref)
+
+
+def test_thin_pancakes_near_the_surface_against_nested_oracle():
+    # Regression: small thin pancakes (sigma_3 = 1e-3 R and <= 0.2 sigma_2, sigma_2 < 0.1 R,
+    # sigma_1 < R/3) whose mean is near the sphere surface. The Cartesian rule was off by up to
+    # 3.4e-4 here (a 150-case stress over the specified sigma range found them); they now go to
+    # the polar rule (exact along the thin axis), measured <= 2e-14 against the nested oracle
+    # (which puts the same thin axis in closed form but integrates adaptively).
+    rng = np.random.default_rng(99)
+    means, covs = [], []
+    while len(means) < 12:
+        s2 = 10 ** rng.uniform(-2, -1.05)
+        sig = np.array([1e-3, s2, s2 * 10 ** rng.uniform(0, 0.8)])
+        sig[2] = min(sig[2], 0.3)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        m, c = _rotated(sig, u * rng.uniform(0.85, 1.1), rng)
+        p = float(pc_sphere(m, c, 1.0))
+        if 1e-12 < p < 1.0 - CERTAIN_BOUND:
+            means.append(m)
+            covs.append(c)
+    _check(
+        pc_sphere(np.array(means), np.array(covs), 1.0),
+        [nested_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)],
+    )
