@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import json
-import math
-from collections import Counter
-from collections.abc import Iterable, Iterator, Sized
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -33,10 +30,7 @@ from rvops import __version__
 from rvops.atomic import atomic_group
 from rvops.errors import (
     ConfigError,
-    MeasurementError,
     MissingTopicError,
-    SchemaError,
-    TimeOrderError,
 )
 from rvops.replay.config import AnalysisConfig
 from rvops.replay.events import build_events
@@ -48,6 +42,7 @@ from rvops.replay.result import (
     MeasurementSeries,
     PredictedArcs,
 )
+from rvops.telemetry.memory import MEMORY_SOURCE, RecordStream
 
 MODELS = ("simplified", "hifi")
 ESTIMATES = ("reprocess", "onboard")
@@ -97,8 +92,6 @@ def sha256_file(path: Path, block: int = 1 << 20) -> str:
 
 
 # ---------------------------------------------------------------- reading
-
-MEMORY_SOURCE = "<memory>"  # the input name of records analysed in memory
 
 
 @dataclass
@@ -224,119 +217,6 @@ def _require_data(tel: _Telemetry, options: AnalysisOptions, where, lost: str | 
         raise MissingTopicError(
             f"{where}: no measurements on {topic}{f' ({lost})' if lost else ''}"
         )
-
-
-# ---------------------------------------------------------------- in-memory input
-
-
-class RecordStream:
-    """Records given in memory, checked with the MCAP reader's policies (docs/mcap-schema.md).
-
-    Each record becomes the JSON message ``RunWriter`` would write and goes through the
-    reader's own checks: non-finite values -> MeasurementError (JSON has no NaN); the topic's
-    JSON Schema -> SchemaError; covariance symmetric positive definite -> CovarianceError
-    (``message_to_record``); exact duplicates at one instant dropped and counted in
-    ``skipped["duplicate"]``, conflicting ones -> TimeOrderError. Times are quantised to
-    integer ns like MCAP log_time. Records must come in non-decreasing time (the unindexed-
-    file policy: there is no index to merge by, and silently reordering would hide a producer
-    bug); one older than its predecessor -> TimeOrderError. The metadata gets the reader's
-    checks too (round trip through the ``rvops.run`` map). Iterating yields records equal to
-    what ``open_run`` yields for the same pass written with ``RunWriter``; ``sha256()`` is then
-    the hash of the metadata map and of the validated messages.
-    """
-
-    def __init__(self, metadata, records: Iterable, source: str = MEMORY_SOURCE):
-        from rvops.telemetry.records import RunMetadata
-
-        if not isinstance(metadata, RunMetadata):
-            raise SchemaError(
-                f"{source}: metadata is a {type(metadata).__name__}, expected a RunMetadata"
-            )
-        run_map = metadata.to_mcap()
-        self.metadata = RunMetadata.from_mcap(run_map, source)
-        self.source = source
-        self.skipped: Counter = Counter()
-        self.total = len(records) if isinstance(records, Sized) else None
-        self._records = records
-        self._hash = hashlib.sha256(json.dumps(run_map, sort_keys=True).encode())
-
-    def sha256(self) -> str:
-        """Hash of the metadata and of every record yielded so far (hex)."""
-        return self._hash.hexdigest()
-
-    def __iter__(self) -> Iterator:
-        from rvops.telemetry.mcap_io import _Deduplicator, label, message_to_record
-
-        epoch_ns = self.metadata.epoch_ns
-        index: Counter = Counter()
-        dedupe = _Deduplicator()  # the reader's duplicate policy, on the same messages
-        previous: tuple[int, str] | None = None  # (log_time, label) of the last record
-        for n, rec in enumerate(self._records):
-            topic = _record_topic(rec, f"{self.source} record #{n}")
-            where = label(self.source, topic, index[topic])
-            index[topic] += 1
-            log_time = _record_log_time(rec, epoch_ns, where)
-            if previous is not None and log_time < previous[0]:
-                raise TimeOrderError(
-                    f"{where}: t_s = {rec.t_s} s goes back before {previous[1]} at "
-                    f"{(previous[0] - epoch_ns) / 1e9} s (records must be in time order)"
-                )
-            previous = (log_time, where)
-            t_s = (log_time - epoch_ns) / 1e9
-            msg, data = self._message(topic, rec, t_s, where)
-            if dedupe.is_duplicate(topic, log_time, msg, where):
-                self.skipped["duplicate"] += 1
-                continue
-            self._hash.update(f"{topic} {log_time} ".encode() + data + b"\n")
-            yield message_to_record(topic, msg, t_s, index[topic] - 1, where)
-
-    def _message(self, topic: str, rec, t_s: float, where: str) -> tuple[dict, bytes]:
-        """The validated message of ``rec`` and its JSON bytes (as RunWriter writes them)."""
-        from rvops.telemetry import schema as sch
-        from rvops.telemetry.mcap_io import record_to_message
-
-        msg = {"schema_version": self.metadata.schema_version, "t_s": t_s}
-        msg |= record_to_message(rec)
-        try:
-            data = json.dumps(msg, allow_nan=False, separators=(",", ":")).encode()
-        except ValueError:
-            bad = ", ".join(k for k, v in msg.items() if not _all_finite(v))
-            raise MeasurementError(f"{where}: non-finite value in {bad or 'the record'}") from None
-        sch.validate_message(topic, msg, where)
-        return msg, data
-
-
-def _record_topic(rec, where: str) -> str:
-    from rvops.telemetry.mcap_io import record_topic
-
-    try:
-        return record_topic(rec)
-    except KeyError:
-        raise SchemaError(f"{where}: a {type(rec).__name__} is not an rvops record") from None
-
-
-def _record_log_time(rec, epoch_ns: int, where: str) -> int:
-    """MCAP log_time (int ns) of a record, with the writer's checks."""
-    from rvops.telemetry.mcap_io import log_time_ns
-
-    try:
-        t = float(rec.t_s)
-    except (TypeError, ValueError):
-        raise SchemaError(f"{where}: t_s {rec.t_s!r} is not a number") from None
-    if not math.isfinite(t):
-        raise MeasurementError(f"{where}: non-finite value in t_s ({t})")
-    log_time = log_time_ns(epoch_ns, t)
-    if log_time < 0:
-        raise TimeOrderError(f"{where}: t_s = {t} s is before 1970-01-01 (negative log_time)")
-    return log_time
-
-
-def _all_finite(value) -> bool:
-    if isinstance(value, dict):
-        return all(_all_finite(v) for v in value.values())
-    if isinstance(value, list):
-        return all(_all_finite(v) for v in value)
-    return not isinstance(value, float) or math.isfinite(value)
 
 
 # ---------------------------------------------------------------- estimation

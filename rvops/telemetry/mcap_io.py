@@ -434,7 +434,7 @@ class RunReader:
         self.source.loss.messages_read = 0
         index: Counter = Counter()
         checked: set[int] = set()
-        dedupe = _Deduplicator()
+        dedupe = Deduplicator()
 
         def want(channel) -> bool:
             return channel.topic in wanted or (count_unknown and channel.topic not in sch.TOPICS)
@@ -482,7 +482,7 @@ class RunReader:
         return msg
 
 
-class _Deduplicator:
+class Deduplicator:
     """Tracks the messages at the current log_time (input arrives in log-time order)."""
 
     def __init__(self):
