@@ -35,7 +35,7 @@ sqrt(l_i)):
    (h = |m3| + k s3) and on uniform pieces sized by the log-integrand's slope. The sphere is
    exact (D depends on rho only), so pancakes (sigma_3 << R << sigma_1, the old worst case),
    needles with sigma_2 >= 0.1 R and condition numbers to 1e8+ need nothing special.
-5. Needle branch (sigma_2 < 0.1 R <= 3 sigma_1, sigma_3 > 0): the LONG axis x1 in closed
+5. Needle branch (sigma_2 < 0.1 R <= 2 sigma_1, sigma_3 > 0): the LONG axis x1 in closed
    form (D1(h) = P(|x1| <= h), smooth since sigma_1 >~ R), the small (x2, x3) blob integrated
    in a plane frame rotated so that v points at the blob centre: outer u over +-10 sigma,
    split at the mean, +-3 sigma and at the two points where the chord end crosses the
@@ -46,7 +46,7 @@ sqrt(l_i)):
    outer integrand is smooth unless the chord end crosses the conditional mean within the
    blob (a strongly tilted blob), so blobs straddling the silhouette circle, which branch 3
    rejects, are mostly answered at ~1/15 of the split rule's cost.
-6. Cartesian nested quadrature (the rest: small blobs with sigma_1 < R/3):
+6. Cartesian nested quadrature (the rest: small blobs with sigma_1 < 0.2 R):
 
     P = int dx1 p(x1) int dx2 p(x2 | x1) D(h),   h = sqrt(R^2 - x1^2 - x2^2),
     D(h) = P(|x3| <= h | x1, x2) = Q((mu3 - h)/s3) - Q((mu3 + h)/s3),
@@ -83,9 +83,12 @@ and straddling the silhouette (it was 1.7e-4 before the inner tail cuts), <= 1e-
 and equal to a 60x60 Gauss-Hermite rule for a centred needle; the Cartesian branch was up to
 6e-6 off on the sample pass' needles. Cartesian branch: isotropic sigma 1e-3..0.1 R, means to
 40 sigma: <= 6e-7; near-isotropic blobs <= ~1e-7 (16 vs 24 nodes per piece).
-Thin pancakes (sigma_3 <= 0.2 sigma_2 < 0.02 R, sigma_1 < R/3), where the Cartesian rule was
+Thin pancakes (sigma_3 <= 0.2 sigma_2 < 0.02 R, sigma_1 < 0.2 R), where the Cartesian rule was
 off by up to ~1e-3 near the surface, go to the polar rule (``_split_quadrature``; angular
-order up to 1024, 10-200 ms for such a case): <= 2e-14 against the nested oracle. A stress run
+order up to 1024, 10-100 ms for such a case) where it needs <= 4e6 nodes: <= 2e-14 against the
+nested oracle. Known remaining limit: beyond that node count (very thin, very oblique
+pancakes far in the tail, e.g. sigma = (1e-3, 0.023, 0.14) R with P = 2.5e-11) the Cartesian
+rule answers and can be off by ~4e-4 relative. A stress run
 of 750 random cases over the specified range (sigma 1e-3..1e3 R, condition numbers to 1e8,
 means to ~12 sigma) against the oracle matching each regime found no case above 1e-6 after
 these changes (largest 3.7e-7).
@@ -561,9 +564,14 @@ def _polar(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
 # Small blobs thinner than this (sigma_3 / sigma_2) go to the polar rule instead of the
 # Cartesian one (see ``_split_quadrature``).
 PANCAKE_SIGMA_RATIO = 0.2
+# ... if the polar rule needs at most this many nodes for them (memory: ~30 MB a temporary);
+# beyond (far-tail P of very thin, very oblique pancakes) the Cartesian rule answers.
+PANCAKE_POLAR_MAX_NODES = 4_000_000
 
-# Needle branch (see module docstring): sigma_2 < POLAR_MIN_SIGMA R and sigma_1 >= this * R.
-NEEDLE_MIN_SIGMA = 1.0 / 3.0
+# Needle branch (see module docstring): sigma_2 < POLAR_MIN_SIGMA R and sigma_1 >= this * R
+# (the needle rule is exact to ~1e-13 down to sigma_1 = 0.2 R, where the Cartesian rule errs
+# by a few 1e-6 for blobs at the silhouette).
+NEEDLE_MIN_SIGMA = 0.2
 # Gauss-Legendre orders per piece, outer (u) and inner (v) levels.
 NEEDLE_OUTER_NODES, NEEDLE_INNER_NODES = 16, 16
 # Window half-width in sigmas (dropped Gaussian mass < 2e-23 relative) and bulk cuts.
@@ -884,8 +892,14 @@ def _split_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarr
     # near the surface; the polar rule is exact there (D in closed form along the thin axis,
     # a sharp switch at one radius) at a few ms per case where its angular order is bounded.
     thin = rest & (np.sqrt(lam[..., 0]) <= PANCAKE_SIGMA_RATIO * np.sqrt(lam[..., 1]))
-    thin &= _polar_modes(m, lam, r) <= POLAR_ANGULAR_ORDERS[-1]
-    p[thin] = _polar(m[thin], lam[thin], r[thin])
+    if thin.any():
+        orders = np.asarray(POLAR_ANGULAR_ORDERS)
+        order = orders[
+            np.minimum(np.searchsorted(orders, _polar_modes(m, lam, r)), orders.size - 1)
+        ]
+        nodes = (len(POLAR_CUTS_SIGMAS) + _polar_pieces(m, lam, r)) * POLAR_NODES_PER_PIECE * order
+        thin &= (_polar_modes(m, lam, r) <= orders[-1]) & (nodes <= PANCAKE_POLAR_MAX_NODES)
+        p[thin] = _polar(m[thin], lam[thin], r[thin])
     rest &= ~thin
     p[rest] = _quadrature(m[rest], lam[rest], r[rest])
     return p
