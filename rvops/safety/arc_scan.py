@@ -19,6 +19,8 @@ import numba
 import numpy as np
 from scipy.special import erfc
 
+from rvops.safety.ellipsoid import BISECTION_STEPS, NEWTON_STEPS, ZERO_FRACTION
+
 _MAX_FLOAT = float(np.finfo(float).max)
 
 
@@ -42,19 +44,23 @@ class ArcScan:
     range_m: np.ndarray
     ellipsoid_lower: np.ndarray
     ellipsoid_upper: np.ndarray
-    pc_bound: np.ndarray
+    pc_bound: np.ndarray | None
 
 
-def scan_arc(means: np.ndarray, cov6: np.ndarray, radius_m: float, k: float, inflation: float):
+def scan_arc(
+    means: np.ndarray, cov6: np.ndarray, radius_m: float, k: float, inflation: float,
+    with_bound: bool = True,
+):  # fmt: skip
     """ArcScan of means (B, G, 3) m and cov6 (B, 6, G) m^2 (``indicators.COV_PAIRS`` order).
 
-    ``inflation`` multiplies the Pc bound (guards it against rounding, as in ``grid_bounds``).
+    ``inflation`` multiplies the Pc bound (guards it against rounding, as in ``grid_bounds``);
+    ``with_bound`` False skips it (``pc_bound`` is then None: only the grid check uses it).
     """
     B, G = means.shape[:2]
-    out = np.empty((7, B, G))
+    out = np.empty((7 if with_bound else 6, B, G))
     if B and G:
-        _scan(means, cov6, float(radius_m), float(k), float(inflation), out)
-    return ArcScan(float(radius_m), float(k), *out)
+        _scan(means, cov6, float(radius_m), float(k), float(inflation), with_bound, out)
+    return ArcScan(float(radius_m), float(k), *out[:6], out[6] if with_bound else None)
 
 
 @numba.njit(inline="always")
@@ -97,7 +103,7 @@ def _chord_bound(A_ii, v_i, det, slack):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _scan(means, cov6, R, k, inflation, out):
+def _scan(means, cov6, R, k, inflation, with_bound, out):
     B, G = means.shape[0], means.shape[1]
     sk = np.sqrt(k)
     for bi in range(B):
@@ -154,6 +160,8 @@ def _scan(means, cov6, R, k, inflation, out):
             inner = (M - sk) * sl if outside else inside_lower
             out[4, bi, gi] = _nan_max(rho - np.sqrt(k * tr), inner)
             out[5, bi, gi] = _nan_min(ray if outside else -(sk - M) * sl, rho - sk * sl)
+            if not with_bound:
+                continue
             # Pc bound, stage 0 of indicators.grid_bounds
             wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
             z = M - R * wn / M
@@ -219,3 +227,87 @@ def _planes(means, cov6, bi, gi, k, out):
             w2 = v2 + lam * (tr * m2 - u2) + lam * lam * m2
             best = max(best, _plane(w0, w1, w2, m0, m1, m2, a, b, c, d, e, f, sk))
         out[n] = best
+
+
+def ellipsoid_distance_at(means, cov6, bi, gi, k: float) -> np.ndarray:
+    """``ellipsoid.ellipsoid_distance`` from the origin (the target) at the points (bi, gi) of
+    an arc, read in place: the signed distance to the k-ellipsoid surface (Posch eq. 5-10,
+    Eberly's method with the degenerate cases; see ``ellipsoid`` for the departures from the
+    printed text), negative inside. Compiled: per point an eigendecomposition and 12 + 12
+    bisection/Newton steps, without numpy's per-step array overhead."""
+    out = np.empty(len(bi))
+    if len(bi):
+        bi, gi = np.asarray(bi, np.int64), np.asarray(gi, np.int64)
+        _eberly(means, cov6, bi, gi, float(k), BISECTION_STEPS, NEWTON_STEPS, ZERO_FRACTION, out)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _eberly(means, cov6, bi, gi, k, n_bisect, n_newton, zero, out):
+    C = np.empty((3, 3))
+    e, y, d, ey, xp = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for n in range(bi.size):
+        i, j = bi[n], gi[n]
+        C[0, 0], C[0, 1], C[0, 2] = cov6[i, 0, j], cov6[i, 1, j], cov6[i, 2, j]
+        C[1, 1], C[1, 2], C[2, 2] = cov6[i, 3, j], cov6[i, 4, j], cov6[i, 5, j]
+        C[1, 0], C[2, 0], C[2, 1] = C[0, 1], C[0, 2], C[1, 2]
+        lam, vec = np.linalg.eigh(C)  # ascending; used largest first below (as error_ellipsoid)
+        for a in range(3):
+            col = 2 - a
+            e[a] = np.sqrt(k * max(lam[col], 0.0))
+            proj = vec[0, col] * means[i, j, 0] + vec[1, col] * means[i, j, 1]
+            y[a] = abs(proj + vec[2, col] * means[i, j, 2])
+        # Posch eq. 5-10 in u = tau + e_min^2 (ellipsoid._distance_in_axes)
+        s = e[2]
+        scale = max(e[0], e[1], e[2], y[0], y[1], y[2])
+        pole = False
+        g = 0.0
+        for a in range(3):
+            if y[a] <= zero * scale:
+                y[a] = 0.0
+            d[a] = e[a] * e[a] - s * s
+            if d[a] <= zero * scale * scale:
+                d[a] = 0.0
+            ey[a] = e[a] * y[a]
+            if d[a] == 0.0 and y[a] > 0.0:
+                pole = True
+            xp[a] = e[a] * e[a] * y[a] / d[a] if d[a] > 0.0 else 0.0
+            if d[a] > 0.0:
+                g += (xp[a] / e[a]) ** 2
+        active = (pole and s > 0.0) or g > 1.0
+        dist2 = 0.0
+        if active:
+            hi = max(np.sqrt(ey[0] ** 2 + ey[1] ** 2 + ey[2] ** 2), 1e-300)
+            lo = min(max(max(ey[0] - d[0], ey[1] - d[1], ey[2] - d[2]), hi * 1e-300), hi)
+            for _ in range(n_bisect):
+                mid = np.sqrt(lo * hi)
+                f = -1.0
+                for a in range(3):
+                    f += (ey[a] / (mid + d[a])) ** 2
+                if f > 0.0:
+                    lo = mid
+                else:
+                    hi = mid
+            u = lo
+            for _ in range(n_newton):
+                f, df = -1.0, 0.0
+                for a in range(3):
+                    q = ey[a] / (u + d[a])
+                    f += q * q
+                    df -= 2.0 * q * q / (u + d[a])
+                step = -f / df if df < 0.0 else 0.0
+                u = min(max(u + max(step, 0.0), u), hi)
+            for a in range(3):
+                dist2 += (e[a] * e[a] * y[a] / (u + d[a]) - y[a]) ** 2
+        else:
+            for a in range(3):
+                dist2 += (xp[a] - y[a]) ** 2
+            free = s * np.sqrt(max(1.0 - g, 0.0))
+            dist2 += free * free
+        level = 0.0
+        for a in range(3):
+            if e[a] > 0.0:
+                level += (y[a] / e[a]) ** 2
+            elif y[a] > 0.0:
+                level = math.inf
+        out[n] = -np.sqrt(dist2) if level < 1.0 else np.sqrt(dist2)

@@ -20,8 +20,7 @@ import numpy as np
 from rvops.bodies import ChiefOrbit
 from rvops.errors import ConfigError, CovarianceError, InputError
 from rvops.safety import horizon as horizon_mod
-from rvops.safety.arc_scan import supporting_planes_at
-from rvops.safety.ellipsoid import ellipsoid_distance
+from rvops.safety.arc_scan import ellipsoid_distance_at, supporting_planes_at
 from rvops.safety.indicators import (
     INDICATOR_NAMES,
     PC_FLOOR,
@@ -362,9 +361,7 @@ def _min_ellipsoid_distance(arc: Arc, k: float, radius_m: float):
     start, per_round = 0, 2
     while bi.size:
         sel = rank < start + per_round  # the next lowest bounds of every live epoch
-        d = ellipsoid_distance(
-            np.zeros(3), arc.mean_at(bi[sel], gi[sel]), arc.cov_at(bi[sel], gi[sel]), k
-        )
+        d = ellipsoid_distance_at(arc.means, arc.cov6, bi[sel], gi[sel], k)
         eb, eg = bi[sel], gi[sel]
         first = np.lexsort((d, eb))  # each epoch's smallest d comes first in its run
         first = first[np.r_[True, eb[first][1:] != eb[first][:-1]]]
@@ -387,7 +384,7 @@ def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
     R = cfg.hardbody_radius_m
     means6, cov6 = predict_arc(t0, x, P, chief, grid, cfg.model)
     arc = Arc(means6[..., :3], cov6)
-    arc.scan(R, cfg.ellipsoid_k)  # one fused pass serves the indicators and the ellipsoid
+    arc.scan(R, cfg.ellipsoid_k, with_bound=cfg.grid_check)  # one pass: indicators, ellipsoid
     ind = evaluate_arc(arc, R, cfg.neighbours, cfg.grid_check, cfg.check_floor)
     tau = grid.tau_s
     b = np.arange(x.shape[0])

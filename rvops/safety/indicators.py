@@ -310,13 +310,17 @@ class Arc:
             self._inv = ArcInvariants.build(self.means, *(c[:, k] for k in range(6)))
         return self._inv
 
-    def scan(self, radius_m: float, k: float | None = None) -> ArcScan:
+    def scan(self, radius_m: float, k: float | None = None, with_bound: bool = False) -> ArcScan:
         """The fused per-point scan (``arc_scan``) for this hard-body radius; ``k`` (the
-        ellipsoid scale, default 3-sigma) matters only for the ellipsoid bounds. Cached."""
+        ellipsoid scale, default 3-sigma) matters only for the ellipsoid bounds, ``with_bound``
+        (the grid check's first Pc bound) only for the grid check. Cached."""
         s = self._scan
-        if s is None or s.radius_m != radius_m or (k is not None and s.k != k):
-            k = K_3SIGMA_3D if k is None else k
-            self._scan = s = scan_arc(self.means, self.cov6, radius_m, k, _BOUND_INFLATION)
+        stale = s is None or s.radius_m != radius_m or (k is not None and s.k != k)
+        if stale or (with_bound and s.pc_bound is None):
+            k = (K_3SIGMA_3D if s is None else s.k) if k is None else k
+            self._scan = s = scan_arc(
+                self.means, self.cov6, radius_m, k, _BOUND_INFLATION, with_bound
+            )
         return s
 
     def mean_at(self, bi, gi) -> np.ndarray:
@@ -437,7 +441,7 @@ def grid_bounds(arc: Arc, radius_m: float, above) -> np.ndarray:
     ``pc_upper_bound`` where the slab still does."""
     # stage 0: Phi(-z) <= exp(-z^2 / 2) / 2 (z >= 0) for the Fisher slab's near edge
     # z = M - R |C^-1 rho| / M: one exp instead of two ndtr where the point is far
-    bound = arc.scan(radius_m).pc_bound.copy()
+    bound = arc.scan(radius_m, with_bound=True).pc_bound.copy()
     bi, gi = np.nonzero(bound > above[:, None])
     if bi.size:
         sub = ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi))

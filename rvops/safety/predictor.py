@@ -61,10 +61,14 @@ class PredictionGrid:
     phi: np.ndarray
     phi_pos: np.ndarray  # position rows of Phi (G, 3, 6), contiguous: r(tau) = Phi_r x0
     phi_pos_t: np.ndarray  # their transposes (G, 6, 3), contiguous
-    # cov_weights[p * G + g, 6 k + l] = Phi[g, i, k] Phi[g, j, l] for the p-th pair (i, j) of
-    # indicators.COV_PAIRS: C_ij(tau_g) = sum_kl Phi_ik P_kl Phi_jl becomes ONE matrix product
-    # (B, 36) @ (36, 6 G) for a whole batch (no small-matrix loops, no (B, G, 3, 6) temporary)
-    cov_weights_t: np.ndarray  # (36, 6 G)
+    # cov_weights[p * G + g, (k, l)] = Phi[g, i, k] Phi[g, j, l] (+ the (l, k) term for k < l)
+    # for the p-th pair (i, j) of indicators.COV_PAIRS and the 21 upper-triangle entries (k, l)
+    # of the symmetric P: C_ij(tau_g) = sum_kl Phi_ik P_kl Phi_jl becomes ONE matrix product
+    # (B, 21) @ (21, 6 G) for a whole batch (no small-matrix loops, no (B, G, 3, 6) temporary)
+    cov_weights_t: np.ndarray  # (21, 6 G)
+
+
+_UPPER = np.triu_indices(6)  # the 21 distinct entries of a symmetric 6x6 matrix
 
 
 @lru_cache(maxsize=32)
@@ -74,7 +78,10 @@ def _cached_grid(n_rad_s: float, horizon_s: float, grid_points: int) -> Predicti
     phi_pos = np.ascontiguousarray(phi[:, :3, :])
     phi_pos_t = np.ascontiguousarray(np.swapaxes(phi_pos, 1, 2))
     w = np.stack([np.einsum("gk,gl->gkl", phi_pos[:, i], phi_pos[:, j]) for i, j in COV_PAIRS])
-    cov_weights_t = np.ascontiguousarray(w.reshape(6 * grid_points, 36).T)
+    w = w + np.where(np.eye(6, dtype=bool), 0.0, np.swapaxes(w, -1, -2))  # P_kl = P_lk folded
+    cov_weights_t = np.ascontiguousarray(
+        w[..., _UPPER[0], _UPPER[1]].reshape(6 * grid_points, 21).T
+    )
     for a in (tau, phi, phi_pos, phi_pos_t, cov_weights_t):
         a.setflags(write=False)
     return PredictionGrid(n_rad_s, tau, phi, phi_pos, phi_pos_t, cov_weights_t)
@@ -116,7 +123,7 @@ def predict_cw_arc(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
     B, G = x.shape[0], grid.tau_s.size
     means = (x @ grid.phi.reshape(G * 6, 6).T).reshape(B, G, 6)
     P_sym = 0.5 * (P + np.swapaxes(P, -1, -2))  # symmetric input -> exactly symmetric output
-    cov6 = (P_sym.reshape(B, 36) @ grid.cov_weights_t).reshape(B, 6, G)
+    cov6 = (P_sym[:, _UPPER[0], _UPPER[1]] @ grid.cov_weights_t).reshape(B, 6, G)
     return means, cov6
 
 

@@ -107,6 +107,7 @@ import numpy as np
 from scipy.special import beta, betainc, erfc, ndtr, ndtri
 
 from rvops.errors import CovarianceError, InputError
+from rvops.safety.hermite_kernel import hermite_expectation
 
 # Gaussian mass kept around the conditional mode, in conditional sigmas: tail < exp(-50).
 CLIP_SIGMAS = 10.0
@@ -722,7 +723,8 @@ _HERMITE_RULES = tuple(_hermite_rule(n) for n in HERMITE_ORDERS)
 
 def _hermite_expectation(m: np.ndarray, s: np.ndarray, r: np.ndarray, rule) -> np.ndarray:
     """E[D1(sqrt(r^2 - x0^2 - x1^2))] over independent x0, x1 by a tensor Gauss-Hermite rule;
-    D1(h) = P(|x2| <= h) in closed form (principal frame: the three axes are independent)."""
+    D1(h) = P(|x2| <= h) in closed form (principal frame: the three axes are independent).
+    The numpy reference of ``hermite_kernel.hermite_expectation`` (which the branch uses)."""
     z, w = rule
     x0 = m[:, 0, None] + s[:, 0, None] * z
     x1 = m[:, 1, None] + s[:, 1, None] * z
@@ -748,7 +750,7 @@ def _transverse_hermite(m: np.ndarray, lam: np.ndarray, r: np.ndarray):
     accepted = np.zeros(len(r), bool)
     idx = np.nonzero(gate)[0]
     if idx.size:
-        coarse, fine = (_hermite_expectation(m[idx], s[idx], r[idx], rl) for rl in _HERMITE_RULES)
+        coarse, fine = (hermite_expectation(m[idx], s[idx], r[idx], *rl) for rl in _HERMITE_RULES)
         ok = np.abs(fine - coarse) <= HERMITE_AGREEMENT * fine + HERMITE_ABS_AGREEMENT
         p[idx] = fine
         accepted[idx] = ok

@@ -11,8 +11,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rvops.safety.arc_scan import mad_pc_from_t, scan_arc, supporting_planes_at
+from rvops.safety.arc_scan import (
+    ellipsoid_distance_at,
+    mad_pc_from_t,
+    scan_arc,
+    supporting_planes_at,
+)
 from rvops.safety.assess import _supporting_planes, ellipsoid_bounds_from
+from rvops.safety.ellipsoid import ellipsoid_distance
+from rvops.safety.hermite_kernel import hermite_expectation
 from rvops.safety.indicators import (
     _BOUND_INFLATION,
     Arc,
@@ -20,6 +27,7 @@ from rvops.safety.indicators import (
     mad_from,
     projection_from,
 )
+from rvops.safety.probability import _HERMITE_RULES, _hermite_expectation
 
 # Same formulas in a different evaluation order (fused scalar code vs whole-array temporaries,
 # cbrt via pow): agreement to a few ulps of the operands, relative.
@@ -81,7 +89,7 @@ def test_scan_on_strided_views_and_empty_arcs():
 
 def test_arc_scan_cache_follows_radius_and_k():
     arc = _random_arc(np.random.default_rng(4), B=5, G=20)
-    first = arc.scan(2.0, K)
+    first = arc.scan(2.0, K, with_bound=True)
     assert arc.scan(2.0) is first  # indicator callers do not care about k
     assert arc.scan(3.0) is not first
     assert arc.scan(3.0, 9.0).k == 9.0
@@ -98,3 +106,43 @@ def test_supporting_planes_at_matches_numpy_reference():
     with np.errstate(all="ignore"):
         ref = _supporting_planes(ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi)), K)
         _same(supporting_planes_at(arc.means, arc.cov6, bi, gi, K), ref)
+
+
+def test_compiled_eberly_matches_ellipsoid_distance():
+    # Same algorithm as ellipsoid.ellipsoid_distance (itself tested against brute-force
+    # minimisation over the surface in test_ellipsoid.py), compiled; eigenvectors may differ by
+    # sign or within coincident eigenvalues, the distance may not.
+    arc = _random_arc(np.random.default_rng(12))
+    B, G = arc.shape
+    bi, gi = np.nonzero(np.random.default_rng(2).random((B, G)) < 0.2)
+    bi = np.r_[bi, np.zeros(5, int), np.ones(5, int), np.full(5, 2), np.full(5, 3)]
+    gi = np.r_[gi, np.arange(5), np.arange(5), np.arange(5), np.arange(5)]  # degenerate points
+    means, covs = arc.mean_at(bi, gi), arc.cov_at(bi, gi)
+    ref = ellipsoid_distance(np.zeros(3), means, covs, K)
+    got = ellipsoid_distance_at(arc.means, arc.cov6, bi, gi, K)
+    scale = np.maximum(np.linalg.norm(means, axis=1), np.sqrt(K * np.trace(covs, axis1=1, axis2=2)))
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * scale.max())
+    assert np.array_equal(np.sign(got), np.sign(ref))
+
+
+def test_compiled_hermite_expectation_matches_numpy_reference():
+    rng = np.random.default_rng(21)
+    n = 300
+    s = np.sort(10 ** rng.uniform(-3, 2, (n, 3)), axis=1)
+    s[:5, 2] = 0.0  # a point-mass long axis (indicator D1)
+    m = rng.normal(0, 1, (n, 3)) * s * 3
+    r = 10 ** rng.uniform(-1, 1, n)
+    for rule in _HERMITE_RULES:
+        with np.errstate(all="ignore"):
+            ref = _hermite_expectation(m, s, r, rule)
+        got = hermite_expectation(m, s, r, *rule)
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-300)
+
+
+def test_scan_without_the_bound_is_recomputed_when_the_grid_check_needs_it():
+    arc = _random_arc(np.random.default_rng(5), B=5, G=20)
+    light = arc.scan(2.0, K)
+    assert light.pc_bound is None
+    full = arc.scan(2.0, with_bound=True)
+    assert full.pc_bound is not None and full.k == K
+    np.testing.assert_array_equal(full.mad_t, light.mad_t)
