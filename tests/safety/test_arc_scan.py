@@ -144,5 +144,6 @@ def test_scan_without_the_bound_is_recomputed_when_the_grid_check_needs_it():
     light = arc.scan(2.0, K)
     assert light.pc_bound is None
     full = arc.scan(2.0, with_bound=True)
-    assert full.pc_bound is not None and full.k == K
+    assert full.pc_bound is not None
+    assert full.k == K
     np.testing.assert_array_equal(full.mad_t, light.mad_t)
