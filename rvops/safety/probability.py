@@ -88,10 +88,12 @@ off by up to ~1e-3 near the surface, go to the polar rule (``_split_quadrature``
 order up to 1024, 10-100 ms for such a case) where it needs <= 4e6 nodes: <= 2e-14 against the
 nested oracle. Known remaining limit: beyond that node count (very thin, very oblique
 pancakes far in the tail, e.g. sigma = (1e-3, 0.023, 0.14) R with P = 2.5e-11) the Cartesian
-rule answers and can be off by ~4e-4 relative. A stress run
-of 750 random cases over the specified range (sigma 1e-3..1e3 R, condition numbers to 1e8,
-means to ~12 sigma) against the oracle matching each regime found no case above 1e-6 after
-these changes (largest 3.7e-7).
+rule answers and can be off by ~4e-4 relative. Stress runs over the
+specified range (sigma 1e-3..1e3 R, condition numbers to 1e8, means to ~12 sigma;
+tests/safety/stress_pc_sphere.py, by hand, not in CI): after these changes 150 random quadrature cases agree with the closest of
+the three adaptive oracles to <= 1.4e-8; an earlier 750-case run found no other kind of case
+above 1e-6 than the ones fixed here (thin pancakes; needles with sigma_1 = 0.2..0.33 R at the
+silhouette, now in the needle branch).
 Cost (this machine, batched, noisy): exits ~3-15 us, Gauss-Hermite ~10-30 us, polar ~50-400 us, needle ~0.5-1 ms,
 Cartesian ~1-6 ms per case.
 
