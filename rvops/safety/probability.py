@@ -35,8 +35,10 @@ sqrt(l_i)):
    (h = |m3| + k s3) and on uniform pieces sized by the log-integrand's slope. The sphere is
    exact (D depends on rho only), so pancakes (sigma_3 << R << sigma_1, the old worst case),
    needles with sigma_2 >= 0.1 R and condition numbers to 1e8+ need nothing special.
-5. Needle branch (sigma_2 < 0.1 R <= 2 sigma_1, sigma_3 > 0): the LONG axis x1 in closed
-   form (D1(h) = P(|x1| <= h), smooth since sigma_1 >~ R), the small (x2, x3) blob integrated
+5. Needle branch (every other case with sigma_2 < 0.1 R and sigma_3 > 0: needles, and small
+   anisotropic blobs and thin pancakes near the sphere surface, i.e. sigma_1 >= 2 sigma_3 and a
+   Mahalanobis gap to the ball <= 6): the LONG axis x1 in closed form
+   (D1(h) = P(|x1| <= h); smooth for needles, and exact whatever its shape), the (x2, x3) blob integrated
    in a plane frame rotated so that v points at the blob centre: outer u over +-10 sigma,
    split at the mean, +-3 sigma and at the two points where the chord end crosses the
    conditional mean of v (+-4 layer widths); inner v over the chord clipped to +-10 sigma,
@@ -46,7 +48,8 @@ sqrt(l_i)):
    outer integrand is smooth unless the chord end crosses the conditional mean within the
    blob (a strongly tilted blob), so blobs straddling the silhouette circle, which branch 3
    rejects, are mostly answered at ~1/15 of the split rule's cost.
-6. Cartesian nested quadrature (the rest: small blobs with sigma_1 < 0.2 R):
+6. Cartesian nested quadrature (the rest: small blobs that are round (sigma_1 < 2 sigma_3),
+   far in the tail (gap > 6) or rank-deficient (sigma_3 = 0)):
 
     P = int dx1 p(x1) int dx2 p(x2 | x1) D(h),   h = sqrt(R^2 - x1^2 - x2^2),
     D(h) = P(|x3| <= h | x1, x2) = Q((mu3 - h)/s3) - Q((mu3 + h)/s3),
@@ -80,22 +83,18 @@ an adaptive scipy quadrature in (rho, theta) (tests/safety/oracles.py, itself cr
 against an adaptive Cartesian one). Needle branch (split rule): <= 1.1e-8 on 80 needles tilted
 and straddling the silhouette (it was 1.7e-4 before the inner tail cuts), <= 1e-7 on 48 random needles (sigma_2
 1e-3..0.1 R, sigma_1 0.35..1e3 R) against an adaptive needle oracle (long axis closed form),
-and equal to a 60x60 Gauss-Hermite rule for a centred needle; the Cartesian branch was up to
-6e-6 off on the sample pass' needles. Cartesian branch: isotropic sigma 1e-3..0.1 R, means to
-40 sigma: <= 6e-7; near-isotropic blobs <= ~1e-7 (16 vs 24 nodes per piece).
-Thin pancakes (sigma_3 <= 0.2 sigma_2 < 0.02 R, sigma_1 < 0.2 R), where the Cartesian rule was
-off by up to ~1e-3 near the surface, go to the polar rule (``_split_quadrature``; angular
-order up to 1024, 10-100 ms for such a case) where it needs <= 4e6 nodes: <= 2e-14 against the
-nested oracle. Known remaining limit: beyond that node count (very thin, very oblique
-pancakes far in the tail, e.g. sigma = (1e-3, 0.023, 0.14) R with P = 2.5e-11) the Cartesian
-rule answers and can be off by ~4e-4 relative. Stress runs over the
-specified range (sigma 1e-3..1e3 R, condition numbers to 1e8, means to ~12 sigma;
-tests/safety/stress_pc_sphere.py, by hand, not in CI): after these changes 150 random quadrature cases agree with the closest of
-the three adaptive oracles to <= 1.4e-8; an earlier 750-case run found no other kind of case
-above 1e-6 than the ones fixed here (thin pancakes; needles with sigma_1 = 0.2..0.33 R at the
-silhouette, now in the needle branch).
-Cost (this machine, batched, noisy): exits ~3-15 us, Gauss-Hermite ~10-30 us, polar ~50-400 us, needle ~0.5-1 ms,
-Cartesian ~1-6 ms per case.
+and equal to a 60x60 Gauss-Hermite rule for a centred needle. Small blobs and thin pancakes
+at the surface (sigma 1e-3..0.2 R) moved from the Cartesian rule to the needle rule: on random
+such cases the needle rule is <= 2.6e-9 (thin pancakes) and <= 2.3e-7 (blobs) against the
+nested and needle oracles, where the Cartesian rule was up to 3.4e-4 off, and 3-7x faster.
+Cartesian branch (round, far-tail and rank-deficient small blobs): isotropic sigma 1e-3..0.1 R,
+means to 40 sigma: <= 6e-7 (the needle rule is not: 3.5e-3 for a round blob 5 sigma out).
+Known remaining limit: very thin, very oblique pancakes far in the tail (gap > 6, e.g. sigma =
+(1e-3, 0.023, 0.14) R, P = 2.5e-11) stay Cartesian and can be off by ~4e-4 relative. Stress runs over the specified range (sigma 1e-3..1e3 R, condition numbers to 1e8,
+means to ~12 sigma; tests/safety/stress_pc_sphere.py, by hand, not in CI) against the closest
+of the three adaptive oracles: see the issue notes for the latest numbers.
+Cost (this machine, batched, noisy): exits ~2-15 us, Gauss-Hermite ~5-20 us, polar ~50-300 us,
+needle ~0.1-1 ms, Cartesian ~1-6 ms per case.
 
 Why not the alternatives: Imhof's inversion returns P as 1/2 minus an O(1) integral, so
 P ~ 1e-12 needs 1e-18 absolute accuracy (impossible in doubles); Ruben's series converges like
@@ -454,8 +453,9 @@ def _sphere_probability(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.nda
 # so the angular integrand at fixed rho is a smooth periodic function (few Fourier modes).
 POLAR_MIN_SIGMA = 0.1
 # Gauss-Legendre order per piece of the h = sqrt(R^2 - rho^2) integral (pieces split at
-# |m3| + k s3, where D changes; D is an erf, analytic on each piece).
-POLAR_NODES_PER_PIECE = 16
+# |m3| + k s3, where D changes; D is an erf, analytic on each piece). 12 agrees with 16 to
+# 2e-10 on 1,557 realistic and generic cases (8: 3e-6), at 3/4 of the cost.
+POLAR_NODES_PER_PIECE = 12
 POLAR_CUTS_SIGMAS = (-8.0, -3.0, 0.0, 3.0, 8.0)
 # Trapezoid orders available for the angular integral (chosen per case from its mode count).
 POLAR_ANGULAR_ORDERS = (16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024)
@@ -564,17 +564,14 @@ def _polar(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     return out
 
 
-# Small blobs thinner than this (sigma_3 / sigma_2) go to the polar rule instead of the
-# Cartesian one (see ``_split_quadrature``).
-PANCAKE_SIGMA_RATIO = 0.2
-# ... if the polar rule needs at most this many nodes for them (memory: ~30 MB a temporary);
-# beyond (far-tail P of very thin, very oblique pancakes) the Cartesian rule answers.
-PANCAKE_POLAR_MAX_NODES = 4_000_000
-
-# Needle branch (see module docstring): sigma_2 < POLAR_MIN_SIGMA R and sigma_1 >= this * R
-# (the needle rule is exact to ~1e-13 down to sigma_1 = 0.2 R, where the Cartesian rule errs
-# by a few 1e-6 for blobs at the silhouette).
-NEEDLE_MIN_SIGMA = 0.2
+# Needle branch (see module docstring): every non-polar case with sigma_3 > 0, except small
+# blobs (largest sigma below SMALL_BLOB_SIGMA R) whose Mahalanobis distance to the ball
+# exceeds SMALL_BLOB_GAP: those far-tail cases stay with the Cartesian rule...
+SMALL_BLOB_SIGMA = 0.2
+SMALL_BLOB_GAP = 6.0
+# ... and round small blobs (sigma_1 / sigma_3 below this): their principal axes say nothing
+# about where the mass meets the sphere, the Cartesian frame does.
+SMALL_BLOB_ANISOTROPY = 2.0
 # Gauss-Legendre orders per piece, outer (u) and inner (v) levels.
 NEEDLE_OUTER_NODES, NEEDLE_INNER_NODES = 16, 16
 # Window half-width in sigmas (dropped Gaussian mass < 2e-23 relative) and bulk cuts.
@@ -887,30 +884,28 @@ def _full_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarra
 def _split_quadrature(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     """The polar, needle and Cartesian branches (principal-frame m, lam; finite r)."""
     polar = (np.sqrt(lam[..., 1]) >= POLAR_MIN_SIGMA * r) & (r > 0)
-    needle = ~polar & (np.sqrt(lam[..., 2]) >= NEEDLE_MIN_SIGMA * r) & (lam[..., 0] > 0) & (r > 0)
+    needle = ~polar & (lam[..., 0] > 0) & (r > 0)
+    # Small blobs (sigma_1 < 0.2 R) go to the needle rule near the surface only; far in the tail
+    # the Cartesian rule, whose frame points at the Mahalanobis-nearest point, is the one that
+    # keeps its nodes where the mass is.
+    small = needle & (np.sqrt(lam[..., 2]) < SMALL_BLOB_SIGMA * r)
+    if small.any():
+        far = np.zeros(len(r), bool)
+        far[small] = _mahalanobis_gap_squared(m[small], lam[small], r[small]) > SMALL_BLOB_GAP**2
+        round_ = lam[..., 2] < SMALL_BLOB_ANISOTROPY**2 * lam[..., 0]
+        needle &= ~(small & (far | round_))
     p = np.empty(len(r))
     p[polar] = _polar(m[polar], lam[polar], r[polar])
     p[needle] = _chunked(_needle, m[needle], lam[needle], r[needle])
     rest = ~polar & ~needle
-    # Thin pancakes (sigma_3 << sigma_2 < 0.1 R): the Cartesian rule can be off by 1e-5..1e-3
-    # near the surface; the polar rule is exact there (D in closed form along the thin axis,
-    # a sharp switch at one radius) at a few ms per case where its angular order is bounded.
-    thin = rest & (np.sqrt(lam[..., 0]) <= PANCAKE_SIGMA_RATIO * np.sqrt(lam[..., 1]))
-    if thin.any():
-        orders = np.asarray(POLAR_ANGULAR_ORDERS)
-        order = orders[
-            np.minimum(np.searchsorted(orders, _polar_modes(m, lam, r)), orders.size - 1)
-        ]
-        nodes = (len(POLAR_CUTS_SIGMAS) + _polar_pieces(m, lam, r)) * POLAR_NODES_PER_PIECE * order
-        thin &= (_polar_modes(m, lam, r) <= orders[-1]) & (nodes <= PANCAKE_POLAR_MAX_NODES)
-        p[thin] = _polar(m[thin], lam[thin], r[thin])
-    rest &= ~thin
     p[rest] = _quadrature(m[rest], lam[rest], r[rest])
     return p
 
 
 def _needle(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Needle branch: the outer level by Gauss-Hermite where its check accepts, else split."""
+    if len(r) == 0:
+        return np.zeros(0)
     p, accepted = _needle_hermite(m, lam, r)
     rest = ~accepted
     if rest.any():

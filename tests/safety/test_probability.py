@@ -701,8 +701,7 @@ def test_thin_pancakes_near_the_surface_against_nested_oracle():
     # Regression: small thin pancakes (sigma_3 = 1e-3 R and <= 0.2 sigma_2, sigma_2 < 0.1 R,
     # sigma_1 < R/3) whose mean is near the sphere surface. The Cartesian rule was off by up to
     # 3.4e-4 here (a 150-case stress over the specified sigma range found them); they now go to
-    # the polar rule (exact along the thin axis), measured <= 2e-14 against the nested oracle
-    # (which puts the same thin axis in closed form but integrates adaptively).
+    # the needle rule, measured <= 2.6e-9 against the nested oracle.
     rng = np.random.default_rng(99)
     means, covs = [], []
     while len(means) < 12:
@@ -720,3 +719,22 @@ def test_thin_pancakes_near_the_surface_against_nested_oracle():
         pc_sphere(np.array(means), np.array(covs), 1.0),
         [nested_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)],
     )
+
+
+def test_small_anisotropic_blobs_near_the_surface_against_oracles():
+    # Regression: small blobs (sigma 1e-3..0.2 R) within 6 sigma of the surface. The Cartesian
+    # rule was up to 1.7e-4 off on 2 of 40 such cases; the needle rule answers the anisotropic
+    # ones now (measured <= 1.4e-8 against the closer of the nested and needle oracles, which
+    # agree with each other to 3e-12 here).
+    rng = np.random.default_rng(1)
+    means, covs = [], []
+    while len(means) < 40:
+        sig = np.sort(10 ** rng.uniform(-3, -0.7, 3))
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        m, c = u * (1 + rng.uniform(-6, 6) * sig.mean()), np.diag(sig**2)
+        if 1e-12 < float(pc_sphere(m, c, 1.0)) < 1.0 - CERTAIN_BOUND:
+            means.append(m)
+            covs.append(c)
+    ref = [nested_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)]
+    _check(pc_sphere(np.array(means), np.array(covs), 1.0), ref)
