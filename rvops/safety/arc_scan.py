@@ -102,31 +102,45 @@ def _chord_bound(A_ii, v_i, det, slack):
     return _nan_to_num(-(np.sqrt(bb * bb + qq * slack) - bb) / qq, -math.inf)
 
 
+@numba.njit(inline="always")
+def _point(means, cov6, i, j):
+    """Mean (3) and the six distinct covariance entries of arc point (i, j)."""
+    return (
+        means[i, j, 0], means[i, j, 1], means[i, j, 2], cov6[i, 0, j], cov6[i, 1, j],
+        cov6[i, 2, j], cov6[i, 3, j], cov6[i, 4, j], cov6[i, 5, j],
+    )  # fmt: skip
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _invariants(m0, m1, m2, a, b, c, d, e, f):
+    """The closed-form invariants of (rho, C) (indicators.ArcInvariants.build): adjugate
+    diagonal, det, v = adj rho, u = C rho, M^2 = rho^T C^-1 rho (clipped at 0, NaN kept),
+    |rho|^2 and rho^T C rho."""
+    A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
+    A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * A00 + b * A01 + c * A02
+    v0 = A00 * m0 + A01 * m1 + A02 * m2
+    v1 = A01 * m0 + A11 * m1 + A12 * m2
+    v2 = A02 * m0 + A12 * m1 + A22 * m2
+    u0, u1, u2 = a * m0 + b * m1 + c * m2, b * m0 + d * m1 + e * m2, c * m0 + e * m1 + f * m2
+    q = (m0 * v0 + m1 * v1 + m2 * v2) / det
+    M2 = q if not (q < 0.0) else 0.0
+    rho2 = m0 * m0 + m1 * m1 + m2 * m2
+    quad = m0 * u0 + m1 * u1 + m2 * u2
+    return A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _scan(means, cov6, R, k, inflation, with_bound, out):
     B, G = means.shape[0], means.shape[1]
     sk = np.sqrt(k)
     for bi in range(B):
         for gi in range(G):
-            m0, m1, m2 = means[bi, gi, 0], means[bi, gi, 1], means[bi, gi, 2]
-            a, b, c = cov6[bi, 0, gi], cov6[bi, 1, gi], cov6[bi, 2, gi]
-            d, e, f = cov6[bi, 3, gi], cov6[bi, 4, gi], cov6[bi, 5, gi]
+            m0, m1, m2, a, b, c, d, e, f = _point(means, cov6, bi, gi)
             # invariants (indicators.ArcInvariants.build)
-            A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
-            A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
-            det = a * A00 + b * A01 + c * A02
-            v0 = A00 * m0 + A01 * m1 + A02 * m2
-            v1 = A01 * m0 + A11 * m1 + A12 * m2
-            v2 = A02 * m0 + A12 * m1 + A22 * m2
-            u0, u1, u2 = (
-                a * m0 + b * m1 + c * m2,
-                b * m0 + d * m1 + e * m2,
-                c * m0 + e * m1 + f * m2,
+            A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad = _invariants(
+                m0, m1, m2, a, b, c, d, e, f
             )
-            q = (m0 * v0 + m1 * v1 + m2 * v2) / det
-            M2 = q if not (q < 0.0) else 0.0  # clip at 0, NaN stays NaN
-            rho2 = m0 * m0 + m1 * m1 + m2 * m2
-            quad = m0 * u0 + m1 * u1 + m2 * u2
             tr = a + d + f
             tr_adj = A00 + A11 + A22
             rho = np.sqrt(rho2)
@@ -200,20 +214,10 @@ def _planes(means, cov6, bi, gi, k, out):
     sk = np.sqrt(k)
     for n in range(bi.size):
         i, j = bi[n], gi[n]
-        m0, m1, m2 = means[i, j, 0], means[i, j, 1], means[i, j, 2]
-        a, b, c = cov6[i, 0, j], cov6[i, 1, j], cov6[i, 2, j]
-        d, e, f = cov6[i, 3, j], cov6[i, 4, j], cov6[i, 5, j]
-        A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
-        A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
-        det = a * A00 + b * A01 + c * A02
-        v0 = A00 * m0 + A01 * m1 + A02 * m2
-        v1 = A01 * m0 + A11 * m1 + A12 * m2
-        v2 = A02 * m0 + A12 * m1 + A22 * m2
-        u0, u1, u2 = a * m0 + b * m1 + c * m2, b * m0 + d * m1 + e * m2, c * m0 + e * m1 + f * m2
-        q = (m0 * v0 + m1 * v1 + m2 * v2) / det
-        M2 = q if not (q < 0.0) else 0.0
-        rho2 = m0 * m0 + m1 * m1 + m2 * m2
-        quad = m0 * u0 + m1 * u1 + m2 * u2
+        m0, m1, m2, a, b, c, d, e, f = _point(means, cov6, i, j)
+        _, _, _, _, v0, v1, v2, u0, u1, u2, M2, rho2, quad = _invariants(
+            m0, m1, m2, a, b, c, d, e, f
+        )
         tr = a + d + f
         best = -math.inf
         # u along rho (lambda = inf)

@@ -11,38 +11,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from rvops.cli import main as cli_main
 
 from . import passes
-
-SEP = "=" * 80
-POSE_COV_MSGDEF = f"""std_msgs/Header header
-geometry_msgs/PoseWithCovariance pose
-{SEP}
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-{SEP}
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-{SEP}
-MSG: geometry_msgs/PoseWithCovariance
-geometry_msgs/Pose pose
-float64[36] covariance
-{SEP}
-MSG: geometry_msgs/Pose
-geometry_msgs/Point position
-geometry_msgs/Quaternion orientation
-{SEP}
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-{SEP}
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-"""
+from .ros2_msgdefs import POSE_COV_MSGDEF, pose_covariance
 
 N = 60
 DT_S = 10.0
@@ -55,9 +24,7 @@ def write_bag(path):
     rng = np.random.default_rng(5)
     t = np.arange(N) * DT_S
     truth = passes.cw_truth((0.0, 50.0, 0.0, 0.0, 0.0, 0.0), t)
-    cov = np.zeros((6, 6))
-    cov[:3, :3] = np.eye(3) * SIGMA_M**2
-    cov[3:, 3:] = np.eye(3) * 1e6  # orientation unknown
+    cov = pose_covariance(SIGMA_M)
     with open(path, "wb") as f:
         w = Ros2Writer(f)
         schema = w.register_msgdef("geometry_msgs/msg/PoseWithCovarianceStamped", POSE_COV_MSGDEF)

@@ -14,42 +14,8 @@ import polars as pl
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from . import passes
+from .ros2_msgdefs import POINT_MSGDEF, POSE_COV_MSGDEF, pose_covariance
 
-SEP = "=" * 80
-HEADER_DEFS = f"""{SEP}
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-{SEP}
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-{SEP}
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-"""
-POINT_MSGDEF = "std_msgs/Header header\ngeometry_msgs/Point point\n" + HEADER_DEFS
-POSE_COV_MSGDEF = (
-    "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n"
-    + HEADER_DEFS
-    + f"""{SEP}
-MSG: geometry_msgs/PoseWithCovariance
-geometry_msgs/Pose pose
-float64[36] covariance
-{SEP}
-MSG: geometry_msgs/Pose
-geometry_msgs/Point position
-geometry_msgs/Quaternion orientation
-{SEP}
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-"""
-)
 POINT_TOPIC = "/chaser/point"  # PointStamped, frame_id that rvops does not know
 POSE_TOPIC = "/chaser/pose"  # PoseWithCovarianceStamped, frame_id "target_ric"
 N_POINTS = 40
@@ -89,9 +55,7 @@ def write_bag(path):
     rng = np.random.default_rng(11)
     t = np.arange(max(N_POINTS, N_POSES)) * DT_S
     truth = passes.cw_truth((0.0, 50.0, 0.0, 0.0, 0.0, 0.0), t)
-    cov = np.zeros((6, 6))
-    cov[:3, :3] = np.eye(3) * SIGMA_M**2
-    cov[3:, 3:] = np.eye(3) * 1e6  # orientation unknown
+    cov = pose_covariance(SIGMA_M)
     with open(path, "wb") as f:
         w = Ros2Writer(f)
         point = w.register_msgdef("geometry_msgs/msg/PointStamped", POINT_MSGDEF)

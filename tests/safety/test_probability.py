@@ -649,22 +649,31 @@ def test_hermite_check_rejects_a_sharp_long_axis_and_falls_back():
     _check(pc_sphere(m[0], np.diag(lam[0]), 1.0), ref)
 
 
-def test_needle_hermite_on_silhouette_needles_against_needle_oracle():
-    # Needles whose blob straddles the silhouette circle (|m_perp| ~ R, rejected by the
-    # transverse branch): the outer-Hermite needle rule must answer most of them and agree
-    # with the adaptive needle oracle (measured <= 5e-11 relative).
-    rng = np.random.default_rng(515)
+def _silhouette_needles(rng, count: int, thinness: float, offsets: tuple[float, float]):
+    """Principal-frame needles (m (n, 3), lam (n, 3)) whose blob straddles the silhouette
+    circle: middle sigma 3e-3..0.09 R, smallest up to 10^thinness times thinner, long axis
+    0.35..100 R; the blob centre offsets[0]..offsets[1] middle sigmas from |m_perp| = R.
+    Only cases that reach quadrature are kept."""
     m, lam = [], []
-    while len(m) < 16:
+    while len(m) < count:
         s_mid = 10 ** rng.uniform(-2.5, -1.05)
-        sig = np.array([s_mid * 10 ** -rng.uniform(0, 1), s_mid, 10 ** rng.uniform(-0.45, 2)])
+        sig = np.array(
+            [s_mid * 10 ** -rng.uniform(0, thinness), s_mid, 10 ** rng.uniform(-0.45, 2)]
+        )
         t = rng.uniform(0, 2 * np.pi)
-        rho = 1.0 + rng.uniform(-4, 3) * s_mid
+        rho = 1.0 + rng.uniform(*offsets) * s_mid
         mu = np.array([rho * np.cos(t), rho * np.sin(t), rng.uniform(-1, 1) * (1 + 3 * sig[2])])
         if 1e-12 < float(pc_sphere(mu, np.diag(sig**2), 1.0)) < 1.0 - CERTAIN_BOUND:
             m.append(mu)
             lam.append(sig**2)
-    m, lam = np.array(m), np.array(lam)
+    return np.array(m), np.array(lam)
+
+
+def test_needle_hermite_on_silhouette_needles_against_needle_oracle():
+    # Needles whose blob straddles the silhouette circle (|m_perp| ~ R, rejected by the
+    # transverse branch): the outer-Hermite needle rule must answer most of them and agree
+    # with the adaptive needle oracle (measured <= 5e-11 relative).
+    m, lam = _silhouette_needles(np.random.default_rng(515), 16, thinness=1.0, offsets=(-4, 3))
     _, transverse = _transverse_hermite(m, lam, np.ones(len(m)))
     assert not transverse.any()  # these are the cases the fast transverse branch cannot take
     p, accepted = _needle_hermite(m, lam, np.ones(len(m)))
@@ -681,18 +690,7 @@ def test_split_needle_rule_on_tilted_silhouette_needles():
     # circle, mean often just outside it (P from the conditional tail at the chord end). The
     # split rule was up to 1.7e-4 off here before its inner tail cuts and 16 outer nodes
     # (measured now <= 1.1e-8 on 80 such cases); checked directly, without the Hermite path.
-    rng = np.random.default_rng(7)
-    m, lam = [], []
-    while len(m) < 20:
-        s_mid = 10 ** rng.uniform(-2.5, -1.05)
-        sig = np.array([s_mid * 10 ** -rng.uniform(0, 1.5), s_mid, 10 ** rng.uniform(-0.45, 2)])
-        t = rng.uniform(0, 2 * np.pi)
-        rho = 1.0 + rng.uniform(-5, 4) * s_mid
-        mu = np.array([rho * np.cos(t), rho * np.sin(t), rng.uniform(-1, 1) * (1 + 3 * sig[2])])
-        if 1e-12 < float(pc_sphere(mu, np.diag(sig**2), 1.0)) < 1.0 - CERTAIN_BOUND:
-            m.append(mu)
-            lam.append(sig**2)
-    m, lam = np.array(m), np.array(lam)
+    m, lam = _silhouette_needles(np.random.default_rng(7), 20, thinness=1.5, offsets=(-5, 4))
     ref = [needle_quad_pc(mu, np.diag(li), 1.0) for mu, li in zip(m, lam, strict=True)]
     _check(_needle_probability(m, lam, np.ones(len(m))), ref)
 
