@@ -373,30 +373,30 @@ def _log_arcs(rec: rr.RecordingStream, r: AnalysisResult) -> None:
         ),
     )
     k = r.config["ellipsoid_k"]
-    half, quat = ellipsoid_axes(a.max_pc_cov_m2, k)
-    rec.log(E_ARC_MAXPC, rr.Ellipsoids3D.from_fields(colors=[COLOR_MAX_PC]), static=True)
-    rec.send_columns(
-        E_ARC_MAXPC,
-        indexes=times,
-        columns=rr.Ellipsoids3D.columns(
-            centers=a.max_pc_center_m.astype(np.float32),
-            half_sizes=half.astype(np.float32),
-            quaternions=quat.astype(np.float32),
-        ).partition(_ones(m)),
+    _send_ellipsoids(
+        rec, E_ARC_MAXPC, times, a.max_pc_center_m, a.max_pc_cov_m2, k, COLOR_MAX_PC, _ones(m)
     )
     j = int(a.along_center_m.shape[1])
     if j == 0:
         return
-    half, quat = ellipsoid_axes(a.along_cov_m2, k)
-    rec.log(E_ARC_ALONG, rr.Ellipsoids3D.from_fields(colors=[COLOR_ALONG]), static=True)
+    _send_ellipsoids(
+        rec, E_ARC_ALONG, times, a.along_center_m.reshape(-1, 3),
+        a.along_cov_m2.reshape(-1, 3, 3), k, COLOR_ALONG, np.full(m, j, dtype=np.int64),
+    )  # fmt: skip
+
+
+def _send_ellipsoids(rec, entity, times, centers, covs, k, color, partition) -> None:
+    """k-sigma ellipsoids of covs (n, 3, 3) at centers (n, 3), ``partition`` rows per time."""
+    half, quat = ellipsoid_axes(covs, k)
+    rec.log(entity, rr.Ellipsoids3D.from_fields(colors=[color]), static=True)
     rec.send_columns(
-        E_ARC_ALONG,
+        entity,
         indexes=times,
         columns=rr.Ellipsoids3D.columns(
-            centers=a.along_center_m.reshape(-1, 3).astype(np.float32),
+            centers=centers.astype(np.float32),
             half_sizes=half.reshape(-1, 3).astype(np.float32),
             quaternions=quat.reshape(-1, 4).astype(np.float32),
-        ).partition(np.full(m, j, dtype=np.int64)),
+        ).partition(partition),
     )
 
 

@@ -348,17 +348,7 @@ class _Run:
         if self.burn_faults[index]:
             self.fault_t, self.fault_cause = slot.t_s, "random_maneuver"
             self.log_fault_until(slot.t_s)
-            self.result.maneuvers.append(
-                ManeuverRecord(
-                    slot.t_s,
-                    dv,
-                    "RIC",
-                    ex.magnitude_sigma_frac,
-                    ex.pointing_sigma_rad,
-                    kind=slot.kind,
-                    executed=False,
-                )
-            )
+            self._record_maneuver(slot, dv, executed=None)
             return
         executed = sample_executed_dv(
             dv, ex.magnitude_sigma_frac, ex.pointing_sigma_rad, self.rng["execution"]
@@ -367,6 +357,12 @@ class _Run:
         f.apply_maneuver(
             ImpulsiveManeuver(slot.t_s, dv, ex.magnitude_sigma_frac, ex.pointing_sigma_rad)
         )
+        self._record_maneuver(slot, dv, executed)
+
+    def _record_maneuver(self, slot, dv, executed) -> None:
+        """Log the commanded burn; ``executed`` is the executed Delta-v, None if it failed."""
+        ex = self.scn.execution
+        extra = {} if executed is None else {"executed_dv_mps": executed}
         self.result.maneuvers.append(
             ManeuverRecord(
                 slot.t_s,
@@ -375,9 +371,9 @@ class _Run:
                 ex.magnitude_sigma_frac,
                 ex.pointing_sigma_rad,
                 kind=slot.kind,
-                executed=True,
-                executed_dv_mps=executed,
-            )
+                executed=executed is not None,
+                **extra,
+            )  # fmt: skip
         )
 
     # -- main loop ---------------------------------------------------------------------
