@@ -21,6 +21,10 @@ from typer.core import TyperCommand, TyperGroup
 from rvops import __version__
 from rvops.errors import RvopsError
 
+# The click that typer runs on (typer vendors its own copy): its exception classes.
+_click = sys.modules[typer.BadParameter.__module__]
+_NoArgsIsHelp = getattr(_click, "NoArgsIsHelpError", ())
+
 COMMANDS = (
     "simulate", "analyze", "view", "export", "report", "nightly", "trade", "plan", "bench",
 )  # fmt: skip
@@ -94,17 +98,39 @@ def _root(
     """Rendezvous collision-risk replay and analysis."""
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _usage_error(exc: Exception) -> str:
+    """A usage error as one line: what is wrong and where the help is."""
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path if ctx is not None else "rvops"
+    return f"{_one_line(exc.format_message())} (see '{command} --help')"
+
+
 def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("RERUN_ANALYTICS", "off")
     try:
-        app(args=argv, standalone_mode=True)
+        # standalone_mode=False: click raises instead of printing its boxed usage message, so
+        # every failure below ends as one line on stderr.
+        code = app(args=argv, prog_name="rvops", standalone_mode=False)
     except RvopsError as exc:
-        message = " ".join(str(exc).split())
-        print(f"rvops: error: {message}", file=sys.stderr)
+        print(f"rvops: error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
+    except _NoArgsIsHelp as exc:
+        typer.echo(exc.ctx.get_help())
+        sys.exit(2)
+    except _click.UsageError as exc:
+        print(f"rvops: error: {_usage_error(exc)}", file=sys.stderr)
+        sys.exit(2)
+    except _click.ClickException as exc:
+        print(f"rvops: error: {_one_line(exc.format_message())}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except (KeyboardInterrupt, typer.Abort):
         print("rvops: interrupted", file=sys.stderr)
         sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

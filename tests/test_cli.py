@@ -7,9 +7,11 @@ import inspect
 import subprocess
 import sys
 
+import pytest
 from typer.testing import CliRunner
 
 from rvops.cli import COMMANDS, app, command_help
+from tests._support.cli import assert_one_line_error, run_cli
 
 HEAVY = ("numpy", "scipy", "polars", "rerun", "mcap", "numba", "rvops.commands.analyze")
 
@@ -54,3 +56,23 @@ def test_an_unknown_command_is_a_usage_error():
     result = CliRunner().invoke(app, ["nope"])
     assert result.exit_code == 2
     assert "No such command" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["analyze", "--bogus", "x.mcap"], "No such option: --bogus (see 'rvops analyze --help')"),
+        (["analyze"], "Missing argument 'input'. (see 'rvops analyze --help')"),
+        (["nosuch"], "No such command 'nosuch'. (see 'rvops --help')"),
+        (["simulate", "s.toml", "-o", "x.mcap", "--seed", "abc"], "'--seed': 'abc' is not a valid"),
+    ],
+)
+def test_a_usage_error_is_one_line_and_exit_2(args, match):
+    assert_one_line_error(run_cli(args), match, exit_code=2)
+
+
+def test_no_arguments_prints_the_help_and_exits_2():
+    run = run_cli([])
+    assert run.code == 2
+    assert "analyze" in run.out
+    assert not run.err
