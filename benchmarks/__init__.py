@@ -24,6 +24,7 @@ SUITES = (
     "probability",
     "assessment",
     "filters",
+    "consistency",
     "simulate",
     "analyze",
     "long_pass",
