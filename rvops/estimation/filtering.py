@@ -77,6 +77,87 @@ def _check_time_order(t_s: float, previous_s: float, measurement: Measurement, i
         )
 
 
+class FilterLoop:
+    """The loop of ``run_filter`` with its state carried between batches of measurements:
+    ``run(batch)`` filters the next measurements (time-ordered, after the previous batch's)
+    and returns their FilterHistory (``index`` of the navigation events counts from the
+    pass's first measurement); ``finish()`` lists the burns never applied. ``add_burns``
+    makes burns known as a stream reveals them: a burn must be known before the first
+    measurement at or after its time is filtered. Batch by batch equals the whole pass.
+    """
+
+    def __init__(
+        self,
+        filt: SequentialFilter,
+        maneuvers: Iterable[ImpulsiveManeuver] = (),
+        recovery: rc.RecoveryConfig | None = None,
+    ) -> None:
+        self.filt = filt
+        self.burns: list[ImpulsiveManeuver] = []
+        self.next_burn = 0
+        self.unapplied: list[float] = []
+        self.previous_s = -np.inf
+        self.epochs = 0  # measurements filtered so far
+        self.nav = None if recovery is None else rc.Navigator(filt, self.burns, recovery)
+        self.add_burns(maneuvers)
+
+    def add_burns(self, maneuvers: Iterable[ImpulsiveManeuver]) -> None:
+        """Make more burns known (any order; not before a measurement already filtered)."""
+        self.burns[self.next_burn :] = sorted(
+            [*self.burns[self.next_burn :], *maneuvers], key=lambda m: m.t_s
+        )
+
+    def run(self, measurements: Iterable[Measurement]) -> FilterHistory:
+        """Filter the next measurements; their FilterHistory (module doc)."""
+        measurements = list(measurements)
+        N = len(measurements)
+        t, x, P = np.empty(N), np.empty((N, 6)), np.empty((N, 6, 6))
+        innovation = np.full((N, 3), np.nan)
+        nis = np.full(N, np.nan)
+        accepted = np.ones(N, dtype=bool)
+        codes = np.zeros(N, np.int8)
+        rejected: list[RejectedMeasurement] = []
+        applied: list[float] = []
+        events, detected = (0, 0) if self.nav is None else (
+            len(self.nav.events), len(self.nav.detected)
+        )  # fmt: skip
+        filt, burns, nav = self.filt, self.burns, self.nav
+        for i, m in enumerate(measurements):
+            k = self.epochs + i
+            _check_time_order(m.t_s, self.previous_s, m, k)
+            self.previous_s = m.t_s
+            if nav is not None:
+                nav.add_fix(k, m)
+            if not filt.initialized:
+                filt.initialize_from(m)
+                while self.next_burn < len(burns) and burns[self.next_burn].t_s <= m.t_s:
+                    self.unapplied.append(burns[self.next_burn].t_s)
+                    self.next_burn += 1
+            else:
+                while self.next_burn < len(burns) and burns[self.next_burn].t_s <= m.t_s:
+                    filt.apply_maneuver(burns[self.next_burn])
+                    applied.append(burns[self.next_burn].t_s)
+                    self.next_burn += 1
+                nis[i], innovation[i], accepted[i] = _update(filt, m, k, nav)
+                if not accepted[i]:
+                    rejected.append(RejectedMeasurement(m.t_s, nis[i], m.record))
+            t[i], x[i], P[i] = filt.t_s, filt.x, filt.P
+            if nav is not None:
+                codes[i] = nav.code
+                nav.set_estimate(k, x[i], P[i])
+        self.epochs += N
+        history = FilterHistory(t, x, P, innovation, nis, accepted, rejected, np.array(applied))
+        if nav is not None:
+            history.nav_event = codes
+            history.nav_events = nav.events[events:]
+            history.detected_maneuvers = nav.detected[detected:]
+        return history
+
+    def finish(self) -> np.ndarray:
+        """Times of the burns not applied: at or before the first fix, after the last one."""
+        return np.array([*self.unapplied, *(b.t_s for b in self.burns[self.next_burn :])])
+
+
 def run_filter(
     filt: SequentialFilter,
     measurements: Iterable[Measurement],
@@ -88,51 +169,11 @@ def run_filter(
     ``recovery``: watch the innovations and recover (``rvops.estimation.recovery``).
 
     ``filt`` is a CWKalmanFilter or J2UnscentedFilter; it is left at the last epoch, so the
-    caller can keep using it incrementally.
+    caller can keep using it incrementally. One batch of ``FilterLoop``.
     """
-    measurements = list(measurements)
-    N = len(measurements)
-    t = np.empty(N)
-    x = np.empty((N, 6))
-    P = np.empty((N, 6, 6))
-    innovation = np.full((N, 3), np.nan)
-    nis = np.full(N, np.nan)
-    accepted = np.ones(N, dtype=bool)
-    rejected: list[RejectedMeasurement] = []
-    burns = sorted(maneuvers, key=lambda m: m.t_s)
-    applied: list[float] = []
-    unapplied: list[float] = []
-    b = 0
-    previous = -np.inf
-    nav = None
-    if recovery is not None:
-        nav = rc.Navigator(filt, measurements, burns, recovery, x, P, accepted)
-    for k, m in enumerate(measurements):
-        _check_time_order(m.t_s, previous, m, k)
-        previous = m.t_s
-        if not filt.initialized:
-            filt.initialize_from(m)
-            while b < len(burns) and burns[b].t_s <= m.t_s:
-                unapplied.append(burns[b].t_s)
-                b += 1
-        else:
-            while b < len(burns) and burns[b].t_s <= m.t_s:
-                filt.apply_maneuver(burns[b])
-                applied.append(burns[b].t_s)
-                b += 1
-            nis[k], innovation[k], accepted[k] = _update(filt, m, k, nav)
-            if not accepted[k]:
-                rejected.append(RejectedMeasurement(m.t_s, nis[k], m.record))
-        t[k] = filt.t_s
-        x[k] = filt.x
-        P[k] = filt.P
-    unapplied.extend(burn.t_s for burn in burns[b:])
-    history = FilterHistory(
-        t, x, P, innovation, nis, accepted, rejected, np.array(applied), np.array(unapplied)
-    )
-    if nav is not None:
-        history.nav_event, history.nav_events = nav.codes, nav.events
-        history.detected_maneuvers = nav.detected
+    loop = FilterLoop(filt, maneuvers, recovery)
+    history = loop.run(measurements)
+    history.unapplied_maneuver_epochs_s = loop.finish()
     return history
 
 
@@ -147,6 +188,6 @@ def _update(
     innovation = filt.last_innovation
     if nav is None:
         return nis, innovation, ok
-    nav.accepted[k] = ok
+    nav.accepted = ok
     nav.after_update(k, ok, nis)  # a recovery may use the fix after all
-    return nis, innovation, bool(nav.accepted[k])
+    return nis, innovation, bool(nav.accepted)

@@ -247,31 +247,75 @@ def inflation_factor(nis_window_mean: float, cfg: RecoveryConfig) -> float:
     return float(np.clip(nis_window_mean / MEASUREMENT_DIM, 1.0, cfg.max_inflation))
 
 
+class FixHistory:
+    """The recent fixes of the filter loop and the estimates after them, by epoch index: what
+    the navigator looks back at (a detection window, a rejected run). Bounded: entries older
+    than ``keep`` epochs before the newest one are dropped unless the current rejected run
+    still needs them, so a pass of any length holds a few dozen fixes."""
+
+    def __init__(self, keep: int) -> None:
+        self.keep = keep
+        self.first = 0  # epoch index of self.meas[0]
+        self.meas: deque[Measurement] = deque()
+        self.x: deque[np.ndarray] = deque()
+        self.P: deque[np.ndarray] = deque()
+
+    def append(self, m: Measurement, needed_from: int) -> None:
+        """Add the next fix; keep entries from min(newest - keep, needed_from) on."""
+        self.meas.append(m)
+        self.x.append(np.full(6, np.nan))
+        self.P.append(np.full((6, 6), np.nan))
+        newest = self.first + len(self.meas) - 1
+        oldest = max(min(newest - self.keep, needed_from), 0)
+        while self.first < oldest:
+            self.meas.popleft()
+            self.x.popleft()
+            self.P.popleft()
+            self.first += 1
+
+    def set_estimate(self, k: int, x: np.ndarray, P: np.ndarray) -> None:
+        self.x[k - self.first], self.P[k - self.first] = x.copy(), P.copy()
+
+    def fixes(self, start: int, stop: int) -> list[Measurement]:
+        """The fixes of epochs start..stop-1."""
+        return [self.meas[i - self.first] for i in range(start, stop)]
+
+    def fix(self, k: int) -> Measurement:
+        return self.meas[k - self.first]
+
+
 class Navigator:
     """The filter loop's recovery state (module doc): rejection run, NIS window, burn
-    sequence. It acts on the filter and on the loop's history arrays ``x``, ``P``, ``accepted``
-    (``run_filter`` calls ``before_update`` / ``after_update`` at every update)."""
+    sequence, the recent fixes (``FixHistory``). It acts on the filter; the loop
+    (``filtering.FilterLoop``) calls ``add_fix`` / ``before_update`` / ``after_update`` at every
+    fix and ``set_estimate`` after it, and reads ``accepted`` / ``code`` of the current fix.
+    ``burns`` is the loop's list of known burns (it may grow as a stream is read)."""
 
     def __init__(
         self,
         filt: SequentialFilter,
-        measurements: Sequence[Measurement],
         burns: Sequence[ImpulsiveManeuver],
         cfg: RecoveryConfig,
-        x: np.ndarray,
-        P: np.ndarray,
-        accepted: np.ndarray,
     ) -> None:
-        self.filt, self.meas, self.burns, self.cfg = filt, measurements, burns, cfg
-        self.x, self.P, self.accepted = x, P, accepted
+        self.filt, self.burns, self.cfg = filt, burns, cfg
+        self.history = FixHistory(cfg.maneuver_window_fixes + 1)
         self.window: deque[float] = deque(maxlen=cfg.integrity.window_fixes)
         self.run = 0
         self.last_event = 0
         self.sequence_until = -1  # a burn sequence is being followed until this epoch
         self.q_nominal = filt.q_m2_s3
-        self.codes = np.zeros(len(measurements), np.int8)
+        self.accepted = True  # the current fix was used
+        self.code = 0  # the current fix's event (EVENT_NAMES)
         self.events: list[NavigationEvent] = []
         self.detected: list[DetectedManeuver] = []
+
+    def add_fix(self, k: int, m: Measurement) -> None:
+        """Fix ``k`` arrives (before its update)."""
+        self.history.append(m, needed_from=k - self.run - 1)
+        self.accepted, self.code = True, 0
+
+    def set_estimate(self, k: int, x: np.ndarray, P: np.ndarray) -> None:
+        self.history.set_estimate(k, x, P)
 
     def window_failing(self, probability: float) -> tuple[bool, float]:
         """Does the windowed NIS test at false-alarm ``probability`` fail? (and the mean)"""
@@ -306,24 +350,27 @@ class Navigator:
                         f"windowed mean NIS {mean:.2f} above its limit")  # fmt: skip
 
     def _event(self, k: int, kind: int, text: str) -> None:
-        self.codes[k] = kind
-        self.events.append(NavigationEvent(k, float(self.meas[k].t_s), kind, text))
+        self.code = kind
+        self.events.append(NavigationEvent(k, float(self.history.fix(k).t_s), kind, text))
         self.window.clear()
         self.run = 0
         self.last_event = k
 
     def _restart(self, k: int, fit: WindowFit) -> None:
-        self.filt.initialize(self.meas[k].t_s, fit.x, fit.P, self.meas[k].record)
-        self.accepted[k] = bool(fit.used[-1])
+        m = self.history.fix(k)
+        self.filt.initialize(m.t_s, fit.x, fit.P, m.record)
+        self.accepted = bool(fit.used[-1])
 
     def _detect(self, k: int, gate: float) -> bool:
         i0 = max(k - self.cfg.maneuver_window_fixes, self.last_event, 0)
         if k - i0 < self.cfg.maneuver_min_fixes_after + 1:
             return False
-        t0, t1 = float(self.meas[i0].t_s), float(self.meas[k].t_s)
+        h = self.history
+        t0, t1 = float(h.fix(i0).t_s), float(h.fix(k).t_s)
         n, q = self.filt.mean_motion_rad_s, self.filt.q_m2_s3
-        prior = propagate_prior(self.x[i0], self.P[i0], t0, t1, n, q, self.burns)
-        found = detect_maneuver(self.meas[i0 + 1 : k + 1], prior, n, self.burns, gate, self.cfg)
+        x0, P0 = h.x[i0 - h.first], h.P[i0 - h.first]
+        prior = propagate_prior(x0, P0, t0, t1, n, q, self.burns)
+        found = detect_maneuver(h.fixes(i0 + 1, k + 1), prior, n, self.burns, gate, self.cfg)
         if found is None:
             return False
         burn, fit = found
@@ -341,11 +388,11 @@ class Navigator:
     def _absorb(self, k: int) -> bool:
         """A rejected fix during a burn sequence: open the last interval's process noise by
         the impulse that explains it, and use the fix (module doc of recovery)."""
-        m, f = self.meas[k], self.filt
+        m, f = self.history.fix(k), self.filt
         if not m.is_position or k == 0:
             return False
         x_prior, P_prior = f.x.copy(), f.P.copy()  # a rejected update left the prior
-        dt = float(m.t_s - self.meas[k - 1].t_s)
+        dt = float(m.t_s - self.history.fix(k - 1).t_s)
         G = cw_stm(f.mean_motion_rad_s, dt)[:, 3:]
         nu, S = m.z - x_prior[:3], P_prior[:3, :3] + m.R
         s2 = absorbing_impulse_variance(nu, S, G[:3], f.gate * (1.0 - 1e-9))
@@ -353,7 +400,7 @@ class Navigator:
         ok, _ = f.update(m)
         if not ok:
             return False
-        self.accepted[k] = True
+        self.accepted = True
         self.sequence_until = k + self.cfg.maneuver_window_fixes
         # the sequence goes on: the next intervals get impulses of the size this one needed
         f.q_m2_s3 = max(self.q_nominal, s2 / dt)
@@ -367,14 +414,15 @@ class Navigator:
     def _reacquire(self, k: int, gate: float) -> bool:
         first = k - self.run + 1
         n = self.filt.mean_motion_rad_s
-        fit = reacquisition_fit(self.meas[first : k + 1], n, self.burns, gate, self.cfg)
+        fixes = self.history.fixes(first, k + 1)
+        fit = reacquisition_fit(fixes, n, self.burns, gate, self.cfg)
         if fit is None:
             return False
         self._restart(k, fit)
         sd = np.sqrt(np.diag(fit.P))
         self._event(k, REACQUIRED, (
             f"navigation re-acquired after {k - first + 1} rejected fixes: batch fit of "
-            f"t = {self.meas[first].t_s:.1f}-{self.meas[k].t_s:.1f} s, position 1-sigma "
+            f"t = {fixes[0].t_s:.1f}-{fixes[-1].t_s:.1f} s, position 1-sigma "
             f"{np.linalg.norm(sd[:3]):.3g} m, velocity 1-sigma {np.linalg.norm(sd[3:]):.3g} m/s"
         ))  # fmt: skip
         return True
