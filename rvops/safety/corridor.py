@@ -132,10 +132,12 @@ def capture_flags(
     corridor_mask: ArrayLike,
     healthy: ArrayLike,
     capture_sigma: float,
+    t_previous_s: float | None = None,
 ) -> np.ndarray:
     """(N,) bool: the epoch satisfies the capture test (module doc); not yet terminal.
 
-    x (N, 6), P (N, 6, 6); ``corridor_mask`` and ``healthy`` (N,) bool.
+    x (N, 6), P (N, 6, 6); ``corridor_mask`` and ``healthy`` (N,) bool; ``t_previous_s`` the
+    epoch before t_s[0] (a pass in batches; None: t_s[0] is the pass's first).
     """
     t = np.asarray(t_s, dtype=float)
     r = np.asarray(x, dtype=float)[:, :3]
@@ -144,7 +146,8 @@ def capture_flags(
     u = r / np.maximum(rng, 1e-12)[:, None]
     sigma_r = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", u, np.asarray(P)[:, :3, :3], u), 0.0))
     closing = np.maximum(-np.einsum("ni,ni->n", u, v), 0.0)
-    interval = np.diff(t, prepend=t[:1]) if t.size else t
+    before = t[:1] if t_previous_s is None else [t_previous_s]
+    interval = np.diff(t, prepend=before) if t.size else t
     reach = rng - capture_sigma * sigma_r - closing * interval
     inside = rng < hardbody_radius_m
     return inside | (

@@ -103,6 +103,8 @@ def classify_states(
     nav_degraded: ArrayLike | None = None,
     corridor: ArrayLike | None = None,
     capture: ArrayLike | None = None,
+    warning_run0: int = 0,
+    captured0: bool = False,
 ) -> np.ndarray:
     """Pure state machine over N epochs -> states (N,) int8 (see the module docstring).
 
@@ -115,6 +117,8 @@ def classify_states(
     capture corridor (FINAL_APPROACH instead of CAUTION/WARNING/ABORT; the warning count
     restarts when the corridor is left). ``capture`` (N,) bool: the capture test
     (``corridor.capture_flags``; default: estimated range < R); CAPTURED is terminal.
+    ``warning_run0`` / ``captured0``: the consecutive warnings ending at, and the capture
+    before, the first epoch (a pass in batches, ``MonitorCarry``).
     """
     pc = np.asarray(max_pc, dtype=float)
     none = np.zeros(pc.shape, bool)
@@ -125,7 +129,7 @@ def classify_states(
     warn = alarm & armed & ~corridor
     # length of the run of consecutive warnings ending at each epoch
     idx = np.arange(pc.size)
-    last_ok = np.maximum.accumulate(np.where(~warn, idx, -1))
+    last_ok = np.maximum.accumulate(np.where(~warn, idx, -1 - warning_run0))
     run = idx - last_ok
     caution = np.asarray(ellipsoid_hit, bool) | (alarm & ~armed)
     states = np.where(caution, SafetyState.CAUTION, SafetyState.NOMINAL)
@@ -135,16 +139,24 @@ def classify_states(
     states = np.where(warn & (run >= n_consecutive), SafetyState.ABORT, states)
     if capture is None:
         capture = np.asarray(range_m, dtype=float) < hardbody_radius_m
-    captured = np.maximum.accumulate(np.asarray(capture, bool))
+    captured = np.maximum.accumulate(np.asarray(capture, bool)) | captured0
     return np.where(captured, SafetyState.CAPTURED, states).astype(np.int8)
 
 
-def transitions_of(t_s: np.ndarray, states: np.ndarray) -> list[Transition]:
-    """Every change of state (the first epoch counts as a change from NOMINAL if it differs)."""
-    prev = np.concatenate([[SafetyState.NOMINAL], states[:-1]])
+def transitions_of(
+    t_s: np.ndarray, states: np.ndarray, previous: int = SafetyState.NOMINAL, offset: int = 0
+) -> list[Transition]:
+    """Every change of state (the first epoch counts as a change from ``previous``, NOMINAL
+    at the start of a pass, if it differs); indices count from ``offset``."""
+    prev = np.concatenate([[previous], states[:-1]])
     changed = np.nonzero(states != prev)[0]
     return [
-        Transition(int(i), float(t_s[i]), SafetyState(int(prev[i])), SafetyState(int(states[i])))
+        Transition(
+            int(i) + offset,
+            float(t_s[i]),
+            SafetyState(int(prev[i])),
+            SafetyState(int(states[i])),
+        )
         for i in changed
     ]
 
@@ -344,6 +356,18 @@ def recommend_abort(
     return recommend_aborts([t_s], x, P, chief, cfg, [index])[0]
 
 
+@dataclass(frozen=True)
+class MonitorCarry:
+    """What the monitor carries from a pass's earlier batches to the next one."""
+
+    epochs: int = 0  # epochs monitored so far (the next batch's first index)
+    t_first_s: float | None = None  # the pass's first epoch (arming)
+    t_last_s: float | None = None  # the previous epoch (the capture test's interval)
+    warning_run: int = 0  # consecutive WARNING/ABORT-level epochs ending at the previous one
+    captured: bool = False
+    state: int = SafetyState.NOMINAL  # the previous epoch's state
+
+
 def run_monitor(
     t_s: ArrayLike,
     x: ArrayLike,
@@ -359,7 +383,27 @@ def run_monitor(
     ``assessment`` is the EpochAssessment of (t_s, x, P); the estimated range is |x[:3]|.
     ``nav_degraded`` (N,) bool from the navigation integrity monitor (default: healthy);
     ``cfg.corridor`` the planned capture corridor (``rvops.safety.corridor``) or None.
+    A whole pass is one batch of ``monitor_batch``.
     """
+    result, _ = monitor_batch(t_s, x, P, assessment, chief, cfg, recommend, nav_degraded)
+    return result
+
+
+def monitor_batch(
+    t_s: ArrayLike,
+    x: ArrayLike,
+    P: ArrayLike,
+    assessment: EpochAssessment,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig,
+    recommend: bool = True,
+    nav_degraded: ArrayLike | None = None,
+    carry: MonitorCarry | None = None,
+) -> tuple[MonitorResult, MonitorCarry]:
+    """``run_monitor`` of the next batch of a pass after ``carry`` (``MonitorCarry()`` at the
+    start); transition and abort indices count from the pass's first epoch. Batch by batch
+    equals the whole pass."""
+    c = carry or MonitorCarry()
     t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
     x = np.asarray(x, dtype=float)
     if x.shape != (t_s.size, 6) or assessment.pc_max.shape != t_s.shape:
@@ -367,10 +411,16 @@ def run_monitor(
             f"run_monitor: expected x ({t_s.size}, 6) and an assessment of {t_s.size} epochs"
         )
     P = np.asarray(P, dtype=float)
+    if t_s.size == 0:
+        return MonitorResult(np.zeros(0, np.int8), [], [], np.zeros(0, bool)), c
+    t_first = float(t_s[0]) if c.t_first_s is None else c.t_first_s
     range_m = np.linalg.norm(x[:, :3], axis=1)
     degraded = np.zeros(t_s.size, bool) if nav_degraded is None else np.asarray(nav_degraded)
     inside = in_corridor(t_s, x[:, :3], cfg.corridor, cfg.hardbody_radius_m)
-    capture = capture_flags(t_s, x, P, cfg.hardbody_radius_m, inside, ~degraded, cfg.capture_sigma)
+    capture = capture_flags(
+        t_s, x, P, cfg.hardbody_radius_m, inside, ~degraded, cfg.capture_sigma, c.t_last_s
+    )
+    warning_run0 = c.warning_run
     states = classify_states(
         assessment.pc_max,
         assessment.ellipsoid_hit,
@@ -378,21 +428,45 @@ def run_monitor(
         cfg.hardbody_radius_m,
         cfg.warning_threshold,
         cfg.consecutive_warnings,
-        armed=armed_epochs(t_s, cfg.arm_after_s),
+        armed=armed_epochs(t_s, cfg.arm_after_s, t_first),
         nav_degraded=degraded,
         corridor=inside,
         capture=capture,
+        warning_run0=warning_run0,
+        captured0=c.captured,
     )
-    transitions = transitions_of(t_s, states)
+    transitions = transitions_of(t_s, states, c.state, c.epochs)
     aborts = []
     if recommend:
         i = np.array([tr.index for tr in transitions if tr.to_state == SafetyState.ABORT], int)
         if i.size:
-            aborts = recommend_aborts(t_s[i], x[i], P[i], chief, cfg, i)
-    return MonitorResult(states, transitions, aborts, inside)
+            j = i - c.epochs
+            aborts = recommend_aborts(t_s[j], x[j], P[j], chief, cfg, i)
+    warn = (np.asarray(assessment.pc_max, float) >= cfg.warning_threshold) & (
+        armed_epochs(t_s, cfg.arm_after_s, t_first) & ~inside
+    )
+    run = _trailing_run(warn, warning_run0)
+    new_carry = MonitorCarry(
+        c.epochs + t_s.size,
+        t_first,
+        float(t_s[-1]),
+        run,
+        bool(states[-1] == SafetyState.CAPTURED),
+        int(states[-1]),
+    )
+    return MonitorResult(states, transitions, aborts, inside), new_carry
 
 
-def armed_epochs(t_s: ArrayLike, arm_after_s: float) -> np.ndarray:
-    """(N,) bool: the monitor may raise WARNING/ABORT (``arm_after_s`` after the first epoch)."""
+def _trailing_run(flags: np.ndarray, run0: int) -> int:
+    """Length of the run of True ending at the last element (``run0`` before the first)."""
+    false = np.flatnonzero(~flags)
+    return int(flags.size - 1 - false[-1]) if false.size else run0 + int(flags.size)
+
+
+def armed_epochs(t_s: ArrayLike, arm_after_s: float, t_first_s: float | None = None) -> np.ndarray:
+    """(N,) bool: the monitor may raise WARNING/ABORT (``arm_after_s`` after the pass's first
+    epoch ``t_first_s``, default t_s[0])."""
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
-    return t >= t[0] + arm_after_s if t.size else np.zeros(0, bool)
+    if t.size == 0:
+        return np.zeros(0, bool)
+    return t >= (t[0] if t_first_s is None else t_first_s) + arm_after_s

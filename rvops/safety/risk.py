@@ -45,6 +45,28 @@ class TotalRisk:
     cumulative_goggin: np.ndarray
     cumulative_breger: np.ndarray
     counted: np.ndarray  # bool mask of the epochs in the window
+    carry: RiskCarry | None = None  # what the next batch of the pass continues from
+
+
+@dataclass(frozen=True)
+class RiskCarry:
+    """The running products and sums of a pass's earlier batches (``total_collision_probability``
+    batch by batch equals the whole pass, bit for bit: every running value is accumulated in
+    epoch order)."""
+
+    survive: float = 1.0  # prod (1 - P_F_i) over the counted epochs so far (Breger eq. 21)
+    log_no_collision: float = 0.0  # sum log(1 - P_ct^j) (Goggin eq. 12)
+    breger: float = 0.0  # sum P_ct^j (Breger eq. 20)
+    overbound: float = 0.0  # Breger eq. 22 so far
+
+
+@dataclass(frozen=True)
+class WindowCarry:
+    """Goggin's window over a pass's earlier batches: opened (a manoeuvre epoch was seen, or
+    the pass has none) and closed (the range was below the CHR inside it)."""
+
+    opened: bool = False
+    closed: bool = False
 
 
 def counting_window(
@@ -81,6 +103,28 @@ def goggin_window(
     return counting_window(n, start, end)
 
 
+def goggin_window_batch(
+    range_m: ArrayLike,
+    hardbody_radius_m: float,
+    maneuver: ArrayLike,
+    pass_has_maneuvers: bool,
+    carry: WindowCarry | None = None,
+) -> tuple[np.ndarray, WindowCarry]:
+    """``goggin_window`` of one batch of a pass and the carry for the next: ``maneuver`` (N,)
+    bool the batch's manoeuvre epochs; without any in the whole pass the window opens at the
+    first epoch. Batch by batch equals ``goggin_window`` of the whole pass."""
+    range_m = np.asarray(range_m, dtype=float)
+    c = carry or WindowCarry(opened=not pass_has_maneuvers)
+    n = range_m.size
+    if c.closed:
+        return np.zeros(n, bool), c
+    flags = np.asarray(maneuver, bool)
+    start = 0 if c.opened else (int(np.argmax(flags)) if flags.any() else n)
+    window = goggin_window(range_m, hardbody_radius_m, start) if start < n else np.zeros(n, bool)
+    closed = start < n and bool(np.any((range_m < hardbody_radius_m) & (np.arange(n) >= start)))
+    return window, WindowCarry(opened=c.opened or start < n, closed=closed)
+
+
 def _fault_probabilities(
     n: int,
     p_fault: ArrayLike,
@@ -104,12 +148,15 @@ def _fault_probabilities(
     return pf
 
 
-def first_fault_probabilities(p_fault: ArrayLike, counted: ArrayLike) -> np.ndarray:
+def first_fault_probabilities(
+    p_fault: ArrayLike, counted: ArrayLike, survive0: float = 1.0
+) -> np.ndarray:
     """P(first fault at epoch j) over the counted epochs, zero outside them (N,):
     P_F_j prod_{i<j} (1 - P_F_i) (Breger eq. 21 with per-epoch f_i; the fault factor of
-    Goggin eq. 11). p_fault (N,) per observation interval, counted (N,) bool."""
+    Goggin eq. 11). p_fault (N,) per observation interval, counted (N,) bool; ``survive0``
+    the product over earlier epochs (a pass in batches)."""
     pf = np.where(counted, p_fault, 0.0)
-    survive = np.concatenate([[1.0], np.cumprod(1.0 - pf)[:-1]])  # prod_{i<j} (1 - P_F_i)
+    survive = np.cumprod(np.concatenate([[survive0], 1.0 - pf]))[:-1]  # prod_{i<j} (1 - P_F_i)
     return pf * survive
 
 
@@ -122,12 +169,15 @@ def total_collision_probability(
     end: int | None = None,
     mask: ArrayLike | None = None,
     safe_pc: float = 0.0,
+    carry: RiskCarry | None = None,
 ) -> TotalRisk:
     """Goggin eq. 11-12 and Breger eq. 20-22 over the counted epochs of a pass.
 
     pc (N,) instantaneous Pc per observation; p_fault: P_F per observation interval (scalar
     or (N,)); at epochs flagged by ``is_maneuver_epoch`` (N,) bool, ``p_fault_per_maneuver``
     replaces it. ``start``/``end``/``mask`` select the counted epochs (see module docstring).
+    ``carry``: the pass's earlier batches (``RiskCarry``); the totals are then the pass's so
+    far and ``TotalRisk.carry`` continues with the next batch.
     """
     pc = np.atleast_1d(np.asarray(pc, dtype=float))
     if pc.ndim != 1 or not np.all(np.isfinite(pc) & (pc >= 0) & (pc <= 1)):
@@ -135,22 +185,38 @@ def total_collision_probability(
             "total collision probability: pc must be a 1-D array of probabilities in [0, 1]"
         )
     n = pc.size
+    c = carry or RiskCarry()
     counted = counting_window(n, start, end, mask)
     p_fault_all = _fault_probabilities(n, p_fault, is_maneuver_epoch, p_fault_per_maneuver)
     pf = np.where(counted, p_fault_all, 0.0)
-    first_fault = first_fault_probabilities(p_fault_all, counted)  # Breger eq. 21
+    first_fault = first_fault_probabilities(p_fault_all, counted, c.survive)  # Breger eq. 21
     p_ct = first_fault * pc  # Goggin eq. 11
     with np.errstate(divide="ignore"):  # p_ct = 1 gives log 0 = -inf, and P_T = 1
-        cum_goggin = -np.expm1(np.cumsum(np.log1p(-p_ct)))  # eq. 12, 1 - prod(1 - P_ct^j)
-    cum_breger = np.cumsum(p_ct)  # Breger eq. 20
-    overbound = float(np.sum(first_fault[counted & (pc > safe_pc)]))  # Breger eq. 22
+        log_no = _running_sum(c.log_no_collision, np.log1p(-p_ct))
+    cum_goggin = -np.expm1(log_no)  # eq. 12, 1 - prod(1 - P_ct^j)
+    cum_breger = _running_sum(c.breger, p_ct)  # Breger eq. 20
+    over = _running_sum(c.overbound, np.where(counted & (pc > safe_pc), first_fault, 0.0))
+    overbound = float(over[-1]) if n else c.overbound  # Breger eq. 22
+    survive = float(np.cumprod(np.concatenate([[c.survive], 1.0 - pf]))[-1])
     return TotalRisk(
-        goggin_total=float(cum_goggin[-1]) if n else 0.0,
-        breger_exact=float(cum_breger[-1]) if n else 0.0,
+        goggin_total=float(cum_goggin[-1]) if n else float(-np.expm1(c.log_no_collision)),
+        breger_exact=float(cum_breger[-1]) if n else c.breger,
         breger_overbound=overbound,
         p_ct=p_ct,
         p_fault=pf,
         cumulative_goggin=cum_goggin,
         cumulative_breger=cum_breger,
         counted=counted,
+        carry=RiskCarry(
+            survive,
+            float(log_no[-1]) if n else c.log_no_collision,
+            float(cum_breger[-1]) if n else c.breger,
+            overbound,
+        ),
     )
+
+
+def _running_sum(start: float, values: np.ndarray) -> np.ndarray:
+    """start + values[0] + ... + values[k] for every k, added in order (so that a pass in
+    batches gives the same bits as the whole pass)."""
+    return np.cumsum(np.concatenate([[start], values]))[1:]
