@@ -87,14 +87,24 @@ def estimate(pass_input: PassInput, options: AnalysisOptions) -> Estimates:
         )
     from rvops.estimation.filtering import run_filter
 
-    chief = pass_input.metadata.chief_orbit()
-    world = world_of(pass_input.metadata, str(pass_input.origin.path))
     history = run_filter(
-        make_filter(options.model, chief, options.config, world),
+        filter_for(pass_input, options),
         telemetry.measurements,
         telemetry.maneuvers,
         recovery_config(options.config, detect=detects_maneuvers(telemetry, options.config)),
     )
+    return estimates_of(history, len(history.unapplied_maneuver_epochs_s))
+
+
+def filter_for(pass_input: PassInput, options: AnalysisOptions):
+    """The navigation filter that re-processes the pass's measurements (``make_filter``)."""
+    chief = pass_input.metadata.chief_orbit()
+    world = world_of(pass_input.metadata, str(pass_input.origin.path))
+    return make_filter(options.model, chief, options.config, world)
+
+
+def estimates_of(history, unapplied: int) -> Estimates:
+    """The Estimates of a filter history (a whole pass, or a batch of one)."""
     detected = np.array([d.t_s for d in history.detected_maneuvers])
     return Estimates(
         history.t_s,
@@ -103,7 +113,7 @@ def estimate(pass_input: PassInput, options: AnalysisOptions) -> Estimates:
         history.nis,
         history.accepted,
         np.sort(np.concatenate([history.maneuver_epochs_s, detected])),
-        len(history.unapplied_maneuver_epochs_s),
+        unapplied,
         history.nav_event,
         history.nav_events,
         history.detected_maneuvers,
@@ -147,14 +157,24 @@ def detects_maneuvers(telemetry, cfg: AnalysisConfig) -> bool:
 
 def navigation_integrity(estimates: Estimates, cfg: AnalysisConfig):
     """Per-epoch navigation integrity (``rvops.estimation.integrity``) of the estimates."""
+    return navigation_integrity_batch(estimates, cfg)[0]
+
+
+def navigation_integrity_batch(estimates: Estimates, cfg: AnalysisConfig, carry=None):
+    """``navigation_integrity`` of the next batch of a pass: (IntegrityStatus, IntegrityCarry)."""
     from rvops.estimation.integrity import integrity_status
 
     restart = None if estimates.nav_event is None else estimates.nav_event != 0
     trace = np.trace(estimates.P[:, :3, :3], axis1=1, axis2=2)
-    status, _ = integrity_status(
-        estimates.t_s, estimates.nis, estimates.accepted, trace, restart, integrity_config(cfg)
+    return integrity_status(
+        estimates.t_s,
+        estimates.nis,
+        estimates.accepted,
+        trace,
+        restart,
+        integrity_config(cfg),
+        carry,
     )
-    return status
 
 
 # ---------------------------------------------------------------- assess and monitor
@@ -206,24 +226,41 @@ def box_half_extents_m(meta: RunMetadata, cfg: AnalysisConfig) -> tuple[float, f
     return tuple(float(v) for v in (meta.target_box_half_extents_m if box is None else box))
 
 
-def assess(estimates: Estimates, chief, assessment_config, quiet: bool = True):
-    """``assess_epochs`` in batches (progress bar), concatenated into one EpochAssessment."""
+def assess(
+    estimates: Estimates,
+    chief,
+    assessment_config,
+    quiet: bool = True,
+    first_epoch: int = 0,
+    bar=None,
+):
+    """``assess_epochs`` in blocks of ASSESS_BATCH_EPOCHS epochs of the pass (progress bar),
+    concatenated into one EpochAssessment. ``first_epoch``: the pass index of the estimates'
+    first epoch (a batch of a pass); the blocks, and the seed of each block's horizon Monte
+    Carlo, are those of the whole pass when batches start at multiples of the block size."""
     from rvops.progress import progress_bar
     from rvops.safety.assess import assess_epochs
 
     n = estimates.t_s.size
     parts = []
-    with progress_bar(n, "assess", quiet, unit="epoch") as bar:
-        for k, start in enumerate(range(0, n, ASSESS_BATCH_EPOCHS)):
-            sl = slice(start, min(n, start + ASSESS_BATCH_EPOCHS))
-            # A distinct, reproducible seed per batch for the horizon Monte Carlo.
-            batch_config = replace(assessment_config, seed=assessment_config.seed + k)
+    cuts = list(range(0, n, ASSESS_BATCH_EPOCHS))
+    if first_epoch % ASSESS_BATCH_EPOCHS:
+        head = ASSESS_BATCH_EPOCHS - first_epoch % ASSESS_BATCH_EPOCHS
+        cuts = [0, *range(head, n, ASSESS_BATCH_EPOCHS)]
+    with progress_bar(n, "assess", quiet or bar is not None, unit="epoch") as own_bar:
+        for start, stop in zip(cuts, [*cuts[1:], n], strict=True):
+            sl = slice(start, stop)
+            # A distinct, reproducible seed per block for the horizon Monte Carlo.
+            block = (first_epoch + start) // ASSESS_BATCH_EPOCHS
+            batch_config = replace(assessment_config, seed=assessment_config.seed + block)
             parts.append(
                 assess_epochs(
                     estimates.t_s[sl], estimates.x[sl], estimates.P[sl], chief, batch_config
                 )
             )
-            bar.update(sl.stop - sl.start)
+            (bar or own_bar).update(sl.stop - sl.start)
+    if not parts:
+        return assess_epochs(estimates.t_s, estimates.x, estimates.P, chief, assessment_config)
     return parts[0] if len(parts) == 1 else _concatenate(parts)
 
 
@@ -244,9 +281,16 @@ def _concatenate(parts: list):
 def monitor(estimates: Estimates, assessment, chief, assessment_config, integrity=None):
     """Safety states, transitions and abort recommendations (``rvops.safety.monitor``);
     ``integrity`` (IntegrityStatus) makes unhealthy navigation epochs NAV_DEGRADED."""
-    from rvops.safety.monitor import run_monitor
+    return monitor_batch(estimates, assessment, chief, assessment_config, integrity)[0]
 
-    return run_monitor(
+
+def monitor_batch(
+    estimates: Estimates, assessment, chief, assessment_config, integrity=None, carry=None
+):
+    """``monitor`` of the next batch of a pass: (MonitorResult, MonitorCarry)."""
+    from rvops.safety import monitor as safety_monitor
+
+    return safety_monitor.monitor_batch(
         estimates.t_s,
         estimates.x,
         estimates.P,
@@ -254,6 +298,7 @@ def monitor(estimates: Estimates, assessment, chief, assessment_config, integrit
         chief,
         assessment_config,
         nav_degraded=None if integrity is None else integrity.degraded,
+        carry=carry,
     )
 
 
@@ -298,27 +343,56 @@ def maneuver_epochs(t_s: np.ndarray, burn_t: np.ndarray) -> np.ndarray:
     return flags
 
 
-def risk_window(range_m: np.ndarray, is_maneuver: np.ndarray, hardbody_radius_m: float):
-    """(N,) bool: Goggin's counting window, from the first manoeuvre epoch until the
-    estimated range (m) is inside the hard-body radius (``rvops.safety.risk.goggin_window``)."""
-    from rvops.safety.risk import goggin_window
+@dataclass(frozen=True)
+class ExposureCarry:
+    """What ``fault_exposure_batch`` carries to a pass's next batch."""
 
-    first = int(np.argmax(is_maneuver)) if is_maneuver.any() else None
-    return goggin_window(range_m, hardbody_radius_m, first)
+    pass_has_maneuvers: bool  # a manoeuvre epoch somewhere in the pass (the window's start)
+    t_last_s: float = -np.inf  # the previous batch's last epoch
+    window: object = None  # rvops.safety.risk.WindowCarry
+
+
+def exposure_start(maneuver_epochs_s: np.ndarray, t_last_s: float) -> ExposureCarry:
+    """The carry at the start of a pass whose burns are at ``maneuver_epochs_s`` and whose last
+    epoch is ``t_last_s`` (an epoch is a manoeuvre epoch if a burn is in (t_{k-1}, t_k])."""
+    return ExposureCarry(bool(np.any(np.asarray(maneuver_epochs_s) <= t_last_s)))
 
 
 def fault_exposure(
     estimates: Estimates, meta: RunMetadata, options: AnalysisOptions, hardbody_radius_m: float
 ) -> FaultExposure:
     """Manoeuvre epochs, fault probability per epoch and the risk window of a pass."""
+    t_last = float(estimates.t_s[-1]) if estimates.t_s.size else -np.inf
+    carry = exposure_start(estimates.maneuver_epochs_s, t_last)
+    return fault_exposure_batch(estimates, meta, options, hardbody_radius_m, carry)[0]
+
+
+def fault_exposure_batch(
+    estimates: Estimates,
+    meta: RunMetadata,
+    options: AnalysisOptions,
+    hardbody_radius_m: float,
+    carry: ExposureCarry,
+) -> tuple[FaultExposure, ExposureCarry]:
+    """``fault_exposure`` of the next batch of a pass (``estimates.maneuver_epochs_s``: all the
+    pass's burn times): (FaultExposure, ExposureCarry)."""
+    from rvops.safety.risk import goggin_window_batch
+
     p_obs, p_man = fault_probabilities_for(meta, options)
-    is_man = maneuver_epochs(estimates.t_s, estimates.maneuver_epochs_s)
-    window = risk_window(estimates.range_m, is_man, hardbody_radius_m)
-    return FaultExposure(is_man, np.where(is_man, p_man, p_obs), window, p_obs, p_man)
+    burns = np.asarray(estimates.maneuver_epochs_s, dtype=float)
+    is_man = maneuver_epochs(estimates.t_s, burns[burns > carry.t_last_s])
+    window, window_carry = goggin_window_batch(
+        estimates.range_m, hardbody_radius_m, is_man, carry.pass_has_maneuvers, carry.window
+    )
+    t_last = float(estimates.t_s[-1]) if estimates.t_s.size else carry.t_last_s
+    exposure = FaultExposure(is_man, np.where(is_man, p_man, p_obs), window, p_obs, p_man)
+    return exposure, replace(carry, t_last_s=t_last, window=window_carry)
 
 
-def risk(pc: np.ndarray, exposure: FaultExposure):
-    """Total collision probability of the pass (Goggin eq. 11-12, Breger eq. 20-22)."""
+def risk(pc: np.ndarray, exposure: FaultExposure, carry=None):
+    """Total collision probability of the pass (Goggin eq. 11-12, Breger eq. 20-22);
+    ``carry`` (rvops.safety.risk.RiskCarry, in the result's ``carry``): the pass's earlier
+    batches."""
     from rvops.safety.risk import total_collision_probability
 
     return total_collision_probability(
@@ -327,4 +401,5 @@ def risk(pc: np.ndarray, exposure: FaultExposure):
         exposure.maneuver,
         exposure.p_fault_per_maneuver,
         mask=exposure.in_risk_window,
+        carry=carry,
     )
