@@ -23,8 +23,11 @@ class ColumnStore:
         self.rows = 0
         self._files: dict[str, IO[bytes]] | None = None
         self._parts: dict[str, list[np.ndarray]] = {name: [] for name in self.columns}
-        if spill:
-            self._files = {name: tempfile.TemporaryFile(prefix="rvops-") for name in self.columns}
+        if spill:  # open for the store's life; ``close`` (or the process's end) removes them
+            self._files = {
+                name: tempfile.TemporaryFile(prefix="rvops-")  # noqa: SIM115
+                for name in self.columns
+            }
 
     def append(self, **values: np.ndarray) -> None:
         """Add rows: one array per column, all with the same number of rows."""
