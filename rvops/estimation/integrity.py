@@ -113,10 +113,15 @@ class IntegrityStatus:
         return self.reasons != 0
 
 
-def _window_sum(values: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """sum(values[start_k .. k]) for every k (start_k <= k + 1)."""
-    c = np.concatenate([[0.0], np.cumsum(values)])
-    return c[np.arange(values.size) + 1] - c[start]
+def _window_sum(values: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
+    """sum(values[start_k .. k]) for every k (k - width < start_k <= k + 1), each over the
+    ``width`` elements ending at k: the same bits whatever precedes the window (a pass in
+    batches equals the whole pass; a running cumulative sum would not)."""
+    n = values.size
+    padded = np.concatenate([np.zeros(width - 1), np.asarray(values, dtype=float)])
+    window = np.lib.stride_tricks.sliding_window_view(padded, width)  # values[k-width+1 .. k]
+    index = np.arange(n)[:, None] - (width - 1) + np.arange(width)
+    return np.where(index >= np.asarray(start)[:, None], window, 0.0).sum(axis=1)
 
 
 def integrity_status(
@@ -149,11 +154,11 @@ def integrity_status(
     last_restart = np.maximum.accumulate(np.where(rst_all, idx, -1))
     start = np.maximum(idx - W + 1, np.maximum(last_restart + 1, 0))
     start = np.minimum(start, idx + 1)
-    count = _window_sum(nis_ok.astype(float), start).round().astype(np.int64)
-    total = _window_sum(np.where(nis_ok, nis_all, 0.0), start)
+    count = _window_sum(nis_ok.astype(float), start, W).round().astype(np.int64)
+    total = _window_sum(np.where(nis_ok, nis_all, 0.0), start, W)
     start_w = np.maximum(idx - W + 1, 0)
-    n_gated = _window_sum(gated.astype(float), start_w)
-    n_rejected = _window_sum((gated & ~acc_all).astype(float), start_w)
+    n_gated = _window_sum(gated.astype(float), start_w, W)
+    n_rejected = _window_sum((gated & ~acc_all).astype(float), start_w, W)
     sl = slice(h, None)
     count, total = count[sl], total[sl]
     mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)

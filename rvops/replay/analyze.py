@@ -17,26 +17,24 @@ the nonlinear J2 dynamics at the instants the indicators select.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from rvops.atomic import atomic_group, check_outputs
-from rvops.replay.assemble import build_result
+from rvops.replay.batches import (
+    STREAM_BATCH_EPOCHS,
+    Collector,
+    PassBatches,
+    PassScalars,
+    filtered_in_memory,
+)
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.output_set import manifest, output_paths
 from rvops.replay.read import PassInput, read_file, read_records
 from rvops.replay.result import AnalysisResult
-from rvops.replay.stages import (
-    assess,
-    assessment_config_for,
-    estimate,
-    fault_exposure,
-    instantaneous_pc,
-    monitor,
-    navigation_integrity,
-    risk,
-)
+from rvops.replay.stages import estimate
 from rvops.telemetry.memory import MEMORY_SOURCE
 
 
@@ -71,46 +69,95 @@ def analyze_records(
 
 
 def analyze_pass(pass_input: PassInput, options: AnalysisOptions) -> AnalysisResult:
-    """Every stage after reading, in order, on one pass."""
-    meta = pass_input.metadata
-    chief = meta.chief_orbit()
+    """Every stage after reading, in order, on one pass held in memory: the filter, then the
+    later stages as one batch (``rvops.replay.batches``) joined into the pass's result."""
     estimates = estimate(pass_input, options)
-    integrity = navigation_integrity(estimates, options.config)
-    assessment_config = assessment_config_for(meta, options)
-    assessment = assess(estimates, chief, assessment_config, options.quiet)
-    monitor_result = monitor(estimates, assessment, chief, assessment_config, integrity)
-    exposure = fault_exposure(estimates, meta, options, assessment_config.hardbody_radius_m)
-    total_risk = risk(instantaneous_pc(assessment.pc_max), exposure)
-    return build_result(
-        pass_input,
-        options,
-        estimates=estimates,
-        integrity=integrity,
-        assessment_config=assessment_config,
-        assessment=assessment,
-        monitor_result=monitor_result,
-        exposure=exposure,
-        total_risk=total_risk,
-    )
+    fp = filtered_in_memory(pass_input, estimates, options.estimates == "reprocess")
+    batches = PassBatches(fp, options, options.quiet)
+    collector = Collector()
+    batches.run([collector], max(fp.epochs.rows, 1))
+    return collector.result(batches)
 
 
 # ---------------------------------------------------------------- outputs
 
 
+class OutputWriters:
+    """The recording and the epoch table of one pass written batch by batch (a sink of
+    ``PassBatches``), into the temporaries of an ``atomic_group``."""
+
+    def __init__(self, rrd: Path, parquet: Path) -> None:
+        self.rrd, self.parquet = rrd, parquet
+        self._stack = contextlib.ExitStack()
+        self.recording = self.table = None
+
+    def __enter__(self) -> OutputWriters:
+        return self
+
+    def add(self, batch: AnalysisResult) -> None:
+        from rvops.replay.rerun_log import RecordingWriter
+        from rvops.replay.tables import EpochTableWriter
+
+        if self.recording is None:
+            self.recording = self._stack.enter_context(RecordingWriter(self.rrd, batch))
+            self.table = self._stack.enter_context(EpochTableWriter(self.parquet, batch))
+        self.recording.add(batch)
+        self.table.add(batch)
+
+    def finish(self, result: AnalysisResult) -> None:
+        """What needs the whole pass; then the files are complete."""
+        assert self.recording is not None
+        self.recording.finish(result)
+        self._stack.close()
+
+    def __exit__(self, *exc) -> None:
+        self._stack.__exit__(*exc)
+
+
 def write_outputs(result: AnalysisResult, out_rrd: str | Path) -> tuple[Path, Path, Path]:
     """Write the recording, the epoch table and, last, the summary with their sizes and
     hashes (``output_set``): all three appear or none, and a reader can tell a set whose
-    files do not belong together."""
-    from rvops.replay.rerun_log import write_recording
-    from rvops.replay.tables import write_epoch_table, write_summary
-
+    files do not belong together. ``result`` is one batch of ``OutputWriters``."""
     finals = output_paths(Path(out_rrd))
     with atomic_group(list(finals)) as (rrd, parquet, summary):
-        write_recording(result, rrd)
-        write_epoch_table(result, parquet)
-        outputs = manifest({"recording": (finals[0], rrd), "epoch_table": (finals[1], parquet)})
-        write_summary(result, summary, outputs)
+        with OutputWriters(rrd, parquet) as writers:
+            writers.add(result)
+            writers.finish(result)
+        _write_summary(result, finals, rrd, parquet, summary)
     return finals
+
+
+def _write_summary(result, finals, rrd: Path, parquet: Path, summary: Path) -> None:
+    from rvops.replay.tables import write_summary
+
+    outputs = manifest({"recording": (finals[0], rrd), "epoch_table": (finals[1], parquet)})
+    write_summary(result, summary, outputs)
+
+
+def stream_outputs(
+    path: Path, out_rrd: Path, options: AnalysisOptions, batch_epochs: int = STREAM_BATCH_EPOCHS
+) -> tuple[AnalysisResult, tuple[Path, Path, Path]]:
+    """``rvops analyze`` of an MCAP as a stream: read and filter (``stream.stream_filtered_pass``:
+    bad input is found before any output is opened), then assess, monitor and write batch by
+    batch into the output set's temporaries, the summary last. The result holds only the
+    summary's per-epoch columns (``batches.PassScalars``)."""
+    from rvops.replay.stream import stream_filtered_pass
+
+    fp = stream_filtered_pass(path, options, batch_epochs)
+    finals = output_paths(Path(out_rrd))
+    batches = PassBatches(fp, options, options.quiet)
+    scalars = PassScalars()
+    try:
+        with atomic_group(list(finals)) as (rrd, parquet, summary):
+            with OutputWriters(rrd, parquet) as writers:
+                batches.run([writers, scalars], batch_epochs)
+                result = scalars.result(batches)
+                writers.finish(result)
+            _write_summary(result, finals, rrd, parquet, summary)
+    finally:
+        fp.epochs.close()
+        fp.measurements.close()
+    return result, finals
 
 
 @dataclass(frozen=True)
@@ -169,10 +216,10 @@ def analyze_file(
     out_rrd = out_rrd or path.with_suffix(".rrd")
     check_outputs(output_paths(Path(out_rrd)), [path, *other_inputs])
     if chief_oem is None:
-        result = analyze_run(path, options)
-    else:
-        from rvops.replay.oem_pair import read_oem_pair
+        result, (rrd, parquet, summary) = stream_outputs(path, Path(out_rrd), options)
+        return AnalyzedFile(result, rrd, parquet, summary)
+    from rvops.replay.oem_pair import read_oem_pair
 
-        result = analyze_pass(read_oem_pair(path, Path(chief_oem), options), options)
+    result = analyze_pass(read_oem_pair(path, Path(chief_oem), options), options)
     rrd, parquet, summary = write_outputs(result, out_rrd)
     return AnalyzedFile(result, rrd, parquet, summary)

@@ -6,7 +6,7 @@ import numpy as np
 
 from rvops import __version__
 from rvops.replay.config import AnalysisConfig
-from rvops.replay.events import build_events, navigation_notes, state_reasons
+from rvops.replay.events import batch_events, navigation_notes, pass_events, state_reasons
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.read import Origin, PassInput, Telemetry, truth_at
 from rvops.replay.result import (
@@ -33,19 +33,76 @@ def build_result(
     exposure: FaultExposure,
     total_risk,
 ) -> AnalysisResult:
-    """The AnalysisResult of one pass from the outputs of every stage."""
-    meta, origin = pass_input.metadata, pass_input.origin
-    skipped = dict(origin.skipped)
-    if estimates.unapplied_maneuvers:
-        skipped["maneuver_outside_measurements"] = estimates.unapplied_maneuvers
+    """The AnalysisResult of one pass from the outputs of every stage (a pass of one batch)."""
+    epochs = batch_epochs(
+        pass_input, options, estimates, integrity, assessment_config, assessment,
+        monitor_result, exposure, total_risk,
+    )  # fmt: skip
+    measurements = measurement_series(pass_input.telemetry, estimates, options)
+    aborts = list(monitor_result.aborts)
+    return pass_result(
+        pass_input,
+        options,
+        assessment_config=assessment_config,
+        exposure=exposure,
+        total_risk=total_risk,
+        epochs=epochs,
+        measurements=measurements,
+        arcs=predicted_arcs(assessment, options.config),
+        aborts=aborts,
+        nav_events=list(estimates.nav_events),
+        detected_maneuvers=list(estimates.detected_maneuvers),
+        unapplied_maneuvers=estimates.unapplied_maneuvers,
+        events=[batch_events(epochs, measurements, aborts)],
+    )
+
+
+def batch_epochs(
+    pass_input: PassInput,
+    options: AnalysisOptions,
+    estimates: Estimates,
+    integrity,
+    assessment_config,
+    assessment,
+    monitor_result,
+    exposure: FaultExposure,
+    total_risk,
+    t_first_s: float | None = None,
+) -> EpochArrays:
+    """The per-epoch series of a batch of epochs (``t_first_s``: the pass's first epoch)."""
     epochs = epoch_arrays(
         estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry
     )
     add_verdict_series(
-        epochs, estimates, integrity, assessment, assessment_config, monitor_result, options
-    )
-    measurements = measurement_series(pass_input.telemetry, estimates, options)
-    aborts = list(monitor_result.aborts)
+        epochs, estimates, integrity, assessment, assessment_config, monitor_result, options,
+        t_first_s,
+    )  # fmt: skip
+    return epochs
+
+
+def pass_result(
+    pass_input: PassInput,
+    options: AnalysisOptions,
+    *,
+    assessment_config,
+    exposure: FaultExposure,
+    total_risk,
+    epochs: EpochArrays,
+    measurements: MeasurementSeries,
+    arcs: PredictedArcs,
+    aborts: list,
+    nav_events: list,
+    detected_maneuvers: list,
+    unapplied_maneuvers: int,
+    events: list[tuple],
+) -> AnalysisResult:
+    """The AnalysisResult of a pass (or of a batch of it): run-level values from the input
+    and the stages, ``total_risk`` the pass's (so far), ``events`` the batches'
+    ``events.batch_events`` (the notes about the input are added here)."""
+    meta, origin = pass_input.metadata, pass_input.origin
+    skipped = dict(origin.skipped)
+    if unapplied_maneuvers:
+        skipped["maneuver_outside_measurements"] = unapplied_maneuvers
     notes = telemetry_notes(pass_input.telemetry, skipped, origin)
     return AnalysisResult(
         input_path=origin.path,
@@ -63,18 +120,16 @@ def build_result(
         config=options.config.as_dict(),
         epochs=epochs,
         measurements=measurements,
-        arcs=predicted_arcs(assessment, options.config),
+        arcs=arcs,
         totals={
             "goggin_eq12": total_risk.goggin_total,
             "breger_eq21_exact": total_risk.breger_exact,
             "breger_eq22_overbound": total_risk.breger_overbound,
         },
         aborts=aborts,
-        nav_events=list(estimates.nav_events),
-        detected_maneuvers=list(estimates.detected_maneuvers),
-        events=build_events(
-            epochs, measurements, aborts, notes + navigation_notes(estimates.nav_events)
-        ),
+        nav_events=nav_events,
+        detected_maneuvers=detected_maneuvers,
+        events=pass_events(notes + navigation_notes(nav_events), events),
         skipped=skipped,
         recovered=origin.recovered,
         lost_messages=origin.lost_messages,
@@ -141,11 +196,13 @@ def add_verdict_series(
     assessment_config,
     monitor_result,
     options: AnalysisOptions,
+    t_first_s: float | None = None,
 ) -> None:
-    """The epochs' monitor arming, corridor, navigation integrity and state reasons."""
+    """The epochs' monitor arming, corridor, navigation integrity and state reasons
+    (``t_first_s``: the pass's first epoch, default the first of ``estimates``)."""
     from rvops.safety.monitor import armed_epochs
 
-    epochs.armed = armed_epochs(estimates.t_s, assessment_config.arm_after_s)
+    epochs.armed = armed_epochs(estimates.t_s, assessment_config.arm_after_s, t_first_s)
     if monitor_result.in_corridor is not None:
         epochs.in_corridor = monitor_result.in_corridor
     if integrity is not None:
@@ -192,12 +249,20 @@ def measurement_series(
     return MeasurementSeries(t, pos, np.ones(t.size, bool), np.full(t.size, np.nan))
 
 
-def predicted_arcs(assessment, cfg: AnalysisConfig) -> PredictedArcs:
-    """Arcs for the recording, at most ``cfg.max_arcs`` epochs (evenly strided)."""
+def predicted_arcs(
+    assessment, cfg: AnalysisConfig, pass_epochs: int | None = None, first_epoch: int = 0
+) -> PredictedArcs:
+    """Arcs for the recording, at most ``cfg.max_arcs`` epochs of the pass (evenly strided).
+    For a batch of a pass: ``pass_epochs`` the pass's epoch count, ``first_epoch`` the
+    batch's first; the indices are the batch's."""
     a = assessment
     n = a.t_s.size
-    stride = max(1, -(-n // cfg.max_arcs)) if cfg.max_arcs else n + 1
-    idx = np.arange(0, n, stride) if cfg.max_arcs else np.zeros(0, np.int64)
+    total = n if pass_epochs is None else pass_epochs
+    stride = max(1, -(-total // cfg.max_arcs)) if cfg.max_arcs else total + 1
+    first = -(-first_epoch // stride) * stride  # the first strided epoch in the batch
+    idx = np.arange(first, first_epoch + n, stride) - first_epoch
+    if not cfg.max_arcs:
+        idx = np.zeros(0, np.int64)
     j = cfg.arc_ellipsoids
     return PredictedArcs(
         epoch_index=idx,

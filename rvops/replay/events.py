@@ -52,15 +52,18 @@ def navigation_notes(nav_events) -> list[Event]:
     return [Event(float(ev.t_s), "WARN", f"navigation: {ev.text}") for ev in nav_events]
 
 
-def state_change_events(e: EpochArrays) -> list[Event]:
-    """One event per change of safety state (the first epoch's state included)."""
+def state_change_events(e: EpochArrays, previous: str | None = None) -> list[Event]:
+    """One event per change of safety state (the first epoch's state included); ``previous``:
+    the state before the first epoch (a batch of a pass; None: the pass's start)."""
     if len(e) == 0:
         return []
-    idx = np.flatnonzero(np.r_[True, e.state[1:] != e.state[:-1]])
+    first = previous is None or str(e.state[0]) != previous
+    idx = np.flatnonzero(np.r_[first, e.state[1:] != e.state[:-1]])
     out = []
     for i in idx:
         s = str(e.state[i])
-        prev = str(e.state[i - 1]) if i > 0 else "start"
+        before = "start" if previous is None else previous
+        prev = str(e.state[i - 1]) if i > 0 else before
         out.append(
             Event(
                 float(e.t_s[i]),
@@ -105,10 +108,25 @@ def build_events(
     e: EpochArrays, m: MeasurementSeries, aborts: list[AbortRecommendation], notes: list[Event]
 ) -> list[Event]:
     """All events in time order; ``notes`` are extra lines (skipped records, recovery)."""
-    events = [
-        *notes,
-        *state_change_events(e),
-        *rejected_measurement_events(m),
-        *abort_events(aborts),
-    ]
+    return pass_events(notes, [batch_events(e, m, aborts)])
+
+
+def batch_events(
+    e: EpochArrays,
+    m: MeasurementSeries,
+    aborts: list[AbortRecommendation],
+    previous_state: str | None = None,
+) -> tuple[list[Event], list[Event], list[Event]]:
+    """The events of a batch of epochs by kind: state changes, rejections, aborts."""
+    return (
+        state_change_events(e, previous_state),
+        rejected_measurement_events(m),
+        abort_events(aborts),
+    )
+
+
+def pass_events(notes: list[Event], batches: list[tuple]) -> list[Event]:
+    """A pass's events in time order from its notes and its batches' ``batch_events`` (at
+    equal times: notes, state changes, rejections, aborts)."""
+    events = [*notes, *(ev for kind in range(3) for b in batches for ev in b[kind])]
     return sorted(events, key=lambda ev: ev.t_s)

@@ -38,6 +38,9 @@ class Telemetry:
     maneuvers_given: bool = (
         True  # the input has a manoeuvre source (rvops layout, ROS 2 topic/file)
     )
+    # records filtered as they were read and not kept (``rvops.replay.stream``)
+    streamed_measurements: int = 0
+    streamed_onboard: int = 0
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,7 @@ def sha256_file(path: Path, block: int = 1 << 20) -> str:
 def read_file(path: str | Path, options: AnalysisOptions) -> PassInput:
     """Open and read one MCAP pass (every message validated by the reader)."""
     path = Path(path)
-    with _open_reader(path, options) as reader:
+    with open_reader(path, options) as reader:
         total = sum(reader.summary.message_counts.values()) or None
         telemetry = collect(reader.iter_records(), total, options.quiet)
         ros2 = bool(options.topic or options.config.topic)
@@ -83,9 +86,7 @@ def read_file(path: str | Path, options: AnalysisOptions) -> PassInput:
         loss = reader.loss
         recovered = loss.describe() if loss.damaged else None
         lost = loss.messages_lost if loss.damaged else 0
-        origin = Origin(
-            path, sha256_file(path), path.stem, _reader_skipped(reader), recovered, lost
-        )
+        origin = Origin(path, sha256_file(path), path.stem, reader_skipped(reader), recovered, lost)
         return PassInput(reader.metadata, telemetry, origin)
 
 
@@ -165,13 +166,13 @@ def require_data(pass_input: PassInput, options: AnalysisOptions) -> None:
 
     telemetry, origin = pass_input.telemetry, pass_input.origin
     if options.estimates == "onboard":
-        if not telemetry.onboard:
+        if not (telemetry.onboard or telemetry.streamed_onboard):
             raise MissingTopicError(
                 f"{origin.path}: no messages on {schema.TOPIC_ONBOARD_ESTIMATE} "
                 "(needed by --estimates onboard)"
             )
         return
-    if not telemetry.measurements:
+    if not (telemetry.measurements or telemetry.streamed_measurements):
         topic = options.topic or options.config.topic or schema.TOPIC_RELATIVE_POSITION
         lost = f" ({origin.recovered})" if origin.recovered else ""
         raise MissingTopicError(f"{origin.path}: no measurements on {topic}{lost}")
@@ -180,7 +181,7 @@ def require_data(pass_input: PassInput, options: AnalysisOptions) -> None:
 def truth_at(telemetry: Telemetry, t_s: np.ndarray) -> np.ndarray | None:
     """True state (N, 6) at each epoch by linear interpolation of the truth samples (exact at
     a sample's instant); NaN outside the truth span. None when the pass has no truth."""
-    if not telemetry.truth_t:
+    if len(telemetry.truth_t) == 0:
         return None
     truth_t = np.asarray(telemetry.truth_t)
     truth_x = np.asarray(telemetry.truth_x)
@@ -191,7 +192,7 @@ def truth_at(telemetry: Telemetry, t_s: np.ndarray) -> np.ndarray | None:
     )
 
 
-def _open_reader(path: Path, options: AnalysisOptions):
+def open_reader(path: Path, options: AnalysisOptions):
     """RunReader of an rvops MCAP, or of a ROS 2 topic (--topic / [ros2] topic)."""
     cfg = options.config
     default = _default_metadata(cfg.run, "--config")
@@ -234,7 +235,7 @@ def _toml_value(v):
     return v
 
 
-def _reader_skipped(reader) -> dict[str, int]:
+def reader_skipped(reader) -> dict[str, int]:
     """What the reader dropped or reordered during the last iteration, as summary counts."""
     skipped = {k: int(v) for k, v in reader.skipped.items()}
     skipped |= {f"unknown_topic:{t}": int(v) for t, v in reader.skipped_topics.items()}

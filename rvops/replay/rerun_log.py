@@ -134,34 +134,92 @@ def blueprint(result: AnalysisResult) -> rrb.Blueprint:
 
 
 def write_recording(result: AnalysisResult, path: str | Path) -> None:
-    """Write the whole recording of ``result`` to ``path`` (an .rrd), blueprint embedded.
+    """Write the whole recording of ``result`` to ``path`` (an .rrd), blueprint embedded: one
+    batch of ``RecordingWriter``."""
+    with RecordingWriter(path, result) as writer:
+        writer.add(result)
+        writer.finish(result)
 
-    Rerun's file sink writes through a pipe that Python copies into ``path``
-    (``file_pipe.piped_to``): a full disk or a file-size limit is an OSError here, where Rerun
-    would only log it (or hang), and the file is byte for byte what Rerun writes.
+
+class RecordingWriter:
+    """The recording of a pass written batch by batch (``with RecordingWriter(path, first)``:
+    ``add(batch)`` for each batch result in epoch order, then ``finish(result)`` with the pass
+    result, whose per-epoch arrays need only the summary's columns).
+
+    Each batch's series go out as columns at once (Rerun's file sink writes them as they
+    come); what needs the whole pass (the trajectories, the display-scaled ellipsoid, the
+    events, the review aids, the blueprint) is logged by ``finish`` from a few values per
+    epoch kept here. Rerun's file sink writes through a pipe that Python copies into ``path``
+    (``file_pipe.piped_to``): a full disk or a file-size limit is an OSError here, where
+    Rerun would only log it (or hang), and the file is byte for byte what Rerun writes.
     """
-    pass_summary = summary(result)
-    frame = review_frame(result, pass_summary)
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=result.run_id or None)
-    with piped_to(path) as pipe:
-        rec.save(str(pipe), default_blueprint=review_blueprint(frame))
+
+    def __init__(self, path: str | Path, first: AnalysisResult) -> None:
+        self.path = path
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=first.run_id or None)
+        self.previous_state: str | None = None
+        self.kept: dict[str, list[np.ndarray]] = {
+            k: [] for k in ("t_s", "pos", "half", "quat", "trace", "truth", "rejected")
+        }
+        self.has_truth = False
+        self.arcs_logged = self.along_logged = False
+        self._pipe = None
+
+    def __enter__(self) -> RecordingWriter:
+        self._pipe = piped_to(self.path)
+        pipe = self._pipe.__enter__()
+        self.rec.save(str(pipe))
+        return self
+
+    def __exit__(self, *exc) -> None:
         try:
-            _log_all(rec, result, frame.ellipsoid_scale)
-            log_review_aids(rec, result, frame, pass_description(result, pass_summary, frame))
-            rec.flush()
+            self.rec.disconnect()
         finally:
-            rec.disconnect()
+            assert self._pipe is not None
+            self._pipe.__exit__(*exc)
+
+    def add(self, batch: AnalysisResult) -> None:
+        """Log one batch of epochs (and of measurements)."""
+        rec, k = self.rec, self.kept
+        _log_series(rec, batch)
+        half, quat = _log_geometry(rec, batch)
+        e = batch.epochs
+        k["t_s"].append(e.t_s)
+        k["pos"].append(e.x[:, :3].astype(np.float32))
+        k["half"].append(half)
+        k["quat"].append(quat)
+        k["trace"].append(np.trace(e.P[:, :3, :3], axis1=1, axis2=2))
+        if e.truth_x is not None:
+            self.has_truth = True
+            k["truth"].append(e.truth_x[:, :3].astype(np.float32))
+        m = batch.measurements
+        k["rejected"].append(m.position_m[~m.accepted].astype(np.float32))
+        _log_measurements(rec, batch)
+        _log_arcs(rec, batch)
+        n_arcs = int(batch.arcs.epoch_index.shape[0])
+        self.arcs_logged |= n_arcs > 0
+        self.along_logged |= n_arcs > 0 and int(batch.arcs.along_center_m.shape[1]) > 0
+        self.previous_state = _log_states(rec, batch, self.previous_state)
+
+    def finish(self, result: AnalysisResult) -> None:
+        """The parts of the recording that need the whole pass; then flush."""
+        rec = self.rec
+        kept = {name: _joined(parts) for name, parts in self.kept.items()}
+        pass_summary = summary(result)
+        frame = review_frame(result, pass_summary, kept["trace"])
+        _log_properties(rec, result)
+        _log_statics(rec, result)
+        _log_whole_pass_geometry(rec, result, kept, frame.ellipsoid_scale, self.has_truth)
+        _log_rejected(rec, kept["rejected"])
+        _log_arc_styles(rec, self.arcs_logged, self.along_logged)
+        _log_events(rec, result)
+        log_review_aids(rec, result, frame, pass_description(result, pass_summary, frame))
+        rec.send_blueprint(review_blueprint(frame), make_active=False, make_default=True)
+        rec.flush()
 
 
-def _log_all(rec: rr.RecordingStream, result: AnalysisResult, ellipsoid_scale: float) -> None:
-    _log_properties(rec, result)
-    _log_statics(rec, result)
-    _log_series(rec, result)
-    _log_geometry(rec, result, ellipsoid_scale)
-    _log_measurements(rec, result)
-    _log_arcs(rec, result)
-    _log_states(rec, result)
-    _log_events(rec, result)
+def _joined(parts: list[np.ndarray]) -> np.ndarray | None:
+    return np.concatenate(parts) if parts else None
 
 
 def _log_properties(rec: rr.RecordingStream, result: AnalysisResult) -> None:
@@ -273,11 +331,15 @@ def _log_series(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         _send_scalar(rec, result, entity, t, np.asarray(values, dtype=float))
 
 
-def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult, ellipsoid_scale: float) -> None:
+def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult) -> tuple:
+    """The estimate, its 3-sigma ellipsoid and the truth at every epoch of a batch (columns);
+    returns the ellipsoids' (half sizes, float32 quaternions) for the display-scaled copy."""
     epochs = result.epochs
     n = len(epochs)
+    half, quat = ellipsoid_axes(epochs.P[:, :3, :3], result.config["ellipsoid_k"])
+    quat = quat.astype(np.float32)
     if n == 0:
-        return
+        return half, quat
     times = _times(result, epochs.t_s)
     pos = epochs.x[:, :3].astype(np.float32)
     rec.send_columns(
@@ -287,14 +349,33 @@ def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult, ellipsoid_sca
             positions=pos, colors=np.tile(COLOR_ESTIMATE, (n, 1))
         ).partition(_ones(n)),
     )
-    half, quat = ellipsoid_axes(epochs.P[:, :3, :3], result.config["ellipsoid_k"])
     rec.send_columns(
         E_COV,
         indexes=times,
         columns=rr.Ellipsoids3D.columns(
-            centers=pos, half_sizes=half.astype(np.float32), quaternions=quat.astype(np.float32)
+            centers=pos, half_sizes=half.astype(np.float32), quaternions=quat
         ).partition(_ones(n)),
     )
+    if epochs.truth_x is not None:
+        truth = epochs.truth_x[:, :3].astype(np.float32)
+        rec.send_columns(
+            E_TRUTH,
+            indexes=times,
+            columns=rr.Points3D.columns(positions=truth).partition(_ones(n)),
+        )
+    return half, quat
+
+
+def _log_whole_pass_geometry(
+    rec: rr.RecordingStream, result: AnalysisResult, kept: dict, ellipsoid_scale: float, truth
+) -> None:
+    """Styles, the display-scaled ellipsoid (its scale comes from the whole pass) and the
+    trajectories, from the values ``RecordingWriter`` kept per epoch."""
+    if kept["t_s"] is None or kept["t_s"].size == 0:
+        return
+    n = int(kept["t_s"].size)
+    times = _times(result, kept["t_s"])
+    pos = kept["pos"]
     rec.log(E_COV, rr.Ellipsoids3D.from_fields(colors=[COLOR_ELLIPSOID]), static=True)
     # The same ellipsoid enlarged so that it can be seen at the scale of the scene.
     rec.send_columns(
@@ -302,8 +383,8 @@ def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult, ellipsoid_sca
         indexes=times,
         columns=rr.Ellipsoids3D.columns(
             centers=pos,
-            half_sizes=(ellipsoid_scale * half).astype(np.float32),
-            quaternions=quat.astype(np.float32),
+            half_sizes=(ellipsoid_scale * kept["half"]).astype(np.float32),
+            quaternions=kept["quat"],
         ).partition(_ones(n)),
     )
     rec.log(
@@ -316,15 +397,9 @@ def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult, ellipsoid_sca
         static=True,
     )
     rec.log(E_EST_TRAJ, rr.LineStrips3D([pos], colors=[COLOR_ESTIMATE]), static=True)
-    if epochs.truth_x is not None:
-        truth = epochs.truth_x[:, :3].astype(np.float32)
-        rec.send_columns(
-            E_TRUTH,
-            indexes=times,
-            columns=rr.Points3D.columns(positions=truth).partition(_ones(n)),
-        )
+    if truth:
         rec.log(E_TRUTH, rr.Points3D.from_fields(colors=[COLOR_TRUTH]), static=True)
-        rec.log(E_TRUE_TRAJ, rr.LineStrips3D([truth], colors=[COLOR_TRUTH]), static=True)
+        rec.log(E_TRUE_TRAJ, rr.LineStrips3D([kept["truth"]], colors=[COLOR_TRUTH]), static=True)
 
 
 def _log_measurements(rec: rr.RecordingStream, result: AnalysisResult) -> None:
@@ -342,8 +417,10 @@ def _log_measurements(rec: rr.RecordingStream, result: AnalysisResult) -> None:
             positions=measurements.position_m.astype(np.float32), colors=colors
         ).partition(_ones(n)),
     )
-    rejected = measurements.position_m[~measurements.accepted].astype(np.float32)
-    if rejected.size:
+
+
+def _log_rejected(rec: rr.RecordingStream, rejected: np.ndarray | None) -> None:
+    if rejected is not None and rejected.size:
         # All rejected measurements stay visible (static) so outliers are seen at any time.
         rec.log(
             E_MEAS_REJ,
@@ -358,7 +435,6 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
     if n_arcs == 0:
         return
     times = _times(result, result.epochs.t_s[arcs.epoch_index])
-    rec.log(E_ARC, rr.LineStrips3D.from_fields(colors=[COLOR_ARC]), static=True)
     rec.send_columns(
         E_ARC,
         indexes=times,
@@ -374,7 +450,6 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         arcs.pc_max_center_m,
         arcs.pc_max_cov_m2,
         k,
-        COLOR_MAX_PC,
         _ones(n_arcs),
     )
     j = int(arcs.along_center_m.shape[1])
@@ -382,14 +457,22 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         return
     _send_ellipsoids(
         rec, E_ARC_ALONG, times, arcs.along_center_m.reshape(-1, 3),
-        arcs.along_cov_m2.reshape(-1, 3, 3), k, COLOR_ALONG, np.full(n_arcs, j, dtype=np.int64),
+        arcs.along_cov_m2.reshape(-1, 3, 3), k, np.full(n_arcs, j, dtype=np.int64),
     )  # fmt: skip
 
 
-def _send_ellipsoids(rec, entity, times, centers, covs, k, color, partition) -> None:
+def _log_arc_styles(rec: rr.RecordingStream, arcs: bool, along: bool) -> None:
+    """The static styles of the predicted arcs and their ellipsoids (when any was logged)."""
+    if arcs:
+        rec.log(E_ARC, rr.LineStrips3D.from_fields(colors=[COLOR_ARC]), static=True)
+        rec.log(E_ARC_MAXPC, rr.Ellipsoids3D.from_fields(colors=[COLOR_MAX_PC]), static=True)
+    if along:
+        rec.log(E_ARC_ALONG, rr.Ellipsoids3D.from_fields(colors=[COLOR_ALONG]), static=True)
+
+
+def _send_ellipsoids(rec, entity, times, centers, covs, k, partition) -> None:
     """k-sigma ellipsoids of covs (n, 3, 3) at centers (n, 3), ``partition`` rows per time."""
     half, quat = ellipsoid_axes(covs, k)
-    rec.log(entity, rr.Ellipsoids3D.from_fields(colors=[color]), static=True)
     rec.send_columns(
         entity,
         indexes=times,
@@ -401,16 +484,24 @@ def _send_ellipsoids(rec, entity, times, centers, covs, k, color, partition) -> 
     )
 
 
-def _log_states(rec: rr.RecordingStream, result: AnalysisResult) -> None:
+def _log_states(
+    rec: rr.RecordingStream, result: AnalysisResult, previous: str | None
+) -> str | None:
+    """The state changes of a batch (``previous``: the last state before it); returns the
+    batch's last state."""
     epochs = result.epochs
+    if len(epochs) == 0:
+        return previous
     idx = state_changes(epochs.state)
-    if idx.size == 0:
-        return
-    rec.send_columns(
-        E_STATUS,
-        indexes=_times(result, epochs.t_s[idx]),
-        columns=rr.StateChange.columns(state=[str(s) for s in epochs.state[idx]]),
-    )
+    if previous is not None and idx.size and str(epochs.state[0]) == previous:
+        idx = idx[1:]
+    if idx.size:
+        rec.send_columns(
+            E_STATUS,
+            indexes=_times(result, epochs.t_s[idx]),
+            columns=rr.StateChange.columns(state=[str(s) for s in epochs.state[idx]]),
+        )
+    return str(epochs.state[-1])
 
 
 def _log_events(rec: rr.RecordingStream, result: AnalysisResult) -> None:

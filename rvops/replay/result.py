@@ -111,6 +111,13 @@ class PredictedArcs:
     along_center_m: np.ndarray  # (M, J, 3) a few predicted means along the arc
     along_cov_m2: np.ndarray  # (M, J, 3, 3) and their covariances
 
+    @classmethod
+    def empty(cls) -> PredictedArcs:
+        return cls(
+            np.zeros(0, np.int64), np.zeros((0, 0, 3), np.float32), np.zeros((0, 3)),
+            np.zeros((0, 3, 3)), np.zeros((0, 0, 3)), np.zeros((0, 0, 3, 3)),
+        )  # fmt: skip
+
 
 @dataclass
 class MeasurementSeries:

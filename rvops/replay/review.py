@@ -102,19 +102,20 @@ class ReviewFrame:
         return float(np.max(self.scene_hi_m - self.scene_lo_m))
 
 
-def review_frame(result: AnalysisResult, summary: dict) -> ReviewFrame:
-    """The ReviewFrame of a pass from its summary and the scene's size."""
+def review_frame(
+    result: AnalysisResult, summary: dict, position_trace_m2: np.ndarray | None = None
+) -> ReviewFrame:
+    """The ReviewFrame of a pass from its summary and the scene's size; ``position_trace_m2``
+    (N,) the epochs' trace of P[:3, :3] (default: from ``result.epochs.P``)."""
     e = result.epochs
     thr = float(result.config["warning_threshold"])
     t_first, t_last = (float(e.t_s[0]), float(e.t_s[-1])) if len(e) else (0.0, 1.0)
     lo, hi = scene_box(e.x[:, :3] if len(e) else np.zeros((1, 3)), result.hardbody_radius_m)
     extent = float(np.max(hi - lo))
     k = float(result.config["ellipsoid_k"])
-    typical = (
-        math.sqrt(k * float(np.median(np.trace(e.P[:, :3, :3], axis1=1, axis2=2)) / 3))
-        if len(e)
-        else 0.0
-    )
+    if position_trace_m2 is None:
+        position_trace_m2 = np.trace(e.P[:, :3, :3], axis1=1, axis2=2)
+    typical = math.sqrt(k * float(np.median(position_trace_m2)) / 3) if len(e) else 0.0
     dv = [float(np.linalg.norm(v)) for v in result.maneuvers.dv_ric_mps]
     dv += [float(a.dv_mps) for a in result.aborts if a.found]
     dv_max = max(dv, default=0.0)

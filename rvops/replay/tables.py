@@ -7,7 +7,6 @@ go up when a column or field is renamed, removed or changes its meaning.
 from __future__ import annotations
 
 import datetime as dt
-import io
 import json
 import math
 from pathlib import Path
@@ -331,10 +330,44 @@ def epoch_table_metadata(result: AnalysisResult) -> dict[str, str]:
 
 
 def write_epoch_table(result: AnalysisResult, path: Path) -> None:
-    # Encoded in memory, written by Python: a full disk is an OSError (polars wraps it).
-    buffer = io.BytesIO()
-    epoch_table(result).write_parquet(buffer, metadata=epoch_table_metadata(result))
-    Path(path).write_bytes(buffer.getvalue())
+    """The epoch table of ``result``: one batch of ``EpochTableWriter``."""
+    with EpochTableWriter(path, result) as writer:
+        writer.add(result)
+
+
+class EpochTableWriter:
+    """The epoch table written batch by batch: one parquet row group per ``add(batch)``
+    (pyarrow's ParquetWriter), the run-level key-value metadata of the first batch.
+
+    The file is a Python file object, so a full disk or a file-size limit is an OSError."""
+
+    def __init__(self, path: Path, first: AnalysisResult) -> None:
+        self.path, self.metadata = Path(path), epoch_table_metadata(first)
+        self._file = None
+        self._writer = None
+
+    def __enter__(self) -> EpochTableWriter:
+        self._file = open(self.path, "wb")  # closed by __exit__
+        return self
+
+    def add(self, batch: AnalysisResult) -> None:
+        import pyarrow.parquet as pq
+
+        table = epoch_table(batch).to_arrow()
+        if self._writer is None:
+            schema = table.schema.with_metadata(self.metadata)
+            self._writer = pq.ParquetWriter(self._file, schema, compression="zstd")
+        self._writer.write_table(table.cast(self._writer.schema), row_group_size=len(table) or 1)
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if self._writer is None and exc[0] is None:
+                raise ValueError("EpochTableWriter: no batch was added")
+            if self._writer is not None:
+                self._writer.close()
+        finally:
+            assert self._file is not None
+            self._file.close()
 
 
 def write_summary(result: AnalysisResult, path: Path, outputs: dict | None = None) -> None:
