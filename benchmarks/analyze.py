@@ -66,23 +66,22 @@ def write_long_pass(path: Path, n_epochs: int, dt_s: float = 1.0) -> Path:
     return path
 
 
+# ``rvops analyze`` as the CLI runs it (``analyze_file``: read, filter, assess, monitor and
+# write in batches), timed as a whole.
 _CHILD = r"""
 import json, resource, sys, time
 from pathlib import Path
-from rvops.replay.analyze import analyze_run, write_outputs
+from rvops.replay.analyze import analyze_file
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.config import AnalysisConfig
 src, out, model = sys.argv[1], sys.argv[2], sys.argv[3]
 t0 = time.perf_counter()
 cfg = AnalysisConfig(horizon_revs=1.0, grid_points=1000)
-result = analyze_run(src, AnalysisOptions(model=model, config=cfg, quiet=True))
+done = analyze_file(src, out, AnalysisOptions(model=model, config=cfg, quiet=True))
 t1 = time.perf_counter()
-rrd, _, _ = write_outputs(result, out)
-t2 = time.perf_counter()
 ru = resource.getrusage(resource.RUSAGE_SELF)
-print(json.dumps({"analyze_s": t1 - t0, "write_s": t2 - t1, "total_s": t2 - t0,
-                  "cpu_s": ru.ru_utime + ru.ru_stime,
-                  "epochs": len(result.epochs), "rrd_mb": Path(rrd).stat().st_size / 1e6,
+print(json.dumps({"total_s": t1 - t0, "cpu_s": ru.ru_utime + ru.ru_stime,
+                  "epochs": len(done.result.epochs), "rrd_mb": Path(done.rrd).stat().st_size / 1e6,
                   "maxrss_mb": ru.ru_maxrss / 1024}))
 """
 
@@ -203,7 +202,7 @@ def run(quick: bool) -> list[BenchRow]:
                 target=f"<= {TARGET_S:g} s wall" if not quick else "",
                 verdict=("PASS" if ok else "OVER") if not quick else "",
                 note=(
-                    f"analyse {m['analyze_s']:.2f} s + write {m['write_s']:.2f} s (+ start-up), "
+                    f"analyse and write {m['total_s']:.2f} s (+ start-up), "
                     f"peak RSS {m['maxrss_mb']:.0f} MB (<= 1024), .rrd {m['rrd_mb']:.1f} MB (<= 100)"
                 ),
             )

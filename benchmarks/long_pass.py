@@ -44,8 +44,8 @@ def run(quick: bool) -> list[BenchRow]:
                 "long_pass", f"{n}-epoch 1 Hz pass end to end (simplified)", m["cpu_s"], m["wall_s"], 1,
                 f"<= {CPU_TARGET_S:g} CPU-s, <= {RSS_TARGET_MB:g} MB" if full else "",
                 ("PASS" if ok else "OVER") if full else "",
-                f"peak RSS {m['maxrss_mb']:.0f} MB; analyse {m['analyze_s']:.1f} s + write "
-                f"{m['write_s']:.1f} s wall; {1e3 * m['cpu_s'] / n:.3f} ms CPU per epoch incl. start-up; "
+                f"peak RSS {m['maxrss_mb']:.0f} MB; analyse and write (streamed) {m['total_s']:.1f} s "
+                f"wall; {1e3 * m['cpu_s'] / n:.3f} ms CPU per epoch incl. start-up; "
                 f".rrd {m['rrd_mb']:.0f} MB",
             )
         ]  # fmt: skip
