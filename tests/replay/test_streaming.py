@@ -64,6 +64,17 @@ def test_batches_at_block_multiples_give_the_same_bits(sample, in_memory, tmp_pa
     assert_same_outputs(in_memory[1], out)
 
 
+def test_onboard_estimates_streamed_equal_the_in_memory_analysis(sample, tmp_path):
+    options = AnalysisOptions(estimates="onboard")
+    whole = tmp_path / "whole" / "s.rrd"
+    whole.parent.mkdir()
+    write_outputs(analyze_run(sample, options), whole)
+    streamed = tmp_path / "streamed" / "s.rrd"
+    streamed.parent.mkdir()
+    stream_outputs(sample, streamed, options, 500)
+    assert_same_outputs(whole, streamed)
+
+
 @pytest.mark.parametrize("kind", ["maneuver", "state"])
 def test_a_batch_starting_at_a_manoeuvre_a_rejection_or_a_state_change(
     sample, in_memory, tmp_path, kind
