@@ -78,16 +78,25 @@ def read_file(path: str | Path, options: AnalysisOptions) -> PassInput:
     with open_reader(path, options) as reader:
         total = sum(reader.summary.message_counts.values()) or None
         telemetry = collect(reader.iter_records(), total, options.quiet)
-        ros2 = bool(options.topic or options.config.topic)
-        maneuver_topic = options.maneuver_topic or options.config.maneuver_topic
-        telemetry.maneuvers_given = not ros2 or maneuver_topic is not None
+        telemetry.maneuvers_given = maneuver_source_given(options)
         if options.maneuvers is not None:
             add_maneuver_file(telemetry, options, path)
-        loss = reader.loss
-        recovered = loss.describe() if loss.damaged else None
-        lost = loss.messages_lost if loss.damaged else 0
-        origin = Origin(path, sha256_file(path), path.stem, reader_skipped(reader), recovered, lost)
-        return PassInput(reader.metadata, telemetry, origin)
+        return PassInput(reader.metadata, telemetry, reader_origin(reader, path))
+
+
+def maneuver_source_given(options: AnalysisOptions) -> bool:
+    """Does the input have a source of manoeuvres (rvops layout, a ROS 2 manoeuvre topic)?"""
+    ros2 = bool(options.topic or options.config.topic)
+    maneuver_topic = options.maneuver_topic or options.config.maneuver_topic
+    return not ros2 or maneuver_topic is not None
+
+
+def reader_origin(reader, path: Path) -> Origin:
+    """Where a file's records came from, once the reader has read them (skips, losses)."""
+    loss = reader.loss
+    recovered = loss.describe() if loss.damaged else None
+    lost = loss.messages_lost if loss.damaged else 0
+    return Origin(path, sha256_file(path), path.stem, reader_skipped(reader), recovered, lost)
 
 
 def read_records(
@@ -150,14 +159,19 @@ def add_maneuver_file(telemetry: Telemetry, options: AnalysisOptions, path: Path
     from rvops.telemetry.records import to_impulsive_maneuver
 
     if telemetry.maneuvers or telemetry.not_executed:
-        raise ConfigError(
-            f"--maneuvers {options.maneuvers}: {path} already carries its manoeuvres; "
-            "--maneuvers is for input without them (ROS 2 bags)"
-        )
+        raise two_maneuver_sources(options, path)
     records = load_maneuvers(options.maneuvers, options.config)
     telemetry.maneuvers.extend(to_impulsive_maneuver(m) for m in records if m.executed)
     telemetry.not_executed.extend(m for m in records if not m.executed)
     telemetry.maneuvers_given = True
+
+
+def two_maneuver_sources(options: AnalysisOptions, path: Path) -> ConfigError:
+    """The error of an input that carries manoeuvres analysed with --maneuvers FILE."""
+    return ConfigError(
+        f"--maneuvers {options.maneuvers}: {path} already carries its manoeuvres; "
+        "--maneuvers is for input without them (ROS 2 bags)"
+    )
 
 
 def require_data(pass_input: PassInput, options: AnalysisOptions) -> None:

@@ -31,10 +31,11 @@ from rvops.replay.read import (
     PassInput,
     Telemetry,
     add_maneuver_file,
+    maneuver_source_given,
     open_reader,
-    reader_skipped,
+    reader_origin,
     require_data,
-    sha256_file,
+    two_maneuver_sources,
 )
 from rvops.replay.stages import detects_maneuvers, filter_for, recovery_config
 
@@ -121,10 +122,7 @@ def stream_filtered_pass(
     path = Path(path)
     with open_reader(path, options) as reader:
         total = sum(reader.summary.message_counts.values()) or None
-        telemetry = Telemetry()
-        ros2 = bool(options.topic or options.config.topic)
-        maneuver_topic = options.maneuver_topic or options.config.maneuver_topic
-        telemetry.maneuvers_given = not ros2 or maneuver_topic is not None
+        telemetry = Telemetry(maneuvers_given=maneuver_source_given(options))
         if options.maneuvers is not None:
             add_maneuver_file(telemetry, options, path)
         provisional = PassInput(reader.metadata, telemetry, Origin(path, "", path.stem, {}))
@@ -140,11 +138,7 @@ def stream_filtered_pass(
         if truth[0]:
             telemetry.truth_t = np.frombuffer(truth[0], dtype=float).copy()
             telemetry.truth_x = np.frombuffer(truth[1], dtype=float).reshape(-1, 6).copy()
-        loss = reader.loss
-        recovered = loss.describe() if loss.damaged else None
-        lost = loss.messages_lost if loss.damaged else 0
-        origin = Origin(path, sha256_file(path), path.stem, reader_skipped(reader), recovered, lost)
-        pass_input = PassInput(reader.metadata, telemetry, origin)
+        pass_input = PassInput(reader.metadata, telemetry, reader_origin(reader, path))
     require_data(pass_input, options)
     return stream.finish(pass_input)
 
@@ -172,7 +166,7 @@ def _take(rec, telemetry: Telemetry, stream: _StreamFilter, truth: tuple, option
             stream.add_measurements([m])
     elif isinstance(rec, ManeuverRecord):
         if options.maneuvers is not None:
-            add_maneuver_file(Telemetry(maneuvers=[rec]), options, path)  # the ConfigError
+            raise two_maneuver_sources(options, path)
         if rec.executed:
             burn = to_impulsive_maneuver(rec)
             telemetry.maneuvers.append(burn)
