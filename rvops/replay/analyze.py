@@ -17,7 +17,6 @@ the nonlinear J2 dynamics at the instants the indicators select.
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,11 +83,12 @@ def analyze_pass(pass_input: PassInput, options: AnalysisOptions) -> AnalysisRes
 
 class OutputWriters:
     """The recording and the epoch table of one pass written batch by batch (a sink of
-    ``PassBatches``), into the temporaries of an ``atomic_group``."""
+    ``PassBatches``), into the temporaries of an ``atomic_group``. A write error names its
+    file; when the epoch table fails the recording is ended first, so that a disk the
+    recording filled is reported on the recording (as when the files were written in turn)."""
 
     def __init__(self, rrd: Path, parquet: Path) -> None:
         self.rrd, self.parquet = rrd, parquet
-        self._stack = contextlib.ExitStack()
         self.recording = self.table = None
 
     def __enter__(self) -> OutputWriters:
@@ -99,19 +99,34 @@ class OutputWriters:
         from rvops.replay.tables import EpochTableWriter
 
         if self.recording is None:
-            self.recording = self._stack.enter_context(RecordingWriter(self.rrd, batch))
-            self.table = self._stack.enter_context(EpochTableWriter(self.parquet, batch))
+            self.recording = RecordingWriter(self.rrd, batch).__enter__()
+            self.table = EpochTableWriter(self.parquet, batch).__enter__()
         self.recording.add(batch)
-        self.table.add(batch)
+        self._table(lambda table: table.add(batch))
+
+    def _table(self, action) -> None:
+        try:
+            action(self.table)
+        except OSError as error:
+            error.filename = error.filename or str(self.parquet)
+            self.recording.close()  # its own error first, if it has one
+            raise
 
     def finish(self, result: AnalysisResult) -> None:
         """What needs the whole pass; then the files are complete."""
         assert self.recording is not None
         self.recording.finish(result)
-        self._stack.close()
+        self.recording.close()
+        self._table(lambda table: table.__exit__(None, None, None))
+        self.table = None
 
     def __exit__(self, *exc) -> None:
-        self._stack.__exit__(*exc)
+        try:
+            if self.recording is not None:
+                self.recording.close(*exc)
+        finally:
+            if self.table is not None:
+                self.table.__exit__(*exc)
 
 
 def write_outputs(result: AnalysisResult, out_rrd: str | Path) -> tuple[Path, Path, Path]:

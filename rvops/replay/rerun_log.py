@@ -172,11 +172,22 @@ class RecordingWriter:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.close(*exc)
+
+    def close(self, *exc) -> None:
+        """End the recording (once): the file is complete, or its write error (an OSError
+        naming the file) is raised."""
+        pipe, self._pipe = self._pipe, None
+        if pipe is None:
+            return
         try:
             self.rec.disconnect()
         finally:
-            assert self._pipe is not None
-            self._pipe.__exit__(*exc)
+            try:
+                pipe.__exit__(*(exc or (None, None, None)))
+            except OSError as error:
+                error.filename = error.filename or str(self.path)
+                raise
 
     def add(self, batch: AnalysisResult) -> None:
         """Log one batch of epochs (and of measurements)."""

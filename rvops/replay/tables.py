@@ -9,6 +9,8 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -339,7 +341,11 @@ class EpochTableWriter:
     """The epoch table written batch by batch: one parquet row group per ``add(batch)``
     (pyarrow's ParquetWriter), the run-level key-value metadata of the first batch.
 
-    The file is a Python file object, so a full disk or a file-size limit is an OSError."""
+    The row groups go to an anonymous temporary file and are copied into ``path`` when the
+    writer closes: the output folder receives the table after the recording is complete, as
+    when the files were written one after the other (a full disk is reported on the file
+    that filled it). Python writes both files, so a full disk or a file-size limit is an
+    OSError."""
 
     def __init__(self, path: Path, first: AnalysisResult) -> None:
         self.path, self.metadata = Path(path), epoch_table_metadata(first)
@@ -347,7 +353,7 @@ class EpochTableWriter:
         self._writer = None
 
     def __enter__(self) -> EpochTableWriter:
-        self._file = open(self.path, "wb")  # closed by __exit__
+        self._file = tempfile.TemporaryFile(prefix="rvops-")  # closed by __exit__
         return self
 
     def add(self, batch: AnalysisResult) -> None:
@@ -360,13 +366,24 @@ class EpochTableWriter:
         self._writer.write_table(table.cast(self._writer.schema), row_group_size=len(table) or 1)
 
     def __exit__(self, *exc) -> None:
+        failed = bool(exc) and exc[0] is not None
+        assert self._file is not None
         try:
-            if self._writer is None and exc[0] is None:
+            writer, self._writer = self._writer, None
+            if writer is not None:
+                try:
+                    writer.close()
+                except Exception:
+                    if not failed:  # after a failure the table is discarded: the first error
+                        raise
+            if failed:
+                return
+            if writer is None:
                 raise ValueError("EpochTableWriter: no batch was added")
-            if self._writer is not None:
-                self._writer.close()
+            self._file.seek(0)
+            with open(self.path, "wb") as out:
+                shutil.copyfileobj(self._file, out, 1 << 20)
         finally:
-            assert self._file is not None
             self._file.close()
 
 
