@@ -4,8 +4,10 @@
   RTN frame (= rvops' RIC), with its covariance at every epoch;
 - ``NAME.episodeK.cdm``: one CDM per WARNING/ABORT episode (a maximal run of epochs in
   either state), at the episode's maximum Pc: TCA = the instant of that maximum, the relative
-  state and covariance there (the epoch's estimate propagated by the CW state transition,
-  Goggin's simplified model), miss distance, Pc with its method, the hard-body radius.
+  state and covariance there (the epoch's estimate carried to TCA by the model the pass was
+  analysed with: the CW state transition for Goggin's simplified model, the unscented
+  transform through two-body + J2 for hifi), miss distance, Pc with its method, the
+  hard-body radius.
 
 Reads the epoch table and summary that ``rvops analyze`` wrote (given the .rrd, the
 .summary.json or the .epochs.parquet), or analyses an MCAP in memory first.
@@ -28,6 +30,7 @@ from rvops.errors import InputError
 from rvops.frames import ric_to_inertial
 from rvops.replay.analyze import output_paths
 from rvops.replay.tables import covariance_column
+from rvops.safety.predictor import unscented_states
 from rvops.telemetry.ccsds import (
     CdmObject,
     Conjunction,
@@ -144,10 +147,8 @@ def conjunction(run: AnalysedRun, first: int, last: int, number: int) -> Conjunc
     t_k = float(t["t_s"][k])
     tca_s = float(t["pc_max_time_s"][k])
     chief = chief_of(run)
-    phi = cw_stm(chief.mean_motion_rad_s, tca_s - t_k)  # Goggin's simplified model (CW)
-    x = phi @ states(t)[k]
-    P = phi @ covariances(t[k : k + 1])[0] @ phi.T
     hifi = run.summary.get("model") == "hifi"
+    x, P = state_at_tca(chief, t_k, states(t)[k], covariances(t[k : k + 1])[0], tca_s, hifi)
     target = chief_state_at(chief, np.array([tca_s]), j2=hifi)[0]
     chaser = ric_to_inertial(target, x)
     s = run.summary
@@ -173,6 +174,17 @@ def conjunction(run: AnalysedRun, first: int, last: int, number: int) -> Conjunc
             "of the chief elements",
         ),
     )
+
+
+def state_at_tca(
+    chief: ChiefOrbit, t_s: float, x: np.ndarray, P: np.ndarray, tca_s: float, hifi: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The estimate (x, P) of epoch t_s carried to tca_s by the analysis' prediction model."""
+    if hifi:  # Goggin's hifi re-evaluation: unscented transform through two-body + J2
+        mean, cov = unscented_states(t_s, x, P, chief, [tca_s - t_s], j2=True)
+        return mean[0], cov[0]
+    phi = cw_stm(chief.mean_motion_rad_s, tca_s - t_s)  # Goggin's simplified model (CW)
+    return phi @ x, phi @ P @ phi.T
 
 
 @dataclass(frozen=True)

@@ -194,7 +194,7 @@ def predict_arc(
     return means, np.moveaxis(cov_to_pairs(cov), -1, 1)
 
 
-def unscented_positions(
+def unscented_states(
     t0_s: float,
     x: np.ndarray,
     P: np.ndarray,
@@ -204,7 +204,8 @@ def unscented_positions(
     drag: DragModel | None = None,
     kappa: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Goggin's UT re-evaluation: mean (K, 3) m and covariance (K, 3, 3) m^2 at tau_s (K,).
+    """Goggin's UT re-evaluation: mean (K, 6) and covariance (K, 6, 6) of the relative state
+    (m, m/s) at tau_s (K,) after epoch t0_s.
 
     The 2n+1 sigma points of (x, P) at epoch t0_s are integrated through the nonlinear
     inertial dynamics (J2, optional drag) as one stacked system, and recombined at each
@@ -218,12 +219,10 @@ def unscented_positions(
     lam, w_mean, w_cov = sigma_weights(6, 1.0, 0.0, kappa)
     chi = sigma_points(x, P, lam, "unscented transform")
     states = propagate_relative(chief, chi, t0_s + t_grid, j2=j2, drag=drag, t0_s=t0_s)
-    idx = np.searchsorted(t_grid, tau)
-    pos = states[:, idx, :3]  # (2n+1, K, 3)
-    mean = np.einsum("s,ski->ki", w_mean, pos)
-    d = pos - mean
-    cov = np.einsum("s,ski,skj->kij", w_cov, d, d)
-    return mean, cov
+    at_tau = states[:, np.searchsorted(t_grid, tau)]  # (2n+1, K, 6)
+    mean = np.einsum("s,ski->ki", w_mean, at_tau)
+    d = at_tau - mean
+    return mean, np.einsum("s,ski,skj->kij", w_cov, d, d)
 
 
 def unscented_positions_epochs(
@@ -235,7 +234,7 @@ def unscented_positions_epochs(
     j2: bool = True,
     kappa: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``unscented_positions`` for E epochs at once: means (E, T, 3) m and covariances
+    """The positions of ``unscented_states`` for E epochs at once: means (E, T, 3) m and covariances
     (E, T, 3, 3) m^2 at the relative times tau_s (T,) after each epoch t0_s (E,) from x
     (E, 6), P (E, 6, 6). Every epoch's sigma points are integrated in ONE stacked system
     (``orbit.propagate_relative_epochs``; no drag)."""

@@ -3,12 +3,15 @@ episode, read back with the same library (its validate() is part of reading)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from rvops.bodies import ChiefOrbit, get_body
 from rvops.cli import main as cli_main
 from rvops.dynamics.cw import cw_stm
+from rvops.dynamics.orbit import propagate_relative
 from rvops.errors import InputError
 from rvops.frames import inertial_delta_to_ric
 from rvops.replay import analyze, export
@@ -61,6 +64,30 @@ def test_one_cdm_per_episode_at_its_maximum_pc(analysed, tmp_path):
     assert cdm.miss_distance_m == pytest.approx(np.linalg.norm((phi @ r.epochs.x[k])[:3]))
     np.testing.assert_allclose(cdm.chaser.cov_rtn, phi @ r.epochs.P[k] @ phi.T, rtol=1e-9)
     assert not cdm.target.cov_rtn.any()
+
+
+def test_a_hifi_pass_carries_its_estimate_to_tca_through_j2(synth, tmp_path):
+    # The TCA state of a hifi pass comes from the nonlinear two-body + J2 dynamics, checked
+    # against an independent propagation of the mean (orbit.propagate_relative) and the
+    # covariance through a finite-difference state transition of the same integrator; the
+    # CW transition misses the J2 and eccentricity terms by decimetres over 3000 s.
+    e = dataclasses.replace(synth.epochs, pc_max_time_s=synth.epochs.t_s + 3000.0)
+    run = dataclasses.replace(synth, model="hifi", epochs=e)
+    rrd, _, _ = analyze.write_outputs(run, tmp_path / "hifi.rrd")
+    cdm = read_cdm(export.export_run(rrd, tmp_path / "ccsds").cdms[0])
+    first, last = export.episodes(run.epochs.state)[0]
+    k = first + int(np.argmax(run.epochs.pc_max[first : last + 1]))
+    t0, x, P = run.epochs.t_s[k], run.epochs.x[k], run.epochs.P[k]
+    chief = ChiefOrbit(get_body(run.central_body), **run.chief_elements)
+    times = t0 + np.array([0.0, 3000.0])
+    step = np.diag([1e-3, 1e-3, 1e-3, 1e-6, 1e-6, 1e-6])
+    probes = np.concatenate([x[None], x + step, x - step])
+    out = propagate_relative(chief, probes, times, j2=True, t0_s=t0)[:, -1]
+    phi = (out[1:7] - out[7:13]).T / (2 * np.diag(step))
+    np.testing.assert_allclose(cdm.relative_state_m, out[0], atol=1e-3)
+    np.testing.assert_allclose(cdm.chaser.cov_rtn, phi @ P @ phi.T, rtol=1e-3, atol=1e-12)
+    cw = cw_stm(chief.mean_motion_rad_s, 3000.0) @ x
+    assert np.linalg.norm(cw[:3] - out[0, :3]) > 0.05
 
 
 def test_the_cdm_objects_states_agree_with_its_relative_state(analysed, tmp_path):

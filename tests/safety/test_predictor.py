@@ -15,8 +15,8 @@ from rvops.safety.predictor import (
     predict,
     predict_cw,
     prediction_grid,
-    unscented_positions,
     unscented_positions_epochs,
+    unscented_states,
 )
 
 MC_SAMPLES = 20_000
@@ -34,6 +34,12 @@ CHIEF = ChiefOrbit.circular(MARS, 480e3)
 X0 = np.array([1.0, 50.0, -2.0, 0.002, -0.001, 0.0015])
 P0 = np.diag([0.1, 0.2, 0.1, 1e-4, 2e-4, 1e-4]) ** 2
 P0[0, 4] = P0[4, 0] = 0.3 * 0.1 * 2e-4
+
+
+def unscented_positions(*args, **kwargs):
+    """The position block of ``unscented_states``."""
+    m, c = unscented_states(*args, **kwargs)
+    return m[:, :3], c[:, :3, :3]
 
 
 def test_cw_prediction_matches_independent_monte_carlo():
