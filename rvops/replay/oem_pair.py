@@ -2,10 +2,11 @@
 with covariance, as a flight-dynamics team delivers them (docs/ccsds.md, "Reading").
 
 At every deputy epoch the relative position deputy − chief is taken in the chief's RIC frame
-and becomes a position fix; its covariance is the sum of the two objects' position
-covariances (independent orbit determinations), each the latest one at or before the epoch,
-rotated from its COV_REF_FRAME (the ephemeris frame, or the object's own RTN) into the chief's
-RIC. The run epoch is the first deputy epoch; the chief's orbit is the osculating elements of
+and becomes a position fix (the chief's state there is its ephemeris state, or interpolated
+between its states by Lagrange's formula, with a checked error); its covariance is the sum of
+the two objects' position covariances (independent orbit determinations), each the latest
+one at or before the epoch, rotated from its COV_REF_FRAME (the ephemeris frame, or the
+object's own RTN) into the chief's RIC. The run epoch is the first deputy epoch; the chief's orbit is the osculating elements of
 its first state. What an OEM cannot say (hard-body radius, fault probabilities) comes from the
 analysis config, and its absence is a configuration error.
 """
@@ -29,10 +30,15 @@ from rvops.telemetry.records import MeasurementRecord, RunMetadata
 INERTIAL_FRAMES = ("EME2000", "J2000", "ICRF", "GCRF", "TOD", "MOD")
 LOCAL_FRAMES = ("RTN", "RIC", "RSW")  # the object's own radial / along / normal axes
 EPOCH_MATCH_NS = 1_000  # a deputy epoch and a chief epoch within 1 us are the same instant
+LAGRANGE_POINTS = 9  # degree 8; flight-dynamics OEMs commonly state degree 7 to 9
+# The error estimate: the degree-8 and the degree-7 interpolant (the 8 states nearest the
+# epoch) may differ by at most this, a tenth of a typical 0.1 m fix sigma.
+INTERPOLATION_CHECK_M = 0.01
 
 
 def one_ephemeris(path: Path) -> Ephemeris:
-    """The OEM's segments joined into one ephemeris (they must share object, centre, frame)."""
+    """The OEM's segments joined into one ephemeris sorted by epoch (they must share object,
+    centre, frame)."""
     segments = read_oem(path)
     if not segments:
         raise InputError(f"{path}: an OEM without a segment")
@@ -47,10 +53,12 @@ def one_ephemeris(path: Path) -> Ephemeris:
         )
     if first.time_system.upper() != "UTC":
         raise InputError(f"{path}: TIME_SYSTEM {first.time_system}: only UTC is read")
+    epoch_ns = np.concatenate([s.epoch_ns for s in segments])
+    order = np.argsort(epoch_ns, kind="stable")  # segments in any order, states by epoch
     return dataclasses.replace(
         first,
-        epoch_ns=np.concatenate([s.epoch_ns for s in segments]),
-        states_m=np.concatenate([s.states_m for s in segments]),
+        epoch_ns=epoch_ns[order],
+        states_m=np.concatenate([s.states_m for s in segments])[order],
         cov_epoch_ns=np.concatenate([s.cov_epoch_ns for s in segments]),
         covs_m2=np.concatenate([s.covs_m2 for s in segments]),
         cov_frames=tuple(f for s in segments for f in s.cov_frames),
@@ -72,17 +80,63 @@ def position_cov_inertial(eph: Ephemeris, epoch_ns: np.ndarray, path: Path) -> n
     if unknown:
         raise InputError(f"{path}: COV_REF_FRAME {unknown[0]}: expected {eph.frame} or RTN")
     if np.any(local):
-        states = state_at(eph, epoch_ns[local])
+        states = state_at(eph, epoch_ns[local], path)
         C, _ = ric_basis(states)  # rows: the object's R, T, N axes in inertial coordinates
         covs = covs.copy()
         covs[local] = np.einsum("nki,nkl,nlj->nij", C, covs[local], C)
     return covs
 
 
-def state_at(eph: Ephemeris, epoch_ns: np.ndarray) -> np.ndarray:
-    """The ephemeris states at ``epoch_ns`` (each must be one of its epochs)."""
-    idx = np.clip(np.searchsorted(eph.epoch_ns, epoch_ns), 0, eph.epoch_ns.size - 1)
-    return eph.states_m[idx]
+def state_at(eph: Ephemeris, epoch_ns: np.ndarray, path: Path) -> np.ndarray:
+    """(N, 6) states of the ephemeris (sorted by epoch) at ``epoch_ns``: its own state within
+    EPOCH_MATCH_NS, else Lagrange interpolation over the LAGRANGE_POINTS nearest states
+    (what an OEM states as INTERPOLATION = LAGRANGE), refused outside its span or where the
+    degree-7 check differs by more than INTERPOLATION_CHECK_M (too sparse)."""
+    t = eph.epoch_ns
+    j = np.clip(np.searchsorted(t, epoch_ns), 0, t.size - 1)
+    j_near = np.where((j > 0) & (np.abs(t[j - 1] - epoch_ns) < np.abs(t[j] - epoch_ns)), j - 1, j)
+    out = eph.states_m[j_near].copy()
+    between = np.abs(t[j_near] - epoch_ns) > EPOCH_MATCH_NS
+    if not np.any(between):
+        return out
+    outside = between & ((epoch_ns < t[0]) | (epoch_ns > t[-1]))
+    if np.any(outside) or t.size < LAGRANGE_POINTS:
+        k = int(np.argmax(outside if np.any(outside) else between))
+        raise InputError(
+            f"{path}: no state at or around the epoch of deputy state #{k + 1} "
+            f"(outside its span, or fewer than {LAGRANGE_POINTS} states to interpolate)"
+        )
+    x_s = (epoch_ns[between] - t[0]) / 1e9
+    start = np.clip(j[between] - LAGRANGE_POINTS // 2, 0, t.size - LAGRANGE_POINTS)
+    window = start[:, None] + np.arange(LAGRANGE_POINTS)
+    nodes_s = (t[window] - t[0]) / 1e9
+    states = eph.states_m[window]
+    high = np.einsum("nk,nki->ni", lagrange_weights(nodes_s, x_s), states)
+    near = np.sort(np.argsort(np.abs(nodes_s - x_s[:, None]), axis=1)[:, : LAGRANGE_POINTS - 1], 1)
+    low = np.einsum(
+        "nk,nki->ni",
+        lagrange_weights(np.take_along_axis(nodes_s, near, 1), x_s),
+        np.take_along_axis(states, near[..., None], 1),
+    )
+    gap = np.linalg.norm(high[:, :3] - low[:, :3], axis=-1)
+    if np.any(gap > INTERPOLATION_CHECK_M):
+        k = int(np.flatnonzero(between)[np.argmax(gap > INTERPOLATION_CHECK_M)])
+        raise InputError(
+            f"{path}: too sparse to interpolate to the epoch of deputy state #{k + 1} "
+            f"(degree 8 and 7 differ by {gap.max():.3g} m > {INTERPOLATION_CHECK_M:g} m)"
+        )
+    out[between] = high
+    return out
+
+
+def lagrange_weights(nodes_s: np.ndarray, x_s: np.ndarray) -> np.ndarray:
+    """(N, K) weights of the Lagrange interpolant through nodes (N, K) at x (N,)."""
+    k = nodes_s.shape[1]
+    off = ~np.eye(k, dtype=bool)
+    diff = x_s[:, None] - nodes_s  # (N, K)
+    num = np.prod(np.where(off, diff[:, None, :], 1.0), axis=-1)
+    den = np.prod(np.where(off, nodes_s[:, :, None] - nodes_s[:, None, :], 1.0), axis=-1)
+    return num / den
 
 
 def relative_fixes(
@@ -94,22 +148,10 @@ def relative_fixes(
             f"{deputy_path}: CENTER_NAME/REF_FRAME {deputy.center}/{deputy.frame} differ from "
             f"{chief_path}'s {chief.center}/{chief.frame}"
         )
-    order = np.argsort(chief.epoch_ns, kind="stable")
-    chief = dataclasses.replace(
-        chief, epoch_ns=chief.epoch_ns[order], states_m=chief.states_m[order]
-    )
-    j = np.clip(np.searchsorted(chief.epoch_ns, deputy.epoch_ns), 0, chief.epoch_ns.size - 1)
-    missing = np.abs(chief.epoch_ns[j] - deputy.epoch_ns) > EPOCH_MATCH_NS
-    if np.any(missing):
-        k = int(np.argmax(missing))
-        raise InputError(
-            f"{deputy_path}: state #{k + 1} has no chief state at its epoch in {chief_path} "
-            "(the two ephemerides must share their epochs)"
-        )
-    chief_states = chief.states_m[j]
+    chief_states = state_at(chief, deputy.epoch_ns, chief_path)
     rel = inertial_delta_to_ric(chief_states, deputy.states_m - chief_states)
     P = position_cov_inertial(deputy, deputy.epoch_ns, deputy_path)
-    P = P + position_cov_inertial(chief, chief.epoch_ns[j], chief_path)
+    P = P + position_cov_inertial(chief, deputy.epoch_ns, chief_path)
     C, _ = ric_basis(chief_states)
     return deputy.epoch_ns, rel[:, :3], np.einsum("nik,nkl,njl->nij", C, P, C)
 

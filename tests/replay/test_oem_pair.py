@@ -104,28 +104,45 @@ def test_an_oem_pair_needs_the_hard_body_radius_and_fault_probabilities(tmp_path
         read_oem_pair(d, c, AnalysisOptions(config=AnalysisConfig()))
 
 
-def test_epochs_the_chief_lacks_are_named(tmp_path):
-    d, _, _, chief, *_ = pair(tmp_path, n=6)
-    ns = EPOCH_NS + np.arange(6) * 7_000_000_000  # another grid
-    other = tmp_path / "other_chief.oem"
+def chief_oem(tmp_path, t_s, name="other_chief.oem"):
+    """A two-body chief OEM on its own grid t_s (s after EPOCH_NS), inertial covariance."""
+    n = t_s.size
+    ns = EPOCH_NS + np.round(t_s * 1e9).astype(np.int64)
+    states = chief_state_at(ChiefOrbit.circular(EARTH, 500e3, 0.9), t_s, j2=False)
+    cov = np.tile(np.diag([0.04, 0.09, 0.01, 1e-8, 1e-8, 1e-8]), (n, 1, 1))
+    path = tmp_path / name
     write_oem(
-        other,
-        Ephemeris(
-            "CHIEF",
-            "C",
-            "EARTH",
-            "EME2000",
-            ns,
-            chief,
-            ns,
-            np.tile(np.eye(6), (6, 1, 1)),
-            ("EME2000",) * 6,
-        ),
+        path,
+        Ephemeris("CHIEF", "C", "EARTH", "EME2000", ns, states, ns, cov, ("EME2000",) * n),
         "FD",
         EPOCH_NS,
     )
-    with pytest.raises(InputError, match=r"deputy.oem: state #2 has no chief state at its epoch"):
-        read_oem_pair(d, other, options(tmp_path))
+    return path
+
+
+def test_a_chief_on_another_grid_is_interpolated_to_the_deputy_epochs(tmp_path):
+    # The deputy every 10 s, the chief every 60 s from 5 s before: the chief's states at the
+    # deputy epochs by degree-7 Lagrange interpolation, against the exact two-body states
+    # (chief_state_at) the deputy was built from: the fixes agree to KVN's precision.
+    d, _, rel, *_ = pair(tmp_path, n=60)
+    c = chief_oem(tmp_path, np.arange(-5.0, 700.0, 60.0))
+    fixes = read_oem_pair(d, c, options(tmp_path)).telemetry.measurements
+    np.testing.assert_allclose([m.z for m in fixes], rel[:, :3], atol=POSITION_ATOL_M)
+
+
+def test_a_chief_too_sparse_to_interpolate_is_refused(tmp_path):
+    # 900 s between chief states (1/6 of an orbit): degree 7 and 5 disagree by metres.
+    d, *_ = pair(tmp_path, n=60)
+    c = chief_oem(tmp_path, np.arange(-4000.0, 4500.0, 900.0))
+    with pytest.raises(InputError, match=r"other_chief.oem: too sparse to interpolate to the "):
+        read_oem_pair(d, c, options(tmp_path))
+
+
+def test_epochs_outside_the_chiefs_ephemeris_are_named(tmp_path):
+    d, *_ = pair(tmp_path, n=6)  # deputy at 0, 10, ..., 50 s
+    c = chief_oem(tmp_path, np.arange(8) * 5.0)  # chief 0 ... 35 s
+    with pytest.raises(InputError, match=r"no state at or around the epoch of deputy state #5"):
+        read_oem_pair(d, c, options(tmp_path))
 
 
 def test_a_relative_frame_oem_is_not_an_observation_source(tmp_path):
