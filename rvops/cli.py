@@ -13,6 +13,7 @@ import ast
 import importlib
 import importlib.util
 import os
+import signal
 import sys
 
 import typer
@@ -109,8 +110,22 @@ def _usage_error(exc: Exception) -> str:
     return f"{_one_line(exc.format_message())} (see '{command} --help')"
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every ``with`` unwinds: the temporaries of
+    unfinished outputs are removed and nothing half-written stays. Not an Exception, so that
+    no ``except Exception`` swallows it."""
+
+
+INTERRUPTED = 130  # 128 + SIGINT
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("RERUN_ANALYTICS", "off")
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         # standalone_mode=False: click raises instead of printing its boxed usage message, so
         # every failure below ends as one line on stderr.
@@ -127,9 +142,13 @@ def main(argv: list[str] | None = None) -> None:
     except _click.ClickException as exc:
         print(f"rvops: error: {_one_line(exc.format_message())}", file=sys.stderr)
         sys.exit(exc.exit_code)
+    except Terminated:
+        print("rvops: terminated (SIGTERM); nothing half-written is left", file=sys.stderr)
+        sys.exit(128 + signal.SIGTERM)
     except (KeyboardInterrupt, typer.Abort):
+        code = INTERRUPTED
+    if code == INTERRUPTED:  # typer turns Ctrl-C into this exit code
         print("rvops: interrupted", file=sys.stderr)
-        sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)
 
 

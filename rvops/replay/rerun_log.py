@@ -144,8 +144,8 @@ def write_recording(result: AnalysisResult, path: str | Path) -> None:
     frame = review_frame(result, pass_summary)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=result.run_id or None)
     with piped_to(path) as pipe:
-        rec.save(str(pipe), default_blueprint=review_blueprint(frame))
-        try:
+        try:  # save inside: an interrupt during it must still close the pipe (disconnect)
+            rec.save(str(pipe), default_blueprint=review_blueprint(frame))
             _log_all(rec, result, frame.ellipsoid_scale)
             log_review_aids(rec, result, frame, pass_description(result, pass_summary, frame))
             rec.flush()

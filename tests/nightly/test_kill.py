@@ -43,7 +43,9 @@ def test_sigterm_mid_batch_then_rerun_completes(tmp_path, pass_files, make_site)
     done_at_kill = len(_markers(night))
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=30)
-    assert proc.returncode == -signal.SIGTERM, proc.stderr.read().decode()
+    err = proc.stderr.read().decode()
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert err.splitlines()[-1] == "rvops: terminated (SIGTERM); nothing half-written is left"
     assert 1 <= done_at_kill < len(pass_files), "the kill must land mid-batch"
     assert not (night / "report.html").exists()
     # Whatever exists under a final name is complete: readable JSON and parquet.

@@ -260,3 +260,23 @@ def test_report_refuses_a_mixed_output_set(tmp_path, pass_and_cfg):
     [refused] = report["failures"]
     assert refused["file"] == str(runs / "b.summary.json")
     assert "its recording b.rrd is not the file it was written with" in refused["error"]
+
+
+@pytest.mark.slow
+def test_sigterm_while_writing_exits_143_in_one_line_and_leaves_nothing(tmp_path, pass_and_cfg):
+    mcap, cfg = pass_and_cfg
+    args = rvops_cmd("analyze", mcap, "-q", "--config", cfg, "-o", tmp_path / "out.rrd")
+    for _ in range(5):  # the write lasts a few tens of ms: poll for its temporaries
+        proc = subprocess.Popen(args, env=ENV, stderr=subprocess.PIPE, text=True)
+        while proc.poll() is None and not any(TMP_MARK in n for n in os.listdir(tmp_path)):
+            time.sleep(0.0005)
+        proc.send_signal(signal.SIGTERM)
+        err = proc.communicate()[1]
+        if proc.returncode == 128 + signal.SIGTERM:
+            break
+        for p in tmp_path.iterdir():
+            p.unlink()
+    else:
+        pytest.fail("the SIGTERM never landed during the write")
+    assert err.splitlines() == ["rvops: terminated (SIGTERM); nothing half-written is left"]
+    assert files_in(tmp_path) == []  # the temporaries removed by the process itself
