@@ -166,12 +166,15 @@ def epoch_durations_s(epochs: EpochArrays) -> np.ndarray:
 
 
 def _peak(epochs: EpochArrays, mask: np.ndarray) -> tuple[float | None, float | None]:
-    """(max Pc, its time) over the epochs in ``mask`` (None, None if there are none)."""
+    """(max Pc, its time) over the epochs in ``mask`` (None, None if there are none; the
+    time is None when the max is 0)."""
     idx = np.flatnonzero(mask & np.isfinite(epochs.pc_max))
     if idx.size == 0:
         return None, None
     k = idx[int(np.argmax(epochs.pc_max[idx]))]
-    return float(epochs.pc_max[k]), float(epochs.t_s[k])
+    peak = float(epochs.pc_max[k])
+    # a peak of 0 has no instant: every epoch shares it
+    return peak, (float(epochs.t_s[k]) if peak > 0.0 else None)
 
 
 def pass_worst_state(epochs: EpochArrays) -> str | None:
@@ -190,8 +193,14 @@ def time_in_states_s(epochs: EpochArrays) -> dict[str, float]:
 
 
 def became_healthy(epochs: EpochArrays) -> bool:
-    """Was the navigation healthy at some armed epoch (after the filter's start-up)?"""
-    return bool(np.any(~epochs.navigation.degraded & epochs.armed))
+    """Was the navigation healthy at some armed epoch (after the filter's start-up)? A pass
+    that ends before the monitor is armed (a short hold) is judged at its last epoch: the
+    integrity tests run from the first fix, so a clean short pass is healthy and one locked
+    out by the gate is degraded there."""
+    degraded = epochs.navigation.degraded
+    if not np.any(epochs.armed):
+        return bool(len(epochs)) and not bool(degraded[-1])
+    return bool(np.any(~degraded & epochs.armed))
 
 
 def navigation_summary(result: AnalysisResult) -> dict[str, Any]:

@@ -114,10 +114,7 @@ def test_odd_but_possible_inputs_are_analysed_with_one_counted_line_each(tmp_pat
     run = analyze(tmp_path, fast_cfg, msgs)
     assert run.code == 0, run.err
     assert "Traceback" not in run.err
-    # (a short noise-free hold may add the navigation-integrity warning: not this test's)
-    odd = [line for line in run.err_lines if "before the run epoch" in line or "sigma over" in line]
-    assert all(line.startswith("rvops: warning: ") for line in run.err_lines), run.err
-    assert odd == [
+    assert run.err_lines == [
         f"rvops: warning: {tmp_path / 'in.mcap'}: 1 records before the run epoch (first: "
         f"{tmp_path / 'in.mcap'} {TOPIC} #0 at t = -2 s)",
         f"rvops: warning: {tmp_path / 'in.mcap'}: 1 fixes with a sigma over 10000 m (first: "

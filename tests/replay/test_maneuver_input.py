@@ -149,3 +149,29 @@ def test_a_pass_whose_navigation_never_became_healthy_says_so_on_stderr(tmp_path
     assert s["navigation"]["ever_healthy"] is False
     assert s["worst_state"] == "NAV_DEGRADED"
     assert s["nav_degraded_time_s"] >= 0.9 * s["epochs"] * 10.0
+
+
+def test_a_clean_hold_shorter_than_the_arming_time_is_not_reported_degraded(tmp_path, capsys):
+    # 100 s of fixes: the monitor arms 0.05 rev (366 s on Mars) after the first fix
+    run = passes.write_pass(tmp_path / "run.mcap", n=10, sigma_m=0.1)
+    code, err = cli([run, "--config", passes.fast_config(tmp_path)], capsys)
+    assert code == 0
+    assert err == ""
+    s = json.loads((tmp_path / "run.summary.json").read_text())
+    assert s["navigation"]["ever_healthy"] is True
+    assert s["nav_degraded_time_s"] == 0.0
+
+
+def test_a_short_hold_locked_out_by_the_gate_is_still_reported(tmp_path, capsys):
+    run = passes.write_pass(tmp_path / "run.mcap", n=10, sigma_m=0.1)
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text(passes.FAST_CONFIG + "[filter]\ngate_probability = 0.001\n")
+    code, err = cli([run, "--config", cfg], capsys)
+    assert code == 0
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert "navigation never became healthy (" in lines[0]
+    assert "fixes rejected" in lines[0]
+    s = json.loads((tmp_path / "run.summary.json").read_text())
+    assert s["navigation"]["ever_healthy"] is False
+    assert s["worst_state"] == "NAV_DEGRADED"

@@ -120,6 +120,19 @@ def test_summary_pass_numbers_are_honest(synth):
     assert sum(s["time_in_state_s"].values()) == 10.0 * n  # 10 s epochs, the last one too
 
 
+def test_a_peak_pc_of_zero_has_no_time(synth):
+    e = synth.epochs
+    e.armed[:20] = False
+    e.pc_max[:20] = 0.3
+    e.pc_max[20:] = 0.0  # every armed epoch safe: no instant is the peak
+    s = tables.summary(synth)
+    assert (s["peak_pc"], s["peak_pc_time_s"]) == (0.0, None)
+    assert (s["peak_pc_unarmed"], s["peak_pc_unarmed_time_s"]) == (0.3, e.t_s[0])
+    e.pc_max[:] = 0.0
+    s = tables.summary(synth)
+    assert (s["peak_pc_unarmed"], s["peak_pc_unarmed_time_s"]) == (0.0, None)
+
+
 def test_worst_state_ignores_the_start_up_caution_but_not_nav_degraded(synth):
     e = synth.epochs
     e.state[:] = "NOMINAL"
