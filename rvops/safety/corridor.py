@@ -13,6 +13,14 @@ The corridor is a cone with its apex at the target's centre of mass around the a
 the run epoch). An estimate is inside when its along-axis distance is in [0, length] and its
 distance from the axis is at most max(along tan(half angle), radius).
 
+A ballistic final approach (a radial hop onto the target) is an arc that arrives across the
+V-bar, not along it: no cone about an axis contains it. Its corridor is a tube about the
+planned arc instead: ``planned_arc`` rows [t_s, x_m, y_m, z_m, tube_m] (the planned position
+and the tube's radius at t_s, times increasing), active from ``start_s`` (default: the first
+row) to ``end_s`` (default: the last row). An estimate is inside when it is within tube(t) +
+radius of the planned position at its own time, both interpolated linearly between rows and
+held at the last row after it.
+
 CAPTURED (terminal) takes the estimate's uncertainty into account: the estimated range is below
 the hard-body radius R, or, inside the corridor with a healthy navigation filter, the range
 minus ``capture_sigma`` standard deviations along the line of sight, minus the closing
@@ -31,7 +39,11 @@ from numpy.typing import ArrayLike
 
 from rvops.errors import ConfigError
 
-CORRIDOR_KEYS = ("start_s", "end_s", "axis_ric", "half_angle_deg", "length_m", "radius_m")
+CORRIDOR_KEYS = (
+    "start_s", "end_s", "axis_ric", "half_angle_deg", "length_m", "radius_m", "planned_arc",
+)  # fmt: skip
+CONE_KEYS = ("axis_ric", "half_angle_deg", "length_m")
+ARC_COLUMNS = 5  # t_s, x_m, y_m, z_m, tube_m
 DEFAULT_HALF_ANGLE_DEG = 10.0
 DEFAULT_CAPTURE_SIGMA = 3.0
 
@@ -40,22 +52,36 @@ DEFAULT_CAPTURE_SIGMA = 3.0
 class CaptureCorridor:
     """The planned final-approach corridor (module doc); lengths m, times s."""
 
-    length_m: float
+    length_m: float | None = None  # a cone (None: the tube of ``planned_arc``)
     axis_ric: tuple[float, float, float] = (0.0, 1.0, 0.0)
     half_angle_deg: float = DEFAULT_HALF_ANGLE_DEG
-    start_s: float = 0.0
+    start_s: float | None = None  # None: 0, or the planned arc's first time
     end_s: float | None = None
     radius_m: float | None = None
+    planned_arc: tuple[tuple[float, ...], ...] | None = None  # rows t_s, x, y, z, tube_m
 
     def __post_init__(self) -> None:
-        problems = corridor_problems(self.as_mapping())
+        mapping = self.as_mapping()
+        if self.planned_arc is not None:  # the cone keys keep their defaults, unused
+            mapping = {k: v for k, v in mapping.items() if k not in CONE_KEYS[:2]}
+        problems = corridor_problems({k: v for k, v in mapping.items() if v is not None})
         if problems:
             raise ConfigError("capture corridor: " + "; ".join(f"{k}: {p}" for k, p in problems))
         axis = np.asarray(self.axis_ric, dtype=float)
         object.__setattr__(self, "axis_ric", tuple(float(v) for v in axis / np.linalg.norm(axis)))
+        if self.planned_arc is not None:
+            rows = tuple(tuple(float(v) for v in row) for row in self.planned_arc)
+            object.__setattr__(self, "planned_arc", rows)
 
     def as_mapping(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in CORRIDOR_KEYS}
+
+    def window_s(self) -> tuple[float, float]:
+        """(start, end) of the corridor's activity, s since the run epoch."""
+        arc = self.planned_arc
+        start = self.start_s if self.start_s is not None else (arc[0][0] if arc else 0.0)
+        end = self.end_s if self.end_s is not None else (arc[-1][0] if arc else np.inf)
+        return float(start), float(end)
 
 
 def _number(value: object) -> bool:
@@ -65,8 +91,11 @@ def _number(value: object) -> bool:
 def corridor_problems(mapping: dict[str, Any]) -> list[tuple[str, str]]:
     """(key, problem) for every bad entry of a corridor mapping (metadata or config)."""
     problems = [(k, "unknown key") for k in mapping if k not in CORRIDOR_KEYS]
-    if mapping.get("length_m") is None:
-        problems.append(("length_m", "required"))
+    if mapping.get("planned_arc") is not None:
+        problems += [(k, "not with planned_arc (a tube)") for k in CONE_KEYS if k in mapping]
+        problems += arc_problems(mapping["planned_arc"])
+    elif mapping.get("length_m") is None:
+        problems.append(("length_m", "required (a cone), or give planned_arc (a tube)"))
     for key, low, high in (
         ("length_m", 0.0, None),
         ("half_angle_deg", 0.0, 89.0),
@@ -92,11 +121,31 @@ def corridor_problems(mapping: dict[str, Any]) -> list[tuple[str, str]]:
     return problems
 
 
+def arc_problems(arc: object) -> list[tuple[str, str]]:
+    """The problems of a ``planned_arc`` value: rows of 5 finite numbers, times increasing,
+    tube radii >= 0, at least two rows."""
+    rows = arc if isinstance(arc, list | tuple) else None
+    if rows is None or len(rows) < 2:
+        return [("planned_arc", "expected at least 2 rows [t_s, x_m, y_m, z_m, tube_m]")]
+    for i, row in enumerate(rows):
+        ok = isinstance(row, list | tuple) and len(row) == ARC_COLUMNS
+        if not ok or not all(_number(v) for v in row):
+            return [("planned_arc", f"row {i}: expected 5 finite numbers, got {row!r}")]
+    a = np.asarray(rows, dtype=float)
+    if not np.all(np.diff(a[:, 0]) > 0):
+        return [("planned_arc", "times (column 0) must increase")]
+    if np.any(a[:, 4] < 0):
+        return [("planned_arc", "tube radii (column 4) must be >= 0")]
+    return []
+
+
 def corridor_from_mapping(mapping: dict[str, Any]) -> CaptureCorridor:
     """A CaptureCorridor from checked values (ConfigError listing the problems)."""
     values = {k: v for k, v in mapping.items() if v is not None}
     if "axis_ric" in values:
         values["axis_ric"] = tuple(values["axis_ric"])
+    if "planned_arc" in values and isinstance(values["planned_arc"], list | tuple):
+        values["planned_arc"] = tuple(tuple(row) for row in values["planned_arc"])
     problems = corridor_problems(values)
     if problems:
         raise ConfigError("capture corridor: " + "; ".join(f"{k}: {p}" for k, p in problems))
@@ -114,14 +163,23 @@ def in_corridor(
     if corridor is None:
         return np.zeros(t.shape, bool)
     r = np.asarray(position_m, dtype=float)
+    radius = hardbody_radius_m if corridor.radius_m is None else corridor.radius_m
+    start, end = corridor.window_s()
+    active = (t >= start) & (t <= end)
+    if corridor.planned_arc is not None:
+        return active & _in_tube(t, r, np.asarray(corridor.planned_arc), radius)
     axis = np.asarray(corridor.axis_ric)
     along = r @ axis
     lateral = np.linalg.norm(r - along[:, None] * axis, axis=1)
-    radius = hardbody_radius_m if corridor.radius_m is None else corridor.radius_m
     width = np.maximum(along * np.tan(np.radians(corridor.half_angle_deg)), radius)
-    end = np.inf if corridor.end_s is None else corridor.end_s
-    active = (t >= corridor.start_s) & (t <= end)
     return active & (along >= 0.0) & (along <= corridor.length_m) & (lateral <= width)
+
+
+def _in_tube(t: np.ndarray, r: np.ndarray, arc: np.ndarray, radius_m: float) -> np.ndarray:
+    """Within tube(t) + radius of the planned position at t (np.interp holds the end rows)."""
+    planned = np.stack([np.interp(t, arc[:, 0], arc[:, k]) for k in (1, 2, 3)], axis=-1)
+    tube = np.interp(t, arc[:, 0], arc[:, 4])
+    return np.linalg.norm(r - planned, axis=-1) <= tube + radius_m
 
 
 def capture_flags(

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from rvops.config.limits import MAX_PHASE_BURNS
+from rvops.dynamics import cw
+from rvops.dynamics.maneuvers import execution_covariance_6x6
 from rvops.errors import ConfigError
 from rvops.guidance import approach
 from rvops.sim.phases import (
@@ -75,6 +77,7 @@ def _velocity_match(v):
 class _Builder:
     def __init__(self, scn: Scenario):
         self.n = scn.mean_motion_rad_s
+        self.execution = scn.execution
         self.t = 0.0
         self.position = np.asarray(scn.chaser_state[:3], dtype=float)
         self.orbit: EiOrbit | None = scn.chaser_orbit  # nominal e/i orbit (phase at t = 0)
@@ -111,6 +114,8 @@ class _Builder:
         T = approach.half_revolution_s(self.n)
         target = (0.0, p.to_m, 0.0)
         self.slot(self.t, p.name, "radial_hop", _transfer(target, self.n, T), target, self.t + T)
+        if p.to_m == 0.0:
+            self.corridor = ballistic_corridor_of(self.position, self.t, T, self.n, self.execution)
         self.t += T
         self.arrive(p.name, target)
 
@@ -246,4 +251,35 @@ def capture_corridor_of(p: StraightLinePhase, start_m: float, t_start_s: float) 
         "axis_ric": [0.0, 1.0 if start_m >= 0 else -1.0, 0.0],
         "half_angle_deg": float(p.corridor_half_angle_deg),
         "length_m": CORRIDOR_LENGTH_MARGIN * abs(float(start_m)),
+    }
+
+
+# The tube of a ballistic approach: this many sigma of the burn's execution dispersion, from
+# the burn to this fraction of the flight time past the planned arrival, sampled in ARC_ROWS.
+ARC_TUBE_SIGMA = 3.0
+ARC_END_MARGIN = 0.05
+ARC_ROWS = 64
+
+
+def ballistic_corridor_of(
+    start_m, t_start_s: float, duration_s: float, n: float, execution
+) -> dict:
+    """The capture corridor of a ballistic leg onto the target centre (a radial hop): a tube
+    about the planned HCW arc from ``start_m`` at rest (docs/safety.md §6), of radius
+    ARC_TUBE_SIGMA times the largest position sigma that the burn's execution error
+    (``execution_covariance_6x6``, the simulator's own model) gives along the arc."""
+    x0 = np.concatenate([np.asarray(start_m, dtype=float), np.zeros(3)])
+    dv = approach.cw_targeting_dv(x0, np.zeros(3), n, duration_s)
+    tau = np.linspace(0.0, duration_s, ARC_ROWS + 1)
+    planned = cw.propagate_state(x0 + np.concatenate([np.zeros(3), dv]), n, tau)[:, :3]
+    P0 = execution_covariance_6x6(dv, execution.magnitude_sigma_frac, execution.pointing_sigma_rad)
+    P = cw.propagate_covariance(P0, n, tau)[:, :3, :3]
+    tube = ARC_TUBE_SIGMA * np.sqrt(np.maximum(np.linalg.eigvalsh(P)[:, -1], 0.0))
+    planned[-1] = 0.0  # the arc ends at the target centre (HCW: to rounding)
+    t = quantize_ns(t_start_s + tau)
+    rows = [[float(ti), *map(float, np.round(r, 6)), round(float(w), 6)]
+            for ti, r, w in zip(t, planned, tube, strict=True)]  # fmt: skip
+    return {
+        "end_s": float(quantize_ns(t_start_s + (1.0 + ARC_END_MARGIN) * duration_s)),
+        "planned_arc": rows,
     }

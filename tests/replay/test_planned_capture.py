@@ -47,3 +47,28 @@ def test_final_approach_has_no_abort_and_a_docking_ends_captured(seed):
     # the total collision probability still counts the corridor epochs (Goggin)
     assert e.in_risk_window[corridor & (state == "FINAL_APPROACH")].all()
     assert e.p_ct[corridor].sum() > 0.0
+
+
+BALLISTIC = SCENARIO.parent / "msr_ballistic.toml"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 2, 3])  # 0 misses the 2 m sphere, 2 and 3 dock
+def test_a_planned_ballistic_approach_is_final_approach_without_abort(seed):
+    sim = simulate(load_scenario(BALLISTIC), seed=seed)
+    result = analyze_records(sim.metadata, sim.records, OPTIONS)
+    e = result.epochs
+    state = e.state.astype(str)
+    start, end = (
+        sim.metadata.capture_corridor["planned_arc"][0][0],
+        sim.metadata.capture_corridor["end_s"],
+    )
+    planned = (e.t_s >= start) & (e.t_s <= end) & (state != "CAPTURED")
+    assert planned.any()
+    assert e.in_corridor[planned].all()  # the estimate follows the plan: the tube holds it
+    assert set(state[planned]) <= {"FINAL_APPROACH", "NAV_DEGRADED"}, np.unique(state[planned])
+    assert not np.any(np.isin(state[e.t_s <= end], ["WARNING", "ABORT"]))
+    assert result.aborts == []
+    if any(ev.kind == "capture" for ev in sim.events):
+        assert state[-1] == "CAPTURED", (seed, e.range_m[-1])
+    assert e.p_ct[planned].sum() > 0.0  # Goggin's total still counts the approach

@@ -44,9 +44,68 @@ def test_corridor_problems_name_each_bad_key():
     problems = dict(corridor_problems({"length_m": -1, "half_angle_deg": 95, "axis_ric": [0, 0, 0],
                                        "start_s": 10.0, "end_s": 5.0, "colour": "red"}))  # fmt: skip
     assert set(problems) == {"length_m", "half_angle_deg", "axis_ric", "end_s", "colour"}
-    assert corridor_problems({}) == [("length_m", "required")]
+    assert corridor_problems({}) == [
+        ("length_m", "required (a cone), or give planned_arc (a tube)")
+    ]
     with pytest.raises(ConfigError, match="capture corridor: length_m: expected a number > 0.0"):
         corridor_from_mapping({"length_m": 0.0})
+
+
+# A planned arc: from (0, 50, 0) at t = 100 s to the centre at t = 200 s, tube 0 -> 4 m.
+ARC = CaptureCorridor(
+    planned_arc=((100.0, 0.0, 50.0, 0.0, 0.0), (150.0, 10.0, 25.0, 0.0, 2.0), (200.0, 0.0, 0.0, 0.0, 4.0)),
+    end_s=210.0,
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("t_s", "position", "inside"),
+    [
+        (100.0, (0.0, 51.9, 0.0), True),  # at the burn: within R of the plan
+        (100.0, (0.0, 52.1, 0.0), False),
+        (125.0, (5.0, 37.5, 0.0), True),  # on the arc, interpolated in time
+        (125.0, (5.0, 37.5, 2.9), True),  # tube 1 m + R = 3 m
+        (125.0, (5.0, 37.5, 3.1), False),
+        (125.0, (0.0, 25.0, 0.0), False),  # on the path, but early: the plan is a trajectory
+        (150.0, (0.0, 25.0, 0.0), False),  # 10 m off the plan radially (no cone would hold
+        (190.0, (2.0, 5.0, 0.0), True),  # the arc arriving across the V-bar)
+        (205.0, (0.0, 5.9, 0.0), True),  # after the planned arrival: held at the centre
+        (205.0, (0.0, 6.1, 0.0), False),
+        (215.0, (0.0, 0.5, 0.0), False),  # after end_s
+        (99.0, (0.0, 50.0, 0.0), False),  # before the burn
+    ],
+)
+def test_planned_arc_tube_geometry(t_s, position, inside):
+    assert in_corridor([t_s], [position], ARC, R_M).tolist() == [inside]
+
+
+def test_planned_arc_problems_and_the_mapping_round_trip():
+    rows = [list(r) for r in ARC.planned_arc]
+    assert corridor_from_mapping({"planned_arc": rows, "end_s": 210.0}) == ARC
+    assert ARC.window_s() == (100.0, 210.0)
+    problems = dict(corridor_problems({"planned_arc": rows, "length_m": 5.0}))
+    assert problems == {"length_m": "not with planned_arc (a tube)"}
+    for arc, message in [
+        (rows[:1], "expected at least 2 rows"),
+        ([rows[0], rows[1][:4]], "row 1: expected 5 finite numbers"),
+        ([rows[1], rows[0]], "times .column 0. must increase"),
+        ([rows[0], [*rows[1][:4], -1.0]], "tube radii .column 4. must be >= 0"),
+    ]:
+        with pytest.raises(ConfigError, match=f"capture corridor: planned_arc: {message}"):
+            corridor_from_mapping({"planned_arc": arc})
+
+
+def test_leaving_the_planned_arc_brings_the_alarms_back():
+    # a collision course all along (Pc = 1): on the plan, then 6 m off it from t = 140 s
+    t = np.arange(100.0, 200.0, 10.0)
+    arc = np.asarray(ARC.planned_arc)
+    planned = np.stack([np.interp(t, arc[:, 0], arc[:, k]) for k in (1, 2, 3)], axis=-1)
+    x = planned + np.where(t >= 140.0, 6.0, 0.0)[:, None] * [0.0, 0.0, 1.0]
+    inside = in_corridor(t, x, ARC, R_M)
+    ones = np.ones(t.size)
+    states = classify_states(ones, ones.astype(bool), np.full(t.size, 10.0), R_M, 1e-5, 3,
+                             corridor=inside, capture=np.zeros(t.size, bool))  # fmt: skip
+    assert [S(s).name for s in states] == ["FINAL_APPROACH"] * 4 + ["WARNING"] * 2 + ["ABORT"] * 4
 
 
 def test_capture_uses_the_uncertainty_and_the_closing_distance_in_the_corridor():
