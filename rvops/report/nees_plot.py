@@ -42,7 +42,7 @@ def nees_figure(studies: list[NeesStudy]) -> bytes:
         ax.set_ylabel("NEES")
         top = np.nanpercentile(band.average[shown], 99.5) if shown.any() else 2 * NEES_DOF
         ax.set_ylim(0.0, max(2.0 * NEES_DOF, 1.1 * top))
-        ax.legend(loc="upper right", fontsize=8, ncol=3)
+        ax.legend(loc="lower right", fontsize=8, ncol=3)  # the phase labels run along the top
     axes[-1].set_xlabel("time since the run epoch (h)")
     fig.tight_layout()
     return png_bytes(fig)
