@@ -165,6 +165,8 @@ def _corridor(value) -> dict[str, Any]:
         raise Problem(problem)
     if "axis_ric" in table:
         table["axis_ric"] = [float(v) for v in table["axis_ric"]]
+    if "planned_arc" in table:
+        table["planned_arc"] = [[float(v) for v in row] for row in table["planned_arc"]]
     return table
 
 

@@ -109,6 +109,14 @@ central_body = "mars"
             r"cfg.toml: \[capture_corridor\]: speed: unknown key; length_m: expected a number > 0",
         ),
         ("[capture_corridor]\nstart_s = 0", r"\[capture_corridor\]: length_m: required"),
+        (
+            "[capture_corridor]\nplanned_arc = [[0, 0, 50, 0, 0], [10, 0, 49, 0]]",
+            r"\[capture_corridor\]: planned_arc: row 1: expected 5 finite numbers",
+        ),
+        (
+            "[capture_corridor]\nplanned_arc = [[0, 0, 50, 0, 0], [10, 0, 49, 0, 1]]\nlength_m = 5",
+            r"\[capture_corridor\]: length_m: not with planned_arc \(a tube\)",
+        ),
         ("[monitor]\ncapture_sigma = -1", r"\[monitor\] capture_sigma: expected a number >= 0"),
     ],
 )
@@ -145,6 +153,15 @@ capture_sigma = 2.0
     }
     assert cfg.capture_sigma == 2.0
     assert cfg.as_dict()["capture_corridor"]["length_m"] == 12.5
+
+
+def test_a_planned_arc_corridor_in_the_config(tmp_path):
+    text = "[capture_corridor]\nplanned_arc = [[0, 0, 50, 0, 0], [100, 0, 0, 0, 2]]\nend_s = 120\n"
+    cfg = load_config(write(tmp_path, text))
+    assert cfg.capture_corridor == {
+        "planned_arc": [[0.0, 0.0, 50.0, 0.0, 0.0], [100.0, 0.0, 0.0, 0.0, 2.0]],
+        "end_s": 120,
+    }
 
 
 def test_missing_config_file(tmp_path):
