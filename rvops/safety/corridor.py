@@ -116,6 +116,9 @@ def corridor_problems(mapping: dict[str, Any]) -> list[tuple[str, str]]:
     if not ok or not np.linalg.norm(np.asarray(axis, dtype=float)) > 0:
         problems.append(("axis_ric", f"expected 3 finite numbers, not all 0, got {axis!r}"))
     start, end = mapping.get("start_s"), mapping.get("end_s")
+    arc = mapping.get("planned_arc")
+    if start is None and arc is not None and not arc_problems(arc):
+        start = arc[0][0]  # the tube's own start
     if isinstance(start, int | float) and isinstance(end, int | float) and not end > start:
         problems.append(("end_s", f"must be after start_s = {start}, got {end}"))
     return problems

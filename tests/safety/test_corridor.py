@@ -93,6 +93,8 @@ def test_planned_arc_problems_and_the_mapping_round_trip():
     ]:
         with pytest.raises(ConfigError, match=f"capture corridor: planned_arc: {message}"):
             corridor_from_mapping({"planned_arc": arc})
+    with pytest.raises(ConfigError, match="end_s: must be after start_s = 100.0, got 90.0"):
+        corridor_from_mapping({"planned_arc": rows, "end_s": 90.0})
 
 
 def test_leaving_the_planned_arc_brings_the_alarms_back():
