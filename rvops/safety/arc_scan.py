@@ -1,9 +1,9 @@
 """One fused pass over a predicted arc: every per-point quantity the assessment scans.
 
 The indicators (``indicators.projection_from``, the Mahalanobis distance, ``mad_from``), the
-range, the cheap rigorous ellipsoid-distance bounds (``assess.ellipsoid_bounds_from``) and the
-first-stage Pc upper bound of the whole-grid check (``indicators.grid_bounds``) all derive from
-the same closed-form 3x3 invariants of (rho, C). In numpy each is a chain of ~150 whole-array
+range, the cheap rigorous ellipsoid-distance bounds (``ellipsoid_bounds.ellipsoid_bounds_from``)
+and the first-stage Pc upper bound of the whole-grid check (``indicators.grid_bounds``) all
+derive from the same closed-form 3x3 invariants of (rho, C). In numpy each is a chain of ~150 whole-array
 temporaries over B x G points, bound by memory traffic; here one compiled loop computes them
 point by point in registers (the numpy functions stay the reference implementations, and
 tests/safety/test_arc_scan.py checks the two agree). Same formulas, same NaN conventions:
@@ -201,7 +201,7 @@ def _scan(
             chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
             t = (_cbrt(chi2 / n_dof) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
             out[2, bi, gi] = t if t == t else -math.inf
-            # ellipsoid-distance bounds (assess.ellipsoid_bounds_from)
+            # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
             sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
             ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
             inside_lower = _nan_max(ray, -np.sqrt(k * _nan_min(_nan_min(a, d), f)))
@@ -233,8 +233,8 @@ def mad_pc_from_t(t: np.ndarray) -> np.ndarray:
 def supporting_planes_at(
     means: np.ndarray, cov6: np.ndarray, bi: ArrayLike, gi: ArrayLike, k: float
 ) -> np.ndarray:
-    """``assess.supporting_planes`` (a rigorous lower bound on the signed distance from the
-    origin to the k-ellipsoid) at the points (bi, gi) of an arc, read in place."""
+    """``ellipsoid_bounds.supporting_planes`` (a rigorous lower bound on the signed distance
+    from the origin to the k-ellipsoid) at the points (bi, gi) of an arc, read in place."""
     bi, gi = np.asarray(bi, np.int64), np.asarray(gi, np.int64)
     out = np.empty(bi.size)
     if bi.size:

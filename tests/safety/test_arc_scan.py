@@ -17,8 +17,8 @@ from rvops.safety.arc_scan import (
     scan_arc,
     supporting_planes_at,
 )
-from rvops.safety.assess import ellipsoid_bounds_from, supporting_planes
 from rvops.safety.ellipsoid import K_3SIGMA_3D, ellipsoid_distance
+from rvops.safety.ellipsoid_bounds import ellipsoid_bounds_from, supporting_planes
 from rvops.safety.indicators import Arc, mad_from, projection_from
 from rvops.safety.invariants import ArcInvariants
 from rvops.safety.pc.hermite import HERMITE_RULES

@@ -211,7 +211,7 @@ def test_ellipsoid_distance_bounds_bracket_eberly():
     """The screens' lower / upper bounds (cheap ones + supporting planes + chords) bracket
     Eberly's signed distance (tested against brute force in test_ellipsoid.py) on random
     ellipsoids up to condition number 1e8, the target inside and outside."""
-    from rvops.safety.assess import ellipsoid_distance_bounds
+    from rvops.safety.ellipsoid_bounds import ellipsoid_distance_bounds
 
     rng = np.random.default_rng(21)
     n = 3000
