@@ -37,7 +37,7 @@ from rvops.safety.predictor import (
     PREDICTION_MODELS,
     PredictionGrid,
     PredictionModel,
-    predict_arc,
+    predict,
     prediction_grid,
     single_threaded_blas,
     unscented_positions_epochs,
@@ -268,7 +268,7 @@ def _assess_batch(
     rng: np.random.Generator,
 ) -> None:
     R = cfg.hardbody_radius_m
-    means6, cov6 = predict_arc(t0, x, P, chief, grid, cfg.model)
+    means6, cov6 = predict(t0, x, P, chief, grid, cfg.model, arc_layout=True)
     arc = Arc(means6[..., :3], cov6)
     arc.scan(R, cfg.ellipsoid_k, with_bound=cfg.grid_check)  # one pass: indicators, ellipsoid
     ind = evaluate_arc(arc, R, cfg.neighbours, cfg.grid_check, cfg.check_floor)

@@ -96,8 +96,8 @@ def mad_pc(mean: ArrayLike, cov: ArrayLike, radius_m: float) -> np.ndarray:
 @dataclass
 class Arc:
     """A predicted arc of B epochs x G points: means (B, G, 3) m and the distinct position
-    covariance entries cov6 (B, 6, G) m^2 (COV_PAIRS order; what ``predictor.predict_arc``
-    returns). ``invariants`` are computed once, on first use."""
+    covariance entries cov6 (B, 6, G) m^2 (COV_PAIRS order; what ``predictor.predict`` returns
+    with ``arc_layout``). ``invariants`` are computed once, on first use."""
 
     means: np.ndarray
     cov6: np.ndarray

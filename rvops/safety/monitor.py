@@ -37,7 +37,7 @@ from rvops.errors import InputError
 from rvops.safety.assess import AssessmentConfig, EpochAssessment
 from rvops.safety.corridor import capture_flags, in_corridor
 from rvops.safety.indicators import PC_FLOOR, Arc, evaluate_arc, grid_bounds, grid_max_pc
-from rvops.safety.predictor import predict_arc, prediction_grid, single_threaded_blas
+from rvops.safety.predictor import predict, prediction_grid, single_threaded_blas
 from rvops.safety.states import STATE_NAMES, SafetyState
 
 _S = np.sqrt(0.5)
@@ -283,7 +283,7 @@ def _recommend_chunk(
     R, thr = cfg.hardbody_radius_m, cfg.warning_threshold
     grid = prediction_grid(chief, cfg.horizon_revs, cfg.grid_points)
     xs, Ps = _candidate_rows(x, P, dv)
-    means6, cov6 = predict_arc(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model)
+    means6, cov6 = predict(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model, arc_layout=True)
     arc = Arc(means6[..., :3], cov6)
     # running maxima from the three indicator instants (one pc_sphere call for all rows)
     ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)

@@ -168,30 +168,19 @@ def predict(
     chief: ChiefOrbit,
     grid: PredictionGrid,
     model: str = "cw",
+    *,
+    arc_layout: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Dispatch on ``model`` ("cw" or "roe"); returns means (B, G, 6) and C_r (B, G, 3, 3)."""
+    """Dispatch on ``model`` ("cw" or "roe"); returns means (B, G, 6) and C_r (B, G, 3, 3),
+    or with ``arc_layout`` C_r's distinct entries cov6 (B, 6, G) for ``indicators.Arc``."""
     if model == "cw":
-        return predict_cw(x, P, grid)
-    if model == "roe":
-        return predict_roe(t0_s, x, P, chief, grid)
-    raise ConfigError(
-        f"assessment: unknown prediction model {model!r}; known: {', '.join(PREDICTION_MODELS)}"
-    )
-
-
-def predict_arc(
-    t0_s: ArrayLike,
-    x: np.ndarray,
-    P: np.ndarray,
-    chief: ChiefOrbit,
-    grid: PredictionGrid,
-    model: str = "cw",
-) -> tuple[np.ndarray, np.ndarray]:
-    """Like ``predict`` but returns (means (B, G, 6), cov6 (B, 6, G)) for ``indicators.Arc``."""
-    if model == "cw":
-        return predict_cw_arc(x, P, grid)
-    means, cov = predict(t0_s, x, P, chief, grid, model)
-    return means, np.moveaxis(cov_to_pairs(cov), -1, 1)
+        return predict_cw_arc(x, P, grid) if arc_layout else predict_cw(x, P, grid)
+    if model != "roe":
+        raise ConfigError(
+            f"assessment: unknown prediction model {model!r}; known: {', '.join(PREDICTION_MODELS)}"
+        )
+    means, cov = predict_roe(t0_s, x, P, chief, grid)
+    return (means, np.moveaxis(cov_to_pairs(cov), -1, 1)) if arc_layout else (means, cov)
 
 
 def unscented_positions(
