@@ -23,6 +23,16 @@ TMP_MARK = ".rvops-tmp"
 _TMP_PID = re.compile(re.escape(TMP_MARK) + r"-(\d+)")
 
 
+def sibling_outputs(
+    out: str | os.PathLike, suffix: str, suffixes: Iterable[str]
+) -> tuple[Path, ...]:
+    """The output family of ``-o OUT``: OUT without a trailing ``suffix``, plus each of ``suffixes``
+    (the files one command writes beside each other)."""
+    out = Path(out)
+    stem = out.with_suffix("") if out.suffix == suffix else out
+    return tuple(stem.with_name(stem.name + s) for s in suffixes)
+
+
 def temp_name(final: Path) -> Path:
     """The temporary path used while ``final`` is being written (same folder, same suffix)."""
     return final.with_name(f".{final.stem}{TMP_MARK}-{os.getpid()}{final.suffix}")

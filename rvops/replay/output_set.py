@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from rvops.atomic import sibling_outputs
 from rvops.replay.read import sha256_file
 
 ROLES = ("recording", "epoch_table")
@@ -22,13 +23,10 @@ ROLES = ("recording", "epoch_table")
 
 def output_paths(out_rrd: Path) -> tuple[Path, Path, Path]:
     """(OUT.rrd, OUT.epochs.parquet, OUT.summary.json) beside each other."""
-    out_rrd = Path(out_rrd)
-    stem = out_rrd.with_suffix("") if out_rrd.suffix == ".rrd" else out_rrd
-    return (
-        stem.with_name(stem.name + ".rrd"),
-        stem.with_name(stem.name + ".epochs.parquet"),
-        stem.with_name(stem.name + ".summary.json"),
+    rrd, parquet, summary = sibling_outputs(
+        out_rrd, ".rrd", (".rrd", ".epochs.parquet", ".summary.json")
     )
+    return rrd, parquet, summary
 
 
 def manifest(files: dict[str, tuple[Path, Path]]) -> dict[str, dict]:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import polars as pl
 
-from rvops.atomic import atomic_path
+from rvops.atomic import atomic_path, sibling_outputs
 from rvops.errors import ConfigError, TradeFailedError, TradeInterruptedError
 from rvops.trade.spec import TradeSpec
 from rvops.trade.table import (
@@ -60,13 +60,10 @@ class TradeOutputs:
 
 def output_paths(out: Path) -> tuple[Path, Path, Path]:
     """(OUT.parquet, OUT.points.parquet, OUT.parts/) for ``-o OUT.parquet``."""
-    out = Path(out)
-    stem = out.with_suffix("") if out.suffix == ".parquet" else out
-    return (
-        stem.with_name(stem.name + ".parquet"),
-        stem.with_name(stem.name + ".points.parquet"),
-        stem.with_name(stem.name + ".parts"),
+    tasks, points, parts = sibling_outputs(
+        out, ".parquet", (".parquet", ".points.parquet", ".parts")
     )
+    return tasks, points, parts
 
 
 def trade_outputs(out: Path) -> list[Path]:
