@@ -293,11 +293,11 @@ def _assess_batch(
         "ellipsoid_covs": arc.cov_at(np.repeat(b, E), np.tile(ell_idx, b.size)).reshape(-1, E, 3, 3),
         "pc_max_upper": ind.pc_max_upper,
     }  # fmt: skip
+    if cfg.ut_reevaluation:
+        values.update(_ut_reevaluate(t0, x, P, chief, tau, ind, cfg))
     for key, value in values.items():
         out[key][sl] = value
     out["pc_evaluations"][sl] = ind.pc_evaluations // max(x.shape[0], 1)
-    if cfg.ut_reevaluation:
-        _ut_reevaluate(out, sl, t0, x, P, chief, tau, ind, cfg)
     if hit.any():
         i = np.nonzero(hit)[0]
         out["pc_box"][sl][i] = pc_box(out["pc_max_mean"][sl][i], out["pc_max_cov"][sl][i], cfg.box)
@@ -312,8 +312,6 @@ UT_EPOCHS_PER_SOLVE = 32
 
 
 def _ut_reevaluate(
-    out: dict[str, np.ndarray],
-    sl: slice,
     t0: np.ndarray,
     x: np.ndarray,
     P: np.ndarray,
@@ -321,9 +319,10 @@ def _ut_reevaluate(
     tau: np.ndarray,
     ind: IndicatorResult,
     cfg: AssessmentConfig,
-) -> None:
+) -> dict[str, np.ndarray]:
     """Goggin: re-evaluate Pc by the unscented transform at the indicator instants (those of
-    every epoch of a chunk integrated together, one pc_sphere call for the batch)."""
+    every epoch of a chunk integrated together, one pc_sphere call for the batch). Returns the
+    batch's ``pc_max`` (+ ``_tau_s``, ``_mean``, ``_cov``) at the UT maximum."""
     picks = np.stack(
         [ind.projection_distance_idx, ind.mahalanobis_distance_idx, ind.pc_mad_idx, ind.pc_max_idx],
         1,
@@ -345,13 +344,16 @@ def _ut_reevaluate(
     owner_a, gi = np.concatenate(owner), np.concatenate(grid_idx)
     mean_a, cov_a = np.concatenate(means), np.concatenate(covs)
     pc = pc_sphere(mean_a, cov_a, cfg.hardbody_radius_m)
+    best = np.empty(x.shape[0], np.int64)
     for e in range(x.shape[0]):
         mine = np.nonzero(owner_a == e)[0]
-        k = mine[int(pc[mine].argmax())]
-        out["pc_max"][sl.start + e] = pc[k]
-        out["pc_max_tau_s"][sl.start + e] = tau[gi[k]]
-        out["pc_max_mean"][sl.start + e] = mean_a[k]
-        out["pc_max_cov"][sl.start + e] = cov_a[k]
+        best[e] = mine[int(pc[mine].argmax())]
+    return {
+        "pc_max": pc[best],
+        "pc_max_tau_s": tau[gi[best]],
+        "pc_max_mean": mean_a[best],
+        "pc_max_cov": cov_a[best],
+    }
 
 
 def assess_epochs(
