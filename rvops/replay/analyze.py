@@ -135,6 +135,15 @@ class AnalyzedFile:
             f"{self.parquet.name}, {self.summary.name}"
         )
 
+    def warning_lines(self) -> list[str]:
+        """The operator warnings of the pass, one line each: recovered damage, odd input,
+        navigation that never became healthy."""
+        r = self.result
+        lines = [r.recovered] if r.recovered else []
+        lines += r.input_warning_lines
+        navigation = self.navigation_warning()
+        return [*lines, navigation] if navigation else lines
+
     def navigation_warning(self) -> str | None:
         """One line when the pass's navigation never became healthy (else None)."""
         from rvops.estimation.integrity import describe
