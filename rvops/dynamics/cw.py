@@ -1,8 +1,9 @@
 """Hill-Clohessy-Wiltshire (HCW) relative motion about a circular chief, in RIC.
 
 Closed-form state-transition matrix (Clohessy & Wiltshire 1960; Fehse 2003 eq. 3.25-3.28),
-propagation of states and covariances to whole time grids in one call, two-impulse targeting
-and the radial-impulse hop used for Goggin's V-bar hops.
+propagation of states and covariances to whole time grids in one call, the response to a held
+constant acceleration, two-impulse targeting and the radial-impulse hop used for Goggin's V-bar
+hops.
 """
 
 from __future__ import annotations
@@ -57,6 +58,43 @@ def cw_matrix(mean_motion_rad_s: float) -> np.ndarray:
     A[4, 3] = -2.0 * n
     A[5, 2] = -n * n
     return A
+
+
+def _one_minus_cos(x: np.ndarray) -> np.ndarray:
+    return 2.0 * np.sin(0.5 * x) ** 2  # no cancellation for small x
+
+
+def _x_minus_sin(x: np.ndarray) -> np.ndarray:
+    """x - sin(x) without cancellation: its Taylor series for |x| < 0.2, else directly."""
+    x2 = x * x
+    series = x * x2 / 6.0 * (1 - x2 / 20 * (1 - x2 / 42 * (1 - x2 / 72 * (1 - x2 / 110))))
+    return np.where(np.abs(x) < 0.2, series, x - np.sin(x))
+
+
+def constant_acceleration_response(mean_motion_rad_s: float, tau: ArrayLike) -> np.ndarray:
+    """Response (..., 6, 3) at time tau (s) to a unit acceleration (m/s^2) held over [0, tau].
+
+    B(tau) = integral_0^tau Phi(s) ds [:, 3:], the closed-form integral of the velocity columns
+    of ``cw_stm``: the zero-order-hold input matrix (Breger eq. 1's B_d is B(dt)) and the
+    state change from a constant unmodelled acceleration (``estimation.process_noise``).
+    """
+    n = mean_motion_rad_s
+    tau = np.asarray(tau, dtype=float)
+    nt = n * tau
+    s, omc, xms = np.sin(nt), _one_minus_cos(nt), _x_minus_sin(nt)
+    B = np.zeros(tau.shape + (6, 3))
+    n2 = n * n
+    B[..., 0, 0] = omc / n2
+    B[..., 0, 1] = 2.0 * xms / n2
+    B[..., 1, 0] = -2.0 * xms / n2
+    B[..., 1, 1] = (4.0 * omc - 1.5 * nt * nt) / n2
+    B[..., 2, 2] = omc / n2
+    B[..., 3, 0] = s / n
+    B[..., 3, 1] = 2.0 * omc / n
+    B[..., 4, 0] = -2.0 * omc / n
+    B[..., 4, 1] = (4.0 * s - 3.0 * nt) / n
+    B[..., 5, 2] = s / n
+    return B
 
 
 def propagate_state(x0: ArrayLike, mean_motion_rad_s: ArrayLike, t: ArrayLike) -> np.ndarray:

@@ -112,7 +112,7 @@ def test_discrete_filter_at_the_equivalent_psd_is_consistent_under_a_constant_pu
     # n -> 0 decouples the axes (the continuous derivation's double integrator).
     from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
-    from rvops.estimation.process_noise import constant_acceleration_response
+    from rvops.dynamics.cw import constant_acceleration_response
 
     n, T, var_m = 1e-9, 10.0, 0.01
     sigma = np.full(3, 1.2e-7)
@@ -125,7 +125,7 @@ def test_discrete_filter_at_the_equivalent_psd_is_consistent_under_a_constant_pu
     IKH = np.eye(6) - K @ H
     P_post = IKH @ P_prior
     F = IKH @ Phi  # posterior error: e_k = F e_{k-1} + (I - K H) g a - K v_k
-    push = constant_acceleration_response(n, T).T @ sigma
+    push = constant_acceleration_response(n, T) @ sigma
     bias = np.linalg.solve(np.eye(6) - F, IKH @ push)
     measurement_part = solve_discrete_lyapunov(F, K @ R @ K.T)
     total = bias @ np.linalg.solve(P_post, bias) + np.trace(

@@ -6,13 +6,8 @@ import pytest
 from scipy.integrate import quad_vec, solve_ivp
 from scipy.linalg import expm
 
-from rvops.dynamics.cw import cw_matrix, cw_stm
-from rvops.guidance.safe_discretize import (
-    convolution_matrix,
-    discrete_system,
-    input_response,
-    zoh_input_matrix,
-)
+from rvops.dynamics.cw import constant_acceleration_response, cw_matrix, cw_stm
+from rvops.guidance.safe_discretize import input_response
 
 N_RAD_S = 1e-3  # Breger sec. IV
 DT_S = 2 * np.pi / N_RAD_S / 20  # 20 steps per orbit
@@ -21,25 +16,34 @@ EXPM_RTOL = 1e-9  # expm of the augmented 9x9 matrix (Van Loan): ~1e-12 relative
 ODE_ATOL_M = 1e-7  # solve_ivp rtol=atol=1e-12 over one orbit: errors ~1e-9 m, margin x100
 
 
-def test_state_matrix_is_cw_stm_exactly():
-    for model in ("zoh", "impulsive"):
-        A_d, _ = discrete_system(N_RAD_S, DT_S, model)
-        assert np.array_equal(A_d, cw_stm(N_RAD_S, DT_S))
+def discrete_system(n: float, dt: float, model: str) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, B_d) of eq. 1, x_{k+1} = A_d x_k + B_d dv_k, with dv_k the step delta-v (m/s)."""
+    return cw_stm(n, dt), input_response(n, dt, dt, model)
+
+
+def convolution_matrix(n: float, dt: float, k: int, model: str) -> np.ndarray:
+    """Gamma_k of eq. 4-5, (6, 3k): [A^{k-1} B, ..., A B, B] acting on [dv_0; ...; dv_{k-1}]."""
+    blocks = input_response(n, dt, (k - np.arange(k)) * dt, model)  # block i = A^{k-1-i} B_d
+    return np.concatenate(list(blocks), axis=1)
 
 
 @pytest.mark.parametrize("tau", [1.0, 137.0, DT_S, 2.5 * DT_S])
-def test_zoh_input_matrix_is_the_integral_of_cw_stm(tau):
+def test_constant_acceleration_response_is_the_integral_of_cw_stm(tau):
     quad, _ = quad_vec(lambda s: cw_stm(N_RAD_S, s)[:, 3:], 0.0, tau, epsabs=0, epsrel=1e-13)
-    np.testing.assert_allclose(zoh_input_matrix(N_RAD_S, tau), quad, rtol=QUAD_RTOL, atol=1e-12)
+    np.testing.assert_allclose(
+        constant_acceleration_response(N_RAD_S, tau), quad, rtol=QUAD_RTOL, atol=1e-12
+    )
 
 
-def test_zoh_input_matrix_matches_the_matrix_exponential():
+def test_constant_acceleration_response_matches_the_matrix_exponential():
     # Van Loan: expm([[A, B], [0, 0]] dt) holds B_d = int_0^dt e^{A s} ds B in its top-right block
     M = np.zeros((9, 9))
     M[:6, :6] = cw_matrix(N_RAD_S)
     M[3:6, 6:9] = np.eye(3)
     B_d = expm(M * DT_S)[:6, 6:]
-    np.testing.assert_allclose(zoh_input_matrix(N_RAD_S, DT_S), B_d, rtol=EXPM_RTOL, atol=1e-9)
+    np.testing.assert_allclose(
+        constant_acceleration_response(N_RAD_S, DT_S), B_d, rtol=EXPM_RTOL, atol=1e-9
+    )
 
 
 def _ode_with_accel(x0, accel, dt):
