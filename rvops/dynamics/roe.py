@@ -189,25 +189,6 @@ def drag_offset(
     return out
 
 
-def propagate_roe(
-    roe0: ArrayLike,
-    chief: ChiefOrbit,
-    dt: np.ndarray,
-    u0_rad: float = 0.0,
-    j2: bool = True,
-    drag: DragModel | None = None,
-) -> np.ndarray:
-    """ROE (T, 6) after dt (T,) s from roe0 (6,) (u0_rad is unused: secular theory does
-    not depend on the starting phase; kept for the documented signature). Drag uses the
-    density averaged over the integrated chief's orbit, as roe_predict does."""
-    del u0_rad
-    roe0 = np.asarray(roe0, dtype=float)
-    rho = None if drag is None else chief_mean_density(chief, j2, drag)
-    return np.einsum("...ij,j->...i", roe_stm(chief, dt, j2), roe0) + drag_offset(
-        chief, dt, drag, j2, rho
-    )
-
-
 @lru_cache(maxsize=256)
 def _fitted_latitude(
     chief: ChiefOrbit, j2: bool, drag: DragModel | None

@@ -14,7 +14,6 @@ from rvops.dynamics.orbit import DragModel, chief_state_at, propagate_relative
 from rvops.dynamics.roe import (
     chief_mean_density,
     drag_offset,
-    propagate_roe,
     ric_to_roe,
     ric_to_roe_exact,
     ric_to_roe_matrix,
@@ -194,15 +193,9 @@ def test_linear_map_error_is_the_curvature_of_rectilinear_ric():
     np.testing.assert_allclose(err[:, -1], predicted, rtol=0.02)
 
 
-def test_propagate_roe_is_vectorised_over_time():
-    roe0 = np.array([1e-5, -1e-3, 2e-4, -1e-4, 3e-4, 1e-4])
-    dt = np.linspace(0, 1e5, 10_000)
-    out = propagate_roe(roe0, LEO_85, dt, 0.0, j2=True, drag=DRAG)
+def test_chief_mean_density_is_near_the_density_at_the_chief_altitude():
     rho = chief_mean_density(LEO_85, True, DRAG)
     assert rho == pytest.approx(DRAG.density(400e3), rel=0.15)  # ~9 % above: see drag test
-    assert out.shape == (10_000, 6)
-    for k in (0, 777, 9999):
-        np.testing.assert_allclose(out[k], roe_stm(LEO_85, dt[k]) @ roe0 + drag_offset(LEO_85, dt[k], DRAG, True, rho), rtol=1e-14)  # fmt: skip
 
 
 def test_roe_covariance_to_10000_grid_times_is_one_vectorised_call():
