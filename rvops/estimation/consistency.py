@@ -32,30 +32,6 @@ def chi2_bounds(dof: int, n_runs: int = 1, probability: float = 0.95) -> tuple[f
 
 
 @dataclass(frozen=True)
-class ConsistencySummary:
-    """An averaged NEES/NIS series over M runs and how much of it lies in its chi2 bounds."""
-
-    average: np.ndarray  # (N,) mean over runs at every epoch
-    lower: float
-    upper: float
-    fraction_inside: float  # of the N epochs
-    time_average: float  # mean of ``average`` over the epochs
-    dof: int
-    n_runs: int
-
-
-def summarize(series: ArrayLike, dof: int, probability: float = 0.95) -> ConsistencySummary:
-    """Average ``series`` (M runs, N epochs) over runs (ignoring NaN) and compare with the
-    chi2(M dof)/M interval at ``probability`` (single run: M = 1)."""
-    series = np.atleast_2d(np.asarray(series, dtype=float))
-    M = series.shape[0]
-    avg = np.nanmean(series, axis=0)
-    lo, hi = chi2_bounds(dof, M, probability)
-    inside = (avg >= lo) & (avg <= hi)
-    return ConsistencySummary(avg, lo, hi, float(np.mean(inside)), float(np.mean(avg)), dof, M)
-
-
-@dataclass(frozen=True)
 class EpochBand:
     """A run-averaged statistic over runs of unequal length and its per-epoch chi2 band."""
 

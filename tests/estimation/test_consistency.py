@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from rvops.estimation.consistency import chi2_bounds, nees, summarize
+from rvops.estimation.consistency import chi2_bounds, nees
+from tests._support.consistency import summarize
 
 SAMPLES = 200_000
 COVERAGE_TOL = 0.005  # binomial std. err. of a 95 % coverage over 2e5 draws: 0.05 %

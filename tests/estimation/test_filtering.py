@@ -8,11 +8,12 @@ from rvops.bodies import MARS, ChiefOrbit
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.dynamics.orbit import propagate_relative
 from rvops.errors import ConfigError, CovarianceError, MeasurementError, TimeOrderError
-from rvops.estimation.consistency import nees, summarize
+from rvops.estimation.consistency import nees
 from rvops.estimation.filtering import run_filter
 from rvops.estimation.kalman import CWKalmanFilter
 from rvops.estimation.measurements import PositionMeasurement, RangeAzElMeasurement, range_az_el
 from rvops.estimation.ukf import J2UnscentedFilter
+from tests._support.consistency import summarize
 from tests._support.estimation_truth import HOLD_STATE, MARS_ALTITUDE_M, MEAS_DT_S, initial_truth
 
 CHIEF = ChiefOrbit.circular(MARS, MARS_ALTITUDE_M)

@@ -12,9 +12,10 @@ import pytest
 from rvops.bodies import MARS, ChiefOrbit
 from rvops.dynamics.cw import cw_stm, radial_hop_dv
 from rvops.dynamics.maneuvers import ImpulsiveManeuver, sample_executed_dv
-from rvops.estimation.consistency import nees, summarize
+from rvops.estimation.consistency import nees
 from rvops.estimation.kalman import CWKalmanFilter
 from rvops.estimation.measurements import PositionMeasurement
+from tests._support.consistency import summarize
 from tests._support.estimation_truth import (
     HOLD_STATE,
     MARS_ALTITUDE_M,

@@ -17,9 +17,10 @@ import pytest
 
 from rvops.bodies import EARTH, ChiefOrbit
 from rvops.dynamics.orbit import propagate_relative
-from rvops.estimation.consistency import nees, summarize
+from rvops.estimation.consistency import nees
 from rvops.estimation.kalman import CWKalmanFilter
 from rvops.estimation.ukf import J2UnscentedFilter
+from tests._support.consistency import summarize
 from tests._support.estimation_truth import (
     initial_truth,
     noisy_positions,

@@ -15,11 +15,12 @@ from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.dynamics.orbit import propagate_relative
 from rvops.errors import ConfigError
-from rvops.estimation.consistency import nees, summarize
+from rvops.estimation.consistency import nees
 from rvops.estimation.filtering import run_filter
 from rvops.estimation.kalman import CWKalmanFilter
 from rvops.estimation.ukf import J2UnscentedFilter
 from rvops.linalg import sigma_points, sigma_weights, unscented_moments
+from tests._support.consistency import summarize
 from tests._support.estimation_truth import (
     HOLD_STATE,
     MARS_ALTITUDE_M,
