@@ -24,7 +24,7 @@ from rvops.dynamics.cw import radial_hop_dv
 from rvops.safety.assess import AssessmentConfig, assess_epochs
 
 RADIUS_M = 2.0
-RISKY_TARGET_S = 1e-3  # risky epoch with the whole-grid check (issue 15)
+RISKY_TARGET_S = 1e-3  # risky epoch with the whole-grid check
 INSTANTS_TARGET_S = {1: 0.3e-3, 8: 1e-3}  # indicator instants only, 1 and 8 revolutions
 RISKY_RATIO, SAMPLE_RATIO = 5.0, 20.0  # rvops default vs the baseline doing the same work
 SAMPLE_STRIDE = {False: 40, True: 200}  # every n-th sample-pass epoch (quick: fewer)

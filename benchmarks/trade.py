@@ -1,6 +1,6 @@
 """``rvops bench --only trade``: the Dask layer of ``rvops trade``.
 
-Target (issue 8): the hops trade (pipelines/trades/goggin_hops.toml at the 1x manoeuvre fault
+Target: the hops trade (pipelines/trades/goggin_hops.toml at the 1x manoeuvre fault
 probability) with 10 points x 20 seeds in <= 5 min on this 2-core machine. The trade sweeps
 n = 1..25 hops; the benchmark takes 10 of them evenly spaced over that range (BENCH_POINTS),
 so its mix of cheap (few hops) and costly (many hops, Pc > 0 near the OS) tasks is the
@@ -56,7 +56,7 @@ def _spaced(parameter):
 def _cheap_spec():
     from rvops.trade.spec import trade_from_dict
 
-    hold = Path(__file__).parents[1] / "tests" / "trade" / "data" / "hold.toml"
+    hold = Path(__file__).parents[1] / "pipelines" / "scenarios" / "small" / "vbar_hold.toml"
     return trade_from_dict(
         {"trade": {"name": "overhead", "base": str(hold), "seeds": OVERHEAD_TASKS, "batch_size": 1,
                    "metrics": ["peak_pc"]},

@@ -26,7 +26,7 @@ DT_S = 10.0
 # 0.01 m/s prior away from zero, enough to lock a filter out.
 CIRCLE = np.array([-20.0, 0.0, 0.0, 0.0, 0.04, 0.02])
 TIGHT_PRIOR_MPS = 0.01
-WITHIN_3SIGMA_MIN = 0.95  # acceptance (issue): after recovery, >= 95 % of epochs inside 3 sigma
+WITHIN_3SIGMA_MIN = 0.95  # required: after recovery, >= 95 % of epochs inside 3 sigma
 DETECTION_RUNS = 30
 HOP_DV = np.array([0.003, 0.0, 0.0])  # a V-bar hop's radial impulse (Goggin: mm/s)
 HOP_T_S = 1005.0
@@ -67,7 +67,7 @@ def test_a_lock_out_is_flagged_then_left_by_reacquisition():
     meas = fixes(truth, rng)
     locked = run_filter(CWKalmanFilter(N_RAD_S, initial_velocity_sigma_mps=TIGHT_PRIOR_MPS), meas)
     run = np.diff(np.flatnonzero(np.r_[True, locked.accepted, True])).max() - 1
-    assert run > 100  # the issue's lock-out, without recovery: 100 fixes in a row rejected
+    assert run > 100  # the lock-out without recovery: over 100 fixes in a row rejected
     h = run_filter(
         CWKalmanFilter(N_RAD_S, initial_velocity_sigma_mps=TIGHT_PRIOR_MPS),
         meas,

@@ -1,5 +1,5 @@
 """Impossible run metadata through `rvops analyze`: exit 1 (bad input of the file), one line
-naming the file and the key, no outputs. A chief inside the planet used to run to NOMINAL."""
+naming the file and the key, no outputs (a chief inside the planet is one of them)."""
 
 from __future__ import annotations
 

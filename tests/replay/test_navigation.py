@@ -1,4 +1,4 @@
-"""Navigation integrity end to end (issue acceptance): the safety-circle hold tracks from the
+"""Navigation integrity end to end: the safety-circle hold tracks from the
 first fixes; a lock-out (forced by a burn the analysis is not told about) is NAV_DEGRADED, is
 left by re-acquisition, and the estimate is then within 3 sigma of the truth; a sensor bias
 step is NAV_DEGRADED within a stated time; no shipped scenario is NOMINAL with more than 10 %
@@ -21,8 +21,8 @@ from rvops.telemetry.records import ManeuverRecord
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios"
 CIRCLE = SCENARIOS / "safety_circle_hold.toml"
-WITHIN_3SIGMA_MIN = 0.95  # issue acceptance: after recovery, >= 95 % of the epochs
-MAX_REJECTED_IF_NOMINAL = 0.10  # issue acceptance
+WITHIN_3SIGMA_MIN = 0.95  # required: after recovery, >= 95 % of the epochs
+MAX_REJECTED_IF_NOMINAL = 0.10  # a NOMINAL pass rejects at most this fraction of its fixes
 UNKNOWN_BURN = {"t_s": 3000.0, "dv_ric_mps": [0.02, 0.0, 0.0]}  # 0.2 m per fix interval
 BIAS_STEP_T_S = 4000.0
 BIAS_STEP_M = [1.0, 0.0, 0.0]  # 10 sigma of the 0.1 m sensor, radial
@@ -41,7 +41,6 @@ def test_safety_circle_hold_tracks_from_the_first_fixes():
     sim = simulate(load_scenario(CIRCLE))
     result = analyze_records(sim.metadata, sim.records)
     s = summary(result)
-    # before: 1,255 of 1,257 fixes rejected, the estimate 1.4 km off, NOMINAL
     assert s["rejected_fix_fraction"] < 0.01
     assert inside_3sigma(result).mean() >= 0.99
     assert s["worst_state"] == "NOMINAL"

@@ -1,9 +1,8 @@
-"""Planned capture on Goggin & Spencer's four hops + straight line (case study 2), issue
-acceptance over 10 seeds: inside the planned capture corridor the state is FINAL_APPROACH (a
+"""Planned capture on Goggin & Spencer's four hops + straight line (case study 2), over 10
+seeds: inside the planned capture corridor the state is FINAL_APPROACH (a
 collision course is expected), so there is no ABORT and no abort recommendation there, and
 every seed that docks ends CAPTURED (the estimate with its uncertainty, not a last fix at
-2.03 m against a 2 m sphere). Before: 8 of 10 dockings ended in ABORT at 2.00-2.08 m and
-every final approach raised WARNING -> ABORT with an abort recommendation."""
+2.03 m against a 2 m sphere)."""
 
 from __future__ import annotations
 

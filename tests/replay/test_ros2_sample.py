@@ -1,5 +1,5 @@
 """The shipped sample pass converted to a ROS 2 bag (PoseWithCovarianceStamped, the same fixes)
-against the native file (issue acceptance): with its burns on a Vector3Stamped topic or in a
+against the native file: with its burns on a Vector3Stamped topic or in a
 --maneuvers file the states are the native ones epoch for epoch; without them rvops detects
 the burns in the innovations, tracks the truth, and differs from the native states only in a
 stated window after each burn, and only by being more cautious."""
@@ -27,7 +27,7 @@ from tests._support import ros2_bag
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample_pass.mcap"
 CLI_TIMEOUT_S = 300
-WITHIN_3SIGMA_MIN = 0.95  # issue acceptance
+WITHIN_3SIGMA_MIN = 0.95  # required fraction of epochs with the truth inside 3 sigma
 # Without its manoeuvres the bag's analysis learns each hop's delta-v from the fixes: about
 # 15 fixes to detect a 2-4 mm/s impulse at 0.1 m noise, then some 20 more until the velocity
 # uncertainty is back near the execution error the native file knows (1.5 %). Meanwhile the

@@ -1,6 +1,5 @@
-"""The nightly report badges a pass with its worst state and sorts by it (issue acceptance: a
-pass with aborts or NAV_DEGRADED can never be badged NOMINAL), also for a summary written
-before ``worst_state`` existed."""
+"""The nightly report badges a pass with its worst state and sorts by it: a pass with aborts
+or NAV_DEGRADED is never badged NOMINAL, also for a summary without a ``worst_state`` field."""
 
 from __future__ import annotations
 

@@ -135,7 +135,7 @@ EI_SEPARATION_REL = 1e-5
 def test_ei_separating_impulse_gives_parallel_ei_and_the_designed_separation(fraction_index):
     # Independent check by HCW propagation: after the impulse the radial/cross-track motion
     # is an ellipse whose minimum distance from the V-bar axis is f |(E_c, I_c)| (parallel
-    # e/i), where it was ~0 before (perpendicular-ish e/i of an arbitrary state).
+    # e/i); before the impulse it is ~0 (perpendicular-ish e/i of an arbitrary state).
     chief = ChiefOrbit.circular(MARS, 480e3)
     n = chief.mean_motion_rad_s
     rng = np.random.default_rng(fraction_index)

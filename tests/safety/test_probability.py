@@ -392,10 +392,10 @@ def test_box_against_adaptive_quadrature_on_correlated_cases():
             assert abs(p - ref) <= BOX_REL_TOL * ref + 1e-12
 
 
-# --- Regimes the polar branch fixed (previously up to 6e-3 off), against the polar oracle ---
+# --- Regimes handled by the polar branch, against the polar oracle ---
 # Cases given in principal coordinates (sigmas, mean), then rotated at random.
 POLAR_REGIME_CASES = [
-    ((7.1, 1.8, 0.009), (0.3, 0.2, 0.1)),  # pancake, mean inside (was 6e-3 off)
+    ((7.1, 1.8, 0.009), (0.3, 0.2, 0.1)),  # pancake, mean inside
     ((3.0, 1.0, 0.01), (0.5, 0.1, 0.3)),  # pancake inside
     ((50.0, 20.0, 0.005), (0.1, 0.1, -0.5)),  # cond 1e8, sigma >> R
     ((2.0, 0.5, 0.002), (0.9, 0.1, 0.2)),  # cond 1e6, mean near the surface

@@ -11,6 +11,7 @@ import pytest
 from rvops.cli import main as cli_main
 
 DATA = Path(__file__).parent / "data"
+HOLD = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios" / "small" / "vbar_hold.toml"
 
 # sensor.start_s beyond the 600 s run: the pass has no measurement, its analysis fails.
 TRADE = """[trade]
@@ -27,7 +28,7 @@ grid_points = 50
 
 def _trade(tmp_path, local_client, capsys, starts: str):
     path = tmp_path / "t.toml"
-    path.write_text(TRADE.format(base=DATA / "hold.toml", starts=starts))
+    path.write_text(TRADE.format(base=HOLD, starts=starts))
     out = tmp_path / "t.parquet"
     address = local_client.scheduler.address
     with pytest.raises(SystemExit) as exit_info:

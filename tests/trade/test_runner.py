@@ -29,6 +29,8 @@ from rvops.trade.spec import load_trade, trade_from_dict
 from rvops.trade.task import make_tasks, run_task
 
 DATA = Path(__file__).parent / "data"
+HOLD = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios" / "small" / "vbar_hold.toml"
+SWEEP_BASE = "../../../pipelines/scenarios/small/vbar_hold.toml"  # as sweep.toml names it
 SWEEP = DATA / "sweep.toml"
 WAIT_TIMEOUT_S = 120.0  # polling limit for a part file to appear (shared, loaded machine)
 VOLATILE = ["elapsed_s"]  # wall-clock time: the only column allowed to differ between runs
@@ -93,7 +95,7 @@ def test_local_cluster_and_external_scheduler_give_identical_tables(
 def test_killing_a_worker_mid_sweep_loses_and_duplicates_no_row(tmp_path, local_client):
     doc_spec = load_trade(SWEEP)
     spec = trade_from_dict(
-        {"trade": {"name": "kill", "base": str(DATA / "hold.toml"), "seeds": 4, "batch_size": 1,
+        {"trade": {"name": "kill", "base": str(HOLD), "seeds": 4, "batch_size": 1,
                    "metrics": list(doc_spec.metrics)},
          # Longer passes (~90 fixes): a task must still be running when the worker dies.
          "set": {"run.duration_s": 1800.0, "phase.hold.duration_s": 1800.0},
@@ -126,7 +128,7 @@ def test_killing_a_worker_mid_sweep_loses_and_duplicates_no_row(tmp_path, local_
 @pytest.mark.slow
 def test_resume_after_an_interrupted_sweep_has_one_row_per_task(tmp_path, external_scheduler):
     trade = tmp_path / "resume.toml"
-    trade.write_text(SWEEP.read_text().replace('base = "hold.toml"', f'base = "{DATA / "hold.toml"}"')
+    trade.write_text(SWEEP.read_text().replace(f'base = "{SWEEP_BASE}"', f'base = "{HOLD}"')
                      .replace("seeds = 2", "seeds = 3"))  # fmt: skip
     out = tmp_path / "resume.parquet"
     cmd = [sys.executable, "-m", "rvops.cli", "trade", str(trade), "-o", str(out), "-q",
@@ -169,7 +171,7 @@ def test_resume_refuses_parts_of_a_different_trade(tmp_path):
 def test_a_failing_task_is_a_failed_row_not_a_crash(tmp_path, local_client):
     # Measurements starting after the end of the run: the analysis has nothing to filter.
     spec = trade_from_dict(
-        {"trade": {"name": "fail", "base": str(DATA / "hold.toml"), "seeds": 1,
+        {"trade": {"name": "fail", "base": str(HOLD), "seeds": 1,
                    "metrics": ["peak_pc"]},
          "sweep": {"sensor.start_s": [0.0, 700.0]}, "analysis": {"grid_points": 50}},
         source="fail.toml",
@@ -191,7 +193,7 @@ def test_ctrl_c_stops_the_sweep_in_one_line_and_keeps_the_parts(tmp_path):
     # Ctrl-C at a terminal sends SIGINT to the whole process group: rvops and its Dask
     # workers. Only rvops may answer, in one line; the finished batches stay for --resume.
     trade = tmp_path / "ctrl_c.toml"
-    trade.write_text(SWEEP.read_text().replace('base = "hold.toml"', f'base = "{DATA / "hold.toml"}"')
+    trade.write_text(SWEEP.read_text().replace(f'base = "{SWEEP_BASE}"', f'base = "{HOLD}"')
                      .replace("seeds = 2", "seeds = 12"))  # fmt: skip
     out = tmp_path / "ctrl_c.parquet"
     cmd = [sys.executable, "-m", "rvops.cli", "trade", str(trade), "-o", str(out), "-q",

@@ -12,8 +12,10 @@ from rvops.trade.spec import load_trade, task_id, trade_from_dict
 from rvops.trade.task import make_tasks
 
 DATA = Path(__file__).parent / "data"
+HOLD = str(
+    Path(__file__).resolve().parents[2] / "pipelines" / "scenarios" / "small" / "vbar_hold.toml"
+)
 PIPELINES = Path(__file__).parents[2] / "pipelines" / "trades"
-HOLD = str(DATA / "hold.toml")
 
 
 def _trade(sweep=None, **trade):

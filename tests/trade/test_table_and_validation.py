@@ -30,13 +30,14 @@ from rvops.trade.task import make_tasks
 from rvops.trade.validation import clopper_pearson, compare, validation_table
 
 DATA = Path(__file__).parent / "data"
+HOLD = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios" / "small" / "vbar_hold.toml"
 CP_TAIL_REL = 1e-6  # the CP bounds solve a binomial tail equation; scipy's beta ppf to ~1e-10
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _spec():
     return trade_from_dict(
-        {"trade": {"base": str(DATA / "hold.toml"), "seeds": 4, "metrics": ["peak_pc", "epochs"]},
+        {"trade": {"base": str(HOLD), "seeds": 4, "metrics": ["peak_pc", "epochs"]},
          "sweep": {"sensor.sigma_m": [0.1, 0.2], "safety.p_fault_per_maneuver": [1e-4, 1e-3]}},
         source="t.toml",
     )  # fmt: skip
