@@ -297,7 +297,9 @@ def _solve(
     ub_cont = _variable_bounds(p, seqs, nvar, "input_bounds" in families)
     if budget is not None:
         ub_cont = np.minimum(ub_cont, budget / np.maximum(weights, 1e-12))
-    blocks, lbs, ubs = [], [], []
+    blocks: list[Any] = []
+    lbs: list[ArrayLike] = []
+    ubs: list[ArrayLike] = []
     if G.shape[0]:
         zeros = sp.csr_matrix((G.shape[0], 6 * n_cut))
         blocks.append(sp.hstack([sp.csr_matrix(G), -sp.csr_matrix(G), zeros]))
@@ -310,6 +312,7 @@ def _solve(
         m_face, forced = build.face_big_m(rng, keepout, p.big_m_m)
         if m_face is None:
             m_face, forced = np.full((cp.shape[0], 6), p.big_m_m), np.zeros((cp.shape[0], 6))
+        assert forced is not None  # face_big_m returns both arrays or neither
         blocks.append(build.bigm_block(Lp, cp, keepout, m_face, col, ncols))
         lbs.append(np.full(7 * cp.shape[0], -np.inf))
         ubs.append(build.bigm_rhs(cp, keepout))
@@ -329,12 +332,13 @@ def _solve(
     if blocks:
         A = sp.vstack(blocks).tocsr()
         constraints = [LinearConstraint(A, np.concatenate(lbs), np.concatenate(ubs))]
-    options = {
-        "time_limit": max(time_left, 1e-3),
-        "mip_rel_gap": p.mip_rel_gap,
-        "disp": False,
-    }
-    return milp(c, integrality=integrality, bounds=bounds, constraints=constraints, options=options)
+    return milp(
+        c,
+        integrality=integrality,
+        bounds=bounds,
+        constraints=constraints,
+        options={"time_limit": max(time_left, 1e-3), "mip_rel_gap": p.mip_rel_gap, "disp": False},
+    )
 
 
 def _cost_weights(p: PlanProblem, seqs: list[SafeSequence], nvar: int) -> np.ndarray:

@@ -13,6 +13,9 @@ forms of exactly this sum, with the failure at step T cutting the nominal inputs
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import cast
+
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
@@ -70,6 +73,7 @@ def trajectory_maps(
         if seq.fixed_dv_mps is not None:
             c_fixed = np.einsum("bjik,jk->bi", Rv, seq.fixed_dv_mps)
         else:
+            assert seq.offset is not None  # an optimised sequence has its variables
             cols = slice(seq.offset, seq.offset + 3 * seq.length)
             L[:, :, cols] = Rv.transpose(0, 2, 1, 3).reshape(B, 6, 3 * seq.length) * MM
     key = np.round(t_s, 6)
@@ -190,7 +194,7 @@ def bigm_block(
             sp.csr_matrix((C, ncols - col0 - C * 6)),
         ]
     )
-    return sp.vstack([face_rows, count]).tocsr()
+    return sp.vstack([face_rows, count], format="csr")
 
 
 def position_ranges(
@@ -199,26 +203,30 @@ def position_ranges(
     weights: np.ndarray,
     ub: np.ndarray,
     budget: float | None,
-    cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]],
+    cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] | None,
 ) -> list[np.ndarray] | list[None]:
     """Bound tightening for eq. 9's M: min and max (C, 3, 2) of every cut sample's position over
     the LP polytope of the nominal constraints, variable bounds and the objective cut (small
-    LPs, cached per cut and budget). None without a budget (then the configured M is used)."""
+    LPs, cached per cut and budget in ``cache``). None without a budget (then the configured M
+    is used)."""
     if budget is None:
         return [None] * len(cuts)
+    cache = {} if cache is None else cache
     G, lo, hi = base
     nvar = weights.size
-    rows, rlo, rhi = (
-        [np.hstack([G, -G]), np.concatenate([weights, weights])[None]],
-        [lo, [-np.inf]],
-        [hi, [budget]],
-    )
+    rows = [np.hstack([G, -G]), np.concatenate([weights, weights])[None]]
+    rlo: list[ArrayLike] = [lo, [-np.inf]]
+    rhi: list[ArrayLike] = [hi, [budget]]
     A = np.vstack(rows)
     lb_rows, ub_rows = np.concatenate(rlo), np.concatenate(rhi)
     finite_hi, finite_lo = np.isfinite(ub_rows), np.isfinite(lb_rows)
     A_ub = np.vstack([A[finite_hi], -A[finite_lo]])
     b_ub = np.concatenate([ub_rows[finite_hi], -lb_rows[finite_lo]])
-    bounds = np.stack([np.zeros(2 * nvar), np.concatenate([ub, ub])], axis=1)
+    # an (n, 2) array is linprog's sequence of (min, max) pairs (the stubs list only tuples)
+    bounds = cast(
+        "Sequence[tuple[float, float]]",
+        np.stack([np.zeros(2 * nvar), np.concatenate([ub, ub])], axis=1),
+    )
     out = []
     for cp, Lp in cuts:
         key = (id(Lp), budget)

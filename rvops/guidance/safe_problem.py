@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -25,7 +27,7 @@ class Box:
     def inflated(self, margin_m: float) -> Box:
         return Box(self.center_m, self.half_extents_m + margin_m)
 
-    def contains(self, r) -> np.ndarray:
+    def contains(self, r: ArrayLike) -> np.ndarray:
         """True where the (..., 3) positions are strictly inside the box."""
         d = np.abs(np.asarray(r, float) - self.center_m)
         return np.all(d < self.half_extents_m, axis=-1)
@@ -79,7 +81,7 @@ class PlanProblem:
     def dt_s(self) -> float:
         return 2.0 * math.pi / self.n_rad_s / self.steps_per_orbit
 
-    def with_(self, **changes) -> PlanProblem:
+    def with_(self, **changes: Any) -> PlanProblem:
         return replace(self, **changes)
 
 
