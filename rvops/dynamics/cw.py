@@ -76,7 +76,7 @@ def constant_acceleration_response(mean_motion_rad_s: float, tau: ArrayLike) -> 
 
     B(tau) = integral_0^tau Phi(s) ds [:, 3:], the closed-form integral of the velocity columns
     of ``cw_stm``: the zero-order-hold input matrix (Breger eq. 1's B_d is B(dt)) and the
-    state change from a constant unmodelled acceleration (``estimation.process_noise``).
+    state change from a constant acceleration.
     """
     n = mean_motion_rad_s
     tau = np.asarray(tau, dtype=float)
