@@ -70,16 +70,13 @@ def _unit_axis_q(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
     return out
 
 
-def constant_acceleration_response(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
-    """(3, 6): g_i = integral_0^dt Phi(s) G e_i ds, the state change from a unit constant
-    acceleration on RIC axis i over dt (read-only, cached per (mean motion, dt))."""
-    return _constant_acceleration_response(float(mean_motion_rad_s), float(dt_s))
-
-
 @lru_cache(maxsize=256)
 def _constant_acceleration_response(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
     """(3, 6): g_i = integral_0^dt Phi(s) G e_i ds, the state change from a unit constant
-    acceleration on axis i over dt (the top-right block of expm([[A, G], [0, 0]] dt))."""
+    acceleration on axis i over dt (read-only, cached per (mean motion, dt)): the top-right
+    block of expm([[A, G], [0, 0]] dt), by Van Loan like the Q_i above. The closed form
+    ``dynamics.cw.constant_acceleration_response`` agrees to rounding (~1e-15 relative)
+    (tests/estimation/test_process_noise.py uses it); the filter's numbers come from this one."""
     M = np.zeros((9, 9))
     M[:6, :6] = cw_matrix(mean_motion_rad_s)
     M[3:6, 6:] = np.eye(3)
