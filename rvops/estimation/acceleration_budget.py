@@ -89,7 +89,7 @@ class AccelerationBudget:
     second_order_m_inv_s2: float  # n^2 / a when (3) is unmodelled, else 0
     bias_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) b_i of (2)
     rate_gram: np.ndarray = field(init=False)  # (3, 6, 6) S_i = <D_i^T D_i> over the orbit
-    _grams: dict = field(init=False, default_factory=dict, repr=False)  # window -> (K,3,6,6)
+    _past: dict = field(init=False, default_factory=dict, repr=False)  # phase -> (3K, 6)
 
     def __post_init__(self) -> None:
         D = self.operator
@@ -105,31 +105,29 @@ class AccelerationBudget:
         """(3,) RMS of D_i(t') x(t') over the ``window_s`` (a number, or 3 per axis) of orbit
         phase ending at ``t_s``, x(t') the state ``x`` at t_s taken back along HCW: the
         mismatch the filter met over that window (at least one sample, at most one orbit;
-        lengths rounded to steps of 2^(1/4) so that a few precomputed Gram matrices serve)."""
+        lengths rounded to steps of 2^(1/4), as the filter's memory is only known that well)."""
         K = self.samples
         dt = self.period_s / K
         now = int((float(t_s) % self.period_s) // dt) % K
         widths = np.broadcast_to(np.asarray(window_s, dtype=float), (3,)).tolist()
-        out = [
-            float(x @ self._window_gram(_window_samples(width / dt, K))[now, i] @ x)
-            for i, width in enumerate(widths)
-        ]
+        w = [_window_samples(width / dt, K) for width in widths]
+        n = max(w)
+        y = (self._past_operator(now)[: 3 * n] @ x).reshape(n, 3)  # D_i(t_k - j dt) x(t - j dt)
+        sq = y * y
+        out = [float(sq[: w[i], i].sum()) / w[i] for i in range(3)]
         return np.sqrt(np.maximum(out, 0.0))
 
-    def _window_gram(self, w: int) -> np.ndarray:
-        """(K, 3, 6, 6): for the window of w samples ending at phase k, the mean over j < w of
-        M^T M with M = D_i(t_k - j dt) Phi(-j dt), so that x^T G x is the window's mean square."""
-        cache = self._grams
-        if w not in cache:
+    def _past_operator(self, k: int) -> np.ndarray:
+        """(3K, 6): rows 3j + i are D_i(t_k - j dt) Phi(-j dt), which map the state at phase k
+        to the mismatch j samples earlier along its HCW past (built once per phase)."""
+        rows = self._past.get(k)
+        if rows is None:
             K = self.samples
-            G = np.zeros((K, 3, 6, 6))
-            for j in range(w):
-                M = np.roll(self.operator, j, axis=0) @ self.backward_stm[j]  # D(k - j) Phi(-j)
-                G += M[:, :, :, None] * M[:, :, None, :]
-            G /= w
-            G.setflags(write=False)
-            cache[w] = G
-        return cache[w]
+            D = np.roll(self.operator[::-1], k + 1, axis=0)  # D(t_k - j dt), j = 0 .. K-1
+            rows = np.matmul(D, self.backward_stm).reshape(3 * K, 6)
+            rows.setflags(write=False)
+            self._past[k] = rows
+        return rows
 
     def sigma_mps2(
         self, x: ArrayLike, t_s: float | None = None, window_s: ArrayLike | None = None

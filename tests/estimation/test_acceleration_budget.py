@@ -63,6 +63,25 @@ def test_phase_resolved_budget_follows_the_instantaneous_mismatch():
         assert np.corrcoef(inst[:, axis], np.abs(acc[:, axis]))[0, 1] > 0.99
 
 
+def test_windowed_budget_is_the_mean_square_along_the_hcw_past():
+    """linear_rms against its definition summed term by term: the mean over the w samples
+    ending at phase k of (D_i(t_k - j dt) Phi_HCW(-j dt) x)^2; over a whole orbit, for a
+    V-bar hold (an HCW equilibrium), the orbit average x^T S_i x."""
+    budget = acceleration_budget(MARS_CHIEF, J2_WORLD, CW)
+    K, n = budget.samples, MARS_CHIEF.mean_motion_rad_s
+    dt = budget.period_s / K
+    x = np.array([3.0, 40.0, -2.0, 0.01, -0.02, 0.005])
+    for k, w in ((0, 1), (5, 7), (17, 64), (300, 360), (359, 215)):  # lengths on the 2^(1/4) ladder
+        y = np.array(
+            [budget.operator[(k - j) % K] @ cw_stm(n, -j * dt) @ x for j in range(w)]
+        )  # (w, 3)
+        want = np.sqrt(np.mean(y**2, axis=0))
+        got = budget.linear_rms(x, (k + 0.5) * dt + 3 * budget.period_s, w * dt)
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+    whole = budget.linear_rms(HOLD, 0.0, 2 * budget.period_s)
+    np.testing.assert_allclose(whole**2, (budget.rate_gram @ HOLD) @ HOLD, rtol=1e-12)
+
+
 @pytest.mark.slow
 def test_leo_ei_budget_with_drag_matches_the_integrated_residual():
     _, X, acc = _residual_acceleration(LEO_CHIEF, LEO_EI, True, LEO_DRAG)
