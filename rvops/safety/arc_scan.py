@@ -21,9 +21,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import erfc
 
-from rvops.safety.ellipsoid import BISECTION_STEPS, NEWTON_STEPS, ZERO_FRACTION
-
 _MAX_FLOAT = float(np.finfo(float).max)
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
 
 
 @dataclass(frozen=True)
@@ -294,149 +293,101 @@ def _planes(
         out[n] = best
 
 
-def ellipsoid_distance_at(
-    means: np.ndarray, cov6: np.ndarray, bi: ArrayLike, gi: ArrayLike, k: float
-) -> np.ndarray:
-    """``ellipsoid.ellipsoid_distance`` from the origin (the target) at the points (bi, gi) of
-    an arc, read in place: the signed distance to the k-ellipsoid surface (Posch eq. 5-10,
-    Eberly's method with the degenerate cases; see ``ellipsoid`` for the departures from the
-    printed text), negative inside. Compiled: per point an eigendecomposition and 12 + 12
-    bisection/Newton steps, without numpy's per-step array overhead."""
+def bound_cascade_at(
+    means: np.ndarray, cov6: np.ndarray, bi: ArrayLike, gi: ArrayLike, radius_m: float,
+    first: np.ndarray, above: np.ndarray, inflation: float,
+) -> np.ndarray:  # fmt: skip
+    """Stages 1 and 2 of ``indicators.grid_bounds`` at the points (bi, gi): min(``first``,
+    the Fisher slab (``pc_bounds.fisher_from``)), and where that is still > ``above`` (per
+    point) the full ``pc_bounds.pc_upper_bound`` instead. Same formulas, NaN conventions and
+    ``inflation`` as those numpy references (tests/safety/test_arc_scan.py)."""
     bi, gi = np.asarray(bi, np.int64), np.asarray(gi, np.int64)
     out = np.empty(bi.size)
     if bi.size:
-        _eberly(means, cov6, bi, gi, float(k), BISECTION_STEPS, NEWTON_STEPS, ZERO_FRACTION, out)
+        _cascade(means, cov6, bi, gi, float(radius_m), first, above, float(inflation), out)
     return out
 
 
+@numba.njit(error_model="numpy")
+def _ndtr(a: float) -> float:
+    """scipy.special.ndtr for a scalar (Cephes: erf near 0, erfc in the tails)."""
+    x = a * _INV_SQRT2
+    z = abs(x)
+    if z < _INV_SQRT2:
+        return 0.5 + 0.5 * math.erf(x)
+    y = 0.5 * math.erfc(z)
+    return 1.0 - y if x > 0.0 else y
+
+
+@numba.njit(error_model="numpy")
+def _clip0(x: float) -> float:
+    """np.clip(x, 0, None) with +0.0 for x <= 0 (a -0.0 sigma would flip a slab), NaN kept."""
+    return x if (x > 0.0 or x != x) else 0.0
+
+
+@numba.njit(error_model="numpy")
+def _slab(center: float, sigma: float, R: float) -> float:
+    """pc_bounds._slab_probability: P(|c + sigma z| <= R) on the far-tail side."""
+    lo, hi = (-R - center) / sigma, (R - center) / sigma
+    s = -1.0 if lo > 0.0 else 1.0
+    return s * (_ndtr(s * hi) - _ndtr(s * lo))
+
+
+@numba.njit(error_model="numpy")
+def _conjugate(m: tuple, c: tuple, adj: tuple, det: float, v: tuple, R: float, i: int,
+               j: int, l: int) -> float:  # fmt: skip
+    """pc_bounds._conjugate_slab_product for the axis order (i, j, l); c and adj as 3x3
+    row-major tuples."""
+    Cii, Cij, Cjj = c[3 * i + i], c[3 * i + j], c[3 * j + j]
+    r = Cij / Cii
+    n2 = math.sqrt(1.0 + r * r)
+    s2 = math.sqrt(_clip0(Cjj - Cij * r)) / n2
+    a0, a1, a2 = adj[l], adj[3 + l], adj[6 + l]
+    n3 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    s3 = math.sqrt(_clip0(det * adj[3 * l + l])) / n3
+    prod = (_slab(m[i], math.sqrt(Cii), R) * _slab((m[j] - r * m[i]) / n2, s2, R)
+            * _slab(v[l] / n3, s3, R))  # fmt: skip
+    return prod if abs(prod) <= _MAX_FLOAT else 1.0
+
+
 @compiled_on_first_call(
-    f"void({_ARC}, int64[:], int64[:], float64, int64, int64, float64, float64[:])"
+    f"void({_ARC}, int64[:], int64[:], float64, float64[:], float64[:], float64, float64[:])"
 )
-def _eberly(
-    means: np.ndarray,
-    cov6: np.ndarray,
-    bi: np.ndarray,
-    gi: np.ndarray,
-    k: float,
-    n_bisect: int,
-    n_newton: int,
-    zero: float,
-    out: np.ndarray,
-) -> None:
-    C, vec, lam = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
-    e, y, d, ey, xp = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+def _cascade(
+    means: np.ndarray, cov6: np.ndarray, bi: np.ndarray, gi: np.ndarray, R: float,
+    first: np.ndarray, above: np.ndarray, infl: float, out: np.ndarray,
+) -> None:  # fmt: skip
     for n in range(bi.size):
-        i, j = bi[n], gi[n]
-        C[0, 0], C[0, 1], C[0, 2] = cov6[i, 0, j], cov6[i, 1, j], cov6[i, 2, j]
-        C[1, 1], C[1, 2], C[2, 2] = cov6[i, 3, j], cov6[i, 4, j], cov6[i, 5, j]
-        C[1, 0], C[2, 0], C[2, 1] = C[0, 1], C[0, 2], C[1, 2]
-        _eigh3(C, lam, vec)  # ascending; used largest first below (as error_ellipsoid)
-        for a in range(3):
-            col = 2 - a
-            e[a] = np.sqrt(k * max(lam[col], 0.0))
-            proj = vec[0, col] * means[i, j, 0] + vec[1, col] * means[i, j, 1]
-            y[a] = abs(proj + vec[2, col] * means[i, j, 2])
-        # Posch eq. 5-10 in u = tau + e_min^2 (ellipsoid._distance_in_axes)
-        s = e[2]
-        scale = max(e[0], e[1], e[2], y[0], y[1], y[2])
-        pole = False
-        g = 0.0
-        for a in range(3):
-            if y[a] <= zero * scale:
-                y[a] = 0.0
-            d[a] = e[a] * e[a] - s * s
-            if d[a] <= zero * scale * scale:
-                d[a] = 0.0
-            ey[a] = e[a] * y[a]
-            if d[a] == 0.0 and y[a] > 0.0:
-                pole = True
-            xp[a] = e[a] * e[a] * y[a] / d[a] if d[a] > 0.0 else 0.0
-            if d[a] > 0.0:
-                g += (xp[a] / e[a]) ** 2
-        active = (pole and s > 0.0) or g > 1.0
-        dist2 = 0.0
-        if active:
-            u = _secular_root(ey, d, n_bisect, n_newton)
-            for a in range(3):
-                dist2 += (e[a] * e[a] * y[a] / (u + d[a]) - y[a]) ** 2
-        else:
-            for a in range(3):
-                dist2 += (xp[a] - y[a]) ** 2
-            free = s * np.sqrt(max(1.0 - g, 0.0))
-            dist2 += free * free
-        level = 0.0
-        for a in range(3):
-            if e[a] > 0.0:
-                level += (y[a] / e[a]) ** 2
-            elif y[a] > 0.0:
-                level = math.inf
-        out[n] = -np.sqrt(dist2) if level < 1.0 else np.sqrt(dist2)
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _eigh3(A: np.ndarray, lam: np.ndarray, vec: np.ndarray) -> None:
-    """Eigenvalues (ascending) into lam and eigenvectors (columns) into vec of the symmetric
-    3x3 A (overwritten): cyclic Jacobi rotations to machine precision (Golub & Van Loan,
-    alg. 8.5.3). Lighter to compile than np.linalg.eigh (LAPACK), as accurate for 3x3."""
-    for i in range(3):
-        for j in range(3):
-            vec[i, j] = 1.0 if i == j else 0.0
-    for _ in range(32):
-        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
-        diag = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
-        if not off > 1e-36 * diag:
-            break
-        for r in range(3):  # the pairs (0, 1), (0, 2), (1, 2)
-            p, q = (0 if r < 2 else 1), (1 if r == 0 else 2)
-            apq = A[p, q]
-            if apq == 0.0:
-                continue
-            theta = (A[q, q] - A[p, p]) / (2.0 * apq)
-            t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-            c = 1.0 / np.sqrt(t * t + 1.0)
-            s = t * c
-            for k in range(3):  # A <- A J (columns p, q)
-                akp, akq = A[k, p], A[k, q]
-                A[k, p], A[k, q] = c * akp - s * akq, s * akp + c * akq
-            for k in range(3):  # A <- J^T A (rows p, q)
-                apk, aqk = A[p, k], A[q, k]
-                A[p, k], A[q, k] = c * apk - s * aqk, s * apk + c * aqk
-            for k in range(3):
-                vkp, vkq = vec[k, p], vec[k, q]
-                vec[k, p], vec[k, q] = c * vkp - s * vkq, s * vkp + c * vkq
-    for i in range(3):
-        lam[i] = A[i, i]
-    for i in range(1, 3):  # ascending, vectors alongside
-        j = i
-        while j > 0 and lam[j - 1] > lam[j]:
-            lam[j - 1], lam[j] = lam[j], lam[j - 1]
-            for k in range(3):
-                vec[k, j - 1], vec[k, j] = vec[k, j], vec[k, j - 1]
-            j -= 1
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _secular_root(ey: np.ndarray, d: np.ndarray, n_bisect: int, n_newton: int) -> float:
-    """Root u > 0 of F(u) = sum (e_i y_i / (u + d_i))^2 - 1: geometric bisection, then Newton
-    from the left (``ellipsoid._root``)."""
-    hi = max(np.sqrt(ey[0] ** 2 + ey[1] ** 2 + ey[2] ** 2), 1e-300)
-    lo = min(max(max(ey[0] - d[0], ey[1] - d[1], ey[2] - d[2]), hi * 1e-300), hi)
-    for _ in range(n_bisect):
-        mid = np.sqrt(lo * hi)
-        f = -1.0
-        for a in range(3):
-            f += (ey[a] / (mid + d[a])) ** 2
-        if f > 0.0:
-            lo = mid
-        else:
-            hi = mid
-    u = lo
-    for _ in range(n_newton):
-        f, df = -1.0, 0.0
-        for a in range(3):
-            q = ey[a] / (u + d[a])
-            f += q * q
-            df -= 2.0 * q * q / (u + d[a])
-        step = -f / df if df < 0.0 else 0.0
-        u = min(max(u + max(step, 0.0), u), hi)
-    return u
+        m0, m1, m2, a, b, c, d, e, f = _point(means, cov6, bi[n], gi[n])
+        A00, A11, A22, det, v0, v1, v2, _, _, _, M2, rho2, quad = _invariants(
+            m0, m1, m2, a, b, c, d, e, f
+        )
+        M = math.sqrt(M2)
+        wn = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
+        fisher = _slab(M2 / wn, M / wn, R)
+        fisher = fisher if (M2 > 0.0 and abs(fisher) <= _MAX_FLOAT) else 1.0
+        fisher = min(max(fisher * infl + 1e-300, 0.0), 1.0)  # NaN-free here
+        bound = _nan_min(first[n], fisher)
+        if not bound > above[n]:
+            out[n] = bound
+            continue
+        # pc_bounds.pc_upper_bound
+        bound = fisher / infl
+        bound = _nan_min(bound, _slab(m0, math.sqrt(a), R))
+        bound = _nan_min(bound, _slab(m1, math.sqrt(d), R))
+        bound = _nan_min(bound, _slab(m2, math.sqrt(f), R))
+        rho = math.sqrt(rho2)
+        bound = _nan_min(bound, _slab(rho, math.sqrt(quad) / rho, R) if rho > 0.0 else 1.0)
+        A01, A02, A12 = c * e - b * f, b * e - c * d, b * c - a * e
+        lam_min = max(_nan_to_num(det / (A00 + A11 + A22), 0.0), 1e-300)
+        mm = _nan_max(_clip0(rho - R) / math.sqrt(a + d + f), M - R / math.sqrt(lam_min))
+        density = (4.0 / 3.0) * math.pi * R**3 * (2.0 * math.pi) ** -1.5 / math.sqrt(det)
+        density = density * math.exp(-0.5 * mm * mm)
+        bound = _nan_min(bound, density if det > 0.0 else 1.0)
+        mv, cv = (m0, m1, m2), (a, b, c, b, d, e, c, e, f)
+        adj = (A00, A01, A02, A01, A11, A12, A02, A12, A22)
+        vv = (v0, v1, v2)
+        bound = _nan_min(bound, _conjugate(mv, cv, adj, det, vv, R, 0, 2, 1))
+        bound = _nan_min(bound, _conjugate(mv, cv, adj, det, vv, R, 1, 0, 2))
+        bound = bound * infl + 1e-300
+        out[n] = bound if bound != bound else min(max(bound, 0.0), 1.0)

@@ -23,8 +23,9 @@ from rvops.bodies import ChiefOrbit
 from rvops.errors import ConfigError, InputError
 from rvops.linalg import check_covariance
 from rvops.safety import horizon as horizon_mod
-from rvops.safety.arc_scan import ellipsoid_distance_at, supporting_planes_at
+from rvops.safety.arc_scan import supporting_planes_at
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, CaptureCorridor
+from rvops.safety.eberly import ellipsoid_distance_at
 from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.indicators import (
     INDICATOR_NAMES,

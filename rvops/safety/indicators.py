@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import erfc
 
-from rvops.safety.arc_scan import ArcScan, mad_pc_from_t, scan_arc
+from rvops.safety.arc_scan import ArcScan, bound_cascade_at, mad_pc_from_t, scan_arc
 from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.invariants import ArcInvariants, cov_to_pairs, pairs_to_cov
 from rvops.safety.pc_bounds import BOUND_INFLATION, fisher_from, pc_upper_bound
@@ -262,6 +262,18 @@ def grid_bounds(arc: Arc, radius_m: float, above: np.ndarray) -> np.ndarray:
     # stage 0: Phi(-z) <= exp(-z^2 / 2) / 2 (z >= 0) for the Fisher slab's near edge
     # z = M - R |C^-1 rho| / M: one exp instead of two ndtr where the point is far
     bound = cast(np.ndarray, arc.scan(radius_m, with_bound=True).pc_bound).copy()  # with_bound: set
+    bi, gi = np.nonzero(bound > above[:, None])
+    if bi.size:  # stages 1 and 2 in one compiled pass (arc_scan.bound_cascade_at)
+        bound[bi, gi] = bound_cascade_at(
+            arc.means, arc.cov6, bi, gi, radius_m, bound[bi, gi], above[bi], BOUND_INFLATION
+        )
+    return bound
+
+
+def grid_bounds_reference(arc: Arc, radius_m: float, above: np.ndarray) -> np.ndarray:
+    """``grid_bounds`` in numpy (``pc_bounds.fisher_from``, ``pc_bounds.pc_upper_bound``): the
+    reference the compiled cascade is tested against."""
+    bound = cast(np.ndarray, arc.scan(radius_m, with_bound=True).pc_bound).copy()
     bi, gi = np.nonzero(bound > above[:, None])
     if bi.size:
         sub = ArcInvariants.of(arc.mean_at(bi, gi), arc.cov_at(bi, gi))

@@ -12,14 +12,20 @@ import numpy as np
 import pytest
 
 from rvops.safety.arc_scan import (
-    ellipsoid_distance_at,
     mad_pc_from_t,
     scan_arc,
     supporting_planes_at,
 )
 from rvops.safety.assess import ellipsoid_bounds_from, supporting_planes
+from rvops.safety.eberly import ellipsoid_distance_at
 from rvops.safety.ellipsoid import K_3SIGMA_3D, ellipsoid_distance
-from rvops.safety.indicators import Arc, mad_from, projection_from
+from rvops.safety.indicators import (
+    Arc,
+    grid_bounds,
+    grid_bounds_reference,
+    mad_from,
+    projection_from,
+)
 from rvops.safety.invariants import ArcInvariants
 from rvops.safety.pc.hermite import HERMITE_RULES
 from rvops.safety.pc.kernels import hermite_expectation
@@ -156,3 +162,19 @@ def test_scan_without_the_bound_is_recomputed_when_the_grid_check_needs_it():
     assert full.pc_bound is not None
     assert full.k == K
     np.testing.assert_array_equal(full.mad_t, light.mad_t)
+
+
+@pytest.mark.parametrize("radius", [0.5, 2.0, 50.0])
+def test_compiled_bound_cascade_matches_numpy_reference(radius):
+    """grid_bounds (stages 1-2 compiled) against grid_bounds_reference (pc_bounds in numpy)
+    on random arcs with degenerate points, at thresholds that send points to every stage."""
+    arc = _random_arc(np.random.default_rng(int(radius * 7)))
+    for above in (1e-12, 1e-4, 0.3):
+        level = np.full(arc.shape[0], above)
+        with np.errstate(all="ignore"):
+            got, ref = grid_bounds(arc, radius, level), grid_bounds_reference(arc, radius, level)
+        # the slab differences cancel: agreement well inside BOUND_INFLATION - 1 = 1e-9
+        assert np.array_equal(np.isnan(got), np.isnan(ref))
+        ok = np.isfinite(ref)
+        np.testing.assert_allclose(got[ok], ref[ok], rtol=1e-10, atol=1e-300)
+        assert (ref < 1.0).sum() > 0.1 * ref.size  # the stages ran (not all clipped at 1)
