@@ -17,6 +17,7 @@ import contextlib
 import json
 import re
 from collections import Counter
+from concurrent.futures import BrokenExecutor, Executor, Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +28,8 @@ from rvops.nightly.history import append_history, history_row, read_history
 from rvops.nightly.keys import config_hash, content_hash, run_key
 from rvops.nightly.lock import batch_lock
 from rvops.nightly.pool import run_jobs, worker_pool
-from rvops.nightly.worker import MARKER_SUFFIX, Outcome, PassJob, outputs_complete
+from rvops.nightly.worker import MARKER_SUFFIX, Outcome, PassJob, outputs_complete, pass_recording
+from rvops.replay.output_set import output_paths
 
 NIGHT_DIR_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 FAILURES_FILE = "failures.json"
@@ -176,6 +178,35 @@ def sync_history(cfg: NightlyConfig) -> tuple[int, list[dict]]:
     return append_history(cfg.history, rows), refused
 
 
+class FigureQueue:
+    """Each analysed pass's report figures, queued on the batch's workers as soon as the pass
+    is done, so that they are drawn while the other passes are analysed (not after them)."""
+
+    def __init__(self, executor: Executor | None, night_dir: Path) -> None:
+        self.executor, self.night_dir = executor, night_dir
+        self.futures: dict[Path, Future] = {}
+
+    def submit(self, outcome: Outcome) -> None:
+        from rvops.report.build import render_run_figures
+
+        rrd, parquet, summary = output_paths(pass_recording(self.night_dir, outcome.name))
+        try:
+            doc = json.loads(summary.read_text(encoding="utf-8"))
+            self.futures[parquet.resolve()] = self.executor.submit(  # type: ignore[union-attr]
+                render_run_figures, parquet, rrd, doc
+            )
+        except (OSError, ValueError, BrokenExecutor):
+            pass  # the report draws (or refuses) this run itself
+
+    def results(self) -> dict:
+        """The figures that were drawn; a failed one is left to the report."""
+        done = {}
+        for key, fut in self.futures.items():
+            with contextlib.suppress(Exception):
+                done[key] = fut.result()
+        return done
+
+
 def run_nightly(cfg: NightlyConfig, quiet: bool = True, force: bool = False) -> BatchResult:
     """The whole batch (see the module docstring); ``force`` re-analyses every file."""
     from rvops.report.build import build_report
@@ -191,7 +222,10 @@ def run_nightly(cfg: NightlyConfig, quiet: bool = True, force: bool = False) -> 
         workers = min(cfg.workers, len(jobs))
         with contextlib.ExitStack() as stack:
             ex = stack.enter_context(worker_pool(workers)) if jobs else None
-            outcomes, broken = run_jobs(ex, jobs, workers, quiet) if ex else ([], False)
+            drawing = FigureQueue(ex, cfg.night_dir)
+            outcomes, broken = (
+                run_jobs(ex, jobs, workers, quiet, drawing.submit) if ex else ([], False)
+            )
             result.analysed = [o for o in outcomes if o.ok]
             result.failures += [
                 {"file": str(o.input), "error": o.error} for o in outcomes if not o.ok
@@ -206,5 +240,6 @@ def run_nightly(cfg: NightlyConfig, quiet: bool = True, force: bool = False) -> 
                 history=cfg.history,
                 date=result.date,
                 executor=None if broken else ex,
+                figures=drawing.results(),
             )
     return result

@@ -13,16 +13,18 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import (
+    FIRST_COMPLETED,
     BrokenExecutor,
     Executor,
+    Future,
     ProcessPoolExecutor,
     ThreadPoolExecutor,
-    as_completed,
+    wait,
 )
 
-from rvops.nightly.worker import Outcome, PassJob, analyse_pass, die_with_parent
+from rvops.nightly.worker import Outcome, PassJob, analyse_pass, die_with_parent, pool_worker_start
 from rvops.progress import progress_bar
 
 _SPAWN = multiprocessing.get_context("spawn")
@@ -31,7 +33,7 @@ _SPAWN = multiprocessing.get_context("spawn")
 @contextlib.contextmanager
 def worker_pool(workers: int) -> Iterator[Executor]:
     """A spawn-safe process pool whose workers die with the batch process."""
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_SPAWN, initializer=die_with_parent)
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_SPAWN, initializer=pool_worker_start)
     try:
         yield ex
     except BaseException:
@@ -40,20 +42,52 @@ def worker_pool(workers: int) -> Iterator[Executor]:
     ex.shutdown(wait=True)
 
 
-def run_jobs(ex: Executor, jobs: list[PassJob], workers: int, quiet: bool) -> tuple[list, bool]:
-    """(outcomes sorted by input, whether the pool broke): every job ends as an Outcome."""
+def run_jobs(
+    ex: Executor,
+    jobs: list[PassJob],
+    workers: int,
+    quiet: bool,
+    on_analysed: Callable[[Outcome], None] | None = None,
+) -> tuple[list, bool]:
+    """(outcomes sorted by input, whether the pool broke): every job ends as an Outcome.
+    ``on_analysed`` is called with each successful Outcome as it arrives (the batch uses it
+    to queue the pass's report figures on the same workers while the others are analysed).
+    At most ``workers`` passes are queued at a time, so work queued by ``on_analysed`` runs
+    next rather than after every pass."""
     outcomes, orphans = [], []
-    with progress_bar(len(jobs), "nightly", quiet, unit="pass") as bar:
-        futures = {ex.submit(analyse_pass, j): j for j in jobs}
-        for fut in as_completed(futures):
-            job = futures[fut]
+    waiting = list(reversed(jobs))
+    futures: dict[Future, PassJob] = {}
+
+    def submit_next() -> None:
+        if waiting:
+            job = waiting.pop()
             try:
-                outcomes.append(fut.result())
-            except BrokenExecutor:  # a worker died: which one ran this pass is unknown
+                futures[ex.submit(analyse_pass, job)] = job
+            except BrokenExecutor:  # the pool is gone: this pass and the rest are retried
                 orphans.append(job)
-                continue
-            bar.update(1)
-            bar.set_postfix(failed=sum(not o.ok for o in outcomes))
+                orphans.extend(reversed(waiting))
+                waiting.clear()
+
+    with progress_bar(len(jobs), "nightly", quiet, unit="pass") as bar:
+        for _ in range(max(workers, 1)):
+            submit_next()
+        while futures:
+            done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            for fut in done:
+                job = futures.pop(fut)
+                try:
+                    outcome = fut.result()
+                except BrokenExecutor:  # a worker died: which one ran this pass is unknown
+                    orphans.append(job)
+                    orphans.extend(reversed(waiting))  # the pool is gone: so are the rest
+                    waiting.clear()
+                    continue
+                outcomes.append(outcome)
+                if outcome.ok and on_analysed is not None:
+                    on_analysed(outcome)
+                submit_next()
+                bar.update(1)
+                bar.set_postfix(failed=sum(not o.ok for o in outcomes))
         if orphans:
             with ThreadPoolExecutor(max_workers=workers) as threads:
                 for outcome in threads.map(run_isolated, orphans):

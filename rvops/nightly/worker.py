@@ -7,6 +7,7 @@ outputs are complete and records the key they were made with.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import datetime as dt
 import json
@@ -70,6 +71,27 @@ def die_with_parent() -> None:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
+def pool_worker_start() -> None:
+    """Pool worker initializer: ``die_with_parent``; and, when the pool lets the worker go,
+    end the process once the exit handlers registered after this one (the libraries'
+    flushes) have run, without the interpreter's module teardown (~1-2 s for a worker that
+    has loaded numba, rerun, polars and matplotlib; every output is closed and renamed by
+    then, and nothing reads a pool worker's exit code)."""
+    die_with_parent()
+    atexit.register(_exit_now)
+
+
+def _exit_now() -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def pass_recording(night_dir: Path, name: str) -> Path:
+    """The recording of the pass ``name`` in the night's folder (its other outputs beside)."""
+    return night_dir / f"{name}.rrd"
+
+
 def marker_path(night_dir: Path, name: str) -> Path:
     return night_dir / f"{name}{MARKER_SUFFIX}"
 
@@ -78,7 +100,7 @@ def analyse_pass(job: PassJob) -> Outcome:
     """Analyse one pass; never raises for a bad input (the Outcome carries the error)."""
     start = time.perf_counter()
     try:
-        out = job.night_dir / f"{job.name}.rrd"
+        out = pass_recording(job.night_dir, job.name)
         check_outputs(output_paths(out), [job.input])
         marker_path(job.night_dir, job.name).unlink(missing_ok=True)  # vouches for old outputs
         result = analyze_run(job.input, job.options)

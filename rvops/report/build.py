@@ -13,6 +13,7 @@ import io
 import json
 import re
 import shlex
+from collections.abc import Mapping
 from concurrent.futures import BrokenExecutor, Executor
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,15 +68,43 @@ def render_run_figures(parquet: Path, rrd: Path, summary: dict) -> RunFigures:
     return RunFigures(risk, traj, note)
 
 
-def render_all_figures(runs: list[RunEntry], executor: Executor | None) -> list[RunFigures]:
-    """Every run's figures, in ``executor`` when given (drawn here if one of its workers dies)."""
-    args = [(r.parquet, r.rrd, r.summary) for r in runs]
-    if not args:
-        return []
+def render_all_figures(
+    runs: list[RunEntry], executor: Executor | None, ready: Mapping[Path, RunFigures] | None = None
+) -> list[RunFigures]:
+    """Every run's figures, in ``executor`` when given (drawn here if one of its workers dies);
+    ``ready``: figures already drawn, by the run's resolved parquet path (used as they are)."""
+    ready = ready or {}
+    todo = [r for r in runs if r.parquet.resolve() not in ready]
+    args = [(r.parquet, r.rrd, r.summary) for r in todo]
+    drawn: list[RunFigures] | None = None
+    if args and executor is not None:
+        with contextlib.suppress(BrokenExecutor):
+            drawn = list(executor.map(render_run_figures, *zip(*args, strict=True)))
+    if drawn is None:
+        drawn = list(map(render_run_figures, *zip(*args, strict=True))) if args else []
+    new = {r.parquet.resolve(): f for r, f in zip(todo, drawn, strict=True)}
+    return [ready.get(r.parquet.resolve()) or new[r.parquet.resolve()] for r in runs]
+
+
+def render_trends(trends: list[dict], executor: Executor | None) -> bytes:
+    """The nightly trends figure, in ``executor`` when given (this process then never imports
+    matplotlib), else here."""
+    args = (
+        [t["date"] for t in trends],
+        [t["worst_total_collision_probability"] for t in trends],
+        [t["worst_peak_pc"] for t in trends],
+    )
     if executor is not None:
         with contextlib.suppress(BrokenExecutor):
-            return list(executor.map(render_run_figures, *zip(*args, strict=True)))
-    return list(map(render_run_figures, *zip(*args, strict=True)))
+            return executor.submit(draw_trends, *args).result()
+    return draw_trends(*args)
+
+
+def draw_trends(dates: list, worst_total: list, worst_peak: list) -> bytes:
+    """``plots.trends_figure``, importing matplotlib where it runs (a pool worker)."""
+    from rvops.report.plots import trends_figure
+
+    return trends_figure(dates, worst_total, worst_peak)
 
 
 def run_numbers(run: RunEntry) -> dict:
@@ -174,15 +203,16 @@ def build_report(
     date: str | None = None,
     screenshots: bool = False,
     executor: Executor | None = None,
+    figures: Mapping[Path, RunFigures] | None = None,
 ) -> dict:
     """Write OUT.html (self-contained) and OUT.json over the runs in ``directory``.
 
     ``history``: the nightly history parquet (default: history.parquet in the folder or its
     parent). ``screenshots``: render missing Rerun viewer screenshots at the peak-Pc instant.
-    ``executor``: draw the per-run figures in parallel. Returns the sidecar dict.
+    ``executor``: draw the per-run figures in parallel; ``figures``: those already drawn, by
+    resolved parquet path (``render_all_figures``). Returns the sidecar dict.
     """
     from rvops.report.html import render_page
-    from rvops.report.plots import trends_figure
 
     directory = Path(directory)
     out_html = Path(out_html)
@@ -198,20 +228,12 @@ def build_report(
     hist = load_history(hist_path)
     trends = nightly_trends(hist) if hist is not None else []
     data = report_data(directory, runs, failures, trends, date)
-    figures = render_all_figures(runs, executor)
-    trend_png = (
-        trends_figure(
-            [t["date"] for t in trends],
-            [t["worst_total_collision_probability"] for t in trends],
-            [t["worst_peak_pc"] for t in trends],
-        )
-        if trends
-        else None
-    )
+    run_figures = render_all_figures(runs, executor, figures)
+    trend_png = render_trends(trends, executor) if trends else None
     shots = [screenshot_data_uri(r.screenshot) if r.screenshot else None for r in runs]
     notes = [r.screenshot_note for r in runs]
     page = render_page(
-        data, runs, figures, shots, notes, trend_png, out_html.parent, history_path=hist_path
+        data, runs, run_figures, shots, notes, trend_png, out_html.parent, history_path=hist_path
     )
     with atomic_group([out_html, out_html.with_suffix(".json")]) as (tmp_html, tmp_json):
         tmp_html.write_text(page, encoding="utf-8")
