@@ -72,6 +72,14 @@ def measure(fn: Callable[[], object], repeat: int = 5, number: int = 1) -> Timin
     return Timing(statistics.median(cpu), statistics.median(wall))
 
 
+QUICK_REPEAT = 5  # --quick keeps medians of 5 where a row reports a median; it shrinks the work
+
+
+def full_run_only(suite: str, name: str, target: str) -> BenchRow:
+    """The row ``--quick`` gives for a batch-scale target it cannot answer in its budget."""
+    return BenchRow(suite, name, None, None, 0, target, "", "full run only (--quick skips it)")
+
+
 def verdict(value: float, limit: float, at_least: bool = False) -> str:
     """PASS when ``value`` <= ``limit`` (or >= with ``at_least``), else OVER."""
     ok = value >= limit if at_least else value <= limit

@@ -20,12 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import BenchRow, Timing, measure, progress, verdict
+from benchmarks import QUICK_REPEAT, BenchRow, Timing, full_run_only, measure, progress, verdict
 
 TARGET_S = 20.0
 PER_EPOCH_TARGET_S = 0.15e-3
 HIFI_TARGET_S = 5e-3
 HIFI_EPOCHS = 200
+QUICK_HIFI_EPOCHS = 60
 SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample_pass.mcap"
 TARGET_RSS_MB = 1024.0
 TARGET_RRD_MB = 100.0
@@ -159,7 +160,7 @@ def _stage_timings(path: Path, model: str, repeat: int) -> tuple[int, dict[str, 
     return box["est"].t_s.size, timings
 
 
-def _per_epoch_rows(repeat: int) -> list[BenchRow]:
+def _per_epoch_rows(repeat: int, hifi_epochs: int) -> list[BenchRow]:
     progress("analyze: the sample pass, stage by stage")
     n, t = _stage_timings(SAMPLE, "simplified", repeat)
     cpu = sum(x.cpu_s for x in t.values()) / n
@@ -172,11 +173,11 @@ def _per_epoch_rows(repeat: int) -> list[BenchRow]:
     ]  # fmt: skip
     progress("analyze: hifi assessment")
     with tempfile.TemporaryDirectory(prefix="rvops-bench-hifi-") as tmp:
-        src = write_long_pass(Path(tmp) / "hifi.mcap", HIFI_EPOCHS)
-        n, t = _stage_timings(src, "hifi", max(1, repeat // 2))
+        src = write_long_pass(Path(tmp) / "hifi.mcap", hifi_epochs)
+        n, t = _stage_timings(src, "hifi", repeat)
     a = t["assess"]
     rows.append(
-        BenchRow("analyze", "hifi assessment per epoch", a.cpu_s / n, a.wall_s / n, max(1, repeat // 2),
+        BenchRow("analyze", "hifi assessment per epoch", a.cpu_s / n, a.wall_s / n, repeat,
                  f"<= {HIFI_TARGET_S * 1e3:g} ms CPU", verdict(a.cpu_s / n, HIFI_TARGET_S),
                  f"{n}-epoch hold-then-hop pass, ROE scan + UT re-evaluation (J2); filter "
                  f"{1e3 * t['filter'].cpu_s / n:.2f} ms/epoch"),
@@ -185,8 +186,12 @@ def _per_epoch_rows(repeat: int) -> list[BenchRow]:
 
 
 def run(quick: bool) -> list[BenchRow]:
-    n_simple = 2000 if quick else 10_000
-    rows = _per_epoch_rows(3 if quick else 5)
+    n_simple = 10_000
+    if quick:
+        rows = _per_epoch_rows(QUICK_REPEAT, QUICK_HIFI_EPOCHS)
+        return rows + [full_run_only("analyze", f"simplified {n_simple} epochs end to end",
+                                     f"<= {TARGET_S:g} s wall")]  # fmt: skip
+    rows = _per_epoch_rows(5, HIFI_EPOCHS)
     with tempfile.TemporaryDirectory(prefix="rvops-bench-analyze-") as tmp:
         tmp = Path(tmp)
         progress(f"analyze: a {n_simple}-epoch pass end to end (subprocess)")
@@ -200,8 +205,8 @@ def run(quick: bool) -> list[BenchRow]:
         rows.append(
             BenchRow(
                 "analyze", f"simplified {n_simple} epochs end to end", m["cpu_s"], m["wall_s"], 1,
-                target=f"<= {TARGET_S:g} s wall" if not quick else "",
-                verdict=("PASS" if ok else "OVER") if not quick else "",
+                target=f"<= {TARGET_S:g} s wall",
+                verdict="PASS" if ok else "OVER",
                 note=(
                     f"analyse {m['analyze_s']:.2f} s + write {m['write_s']:.2f} s (+ start-up), "
                     f"peak RSS {m['maxrss_mb']:.0f} MB (<= 1024), .rrd {m['rrd_mb']:.1f} MB (<= 100)"

@@ -27,7 +27,7 @@ RADIUS_M = 2.0
 RISKY_TARGET_S = 1e-3  # risky epoch with the whole-grid check (issue 15)
 INSTANTS_TARGET_S = {1: 0.3e-3, 8: 1e-3}  # indicator instants only, 1 and 8 revolutions
 RISKY_RATIO, SAMPLE_RATIO = 5.0, 20.0  # rvops default vs the baseline doing the same work
-SAMPLE_STRIDE = {False: 40, True: 200}  # every n-th sample-pass epoch (quick: fewer)
+SAMPLE_STRIDE = {False: 40, True: 400}  # every n-th sample-pass epoch (quick: fewer)
 SAMPLE_SCENARIO = (
     Path(__file__).resolve().parents[1] / "pipelines/scenarios/msr_four_hops_straight_line.toml"
 )
@@ -123,8 +123,8 @@ def compare(
 
 
 def run(quick: bool) -> list[BenchRow]:
-    repeat = 3 if quick else 5
-    batch = 10 if quick else 40
+    repeat = 5  # --quick: fewer epochs, the same medians
+    batch = 6 if quick else 40
     chief, t, x, P = benchmark_epochs(batch)
     rows = compare(
         "risky mix", chief, t, x, P, repeat,

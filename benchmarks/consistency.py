@@ -1,5 +1,6 @@
 """Filter consistency: NEES of the CW KF (simplified) and J2 UKF (hifi) against the simulated
-truth on every shipped scenario, over 20 seeds (``--quick``: 8), re-estimated as ``rvops
+truth on every shipped scenario, over 20 seeds (``--quick`` skips it: its verdicts with fewer seeds
+disagree with the 20-seed ones both ways, and 20 seeds cost ~250 CPU-s), re-estimated as ``rvops
 analyze`` does with the default analysis config (rvops.trade.nees_study, docs/filters.md).
 
 One row per scenario and filter: its value is the smallest fraction of epochs inside the
@@ -18,13 +19,13 @@ import sys
 import time
 from pathlib import Path
 
-from benchmarks import BenchRow, progress, verdict
+from benchmarks import BenchRow, full_run_only, progress, verdict
+from rvops.replay.options import ANALYSIS_MODELS
 from rvops.sim.scenario import load_scenario
 from rvops.trade.nees_study import TARGET_FRACTION, NeesStudy, nees_study
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "pipelines" / "scenarios"
 SEEDS = tuple(range(20))
-QUICK_SEEDS = tuple(range(8))
 PLOT_SCENARIO = "msr_four_hops_straight_line"
 
 
@@ -46,9 +47,15 @@ def studies(name: str, seeds) -> dict[str, NeesStudy]:
 
 
 def run(quick: bool) -> list[BenchRow]:
-    seeds = QUICK_SEEDS if quick else SEEDS
-    rows = []
+    seeds = SEEDS
     target = f">= {100 * TARGET_FRACTION:.0f} % in band"
+    if quick:
+        return [
+            full_run_only("consistency", f"{path.stem}/{model}", target)
+            for path in sorted(SCENARIOS.glob("*.toml"))
+            for model in ANALYSIS_MODELS
+        ]
+    rows = []
     for path in sorted(SCENARIOS.glob("*.toml")):
         progress(f"consistency {path.stem}, {len(seeds)} seeds")
         c0, w0 = time.process_time(), time.perf_counter()

@@ -5,7 +5,7 @@ every second, ``analyze.write_long_pass``) is written to a temporary MCAP, never
 and ``rvops analyze`` runs on it in a fresh subprocess: CPU seconds (``resource.getrusage``)
 and peak RSS of that process. Targets: <= 15 CPU-s and <= 450 MB for the 86,400-epoch pass;
 peak RSS independent of the pass length (100,000 epochs minus 1,000 epochs <= 50 MB).
-``--quick`` analyses a 1/10 pass (8,640 epochs) and gives no verdict.
+``--quick`` skips it (one "full run only" row).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from benchmarks import BenchRow, progress, verdict
+from benchmarks import BenchRow, full_run_only, progress, verdict
 from benchmarks.analyze import measure_child, write_long_pass
 
 DAY_EPOCHS = 86_400
@@ -33,7 +33,10 @@ def _analyse(tmp: Path, n_epochs: int) -> dict:
 
 
 def run(quick: bool) -> list[BenchRow]:
-    n = DAY_EPOCHS // 10 if quick else DAY_EPOCHS
+    if quick:  # a day-long pass is the point of this suite: it does not shrink
+        return [full_run_only("long_pass", f"{DAY_EPOCHS}-epoch 1 Hz pass end to end (simplified)",
+                              f"<= {CPU_TARGET_S:g} CPU-s, <= {RSS_TARGET_MB:g} MB")]  # fmt: skip
+    n = DAY_EPOCHS
     with tempfile.TemporaryDirectory(prefix="rvops-bench-long-") as tmp:
         tmp = Path(tmp)
         m = _analyse(tmp, n)

@@ -19,10 +19,9 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from benchmarks import BenchRow, progress, verdict
+from benchmarks import BenchRow, full_run_only, progress, verdict
 
 PASSES = 20
-QUICK_PASSES = 4
 SENSOR_RATE_HZ = 0.02
 GRID_POINTS = 200
 SCENARIO = (
@@ -121,7 +120,13 @@ def _startup_s() -> float:
 
 
 def run(quick: bool) -> list[BenchRow]:
-    count = QUICK_PASSES if quick else PASSES
+    if quick:  # the targets are about a 20-pass batch; a smaller one would answer another question
+        return [
+            full_run_only("nightly", f"batch: {PASSES} one-rev passes", "<= 120 s wall"),
+            full_run_only("nightly", "serial part: start-up + plan + history + report",
+                          "<= 10 % of the batch"),
+        ]  # fmt: skip
+    count = PASSES
     workers = os.cpu_count() or 1
     with tempfile.TemporaryDirectory(prefix="rvops-bench-nightly-") as tmp:
         root = Path(tmp)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from benchmarks import BenchRow, measure, verdict
+from benchmarks import QUICK_REPEAT, BenchRow, measure, verdict
 from rvops.guidance.safe_lp import plan
 from rvops.guidance.safe_modes import MODES
 from rvops.plan.plan_file import load_problem
@@ -24,9 +24,11 @@ def run(quick: bool) -> list[BenchRow]:
 def _suite(problem, modes, quick: bool, prefix: str) -> list[BenchRow]:
     rows = []
     for name in modes:
-        repeat = 1 if quick else 3
+        if quick and name != "none":
+            continue  # --quick: the targeted row (the LP) only
+        repeat = 3
         if name == "none":
-            repeat = 3 if quick else 15
+            repeat = QUICK_REPEAT if quick else 15
         box = {}
 
         def solve(name=name, box=box):

@@ -90,7 +90,7 @@ def _realistic_rows(n: int, repeat: int) -> list[BenchRow]:
 
 def run(quick: bool = False) -> list[BenchRow]:
     n_batch = 200 if quick else 1000
-    repeat = 3 if quick else 5
+    repeat = 5
     mean, cov = _cases(n_batch)
     rows = [
         _per_eval("pc_sphere scalar", lambda: pc_sphere(mean[0], cov[0], 1.0), 1, repeat),

@@ -15,7 +15,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     from rvops.sim.simulate import simulate, write_run
     from rvops.telemetry.mcap_io import open_run
 
-    repeat = 3 if quick else 5
+    repeat = 5
     rows = []
     for name, model in (
         ("msr_ballistic", "cw"),

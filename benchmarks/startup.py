@@ -60,7 +60,7 @@ def _cold_cache_rows(repeat: int) -> list[BenchRow]:
 
 
 def run(quick: bool) -> list[BenchRow]:
-    repeat = 3 if quick else 5
+    repeat = 5
     progress("startup: rvops --version / --help")
     version = _median_run(["--version"], repeat)
     help_ = _median_run(["--help"], repeat)

@@ -8,8 +8,7 @@ trade's. LocalCluster with 2 single-threaded worker processes (cluster start-up 
 Reported: wall time, tasks per second, and the per-task overhead of the Dask layer
 (submission, scheduling, transfer, part-file writing) against calling the task function
 directly.
-``quick`` runs 10 points x 2 seeds at a 5x sparser measurement rate (a smoke test; the
-numbers do not answer the target).
+``quick`` skips the suite (one "full run only" row).
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks import BenchRow, verdict
+from benchmarks import BenchRow, full_run_only, verdict
 
 TARGET_S = 300.0
 HOPS = Path(__file__).parents[1] / "pipelines" / "trades" / "goggin_hops.toml"
@@ -111,4 +110,8 @@ def _overhead_rows() -> list[BenchRow]:
 
 
 def run(quick: bool = False) -> list[BenchRow]:
+    if quick:  # cluster start-up and a 200-task sweep do not fit the quick budget
+        return [
+            full_run_only("trade", "hops trade 10 points x 20 seeds", f"<= {TARGET_S:.0f} s wall")
+        ]
     return _overhead_rows() + _hops_row(quick)
