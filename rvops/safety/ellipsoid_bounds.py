@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rvops.safety.arc_scan import ellipsoid_distance_at, supporting_planes_at
+from rvops.safety.arc_scan import supporting_planes_at
+from rvops.safety.eberly import ellipsoid_distance_at
 from rvops.safety.indicators import Arc
 from rvops.safety.invariants import ArcInvariants
 
