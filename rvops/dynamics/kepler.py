@@ -1,0 +1,119 @@
+"""Two-body (Keplerian) motion and the linearised relative motion it implies, for any e < 1.
+
+CW (``rvops.dynamics.cw``) assumes a circular chief; on an eccentric chief its error grows
+like e n t (about 10 % on the Alfano 2009 Molniya cases, e = 0.74). This module gives the
+exact linearisation of two-body relative motion about the chief's own elliptic orbit:
+
+- ``kepler_propagate``: Lagrange f and g functions with the eccentric-anomaly difference
+  dE as the variable (Battin 1999, sec. 4.5; Vallado 2013, alg. 8): no singular elements,
+  so circular, equatorial and retrograde orbits need no special case;
+- ``kepler_relative_stm``: Phi(t) of the relative RIC state (x radial, y in-track, z
+  cross-track, velocities seen in the rotating frame) about the chief, from the inertial
+  two-body STM by complex-step differentiation of ``kepler_propagate`` (Squire & Trapp
+  1998: derivative = Im f(x + i h) / h, exact to rounding: no subtraction, no step-size
+  trade-off). This is the same linear model as the Yamanaka-Ankersen STM (JGCD 25(1),
+  2002), obtained without transcribing its closed form, and it reduces to the HCW matrix
+  for e = 0 (tested).
+
+The relative state is a deputy's difference from the chief mapped into the chief's RIC frame
+(``rvops.frames.inertial_delta_to_ric``); linearisation neglects terms of order
+|rho|^2 / r (a millimetre at 1 km in LEO).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.errors import InputError
+
+_NEWTON_STEPS = 30  # real Newton on dE from Danby's start: converged well before for e < 0.99
+_COMPLEX_STEPS = 3  # Newton steps in complex arithmetic: the derivative converges quadratically
+_STEP = 1e-30  # complex step (relative to the state's scale); any tiny value is exact
+
+
+def _dot(a, b):
+    return np.sum(a * b, axis=-1)  # no conjugation: analytic in complex-step arithmetic
+
+
+def _elements(mu: float, r0, v0):
+    """Semi-major axis, r0 and sigma0 = r0.v0 / sqrt(mu) (analytic in complex arithmetic)."""
+    rn = np.sqrt(_dot(r0, r0))
+    a = 1.0 / (2.0 / rn - _dot(v0, v0) / mu)
+    return a, rn, _dot(r0, v0) / np.sqrt(mu)
+
+
+def _real_delta_e(mu: float, a, rn, sigma0, dt):
+    """The eccentric-anomaly change dE over dt from real parts (unwrapped: several revs)."""
+    a, rn, sigma0 = np.real(a), np.real(rn), np.real(sigma0)
+    ecos0 = 1.0 - rn / a  # e cos E0
+    esin0 = sigma0 / np.sqrt(a)  # e sin E0
+    e = np.hypot(ecos0, esin0)
+    E0 = np.arctan2(esin0, ecos0)
+    M = E0 - esin0 + np.sqrt(mu / a**3) * dt  # mean anomaly at t, unwrapped
+    turns = np.floor(M / (2 * np.pi))
+    m = M - 2 * np.pi * turns
+    E = m + 0.85 * e * np.sign(np.sin(m))  # Danby 1988, eq. 6.6.7
+    for _ in range(_NEWTON_STEPS):
+        E = E - (E - e * np.sin(E) - m) / (1.0 - e * np.cos(E))
+    return E + 2 * np.pi * turns - E0
+
+
+def kepler_propagate(mu: float, state0, dt_s) -> np.ndarray:
+    """Two-body states (..., 6) after dt_s (...) s (either sign) from state0 (..., 6), m, m/s.
+
+    Elliptic orbits only (InputError otherwise). Accepts complex input for complex-step
+    differentiation.
+    """
+    state0 = np.asarray(state0)
+    dt = np.asarray(dt_s, dtype=float)
+    r0, v0 = state0[..., :3], state0[..., 3:]
+    a, rn, sigma0 = _elements(mu, r0, v0)
+    if np.any(np.real(a) <= 0) or not np.all(np.isfinite(np.real(a))):
+        raise InputError("kepler_propagate: the orbit is not elliptic (energy >= 0)")
+    a, rn, sigma0 = (
+        np.broadcast_to(q, np.broadcast_shapes(np.shape(q), dt.shape)) for q in (a, rn, sigma0)
+    )
+    dE = _real_delta_e(mu, a, rn, sigma0, dt).astype(np.result_type(a, float))
+    n = np.sqrt(mu / a**3)
+    for _ in range(
+        _COMPLEX_STEPS
+    ):  # Battin eq. 4.43: dM = dE - (1 - r0/a) sin dE + s0/sqrt(a) (1 - cos dE)
+        s, c = np.sin(dE), np.cos(dE)
+        f_dm = dE - (1.0 - rn / a) * s + sigma0 / np.sqrt(a) * (1.0 - c) - n * dt
+        dE = dE - f_dm / (1.0 - (1.0 - rn / a) * c + sigma0 / np.sqrt(a) * s)
+    s, c = np.sin(dE), np.cos(dE)
+    r = a + (rn - a) * c + sigma0 * np.sqrt(a) * s
+    f = 1.0 - a / rn * (1.0 - c)  # Lagrange coefficients (Vallado 2013, eq. 2-67 with dE)
+    g = dt - np.sqrt(a**3 / mu) * (dE - s)
+    fdot = -np.sqrt(mu * a) / (r * rn) * s
+    gdot = 1.0 - a / r * (1.0 - c)
+    pos = f[..., None] * r0 + g[..., None] * v0
+    vel = fdot[..., None] * r0 + gdot[..., None] * v0
+    return np.concatenate([pos, vel], axis=-1)
+
+
+def inertial_stm(mu: float, state0, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """Two-body states (T, 6) at dt_s (T,) and the inertial STM d x(t) / d x0 (T, 6, 6)."""
+    state0 = np.asarray(state0, dtype=float)
+    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
+    scale = np.concatenate(
+        [np.full(3, np.linalg.norm(state0[:3])), np.full(3, np.linalg.norm(state0[3:]))]
+    )
+    h = _STEP * scale
+    perturbed = state0 + 1j * np.diag(h)  # (6 columns, 6)
+    states = kepler_propagate(mu, perturbed[:, None, :], dt[None, :])  # (6, T, 6)
+    phi = np.moveaxis(np.imag(states) / h[:, None, None], 0, -1)  # (T, 6 rows, 6 columns)
+    return np.real(states[0]), phi
+
+
+def kepler_relative_stm(mu: float, chief_state0, tau_s) -> np.ndarray:
+    """Phi (T, 6, 6) with rho(tau) = Phi(tau) rho(0) for the relative RIC state about a chief
+    whose inertial state at tau = 0 is chief_state0 (6,); tau_s (T,) s, either sign."""
+    from rvops.frames import inertial_delta_to_ric, ric_to_inertial_delta
+
+    chief_state0 = np.asarray(chief_state0, dtype=float)
+    chief_t, phi_in = inertial_stm(mu, chief_state0, tau_s)
+    to_inertial = ric_to_inertial_delta(chief_state0, np.eye(6))  # rows: images of RIC axes
+    columns = np.einsum("tij,kj->tki", phi_in, to_inertial)  # (T, 6 RIC inputs, 6 inertial)
+    ric = inertial_delta_to_ric(chief_t[:, None, :], columns)  # (T, 6 inputs, 6 RIC outputs)
+    return np.swapaxes(ric, -1, -2)

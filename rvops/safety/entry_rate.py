@@ -1,0 +1,280 @@
+"""Hall's collision rate: the expected number of entries into the hard-body sphere per second.
+
+For a relative state (r, v) ~ N([mu_r, mu_v], [[A, B^T], [B, C]]) at one instant, the rate at
+which probability enters the sphere |r| = R through its surface is (Hall, "Expected Collision
+Rates for Tracked Satellites", JSR 58(3) 2021; the 3D-Nc integrand of CARA's
+``Pc3D_Hall.m``, ``Ncdot_integrand``, after Coppola 2012a eq. 31, 36, 37)
+
+    Ndot = R^2 \\oint N3(R u; mu_r, A) nu(u) dOmega,
+    nu(u) = E[(-u.v)^+ | r = R u] = s [phi(k) - k Phi(-k)],  k = m / s,
+    m = u.(mu_v + B A^-1 (R u - mu_r)),  s^2 = u^T (C - B A^-1 B^T) u,
+
+the inward flux of the position density through the surface, each point weighted by the mean
+inward radial speed of the trajectories there (nu -> max(0, -m) when s = 0, Coppola eq. 39).
+``exits=True`` gives the outward flux (v -> -v); entries - exits = d/dt P(|r| <= R), an
+identity the tests use.
+
+The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, mean m):
+
+1. Transverse Gauss-Hermite (needles and small blobs inside the chord disc). With the long
+   axis x1 as the pole, each hemisphere x1 = +-h(x2, x3), h = sqrt(R^2 - x2^2 - x3^2), has
+   dA = (R / h) dx2 dx3 and the density factorises, so
+   Ndot = E over (x2, x3) ~ N of [1_{rho < R} (R/h) sum_+- p1(+-h) nu(+-h, x2, x3)],
+   a smooth expectation when the (x2, x3) blob lies inside the disc by HERMITE_MARGIN sigmas:
+   tensor Gauss-Hermite of orders 8 and 12, accepted when they agree (embedded check).
+2. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
+   long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
+   axis (pancakes, big blobs: the sharp factor is then p3 along the pole). theta is split at
+   the images of the pole Gaussian's mean +-(2, 5) sigma and of the transverse blob's radius
+   +-(2, 5) sigma (both caps), at multiples of pi/4 and, per psi node, where the radial
+   mean velocity changes sign (nu's kink) +-3 boundary-layer widths; psi at the blob's angle
+   +-(3, 8) of its angular width, or (blob around the pole, broad blobs) a periodic
+   trapezoid rule. Pieces whose density bound is negligible are skipped. Clenshaw-Curtis
+   (7 nodes) on each piece, with the nested 4-node rule as the check: the difference is the
+   error estimate.
+
+Both are compiled (numba, ``entry_rate_kernel``). The small-HBR limit pi R^2 N3(0) E|...|
+(CARA's ``Ncdot_SmallHBR``) is NOT used: rendezvous has R comparable to sigma.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.errors import CovarianceError, InputError
+from rvops.safety import entry_rate_kernel as kernel
+
+# Eigenvalues of A clipped below (CLIP_FRACTION R)^2, as CARA clips at (Fclip HBR)^2 with
+# Fclip = 1e-4 (Pc3D_Hall.m, CovRemEigValClip): a rank-deficient position covariance is a
+# limit of these, and the rate changes by O(Fclip) relative.
+CLIP_FRACTION = 1e-4
+HERMITE_ORDERS = (8, 12)
+HERMITE_MARGIN = 5.0  # transverse sigmas between the blob's edge and the chord disc's rim
+HERMITE_AGREEMENT = 1e-7  # relative agreement of the two Gauss-Hermite orders to accept
+POLE_SWITCH = 0.5  # sigma_2 / R above which the pole is the thin axis
+CC_ORDER = 6  # Clenshaw-Curtis intervals per piece (7 nodes), checked by the nested 4-node rule
+PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
+_THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
+_PSI_WIDTHS = (-8.0, -3.0, 0.0, 3.0, 8.0)
+_PERIODIC_BELOW = 3.0  # blob radius / tangential sigma below which psi is periodic
+
+
+def _clenshaw_curtis(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of the (n + 1)-point Clenshaw-Curtis rule on [0, 1] (n even)."""
+    k = np.arange(n + 1)
+    j = np.arange(1, n // 2 + 1)
+    b = np.where(j == n // 2, 1.0, 2.0)
+    w = 1.0 - np.sum(b / (4.0 * j**2 - 1.0) * np.cos(2.0 * np.outer(k, j) * np.pi / n), axis=1)
+    w *= np.where((k == 0) | (k == n), 1.0, 2.0) / n
+    return 0.5 * (1.0 - np.cos(k * np.pi / n)), 0.5 * w
+
+
+def _nested_rule(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (n + 1)-point Clenshaw-Curtis rule and the n/2 rule on its even nodes (weights 0 on
+    the odd ones): one set of evaluations, two estimates."""
+    x, w_hi = _clenshaw_curtis(n)
+    w_lo = np.zeros_like(w_hi)
+    w_lo[::2] = _clenshaw_curtis(n // 2)[1]
+    return x, w_hi, w_lo
+
+
+def _gauss_hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
+    z, w = np.polynomial.hermite_e.hermegauss(n)
+    return z, w / w.sum()
+
+
+_GH = tuple(_gauss_hermite(n) for n in HERMITE_ORDERS)
+_CC = _nested_rule(CC_ORDER)
+
+
+def _check(mean, cov, radius_m):
+    mean = np.asarray(mean, dtype=float)
+    cov = np.asarray(cov, dtype=float)
+    if mean.shape[-1:] != (6,) or cov.shape[-2:] != (6, 6):
+        raise InputError(
+            f"entry_rate: mean (..., 6) and cov (..., 6, 6), got {mean.shape}, {cov.shape}"
+        )
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+        raise InputError("entry_rate: mean and covariance must be finite")
+    r = np.asarray(radius_m, dtype=float)
+    if np.any(~np.isfinite(r)) or np.any(r < 0):
+        raise InputError(f"entry_rate: radius_m must be finite and >= 0, got {radius_m!r}")
+    shape = np.broadcast_shapes(mean.shape[:-1], cov.shape[:-2], r.shape)
+    return (
+        np.broadcast_to(mean, shape + (6,)).reshape(-1, 6),
+        np.broadcast_to(cov, shape + (6, 6)).reshape(-1, 6, 6),
+        np.broadcast_to(r, shape).reshape(-1),
+        shape,
+    )
+
+
+def principal_blocks(mean, cov, radius_m, exits: bool = False, frame: bool = False):
+    """The integrand's parameters in the principal frame of A, for N cases (flat inputs).
+
+    Returns lam (N, 3) descending (clipped), m (N, 3), mv (N, 3), Q1 = B A^-1 (N, 3, 3),
+    Q2 = C - B A^-1 B^T (N, 3, 3), all in that frame (rows: velocity, columns: position);
+    with ``frame`` also V (N, 3, 3), the frame's axes as columns.
+    """
+    A = 0.5 * (cov[:, :3, :3] + np.swapaxes(cov[:, :3, :3], -1, -2))
+    lam, V = np.linalg.eigh(A)
+    if np.any(lam[:, 0] < -1e-9 * np.maximum(lam[:, -1], 1e-300)):
+        raise CovarianceError("entry_rate: position covariance is not positive semi-definite")
+    lam, V = lam[:, ::-1], V[:, :, ::-1]
+    lam = np.maximum(lam, (CLIP_FRACTION * np.maximum(radius_m, 1e-300))[:, None] ** 2)
+    Vt = np.swapaxes(V, -1, -2)
+    m = np.einsum("nij,nj->ni", Vt, mean[:, :3])
+    mv = np.einsum("nij,nj->ni", Vt, mean[:, 3:])
+    Bp = Vt @ cov[:, 3:, :3] @ V  # cov(v, r) in the frame
+    Cp = Vt @ cov[:, 3:, 3:] @ V
+    Q1 = Bp / lam[:, None, :]  # B Lambda^-1
+    Q2 = Cp - Q1 @ np.swapaxes(Bp, -1, -2)
+    Q2 = 0.5 * (Q2 + np.swapaxes(Q2, -1, -2))
+    if exits:
+        mv, Q1 = -mv, -Q1
+    return (lam, m, mv, Q1, Q2, V) if frame else (lam, m, mv, Q1, Q2)
+
+
+def surface_gap_squared(m, lam, radius_m) -> np.ndarray:
+    """A lower bound on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m) (N,).
+
+    Weak duality for the equality constraint |x|^2 = R^2: for any t > -1/lam_max,
+    g(t) = t (sum_i m_i^2 / (1 + t lam_i) - R^2) bounds the minimum from below (minimiser
+    x_i = m_i / (1 + t lam_i)); the largest g over a fixed set of t is returned (>= 0).
+    """
+    lmax = lam[:, :1]
+    frac = np.concatenate([-(1.0 - 2.0 ** -np.arange(1, 25)), np.logspace(-6, 14, 81)])
+    t = frac[None, :] / lmax  # (N, T), all inside the domain
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        g = t * (np.sum(m[:, None, :] ** 2 / (1.0 + t[..., None] * lam[:, None, :]), -1)
+                 - radius_m[:, None] ** 2)  # fmt: skip
+    g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.maximum(g.max(axis=1), 0.0) * (1.0 - 1e-12)
+
+
+def _bound(lam, m, mv, Q1, Q2, r, gap2):
+    """(bound, log C): the rate bound C exp(-gap2 / 2) = area x peak surface density x max nu."""
+    q1 = np.linalg.norm(Q1, ord=2, axis=(1, 2))
+    s_max = np.sqrt(np.maximum(np.linalg.eigvalsh(Q2)[:, -1], 0.0))
+    nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + s_max
+    with np.errstate(divide="ignore"):
+        log_c = np.log(4.0 * np.pi * r**2 * nu_max) - 0.5 * np.log((2 * np.pi) ** 3 * lam.prod(1))
+    return np.exp(log_c - 0.5 * gap2), log_c
+
+
+def rate_upper_bound(mean, cov, radius_m) -> np.ndarray:
+    """A rigorous upper bound on the entry rate (...): area x peak surface density x max nu."""
+    mean, cov, r, shape = _check(mean, cov, radius_m)
+    blocks = principal_blocks(mean, cov, r)
+    return _bound(*blocks, r, surface_gap_squared(blocks[1], blocks[0], r))[0].reshape(shape)
+
+
+def screened_rate(mean, cov, radius_m: float, floor_rate: float) -> dict:
+    """The entry rate where its bound reaches ``floor_rate`` (0 elsewhere), for N flat cases,
+    with what an adaptive time integration needs: ``rate``, ``err``, ``pruned`` (bound below
+    the floor), ``gap2`` (surface gap), ``log_c`` (bound = exp(log_c - gap2 / 2)), and the
+    position covariance's ``lam`` (N, 3) and axes ``V`` (N, 3, 3)."""
+    mean, cov, r, _ = _check(mean, cov, radius_m)
+    lam, m, mv, Q1, Q2, V = principal_blocks(mean, cov, r, frame=True)
+    gap2 = surface_gap_squared(m, lam, r)
+    bound, log_c = _bound(lam, m, mv, Q1, Q2, r, gap2)
+    live = (bound >= floor_rate) & (r > 0)
+    rate, err = np.zeros(r.size), np.zeros(r.size)
+    if np.any(live):
+        blocks = tuple(b[live] for b in (lam, m, mv, Q1, Q2))
+        rate[live], err[live] = _rate(blocks, r[live], gap2[live])
+    return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
+            "lam": lam, "V": V}  # fmt: skip
+
+
+def _hermite(lam, m, mv, Q1, Q2, r):
+    """(rate, err, accepted) of the transverse Gauss-Hermite rule."""
+    s = np.sqrt(lam)
+    rho0 = np.hypot(m[:, 1], m[:, 2])
+    gate = (rho0 + HERMITE_MARGIN * s[:, 1] < r) & (r > 0)
+    rate, err = np.zeros(r.size), np.full(r.size, np.inf)
+    idx = np.nonzero(gate)[0]
+    if idx.size:
+        args = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx])
+        coarse, fine = (kernel.hermite_rate(*args, *rule) for rule in _GH)
+        rate[idx], err[idx] = fine, np.abs(fine - coarse)
+    accepted = gate & (err <= HERMITE_AGREEMENT * rate + 1e-300)
+    return rate, err, accepted
+
+
+def _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho):
+    """theta split points (N, E) sorted in [0, pi] (see the module docstring)."""
+    k = np.asarray(_THETA_SIGMAS)
+    cos_t = np.clip((m_p[:, 0, None] + k * np.sqrt(lam_p[:, 0, None])) / r[:, None], -1, 1)
+    sin_t = (rho0[:, None] + k * sig_rho[:, None]) / r[:, None]
+    valid = compact[:, None] & (sin_t >= 0) & (sin_t <= 1)
+    asin = np.where(valid, np.arcsin(np.clip(sin_t, 0, 1)), 0.0)
+    fixed = np.broadcast_to(np.pi * np.arange(5) / 4, (r.size, 5))
+    edges = np.concatenate([np.arccos(cos_t), asin, np.where(valid, np.pi - asin, 0.0), fixed], 1)
+    return np.sort(edges, axis=1)
+
+
+def _psi_edges(lam_p, m_p, compact):
+    """psi split points (N, 10) over one turn, and the periodic flag (N,)."""
+    rho0 = np.hypot(m_p[:, 1], m_p[:, 2])
+    safe = np.where(rho0 > 0, rho0, 1.0)
+    sig_t = np.sqrt((m_p[:, 2] ** 2 * lam_p[:, 1] + m_p[:, 1] ** 2 * lam_p[:, 2]) / safe**2)
+    periodic = ~compact | (rho0 < _PERIODIC_BELOW * sig_t) | (rho0 == 0)
+    psi0 = np.arctan2(m_p[:, 2], m_p[:, 1])
+    width = np.minimum(sig_t / safe, np.pi / 9.0)
+    inner = psi0[:, None] + np.asarray(_PSI_WIDTHS) * width[:, None]
+    outer = psi0[:, None] + np.pi * np.array([-1.0, -0.5, 0.5, 1.0])
+    edges = np.sort(np.concatenate([inner, outer], 1), axis=1)
+    uniform = np.linspace(0.0, 2 * np.pi, edges.shape[1])
+    return np.where(periodic[:, None], uniform, edges), periodic
+
+
+def _split_rule(lam, m, mv, Q1, Q2, r, gap2):
+    """(rate, err) of the split product rule in (theta, psi) for every case given."""
+    compact = np.sqrt(lam[:, 1]) < POLE_SWITCH * r
+    perm = np.where(compact[:, None], np.array([0, 1, 2]), np.array([2, 0, 1]))
+    lam_p = np.take_along_axis(lam, perm, 1)
+    m_p = np.take_along_axis(m, perm, 1)
+    mv_p = np.take_along_axis(mv, perm, 1)
+    Q1_p = np.take_along_axis(np.take_along_axis(Q1, perm[:, :, None], 1), perm[:, None, :], 2)
+    Q2_p = np.take_along_axis(np.take_along_axis(Q2, perm[:, :, None], 1), perm[:, None, :], 2)
+    rho0 = np.hypot(m_p[:, 1], m_p[:, 2])
+    safe = np.where(rho0 > 0, rho0, 1.0)
+    sig_rho = np.where(
+        rho0 > 0, np.sqrt((m_p[:, 1] ** 2 * lam_p[:, 1] + m_p[:, 2] ** 2 * lam_p[:, 2]) / safe**2),
+        np.sqrt(lam_p[:, 1]),
+    )  # fmt: skip
+    th = _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho)
+    ps, periodic = _psi_edges(lam_p, m_p, compact)
+    log_z = 0.5 * np.log((2 * np.pi) ** 3 * lam_p.prod(1))
+    hi, lo = kernel.split_rate(
+        lam_p, m_p, mv_p, Q1_p, Q2_p, r, log_z, gap2, th, ps, periodic, *_CC, PERIODIC_NODES
+    )
+    return hi, np.abs(hi - lo)
+
+
+def _rate(blocks, r, gap2):
+    """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else split."""
+    rate, err, ok = _hermite(*blocks, r)
+    rest = ~ok
+    if np.any(rest):
+        sub = tuple(b[rest] for b in blocks)
+        rate[rest], err[rest] = _split_rule(*sub, r[rest], gap2[rest])
+    return rate, err
+
+
+def entry_rate(mean, cov, radius_m, exits: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Expected entries per second into |r| <= radius_m (Hall 2021), and its error estimate.
+
+    mean (..., 6) [m, m/s], cov (..., 6, 6): the Gaussian relative state at one instant (a
+    predicted one: x = Phi x0, P = Phi P0 Phi^T). radius_m (...) m. Returns (rate, err), each
+    (...), 1/s; err is the difference of the two embedded rules (a pessimistic bound on the
+    reported rule's error). ``exits`` gives the outward rate instead.
+    """
+    mean, cov, r, shape = _check(mean, cov, radius_m)
+    rate, err = np.zeros(r.size), np.zeros(r.size)
+    live = r > 0
+    if np.any(live):
+        blocks = principal_blocks(mean[live], cov[live], r[live], exits)
+        gap2 = surface_gap_squared(blocks[1], blocks[0], r[live])
+        rate[live], err[live] = _rate(blocks, r[live], gap2)
+    return rate.reshape(shape), err.reshape(shape)

@@ -1,0 +1,271 @@
+"""Compiled sums of ``entry_rate``: the sphere-surface integrand of Hall's collision rate.
+
+One loop per case over the quadrature nodes (numba): at each surface point R u the Gaussian
+position density times nu(u) = E[(-u.v)^+ | r = R u] (Coppola 2012a eq. 31, 36, 37; CARA
+``Pc3D_Hall.m``, ``Ncdot_integrand``). Parameters are in the principal frame of the position
+covariance (see ``entry_rate.principal_blocks``); the split rule's frame is permuted so that
+its pole is axis 0, u = (cos theta, sin theta cos psi, sin theta sin psi).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+_INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
+_KINK_SAMPLES = 12  # samples over the live theta range to bracket the roots of m(theta) = 0
+_KINK_BISECTIONS = 30
+_KINK_LAYER = 3.0  # extra theta splits at the kink +- this many boundary-layer widths
+_MAX_EDGES = 64
+# Pieces whose Mahalanobis lower bound exceeds the case's surface gap^2 by more than this are
+# skipped: their density is < exp(-Q_SKIP / 2) ~ 3e-17 of the peak on the sphere.
+Q_SKIP = 76.0
+
+
+@numba.njit(inline="always")
+def inward_speed(mean, var):
+    """E[(-X)^+] for X ~ N(mean, var): s [phi(k) - k Phi(-k)], k = mean / s (Coppola eq. 37)."""
+    if not var > 0.0:
+        return max(-mean, 0.0)  # Coppola eq. 39, the s -> 0 limit
+    s = math.sqrt(var)
+    k = mean / s
+    if k > 8.0:  # phi(k) - k Q(k) cancels: asymptotic series of the Mills ratio
+        k2 = 1.0 / (k * k)
+        return s * _INV_SQRT2PI * math.exp(-0.5 * k * k) * k2 * (1.0 - 3.0 * k2 + 15.0 * k2 * k2)
+    return s * (_INV_SQRT2PI * math.exp(-0.5 * k * k) - 0.5 * k * math.erfc(k * _INV_SQRT2))
+
+
+@numba.njit(inline="always")
+def _radial(u0, u1, u2, d0, d1, d2, mv, Q1, Q2, c):
+    """Conditional mean and variance of u.v at r = m + d (case c)."""
+    u = (u0, u1, u2)
+    dd = (d0, d1, d2)
+    mean = 0.0
+    var = 0.0
+    for i in range(3):
+        vi = mv[c, i]
+        for j in range(3):
+            vi += Q1[c, i, j] * dd[j]
+            var += u[i] * Q2[c, i, j] * u[j]
+        mean += u[i] * vi
+    return mean, var
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _hermite(lam, m, mv, Q1, Q2, r, z, w, out):
+    for c in range(r.size):
+        R = r[c]
+        s1 = math.sqrt(lam[c, 1])
+        s2 = math.sqrt(lam[c, 2])
+        norm0 = 1.0 / math.sqrt(2.0 * math.pi * lam[c, 0])
+        total = 0.0
+        for i in range(z.size):
+            x1 = m[c, 1] + s1 * z[i]
+            row = 0.0
+            for j in range(z.size):
+                x2 = m[c, 2] + s2 * z[j]
+                h2 = R * R - x1 * x1 - x2 * x2
+                if h2 <= 0.0:
+                    continue
+                h = math.sqrt(h2)
+                g = 0.0
+                for sign in (1.0, -1.0):
+                    x0 = sign * h
+                    p0 = norm0 * math.exp(-0.5 * (x0 - m[c, 0]) ** 2 / lam[c, 0])
+                    mean, var = _radial(x0 / R, x1 / R, x2 / R, x0 - m[c, 0], x1 - m[c, 1],
+                                        x2 - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
+                    g += p0 * inward_speed(mean, var)
+                row += w[j] * g * R / h
+            total += w[i] * row
+        out[c] = total
+
+
+def hermite_rate(lam, m, mv, Q1, Q2, r, z, w) -> np.ndarray:
+    """E over (x1, x2) of [1_disc (R/h) sum_+- p0(+-h) nu] by the tensor rule (z, w), (N,)."""
+    out = np.empty(r.size)
+    c = np.ascontiguousarray
+    _hermite(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(z), c(w), out)
+    return out
+
+
+@numba.njit(inline="always")
+def _surface(R, ct, st, cp, sp, lam, m, mv, Q1, Q2, log_z, c):
+    """R^2 sin(theta) N3(R u) nu(u), u = (ct, st cp, st sp)."""
+    u1 = st * cp
+    u2 = st * sp
+    d0 = R * ct - m[c, 0]
+    d1 = R * u1 - m[c, 1]
+    d2 = R * u2 - m[c, 2]
+    q = d0 * d0 / lam[c, 0] + d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]
+    dens = math.exp(-0.5 * q - log_z[c])
+    if dens == 0.0:
+        return 0.0
+    mean, var = _radial(ct, u1, u2, d0, d1, d2, mv, Q1, Q2, c)
+    return R * R * st * dens * inward_speed(mean, var)
+
+
+@numba.njit(inline="always")
+def _radial_at(R, th, cp, sp, mv, Q1, Q2, m, c):
+    st = math.sin(th)
+    ct = math.cos(th)
+    return _radial(ct, st * cp, st * sp, R * ct - m[c, 0], R * st * cp - m[c, 1],
+                   R * st * sp - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
+
+
+@numba.njit(inline="always")
+def _min_sq(lo, hi, target):
+    """min over x in [lo, hi] of (x - target)^2."""
+    if target < lo:
+        return (lo - target) ** 2
+    if target > hi:
+        return (target - hi) ** 2
+    return 0.0
+
+
+@numba.njit(inline="always")
+def _piece_qmin(R, ta, tb, ca, cb, sa, sb, cp, sp, lam, m, c):
+    """A lower bound on the Mahalanobis q over theta in [ta, tb] (cos, sin at the ends given)."""
+    s_lo = min(sa, sb)
+    s_hi = 1.0 if ta <= 0.5 * math.pi <= tb else max(sa, sb)
+    q = _min_sq(R * cb, R * ca, m[c, 0]) / lam[c, 0]
+    a1, b1 = R * s_lo * cp, R * s_hi * cp
+    q += _min_sq(min(a1, b1), max(a1, b1), m[c, 1]) / lam[c, 1]
+    a2, b2 = R * s_lo * sp, R * s_hi * sp
+    q += _min_sq(min(a2, b2), max(a2, b2), m[c, 2]) / lam[c, 2]
+    return q
+
+
+@numba.njit(inline="always")
+def _kink_edges(R, cp, sp, mv, Q1, Q2, m, c, t_lo, t_hi, edges, n):
+    """Append to edges[:n] the theta roots of m(theta) in [t_lo, t_hi] and their layer bounds."""
+    step = (t_hi - t_lo) / _KINK_SAMPLES
+    prev, _ = _radial_at(R, t_lo, cp, sp, mv, Q1, Q2, m, c)
+    for k in range(1, _KINK_SAMPLES + 1):
+        th = t_lo + k * step
+        cur, _ = _radial_at(R, th, cp, sp, mv, Q1, Q2, m, c)
+        if (prev < 0.0) != (cur < 0.0) and n + 3 <= _MAX_EDGES:
+            lo_t, hi_t, f_lo = th - step, th, prev
+            for _ in range(_KINK_BISECTIONS):
+                mid = 0.5 * (lo_t + hi_t)
+                f_mid, _ = _radial_at(R, mid, cp, sp, mv, Q1, Q2, m, c)
+                if (f_mid < 0.0) == (f_lo < 0.0):
+                    lo_t, f_lo = mid, f_mid
+                else:
+                    hi_t = mid
+            root = 0.5 * (lo_t + hi_t)
+            _, var = _radial_at(R, root, cp, sp, mv, Q1, Q2, m, c)
+            slope = abs(cur - prev) / step
+            layer = _KINK_LAYER * math.sqrt(max(var, 0.0)) / slope if slope > 0.0 else 0.0
+            edges[n] = root
+            edges[n + 1] = min(max(root - layer, t_lo), t_hi)
+            edges[n + 2] = min(max(root + layer, t_lo), t_hi)
+            n += 3
+        prev = cur
+    return n
+
+
+@numba.njit(inline="always")
+def _sort(edges, n):
+    for i in range(1, n):  # insertion sort (n <= _MAX_EDGES, mostly sorted)
+        key = edges[i]
+        j = i - 1
+        while j >= 0 and edges[j] > key:
+            edges[j + 1] = edges[j]
+            j -= 1
+        edges[j + 1] = key
+
+
+@numba.njit(inline="always")
+def _theta_integral(R, ps, lam, m, mv, Q1, Q2, log_z, th, cth, sth, q_floor, x, w_hi, w_lo, c,
+                    edges):  # fmt: skip
+    """(hi, lo) int over theta at fixed psi by the nested rule (x, w_hi, w_lo) on pieces split
+    at the density features th (cos cth, sin sth) and at the kink of nu; pieces with a
+    negligible density bound (``Q_SKIP``) are skipped."""
+    cp = math.cos(ps)
+    sp = math.sin(ps)
+    n = th.size
+    t_lo, t_hi = math.pi, 0.0
+    for k in range(n - 1):
+        if th[k + 1] - th[k] > 1e-15 and _piece_qmin(
+            R, th[k], th[k + 1], cth[k], cth[k + 1], sth[k], sth[k + 1], cp, sp, lam, m, c
+        ) <= q_floor:  # fmt: skip
+            t_lo, t_hi = min(t_lo, th[k]), max(t_hi, th[k + 1])
+    if t_hi <= t_lo:
+        return 0.0, 0.0
+    for k in range(n):
+        edges[k] = th[k]
+    n = _kink_edges(R, cp, sp, mv, Q1, Q2, m, c, t_lo, t_hi, edges, n)
+    _sort(edges, n)
+    hi = 0.0
+    lo = 0.0
+    ca, sa = math.cos(edges[0]), math.sin(edges[0])
+    for p in range(n - 1):
+        a = edges[p]
+        width = edges[p + 1] - a
+        cb, sb = math.cos(edges[p + 1]), math.sin(edges[p + 1])
+        live = (
+            width > 1e-15
+            and _piece_qmin(R, a, a + width, ca, cb, sa, sb, cp, sp, lam, m, c) <= q_floor
+        )
+        ca, sa = cb, sb
+        if not live:
+            continue
+        for k in range(x.size):
+            t = a + width * x[k]
+            f = _surface(R, math.cos(t), math.sin(t), cp, sp, lam, m, mv, Q1, Q2, log_z, c)
+            hi += width * w_hi[k] * f
+            lo += width * w_lo[k] * f
+    return hi, lo
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _split(lam, m, mv, Q1, Q2, r, log_z, gap2, th_edges, ps_edges, periodic, x, w_hi, w_lo,
+           n_periodic, hi, lo):  # fmt: skip
+    edges = np.empty(_MAX_EDGES)
+    n_th = th_edges.shape[1]
+    cth = np.empty(n_th)
+    sth = np.empty(n_th)
+    for c in range(r.size):
+        R = r[c]
+        q_floor = gap2[c] + Q_SKIP
+        th = th_edges[c]
+        for k in range(n_th):
+            cth[k] = math.cos(th[k])
+            sth[k] = math.sin(th[k])
+        acc_hi = 0.0
+        acc_lo = 0.0
+        if periodic[c]:  # trapezoid on n_periodic nodes, nested with every other one
+            step = 2.0 * math.pi / n_periodic
+            for k in range(n_periodic):
+                f_hi, f_lo = _theta_integral(R, k * step, lam, m, mv, Q1, Q2, log_z, th, cth,
+                                             sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
+                acc_hi += step * f_hi
+                if k % 2 == 0:
+                    acc_lo += 2.0 * step * f_lo
+        else:
+            for p in range(ps_edges.shape[1] - 1):
+                a = ps_edges[c, p]
+                width = ps_edges[c, p + 1] - a
+                if width <= 0.0:
+                    continue
+                for k in range(x.size):
+                    f_hi, f_lo = _theta_integral(R, a + width * x[k], lam, m, mv, Q1, Q2, log_z,
+                                                 th, cth, sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
+                    acc_hi += width * w_hi[k] * f_hi
+                    acc_lo += width * w_lo[k] * f_lo
+        hi[c] = acc_hi
+        lo[c] = acc_lo
+
+
+def split_rate(lam, m, mv, Q1, Q2, r, log_z, gap2, th_edges, ps_edges, periodic, x, w_hi, w_lo,
+               n_periodic: int):  # fmt: skip
+    """(hi, lo) split product-rule rates (N,): the nested rule (x, w_hi, w_lo) on [0, 1] for
+    every theta piece and psi piece, or n_periodic trapezoid nodes in psi."""
+    hi, lo = np.empty(r.size), np.empty(r.size)
+    c = np.ascontiguousarray
+    _split(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(log_z), c(gap2), c(th_edges), c(ps_edges),
+           c(periodic), c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
+    return hi, lo

@@ -1,0 +1,237 @@
+"""Deterministic horizon probability: Hall's expected number of sphere entries over a window.
+
+Hall's 3D-Nc (JSR 58(3) 2021; CARA ``Pc3D_Hall.m``) integrates the collision rate
+(``entry_rate.entry_rate``) over the window:
+
+    Nc = int_{tau_0}^{tau_1} Ndot(tau) dtau,   (x(tau), P(tau)) = (Phi x0, Phi P0 Phi^T),
+
+the expected number of ENTRIES into the hard-body sphere, for any linear relative-motion
+model Phi (HCW, or the two-body STM of ``rvops.dynamics.kepler`` on eccentric chiefs).
+Entry semantics, as CARA's Monte Carlo: a sample that is inside at tau_0 has not entered;
+its mass is reported separately (``p_inside_start``, the instantaneous Pc at tau_0).
+
+Bounds (Hall 2021: Pc = Nc for an isolated encounter, Pc <= Nc in general, since the
+expected count is at least the probability of one or more):
+
+    P(>= 1 entry) <= Nc,    P(inside at some tau) <= p_inside_start + Nc,
+
+and both are clipped at 1 (as ``Pc3D_Hall.m`` returns min(1, Nc)). They are equalities when no
+trajectory enters twice in the window; a double entry needs an exit and a return within
+the window (the Monte Carlo of ``horizon.py`` counts both and is the check).
+
+Time integration: adaptive Simpson on the caller's grid (its nodes and midpoints, then the
+quarter points of each interval; Lyness's error estimate |S2 - S1| / 15 and correction).
+Where that exceeds the interval's share of the tolerance, where the rate rises by more than
+STEEP_RATIO inside an interval that matters (a front the estimate cannot see), where the
+mean moves more than MAHALANOBIS_STEP position sigmas across an interval that is integrated
+(the rate's own time scale: a peak skipped by the samples fools the estimate), or where the
+nodes see no rate
+but the mean moves close enough to
+the sphere between them for its rate bound to reach the floor (a crossing shorter than the
+grid step), the interval is halved, up to MAX_LEVELS times. Points whose rigorous rate bound
+(``entry_rate.rate_upper_bound``) is below the floor are not integrated (rate 0): the dropped
+mass is at most ``nc_floor``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rvops.errors import ConfigError, InputError
+from rvops.safety.entry_rate import screened_rate
+
+MAX_LEVELS = 14
+STEEP_RATIO = 1e3
+MAHALANOBIS_STEP = 4.0
+_BATCH = 4096  # rate evaluations per call (memory of the (M, 6, 6) temporaries)
+
+
+@dataclass(frozen=True)
+class HorizonNc:
+    """Per epoch (B,): expected entries, its error estimate, start-inside mass, peak rate."""
+
+    nc: np.ndarray
+    nc_err: np.ndarray
+    p_inside_start: np.ndarray
+    peak_rate_per_s: np.ndarray
+    peak_rate_tau_s: np.ndarray
+    n_rate_evals: int
+
+    @property
+    def pc_entries(self) -> np.ndarray:
+        """min(1, Nc): CARA's 3D-Nc Pc, the probability of >= 1 entry when entries don't repeat."""
+        return np.minimum(self.nc, 1.0)
+
+    @property
+    def pc_horizon(self) -> np.ndarray:
+        """min(1, p_inside_start + Nc): P(inside at some time), same proviso."""
+        return np.minimum(self.p_inside_start + self.nc, 1.0)
+
+
+def _moments(x0, P0, phi, idx):
+    """Means (M, 6) and covariances (M, 6, 6) at the pairs (epoch idx, Phi)."""
+    mean = np.einsum("mij,mj->mi", phi, x0[idx])
+    cov = phi @ P0[idx] @ np.swapaxes(phi, -1, -2)
+    return mean, 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+def _nodes(x0, P0, stm, idx, tau, radius_m, floor_rate) -> dict:
+    """Rate, its error, mean position, surface gap, the gap at which the rate bound reaches
+    the floor, the mean's Mahalanobis speed and A^-1, at (epoch, tau) pairs."""
+    parts = []
+    for s in range(0, idx.size, _BATCH):
+        sl = slice(s, s + _BATCH)
+        mean, cov = _moments(x0, P0, stm(idx[sl], tau[sl]), idx[sl])
+        sr = screened_rate(mean, cov, radius_m, floor_rate)
+        a_inv = np.einsum("nij,nj,nkj->nik", sr["V"], 1.0 / sr["lam"], sr["V"])
+        v = mean[:, 3:]
+        parts.append({
+            "f": sr["rate"], "e": sr["err"], "pruned": sr["pruned"], "pos": mean[:, :3],
+            "gap": np.sqrt(sr["gap2"]), "a_inv": a_inv,
+            "gap_live": np.sqrt(np.maximum(2.0 * (sr["log_c"] - np.log(floor_rate)), 0.0)),
+            "speed": np.sqrt(np.maximum(np.einsum("mi,mij,mj->m", v, a_inv, v), 0.0)),
+        })  # fmt: skip
+    return (
+        parts[0]
+        if len(parts) == 1
+        else {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    )
+
+
+def _may_hide(a: dict, m: dict, b: dict) -> np.ndarray:
+    """Whether a crossing could hide inside [a, m] or [m, b]: the surface gap could fall
+    below the gap at which the rate bound reaches the floor.
+
+    The Mahalanobis distance to the surface changes by at most the Mahalanobis length of the
+    mean's displacement (triangle inequality in that norm; the covariance is taken as the
+    larger of the two nodes' measures of the step).
+    """
+    hide = np.zeros(a["f"].size, bool)
+    for p, q in ((a, m), (m, b)):
+        d = q["pos"] - p["pos"]
+        move2 = np.maximum(*(np.einsum("mi,mij,mj->m", d, n["a_inv"], d) for n in (p, q)))
+        reach = np.maximum(p["gap_live"], q["gap_live"])
+        hide |= np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)) < reach
+    return hide
+
+
+def _check(x0, P0, tau_s, radius_m):
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    P0 = np.asarray(P0, dtype=float).reshape(-1, 6, 6)
+    tau = np.asarray(tau_s, dtype=float)
+    if x0.shape[-1] != 6 or P0.shape[0] != x0.shape[0]:
+        raise InputError(
+            f"expected_entries: x0 (B, 6) and P0 (B, 6, 6), got {x0.shape}, {P0.shape}"
+        )
+    if tau.ndim != 1 or tau.size < 2 or np.any(np.diff(tau) <= 0):
+        raise ConfigError("expected_entries: tau_s must be increasing with >= 2 points")
+    if not (np.isfinite(radius_m) and radius_m > 0):
+        raise ConfigError(f"expected_entries: radius_m must be > 0, got {radius_m!r}")
+    return x0, P0, tau
+
+
+def _take(node: dict, sel) -> dict:
+    return {k: v[sel] for k, v in node.items()}
+
+
+def _join(x: dict, y: dict) -> dict:
+    return {k: np.concatenate([x[k], y[k]]) for k in x}
+
+
+def expected_entries(
+    x0,
+    P0,
+    stm,
+    tau_s,
+    radius_m: float,
+    rtol: float = 1e-3,
+    nc_floor: float = 1e-12,
+) -> HorizonNc:
+    """Hall's Nc over tau_s[0]..tau_s[-1] for B epochs (x0 (B, 6), P0 (B, 6, 6) at tau = 0).
+
+    ``stm(epoch_index (M,), tau (M,)) -> (M, 6, 6)``: the model's Phi(tau) for each pair (an
+    HCW or two-body STM; epochs of one chief may share it: ``shared_stm``). ``tau_s`` (G,)
+    increasing, the initial integration grid (refined where needed). ``rtol``: target
+    relative accuracy of each epoch's Nc (absolute ``nc_floor`` below). The inside-at-start
+    mass is the instantaneous Pc at tau_s[0] (``probability.pc_sphere``).
+    """
+    from rvops.safety.probability import pc_sphere
+
+    x0, P0, tau = _check(x0, P0, tau_s, radius_m)
+    B = x0.shape[0]
+    window = tau[-1] - tau[0]
+    floor_rate = nc_floor / window
+    evaluate = lambda ep, t: _nodes(x0, P0, stm, ep, t, radius_m, floor_rate) | {"ep": ep, "tau": t}  # noqa: E731
+    grid_tau = np.sort(np.concatenate([tau, 0.5 * (tau[1:] + tau[:-1])]))  # nodes and midpoints
+    n = grid_tau.size
+    grid = evaluate(np.repeat(np.arange(B), n), np.tile(grid_tau, B))
+    n_evals = n * B
+    peak = grid["f"].reshape(B, n).max(axis=1)
+    peak_tau = grid_tau[grid["f"].reshape(B, n).argmax(axis=1)]
+    start = _moments(x0, P0, stm(np.arange(B), np.full(B, tau[0])), np.arange(B))
+    p0 = pc_sphere(start[0][:, :3], start[1][:, :3, :3], radius_m)
+    k = np.arange(B * n) % n
+    a, m, b = (_take(grid, (k % 2 == 0) & (k != n - 1)), _take(grid, k % 2 == 1),
+               _take(grid, (k % 2 == 0) & (k != 0)))  # fmt: skip
+    h = b["tau"] - a["tau"]
+    nc, nc_err = np.zeros(B), np.zeros(B)
+    estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
+    for level in range(MAX_LEVELS + 1):
+        if a["ep"].size == 0:
+            break
+        ni = a["ep"].size
+        both = evaluate(np.concatenate([a["ep"], a["ep"]]),
+                        np.concatenate([0.75 * a["tau"] + 0.25 * b["tau"], 0.25 * a["tau"] + 0.75 * b["tau"]]))  # fmt: skip
+        q1, q3 = _take(both, slice(0, ni)), _take(both, slice(ni, None))
+        n_evals += 2 * ni
+        _update_peak(peak, peak_tau, both)
+        h = b["tau"] - a["tau"]
+        s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
+        s2 = h / 12.0 * (a["f"] + 4.0 * q1["f"] + 2.0 * m["f"] + 4.0 * q3["f"] + b["f"])
+        time_err = np.abs(s2 - s1) / 15.0  # Lyness 1969: the error of s2 for smooth rates
+        sphere_err = h / 12.0 * (a["e"] + 4.0 * q1["e"] + 2.0 * m["e"] + 4.0 * q3["e"] + b["e"])
+        # each interval may err by rtol of its own share, plus a tenth of rtol spread over the
+        # window: the total stays within 1.1 rtol Nc + nc_floor
+        tol = rtol * np.abs(s2) + (0.1 * rtol * estimate[a["ep"]] + nc_floor) * h / window
+        split = _needs_split((a, q1, m, q3, b), h, time_err, tol) & (level < MAX_LEVELS)
+        done = ~split
+        np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
+        np.add.at(nc_err, a["ep"][done], (time_err + sphere_err)[done])
+        left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
+        a, m, b = (_join(x, y) for x, y in zip(left, right))
+        estimate = np.maximum(estimate, nc + nc_floor)
+    return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
+
+
+def _needs_split(five, h, time_err, tol) -> np.ndarray:
+    """Which intervals (nodes a, q1, m, q3, b) are halved (see the module docstring)."""
+    a, q1, m, q3, b = five
+    unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
+    hide = _may_hide(a, q1, m) | _may_hide(m, q3, b)
+    # a front (the rate rising by STEEP_RATIO inside one interval that matters) is split
+    # whatever the estimate says: Lyness's estimate assumes a resolved, smooth rate
+    f5 = np.stack([x["f"] for x in five])
+    steep = (f5.max(0) > STEEP_RATIO * f5.min(0)) & (f5.max(0) * h > tol)
+    # resolution: where anything is integrated, each quarter step moves the mean by at most
+    # MAHALANOBIS_STEP / 4 sigmas (the rate's own time scale; a smooth-looking sample of a
+    # peak it skipped over fools the estimate)
+    speed = np.max(np.stack([x["speed"] for x in five]), 0)
+    coarse = ~unseen & (speed * h > MAHALANOBIS_STEP)
+    return (time_err > tol) | steep | coarse | (unseen & hide)
+
+
+def _update_peak(peak, peak_tau, m: dict) -> None:
+    """Raise each epoch's peak rate (and its time) with the new evaluations."""
+    order = np.lexsort((m["f"], m["ep"]))
+    ep = m["ep"][order]
+    best = order[np.r_[ep[1:] != ep[:-1], True]]
+    better = m["f"][best] > peak[m["ep"][best]]
+    peak[m["ep"][best][better]] = m["f"][best][better]
+    peak_tau[m["ep"][best][better]] = m["tau"][best][better]
+
+
+def shared_stm(phi_of_tau):
+    """An ``stm`` for epochs that share one model: phi_of_tau(tau (M,)) -> (M, 6, 6)."""
+    return lambda idx, tau: phi_of_tau(tau)
