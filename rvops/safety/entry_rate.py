@@ -26,9 +26,10 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
    axis (pancakes, big blobs: the sharp factor is then p3 along the pole). theta is split at
    the images of the pole Gaussian's mean +-(2, 5) sigma and of the transverse blob's radius
-   +-(2, 5) sigma (both caps), at multiples of pi/4 and, per psi node, where the radial
-   mean velocity changes sign (nu's kink) +-3 boundary-layer widths; psi at the blob's angle
-   +-(3, 8) of its angular width, or (blob around the pole, broad blobs) a periodic
+   +-(2, 5) sigma (both caps), around the density's peak on the sphere (the Mahalanobis-
+   nearest surface point), at multiples of pi/4 and, per psi node, where the radial
+   mean velocity changes sign (nu's kink) +-3 boundary-layer widths; psi at the peak's angle
+   +-(1, 2.5, 6) of the patch's angular sigma, or (blob around the pole, broad blobs) a periodic
    trapezoid rule. Pieces whose density bound is negligible are skipped. Clenshaw-Curtis
    (7 nodes) on each piece, with the nested 4-node rule as the check: the difference is the
    error estimate.
@@ -55,7 +56,7 @@ POLE_SWITCH = 0.5  # sigma_2 / R above which the pole is the thin axis
 CC_ORDER = 6  # Clenshaw-Curtis intervals per piece (7 nodes), checked by the nested 4-node rule
 PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
 _THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
-_PSI_WIDTHS = (-8.0, -3.0, 0.0, 3.0, 8.0)
+_PSI_WIDTHS = (-6.0, -2.5, -1.0, 0.0, 1.0, 2.5, 6.0)
 _PERIODIC_BELOW = 3.0  # blob radius / tangential sigma below which psi is periodic
 
 
@@ -141,14 +142,48 @@ def surface_gap_squared(m, lam, radius_m) -> np.ndarray:
     g(t) = t (sum_i m_i^2 / (1 + t lam_i) - R^2) bounds the minimum from below (minimiser
     x_i = m_i / (1 + t lam_i)); the largest g over a fixed set of t is returned (>= 0).
     """
-    lmax = lam[:, :1]
+    return _dual(m, lam, radius_m)[0]
+
+
+def _dual(m, lam, radius_m):
+    """(gap^2 lower bound, its multiplier t) of ``surface_gap_squared``."""
     frac = np.concatenate([-(1.0 - 2.0 ** -np.arange(1, 25)), np.logspace(-6, 14, 81)])
-    t = frac[None, :] / lmax  # (N, T), all inside the domain
+    t = frac[None, :] / lam[:, :1]  # (N, T), all inside the domain
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         g = t * (np.sum(m[:, None, :] ** 2 / (1.0 + t[..., None] * lam[:, None, :]), -1)
                  - radius_m[:, None] ** 2)  # fmt: skip
     g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.maximum(g.max(axis=1), 0.0) * (1.0 - 1e-12)
+    best = g.argmax(axis=1)
+    return np.maximum(g.max(axis=1), 0.0) * (1.0 - 1e-12), np.take_along_axis(t, best[:, None], 1)[
+        :, 0
+    ]
+
+
+def surface_peak(m, lam, radius_m) -> tuple[np.ndarray, np.ndarray]:
+    """The density's peak on |x| = R, approximately: the dual minimiser x_i = m_i / (1 + t
+    lam_i) scaled onto the sphere (N, 3), and the curvature diag(1/lam_i + t) (N, 3) of the
+    Lagrangian there (u^T diag u is 1 / sigma^2 of the patch along a tangent u; t < 0 when the
+    mean is inside, which widens the patch)."""
+    _, t = _dual(m, lam, radius_m)
+    x = m / (1.0 + t[:, None] * lam)
+    norm = np.linalg.norm(x, axis=1)
+    fallback = np.where(np.linalg.norm(m, axis=1)[:, None] > 0, m, np.array([1.0, 0.0, 0.0]))
+    x = np.where(norm[:, None] > 0, x, fallback)
+    return x * (radius_m / np.linalg.norm(x, axis=1))[:, None], 1.0 / lam + t[:, None]
+
+
+def _patch_sigmas(peak, curvature, r):
+    """The patch's sigmas (N,) along the theta and psi directions at the peak (pole axis 0)."""
+    theta = np.arccos(np.clip(peak[:, 0] / r, -1, 1))
+    psi = np.arctan2(peak[:, 2], peak[:, 1])
+    e_theta = np.stack(
+        [-np.sin(theta), np.cos(theta) * np.cos(psi), np.cos(theta) * np.sin(psi)], 1
+    )
+    e_psi = np.stack([np.zeros_like(psi), -np.sin(psi), np.cos(psi)], 1)
+    sig = [
+        1.0 / np.sqrt(np.maximum(np.sum(e * e * curvature, 1), 1e-300)) for e in (e_theta, e_psi)
+    ]
+    return sig[0], sig[1]
 
 
 def _bound(lam, m, mv, Q1, Q2, r, gap2):
@@ -201,28 +236,32 @@ def _hermite(lam, m, mv, Q1, Q2, r):
     return rate, err, accepted
 
 
-def _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho):
+def _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho, peak, sig_theta):
     """theta split points (N, E) sorted in [0, pi] (see the module docstring)."""
     k = np.asarray(_THETA_SIGMAS)
+    theta_peak = np.arccos(np.clip(peak[:, 0] / r, -1, 1))
+    w = np.minimum(sig_theta / r, np.pi / 8)  # the patch's angular sigma along theta
+    around = theta_peak[:, None] + w[:, None] * np.array([-5.0, -2.5, -1.0, 1.0, 2.5, 5.0])
     cos_t = np.clip((m_p[:, 0, None] + k * np.sqrt(lam_p[:, 0, None])) / r[:, None], -1, 1)
     sin_t = (rho0[:, None] + k * sig_rho[:, None]) / r[:, None]
     valid = compact[:, None] & (sin_t >= 0) & (sin_t <= 1)
     asin = np.where(valid, np.arcsin(np.clip(sin_t, 0, 1)), 0.0)
     fixed = np.broadcast_to(np.pi * np.arange(5) / 4, (r.size, 5))
-    edges = np.concatenate([np.arccos(cos_t), asin, np.where(valid, np.pi - asin, 0.0), fixed], 1)
+    edges = np.concatenate([np.arccos(cos_t), asin, np.where(valid, np.pi - asin, 0.0), fixed,
+                            np.clip(around, 0.0, np.pi), theta_peak[:, None]], 1)  # fmt: skip
     return np.sort(edges, axis=1)
 
 
-def _psi_edges(lam_p, m_p, compact):
-    """psi split points (N, 10) over one turn, and the periodic flag (N,)."""
-    rho0 = np.hypot(m_p[:, 1], m_p[:, 2])
+def _psi_edges(peak, sig_t, compact):
+    """psi split points (N, 10) over one turn about the density's peak on the sphere (sig_t:
+    the patch's sigma along psi), and the periodic flag (N,)."""
+    rho0 = np.hypot(peak[:, 1], peak[:, 2])
     safe = np.where(rho0 > 0, rho0, 1.0)
-    sig_t = np.sqrt((m_p[:, 2] ** 2 * lam_p[:, 1] + m_p[:, 1] ** 2 * lam_p[:, 2]) / safe**2)
     periodic = ~compact | (rho0 < _PERIODIC_BELOW * sig_t) | (rho0 == 0)
-    psi0 = np.arctan2(m_p[:, 2], m_p[:, 1])
+    psi0 = np.arctan2(peak[:, 2], peak[:, 1])
     width = np.minimum(sig_t / safe, np.pi / 9.0)
     inner = psi0[:, None] + np.asarray(_PSI_WIDTHS) * width[:, None]
-    outer = psi0[:, None] + np.pi * np.array([-1.0, -0.5, 0.5, 1.0])
+    outer = psi0[:, None] + np.pi * np.array([-1.0, 1.0])
     edges = np.sort(np.concatenate([inner, outer], 1), axis=1)
     uniform = np.linspace(0.0, 2 * np.pi, edges.shape[1])
     return np.where(periodic[:, None], uniform, edges), periodic
@@ -243,8 +282,10 @@ def _split_rule(lam, m, mv, Q1, Q2, r, gap2):
         rho0 > 0, np.sqrt((m_p[:, 1] ** 2 * lam_p[:, 1] + m_p[:, 2] ** 2 * lam_p[:, 2]) / safe**2),
         np.sqrt(lam_p[:, 1]),
     )  # fmt: skip
-    th = _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho)
-    ps, periodic = _psi_edges(lam_p, m_p, compact)
+    peak, curvature = surface_peak(m_p, lam_p, r)
+    sig_theta, sig_psi = _patch_sigmas(peak, curvature, r)
+    th = _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho, peak, sig_theta)
+    ps, periodic = _psi_edges(peak, sig_psi, compact)
     log_z = 0.5 * np.log((2 * np.pi) ** 3 * lam_p.prod(1))
     hi, lo = kernel.split_rate(
         lam_p, m_p, mv_p, Q1_p, Q2_p, r, log_z, gap2, th, ps, periodic, *_CC, PERIODIC_NODES

@@ -50,7 +50,9 @@ _BATCH = 4096  # rate evaluations per call (memory of the (M, 6, 6) temporaries)
 
 @dataclass(frozen=True)
 class HorizonNc:
-    """Per epoch (B,): expected entries, its error estimate, start-inside mass, peak rate."""
+    """Per epoch (B,): expected entries, the time integration's error estimate (the sphere
+    rule's own error, <= 2e-4 relative where tested, is not in it), start-inside mass, and
+    the peak rate with its time."""
 
     nc: np.ndarray
     nc_err: np.ndarray
@@ -191,14 +193,13 @@ def expected_entries(
         s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
         s2 = h / 12.0 * (a["f"] + 4.0 * q1["f"] + 2.0 * m["f"] + 4.0 * q3["f"] + b["f"])
         time_err = np.abs(s2 - s1) / 15.0  # Lyness 1969: the error of s2 for smooth rates
-        sphere_err = h / 12.0 * (a["e"] + 4.0 * q1["e"] + 2.0 * m["e"] + 4.0 * q3["e"] + b["e"])
         # each interval may err by rtol of its own share, plus a tenth of rtol spread over the
         # window: the total stays within 1.1 rtol Nc + nc_floor
         tol = rtol * np.abs(s2) + (0.1 * rtol * estimate[a["ep"]] + nc_floor) * h / window
         split = _needs_split((a, q1, m, q3, b), h, time_err, tol) & (level < MAX_LEVELS)
         done = ~split
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
-        np.add.at(nc_err, a["ep"][done], (time_err + sphere_err)[done])
+        np.add.at(nc_err, a["ep"][done], time_err[done])
         left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
         a, m, b = (_join(x, y) for x, y in zip(left, right))
         estimate = np.maximum(estimate, nc + nc_floor)

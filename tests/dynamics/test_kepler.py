@@ -1,0 +1,71 @@
+"""Two-body propagation and the linearised relative STM on eccentric chiefs, against the HCW
+closed form (e = 0), scipy's DOP853 integration of the nonlinear two-body relative motion
+(``orbit.propagate_relative``) and conservation laws."""
+
+import numpy as np
+import pytest
+
+from rvops.bodies import EARTH, ChiefOrbit
+from rvops.dynamics.cw import cw_stm
+from rvops.dynamics.kepler import kepler_propagate, kepler_relative_stm
+from rvops.dynamics.orbit import propagate_inertial, propagate_relative
+from rvops.errors import InputError
+
+MU = EARTH.mu_m3_s2
+# e = 0: the linearised two-body relative motion IS the HCW system, so only rounding remains
+# (the STM has entries up to ~6 n t ~ 40 at 1.5 revs; complex step is exact to rounding).
+CW_ABS = 1e-8
+# Against the nonlinear integration (rtol 1e-12) at 1 cm-scale offsets: the neglected
+# second-order terms are ~ |rho|^2 / r_perigee ~ 1e-11 m, the integrator's ~1e-8 m.
+LINEAR_REL = 1e-6
+MOLNIYA = ChiefOrbit(EARTH, 26_553e3, 0.74, np.radians(63.4), 0.3, np.radians(270.0), 2.5)
+GEO_ECC = ChiefOrbit(EARTH, 41_382e3, 0.0119, np.pi, 0.0, 0.0, -3.1)  # Alfano 1-4: retrograde
+
+
+def test_circular_chief_gives_the_hcw_matrix():
+    chief = ChiefOrbit.circular(EARTH, 500e3, np.radians(51.6), 0.4, 0.2)
+    tau = np.linspace(-3000.0, 8500.0, 9)
+    phi = kepler_relative_stm(MU, chief.inertial_state(), tau)
+    np.testing.assert_allclose(phi, cw_stm(chief.mean_motion_rad_s, tau), rtol=0, atol=CW_ABS)
+
+
+@pytest.mark.parametrize("chief", [MOLNIYA, GEO_ECC], ids=["molniya", "geo-e0.012-retrograde"])
+def test_relative_stm_matches_nonlinear_integration(chief):
+    tau = np.linspace(0.0, 1.2 * chief.period_s, 7)
+    phi = kepler_relative_stm(MU, chief.inertial_state(), tau)
+    rng = np.random.default_rng(3)
+    offsets = rng.normal(size=(4, 6)) * [1e-2, 1e-2, 1e-2, 1e-5, 1e-5, 1e-5]
+    # central differences of the nonlinear two-body relative motion: the independent reference
+    plus = propagate_relative(chief, offsets, tau, j2=False)
+    minus = propagate_relative(chief, -offsets, tau, j2=False)
+    reference = 0.5 * (plus - minus)
+    ours = np.einsum("tij,kj->kti", phi, offsets)
+    for block in (slice(0, 3), slice(3, 6)):  # positions, velocities: each to its own scale
+        scale = np.abs(reference[..., block]).max()
+        np.testing.assert_allclose(ours[..., block], reference[..., block], rtol=0,
+                                   atol=LINEAR_REL * scale)  # fmt: skip
+
+
+def test_backwards_and_forwards_agree_and_compose():
+    s0 = MOLNIYA.inertial_state()
+    mid = kepler_propagate(MU, s0, 7000.0)
+    np.testing.assert_allclose(kepler_propagate(MU, mid, -7000.0), s0, rtol=1e-12, atol=1e-6)
+    phi_a = kepler_relative_stm(MU, s0, np.array([7000.0]))[0]
+    phi_b = kepler_relative_stm(MU, mid, np.array([5000.0]))[0]
+    phi_ab = kepler_relative_stm(MU, s0, np.array([12000.0]))[0]
+    np.testing.assert_allclose(phi_b @ phi_a, phi_ab, rtol=1e-9, atol=1e-9 * np.abs(phi_ab).max())
+
+
+def test_kepler_propagate_matches_numerical_two_body_over_several_revs():
+    s0 = MOLNIYA.inertial_state()
+    t = np.linspace(0.0, 3.5 * MOLNIYA.period_s, 11)
+    reference = propagate_inertial(EARTH, s0[None], t, j2=False)[0]
+    ours = kepler_propagate(MU, s0[None], t)
+    # DOP853 at rtol 1e-12 drifts by a few 1e-9 of the orbit over 3.5 revs of e = 0.74
+    np.testing.assert_allclose(ours, reference, rtol=2e-8, atol=0)
+
+
+def test_hyperbolic_state_is_rejected():
+    s0 = np.array([7e6, 0.0, 0.0, 0.0, 11_000.0, 0.0])
+    with pytest.raises(InputError, match="not elliptic"):
+        kepler_propagate(MU, s0, 100.0)

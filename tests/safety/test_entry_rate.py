@@ -1,0 +1,172 @@
+"""Hall's collision rate (the inward probability flux through the hard-body sphere) against
+closed forms, an independent brute-force surface quadrature, and the flux identity
+entries - exits = d/dt P(|r| <= R) checked with ``pc_sphere`` along an HCW propagation."""
+
+import numpy as np
+import pytest
+from scipy.special import erf, erfc
+
+from rvops.dynamics.cw import cw_stm
+from rvops.errors import InputError
+from rvops.safety.entry_rate import entry_rate, rate_upper_bound, screened_rate
+from rvops.safety.probability import pc_sphere
+
+CLOSED_FORM_REL = 1e-6
+BRUTE_REL = 2e-4  # the brute-force rule agrees with its own 2x refinement to ~1e-13 here
+# five-point derivative of pc_sphere (1e-6 relative) with steps of 0.25 s: O(h^4) + 1e-6 P / h
+FLUX_IDENTITY_REL = 1e-4
+N_RAD_S = 1.1e-3
+
+
+def _isotropic_density(sigma, r):
+    return (2 * np.pi * sigma**2) ** -1.5 * np.exp(-0.5 * r**2 / sigma**2)
+
+
+def test_centred_isotropic_with_a_known_velocity():
+    # density constant on the sphere; int (-u.v)^+ dOmega = pi |v| (projected area)
+    sigma, radius = 1.3, 2.0
+    v = np.array([0.3, -0.1, 0.05])
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = sigma**2 * np.eye(3)
+    rate, err = entry_rate(np.r_[0, 0, 0, v], cov, radius)
+    expected = np.pi * radius**2 * np.linalg.norm(v) * _isotropic_density(sigma, radius)
+    assert rate == pytest.approx(expected, rel=CLOSED_FORM_REL)
+    assert err < 0.05 * expected  # pessimistic (nested 4-node rule) but not useless
+
+
+def test_centred_isotropic_with_velocity_uncertainty():
+    # v ~ N(mu, s^2 I) independent of r: rate = R^2 N3(R) pi E|v|, E|v| the mean of a
+    # non-central chi with 3 degrees of freedom (closed form)
+    sigma, radius, s = 0.8, 1.5, 0.7
+    mu = np.array([0.5, -0.9, 0.3])
+    lam = np.linalg.norm(mu) / s
+    mean_speed = s * (
+        np.sqrt(2 / np.pi) * np.exp(-(lam**2) / 2) + (lam + 1 / lam) * erf(lam / np.sqrt(2))
+    )
+    cov = np.diag([sigma**2] * 3 + [s**2] * 3)
+    rate, _ = entry_rate(np.r_[0, 0, 0, mu], cov, radius)
+    expected = np.pi * radius**2 * mean_speed * _isotropic_density(sigma, radius)
+    assert rate == pytest.approx(expected, rel=CLOSED_FORM_REL)
+
+
+def _nu(m, var):
+    s = np.sqrt(np.maximum(var, 0))
+    k = np.where(s > 0, m / np.where(s > 0, s, 1), 0)
+    val = s * (np.exp(-0.5 * k * k) / np.sqrt(2 * np.pi) - 0.5 * k * erfc(k / np.sqrt(2)))
+    return np.where(s > 0, np.maximum(val, 0), np.maximum(-m, 0))
+
+
+def _brute_force(mean, cov, radius, n_theta=1500, n_psi=3000):
+    """Gauss-Legendre x trapezoid over the whole sphere in the INPUT frame (pole on z): no
+    principal frame, no split points, no Hermite rule, no kink handling, just many nodes."""
+    A, B, C = cov[:3, :3], cov[3:, :3], cov[3:, 3:]
+    a_inv = np.linalg.inv(A)
+    q1, q2 = B @ a_inv, C - B @ a_inv @ B.T
+    log_z = 0.5 * np.log((2 * np.pi) ** 3 * np.linalg.det(A))
+    x, w = np.polynomial.legendre.leggauss(n_theta)
+    theta, w_theta = (x + 1) * np.pi / 2, w * np.pi / 2
+    psi = np.arange(n_psi) * 2 * np.pi / n_psi
+    total = 0.0
+    for i in range(0, n_theta, 200):
+        t = theta[i : i + 200, None]
+        u = np.stack([np.sin(t) * np.cos(psi), np.sin(t) * np.sin(psi), np.cos(t) + 0 * psi], -1)
+        d = radius * u - mean[:3]
+        q = np.einsum("...i,ij,...j->...", d, a_inv, d)
+        m = np.einsum("...i,...i->...", u, mean[3:] + d @ q1.T)
+        var = np.einsum("...i,ij,...j->...", u, q2, u)
+        f = radius**2 * np.sin(t) * np.exp(-0.5 * q - log_z) * _nu(m, var)
+        total += np.sum(f.sum(1) * (2 * np.pi / n_psi) * w_theta[i : i + 200])
+    return total
+
+
+def _random_case(rng, sig_lo, sig_hi, offset, speed_sigma=0.01):
+    """A joint Gaussian built as v = mu_v + K (r - mu_r) + noise: the conditional velocity
+    covariance (noise, speed_sigma per axis) is what a filter's 6x6 leaves after conditioning
+    on the position; speed_sigma = 0 gives the degenerate, deterministic-velocity limit."""
+    rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    sig = np.exp(rng.uniform(np.log(sig_lo), np.log(sig_hi), 3))
+    A = rot @ np.diag(sig**2) @ rot.T
+    K = rng.normal(size=(3, 3)) * 2e-3  # 1/s: the position-velocity correlation
+    cov = np.zeros((6, 6))
+    cov[:3, :3], cov[3:, :3] = A, K @ A
+    cov[:3, 3:] = cov[3:, :3].T
+    cov[3:, 3:] = K @ A @ K.T + speed_sigma**2 * np.eye(3)
+    mean = np.r_[rng.normal(size=3) * offset, rng.normal(size=3) * 0.05]
+    return mean, cov
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "sig_lo, sig_hi, offset",
+    [(0.05, 80.0, 1.5), (0.2, 3.0, 2.0), (0.02, 0.3, 1.2), (5.0, 300.0, 20.0), (0.1, 500.0, 4.0)],
+    ids=["needles", "blobs", "small-near-surface", "large", "mixed"],
+)
+def test_matches_brute_force_surface_quadrature(sig_lo, sig_hi, offset):
+    rng = np.random.default_rng(int(sig_hi * 10))
+    radius = 2.0
+    for _ in range(2):
+        mean, cov = _random_case(rng, sig_lo, sig_hi, offset)
+        rate, err = entry_rate(mean, cov, radius)
+        reference = _brute_force(mean, cov, radius)
+        if reference < 1e-12:
+            assert rate < 1e-12 + 10 * err
+            continue
+        assert rate == pytest.approx(reference, rel=BRUTE_REL)
+        assert err >= abs(rate - reference)  # the estimate is pessimistic
+
+
+def test_deterministic_velocity_limit():
+    # nu = max(0, -m(u)) is a kink across the density patch: resolved per psi node, but the
+    # psi rule then sees a C^1 function, so the accuracy drops to ~1e-3 (still far inside the
+    # 3 % the horizon estimate needs)
+    rng = np.random.default_rng(11)
+    for _ in range(2):
+        mean, cov = _random_case(rng, 0.1, 0.8, 1.2, speed_sigma=0.0)
+        rate, err = entry_rate(mean, cov, 2.0)
+        reference = _brute_force(mean, cov, 2.0)
+        # the scale of the flux through the surface, in and out (a sliver of entries at the
+        # edge of an outgoing patch, 1e-13 of it, is not resolved and need not be)
+        scale = reference + entry_rate(mean, cov, 2.0, exits=True)[0]
+        assert rate == pytest.approx(reference, rel=3e-3, abs=1e-9 * scale)
+
+
+def test_entries_minus_exits_is_the_rate_of_change_of_the_instantaneous_pc():
+    # linear Gaussian dynamics: d/dt P(inside) = inward flux - outward flux (divergence theorem)
+    x0 = np.array([1.5, 25.0, 0.4, 0.02, -0.06, 0.001])
+    P0 = np.diag([0.3, 1.0, 0.2, 2e-4, 1e-4, 1e-4]) ** 2
+    tau = np.array([250.0, 300.0, 350.0, 420.0])
+    h = 0.25
+    for t in tau:
+        phi = cw_stm(N_RAD_S, t + h * np.arange(-2.0, 3.0))
+        means, covs = phi @ x0, phi @ P0 @ np.swapaxes(phi, -1, -2)
+        pc = pc_sphere(means[:, :3], covs[:, :3, :3], 2.0)
+        dpdt = (pc[0] - 8 * pc[1] + 8 * pc[3] - pc[4]) / (12 * h)
+        inward, _ = entry_rate(means[2], covs[2], 2.0)
+        outward, _ = entry_rate(means[2], covs[2], 2.0, exits=True)
+        assert inward - outward == pytest.approx(dpdt, rel=FLUX_IDENTITY_REL, abs=1e-12)
+
+
+def test_bound_is_above_the_rate_and_screening_prunes_only_below_the_floor():
+    rng = np.random.default_rng(5)
+    cases = [_random_case(rng, 0.05, 50.0, 3.0) for _ in range(40)]
+    mean = np.stack([c[0] for c in cases])
+    cov = np.stack([c[1] for c in cases])
+    rate, _ = entry_rate(mean, cov, 2.0)
+    bound = rate_upper_bound(mean, cov, 2.0)
+    assert np.all(bound >= rate)
+    floor = np.quantile(bound, 0.5)
+    sr = screened_rate(mean, cov, 2.0, floor)
+    assert np.array_equal(sr["pruned"], bound < floor)
+    np.testing.assert_array_equal(sr["rate"][~sr["pruned"]], rate[~sr["pruned"]])
+    assert np.all(rate[sr["pruned"]] < floor)
+
+
+def test_zero_radius_and_bad_input():
+    cov = np.eye(6)
+    assert entry_rate(np.zeros(6), cov, 0.0)[0] == 0.0
+    with pytest.raises(InputError, match="radius_m"):
+        entry_rate(np.zeros(6), cov, -1.0)
+    with pytest.raises(InputError, match=r"mean \(\.\.\., 6\)"):
+        entry_rate(np.zeros(3), cov, 1.0)
+    with pytest.raises(InputError, match="finite"):
+        entry_rate(np.full(6, np.nan), cov, 1.0)

@@ -1,0 +1,116 @@
+"""Deterministic horizon probability (Hall's 3D-Nc over a window) against NASA CARA's published
+values for the Alfano (2009) suite and against rvops' own Monte Carlo of entries.
+
+Reference data: ``tests/data/alfano_2009/cases.json`` (README there), from nasa/CARA_Analysis_Tools
+(a80d016) ``DataFiles/SampleCDMs/AlfanoTestCase01..11.cdm`` (states, covariances) and
+``DistributedMatlab/ProbabilityOfCollision/Pc3D_Hall_Utils/Output_AlfanoTestCases_Pc3D/
+A09TestCases_01_12_Distributed.csv`` (CARA_PcMC: 1e8-trial two-body Monte Carlo with its 95 %
+interval; CARA_Pc3D: CARA's own 3D-Nc; A09_InstProb: Alfano's instantaneous probability at
+the window start). Window TCA +- final_time_s, as ``AlfanoTestCases_Pc3D.m`` sets
+Tmin/Tmax_limit.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rvops.bodies import MARS, ChiefOrbit
+from rvops.dynamics.cw import cw_stm, radial_hop_dv
+from rvops.dynamics.kepler import kepler_relative_stm
+from rvops.errors import ConfigError, InputError
+from rvops.safety.horizon import entries_monte_carlo
+from rvops.safety.horizon_nc import expected_entries, shared_stm
+
+CASES = Path(__file__).resolve().parents[1] / "data/alfano_2009/cases.json"
+# the issue's target: within 3 % of CARA's Monte Carlo on every case (achieved: <= 1.1 %,
+# case 7's gap being CARA's own Pc3D vs MC difference; see the benchmark row)
+VS_CARA_MC = 0.03
+VS_CARA_PC3D = 0.005  # the same method as CARA's: agreement to its quadrature
+N_SE = 4.0  # Monte Carlo comparisons: |a - b| <= 4 standard errors
+
+
+def _alfano():
+    data = json.loads(CASES.read_text())
+    return data["gm"], {c["case"]: c for c in data["cases"]}
+
+
+def _run(gm, case, grid_points=17):
+    x, P = np.array(case["rel_ric_tca"]), np.array(case["P_ric_tca"])
+    T = case["final_time_s"]
+    chief = np.array(case["x1_eci"])
+    stm = shared_stm(lambda tau: kepler_relative_stm(gm, chief, tau))
+    return expected_entries(x, P, stm, np.linspace(-T, T, grid_points), case["hbr_m"])
+
+
+@pytest.mark.parametrize("number", range(1, 12))
+def test_alfano_case_matches_cara(number):
+    gm, cases = _alfano()
+    case = cases[number]
+    result = _run(gm, case)
+    ref = case["ref"]
+    assert result.nc[0] == pytest.approx(ref["CARA_Pc3D"], rel=VS_CARA_PC3D)
+    assert result.pc_entries[0] == pytest.approx(ref["CARA_PcMC"], rel=VS_CARA_MC)
+    # within CARA's own 95 % Monte Carlo interval, widened by our quadrature's 0.3 %
+    assert ref["CARA_PcMC_lo95"] * 0.997 <= result.nc[0] <= ref["CARA_PcMC_hi95"] * 1.003
+
+
+@pytest.mark.parametrize("number, inst", [(9, 0.08419863), (11, 0.001921132)])
+def test_inside_at_start_is_alfanos_instantaneous_probability(number, inst):
+    # A09_InstProb (the only non-zero ones): the mass inside the sphere at the window start,
+    # which CARA's entry count leaves out and rvops reports separately
+    gm, cases = _alfano()
+    result = _run(gm, cases[number])
+    assert result.p_inside_start[0] == pytest.approx(inst, rel=0.01)
+
+
+def test_result_does_not_depend_on_the_initial_grid():
+    gm, cases = _alfano()
+    coarse, fine = _run(gm, cases[1], 9), _run(gm, cases[1], 65)
+    assert coarse.nc[0] == pytest.approx(fine.nc[0], rel=2e-3)
+
+
+@pytest.mark.slow
+def test_matches_monte_carlo_of_entries_on_alfano_11():
+    # case 11 is where "entries" and "inside at some time" differ most (p0 ~ 0.8 Nc)
+    gm, cases = _alfano()
+    case = cases[11]
+    result = _run(gm, case)
+    T = case["final_time_s"]
+    tau = np.linspace(-T, T, 1000)
+    phi = kepler_relative_stm(gm, np.array(case["x1_eci"]), tau)[:, :3]
+    x, P = np.array(case["rel_ric_tca"]), np.array(case["P_ric_tca"])
+    mc = entries_monte_carlo(x, P, phi, case["hbr_m"], 40_000, 7)
+    assert abs(result.nc[0] - mc.mean_entries[0]) <= N_SE * mc.mean_entries_se[0]
+    assert abs(result.pc_horizon[0] - mc.p_any[0]) <= N_SE * mc.p_any_se[0]
+
+
+CHIEF = ChiefOrbit.circular(MARS, 480e3)
+N_RAD_S = CHIEF.mean_motion_rad_s
+
+
+@pytest.mark.slow
+def test_rendezvous_drift_matches_monte_carlo_and_counts_each_epoch():
+    # Goggin-like: a radial hop from 15 m that nearly reaches the target, converged and loose
+    # covariances; two epochs in one call
+    x = np.array([[0.0, 15.0, 0.0, radial_hop_dv(-13.0, N_RAD_S), 0.0, 0.0]] * 2)
+    P = np.stack([np.diag([0.05] * 3 + [2e-5] * 3) ** 2, np.diag([0.3] * 3 + [1e-4] * 3) ** 2])
+    tau = np.linspace(0.0, CHIEF.period_s, 200)
+    result = expected_entries(x, P, shared_stm(lambda t: cw_stm(N_RAD_S, t)), tau, 2.0)
+    phi = cw_stm(N_RAD_S, np.linspace(0.0, CHIEF.period_s, 1500))[:, :3]
+    mc = entries_monte_carlo(x, P, phi, 2.0, 15_000, 3)
+    for b in range(2):
+        assert 0.01 < mc.mean_entries[b] < 0.99  # informative
+        assert abs(result.nc[b] - mc.mean_entries[b]) <= N_SE * mc.mean_entries_se[b]
+
+
+def test_bad_input():
+    stm = shared_stm(lambda t: cw_stm(N_RAD_S, t))
+    x, P = np.zeros(6), np.eye(6)
+    with pytest.raises(ConfigError, match="increasing"):
+        expected_entries(x, P, stm, [0.0, 0.0, 1.0], 2.0)
+    with pytest.raises(ConfigError, match="radius_m"):
+        expected_entries(x, P, stm, [0.0, 1.0], 0.0)
+    with pytest.raises(InputError, match=r"x0 \(B, 6\)"):
+        expected_entries(np.zeros(5), P, stm, [0.0, 1.0], 2.0)
