@@ -12,9 +12,12 @@ Constants and their sources:
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.errors import ConfigError
 
@@ -60,12 +63,42 @@ def get_body(name: str) -> Body:
         ) from None
 
 
-def mean_motion(mu_m3_s2: float, a_m) -> np.ndarray:
+# Keplerian elements of a chief orbit, in the order of ChiefOrbit's fields after the body.
+ELEMENT_NAMES = ("a_m", "e", "i_rad", "raan_rad", "argp_rad", "nu0_rad")
+
+
+def chief_orbit_problems(body: Body, elements: Mapping[str, float]) -> list[tuple[str, str]]:
+    """Why ``elements`` (ELEMENT_NAMES) cannot be a chief orbit about ``body``, as (element,
+    problem) pairs; empty when they can. The one list of bounds every input format applies:
+    finite elements, a closed orbit (0 <= e < 1), a perigee a (1 - e) above the surface."""
+    bad = [
+        (k, f"expected a finite number, got {elements[k]!r}")
+        for k in ELEMENT_NAMES
+        if not math.isfinite(elements[k])
+    ]
+    if bad:
+        return bad
+    a_m, e = float(elements["a_m"]), float(elements["e"])
+    if not 0.0 <= e < 1.0:
+        return [("e", f"expected a number in [0, 1) (a closed orbit), got {e!r}")]
+    perigee_m = a_m * (1.0 - e)
+    if not perigee_m > body.radius_m:
+        return [
+            (
+                "a_m",
+                f"perigee a (1 - e) = {perigee_m:.6g} m is not above the surface of {body.name} "
+                f"(radius {body.radius_m:.6g} m)",
+            )
+        ]
+    return []
+
+
+def mean_motion(mu_m3_s2: float, a_m: ArrayLike) -> np.ndarray:
     """Keplerian mean motion n = sqrt(mu / a^3) in rad/s."""
     return np.sqrt(mu_m3_s2 / np.asarray(a_m, dtype=float) ** 3)
 
 
-def orbital_period(mu_m3_s2: float, a_m) -> np.ndarray:
+def orbital_period(mu_m3_s2: float, a_m: ArrayLike) -> np.ndarray:
     """Keplerian period 2 pi / n in s."""
     return 2.0 * np.pi / mean_motion(mu_m3_s2, a_m)
 
@@ -87,7 +120,12 @@ class ChiefOrbit:
 
     @classmethod
     def circular(
-        cls, body: Body, altitude_m: float, i_rad: float = 0.0, raan_rad: float = 0.0, u0_rad=0.0
+        cls,
+        body: Body,
+        altitude_m: float,
+        i_rad: float = 0.0,
+        raan_rad: float = 0.0,
+        u0_rad: float = 0.0,
     ) -> ChiefOrbit:
         """A circular orbit ``altitude_m`` above the body's equatorial radius."""
         return cls(body, body.radius_m + altitude_m, 0.0, i_rad, raan_rad, 0.0, u0_rad)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from rvops.trade.runner import run_trade
+from rvops.trade.runner import run_trade_study
 from rvops.trade.spec import load_trade
 
 
@@ -48,13 +49,15 @@ def main(
     Writes OUT.parquet (one row per task; failed tasks are rows with status = failed and the
     error text), OUT.points.parquet (mean/median/std/min/max over seeds per point) and, for
     trade.mode = "fault_validation", OUT.validation.parquet. Finished batches stream to
-    OUT.parts/ so --resume continues an interrupted sweep. Exit codes: 0 ok (even with failed
-    tasks, which are counted on stderr), 2 configuration error.
+    OUT.parts/ so --resume continues an interrupted sweep. Exit codes: 0 ok (also when some
+    tasks failed: a warning line counts them, their rows hold the errors), 1 every task
+    failed, 2 configuration error.
     """
-    spec = load_trade(trade)
-    outputs = run_trade(
-        spec,
+    study = run_trade_study(
+        load_trade(trade),
         output,
+        plot,
+        source=trade,
         scheduler=scheduler,
         n_workers=workers,
         resume=resume,
@@ -62,21 +65,9 @@ def main(
         batch_size=batch_size,
         quiet=quiet,
     )
-    written = [outputs.tasks_path, outputs.points_path]
-    if spec.mode == "fault_validation":
-        from rvops.trade.validation import validation_report, write_validation
-
-        path, table = write_validation(spec, outputs.tasks, outputs.tasks_path)
-        written.append(path)
-        if not quiet:
-            typer.echo(validation_report(table), err=True)
-    if plot is not None:
-        from rvops.trade.plots import plot_trade
-
-        written += plot_trade(spec, outputs.points, outputs.tasks, plot)
+    if study.failure_warning:
+        print(f"rvops: warning: {study.failure_warning}", file=sys.stderr)
     if not quiet:
-        typer.echo(
-            f"{spec.name}: {outputs.tasks.height} tasks ({outputs.ran} run, {outputs.skipped} "
-            f"resumed, {outputs.failed} failed) -> {', '.join(map(str, written))}",
-            err=True,
-        )
+        if study.validation_report is not None:
+            typer.echo(study.validation_report, err=True)
+        typer.echo(study.report_line(), err=True)

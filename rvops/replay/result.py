@@ -9,13 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-STATES = ("NOMINAL", "CAUTION", "WARNING", "ABORT", "CAPTURED")
-
-# Which way the instant of maximum Pc was found (Goggin's three indicators, or the dense grid).
-INDICATORS = ("projection", "mahalanobis", "mad", "grid")
+if TYPE_CHECKING:
+    from rvops.safety.monitor import AbortRecommendation
 
 
 @dataclass
@@ -28,14 +27,14 @@ class EpochArrays:
     range_m: np.ndarray  # (N,) |x̂ position|
     pc_max: np.ndarray  # (N,) instantaneous maximum Pc over the horizon (accurate, sphere)
     pc_max_time_s: np.ndarray  # (N,) absolute time (s since run epoch) of that maximum
-    pc_indicator: np.ndarray  # (N,) str, one of INDICATORS
-    projection_distance_m: np.ndarray  # (N,) Goggin eq. 1 minimum over the horizon
+    pc_indicator: np.ndarray  # (N,) str, one of rvops.safety.indicators.INDICATOR_NAMES
+    projection_distance_sigma: np.ndarray  # (N,) Goggin eq. 1 minimum, in 1-sigma units (-)
     mahalanobis_distance: np.ndarray  # (N,) Goggin eq. 2 minimum (dimensionless)
     pc_mad: np.ndarray  # (N,) Chan/MAD maximum (Goggin eq. 3-9)
     ellipsoid_distance_m: np.ndarray  # (N,) signed, minimum over the horizon (Posch §4.2)
     pc_box: np.ndarray  # (N,) Posch §4.3 box probability at the instant of max Pc
     horizon_pc: np.ndarray  # (N,) any-time-in-horizon probability, NaN where not computed
-    state: np.ndarray  # (N,) str, one of STATES
+    state: np.ndarray  # (N,) str, one of rvops.safety.states.STATE_NAMES
     p_fault: np.ndarray  # (N,) fault probability assigned to the epoch
     in_risk_window: np.ndarray  # (N,) bool, epochs counted in the total probability
     p_ct: np.ndarray  # (N,) Goggin eq. 11 per-epoch collision probability (0 outside window)
@@ -55,8 +54,8 @@ class PredictedArcs:
 
     epoch_index: np.ndarray  # (M,) int indices into the epochs
     positions_m: np.ndarray  # (M, K, 3) float32 predicted mean positions along the arc
-    max_pc_center_m: np.ndarray  # (M, 3) predicted mean at the instant of max Pc
-    max_pc_cov_m2: np.ndarray  # (M, 3, 3) its position covariance
+    pc_max_center_m: np.ndarray  # (M, 3) predicted mean at the instant of max Pc
+    pc_max_cov_m2: np.ndarray  # (M, 3, 3) its position covariance
     along_center_m: np.ndarray  # (M, J, 3) a few predicted means along the arc
     along_cov_m2: np.ndarray  # (M, J, 3, 3) and their covariances
 
@@ -69,14 +68,6 @@ class MeasurementSeries:
     position_m: np.ndarray  # (L, 3)
     accepted: np.ndarray  # (L,) bool
     nis: np.ndarray  # (L,)
-
-
-@dataclass
-class AbortRecommendation:
-    t_s: float
-    dv_ric_mps: np.ndarray  # (3,)
-    kind: str  # candidate family: radial, in-track, e/i-separating...
-    pc_after: float  # predicted Pc over the horizon after the manoeuvre
 
 
 @dataclass
@@ -105,7 +96,7 @@ class AnalysisResult:
     measurements: MeasurementSeries
     arcs: PredictedArcs
     totals: dict[str, float]  # formula name -> total collision probability for the pass
-    aborts: list[AbortRecommendation] = field(default_factory=list)
+    aborts: list[AbortRecommendation] = field(default_factory=list)  # the monitor's
     events: list[Event] = field(default_factory=list)
     skipped: dict[str, int] = field(default_factory=dict)  # reason -> records skipped
     recovered: str | None = None  # what --recover salvaged/lost, or None

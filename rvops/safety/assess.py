@@ -14,30 +14,35 @@ points at a time).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.bodies import ChiefOrbit
-from rvops.errors import ConfigError, CovarianceError, InputError
+from rvops.errors import ConfigError, InputError
+from rvops.linalg import check_covariance
 from rvops.safety import horizon as horizon_mod
 from rvops.safety.arc_scan import ellipsoid_distance_at, supporting_planes_at
+from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.indicators import (
     INDICATOR_NAMES,
     PC_FLOOR,
     Arc,
-    ArcInvariants,
+    IndicatorResult,
     evaluate_arc,
 )
+from rvops.safety.invariants import ArcInvariants
 from rvops.safety.predictor import (
-    MODELS,
+    PREDICTION_MODELS,
+    PredictionGrid,
+    PredictionModel,
     predict_arc,
     prediction_grid,
     single_threaded_blas,
     unscented_positions,
 )
 from rvops.safety.probability import pc_box, pc_sphere
-
-DEFAULT_K_3SIGMA = 14.157  # Posch sec. 4.2.1 (Maybeck 1979): P(inside) = 99.7 % in 3D
 
 
 @dataclass(frozen=True)
@@ -52,10 +57,10 @@ class AssessmentConfig:
 
     horizon_revs: float = 1.0
     grid_points: int = 1000
-    model: str = "cw"
+    model: PredictionModel = "cw"
     hardbody_radius_m: float = 2.0
     box_half_extents_m: tuple[float, float, float] | None = None
-    ellipsoid_k: float = DEFAULT_K_3SIGMA
+    ellipsoid_k: float = K_3SIGMA_3D
     warning_threshold: float = 1e-5
     consecutive_warnings: int = 3
     arm_after_s: float = 0.0
@@ -70,9 +75,11 @@ class AssessmentConfig:
     grid_check: bool = True
     grid_check_floor: float | None = None
 
-    def __post_init__(self):
-        if self.model not in MODELS:
-            raise ConfigError(f"assessment: model must be one of {MODELS}, got {self.model!r}")
+    def __post_init__(self) -> None:
+        if self.model not in PREDICTION_MODELS:
+            raise ConfigError(
+                f"assessment: model must be one of {PREDICTION_MODELS}, got {self.model!r}"
+            )
         positive = {
             "horizon_revs": self.horizon_revs,
             "hardbody_radius_m": self.hardbody_radius_m,
@@ -114,26 +121,17 @@ class AssessmentConfig:
                     f"assessment: box_half_extents_m must be 3 numbers > 0, got {self.box_half_extents_m!r}"
                 )
 
-    @classmethod
-    def for_model(cls, name: str, **settings) -> AssessmentConfig:
-        """Config for the CLI's ``--model``: "simplified" (CW scan) or "hifi" (CW scan + UT)."""
-        if name == "simplified":
-            return cls(**settings)
-        if name == "hifi":
-            return cls(ut_reevaluation=True, **settings)
-        raise ConfigError(f"assessment: --model must be 'simplified' or 'hifi', got {name!r}")
-
     @property
     def check_floor(self) -> float:
         """Pc below which the whole-grid check does not refine (default 1e-3 x threshold).
 
-        Why this cannot change a decision: the check only raises max_pc, and it skips a point
+        Why this cannot change a decision: the check only raises pc_max, and it skips a point
         only if the point's rigorous upper bound is <= max(running max, floor). If the
-        reported max_pc is >= floor it is therefore the exact grid maximum; if it is below,
-        the exact maximum is <= max_pc_upper <= floor < warning_threshold, so the epoch is
+        reported pc_max is >= floor it is therefore the exact grid maximum; if it is below,
+        the exact maximum is <= pc_max_upper <= floor < warning_threshold, so the epoch is
         below the threshold either way (WARNING / ABORT unchanged; CAUTION and CAPTURED do not
-        use Pc). What can change is a sub-floor max_pc (reported with its bound
-        ``max_pc_upper``) and the total risk, by at most sum_j P_F,j floor. grid_check_floor
+        use Pc). What can change is a sub-floor pc_max (reported with its bound
+        ``pc_max_upper``) and the total risk, by at most sum_j P_F,j floor. grid_check_floor
         = 0 restores the check down to PC_FLOOR (pc_sphere's absolute accuracy).
         """
         if self.grid_check_floor is None:
@@ -149,66 +147,72 @@ class AssessmentConfig:
 
 @dataclass
 class EpochAssessment:
-    """Arrays over N epochs (times tau are relative to the epoch, s; distances m).
+    """Arrays over N epochs (times tau are relative to the epoch, s; lengths m).
 
-    - ``max_pc``: the reported instantaneous Pc (Goggin): max of pc_sphere over the indicator
+    - ``pc_max``: the reported instantaneous Pc (Goggin): max of pc_sphere over the indicator
       instants (+ neighbours) and the whole-grid check; with ``ut_reevaluation`` the UT value
-      replaces it (``linear_max_pc`` keeps the scan's value). ``max_pc_indicator`` codes index
+      replaces it (``linear_pc_max`` keeps the scan's value). ``pc_max_indicator`` codes index
       ``indicator_names``; code 3 ("grid_check") means no indicator instant reached it.
-    - ``ellipsoid_min_distance_m``: min over the grid of the signed distance from the target
+    - Goggin's indicators over the grid, each with the instant ``*_tau_s`` where it is
+      reached: ``projection_distance_sigma`` (eq. 1, the range in standard deviations along
+      the line of sight: dimensionless) and ``mahalanobis_distance`` (eq. 2, dimensionless)
+      minima, ``pc_mad`` (Chan's approximation, eq. 3-9) maximum.
+    - ``ellipsoid_distance_m``: min over the grid of the signed distance from the target
       (origin) to the 3-sigma ellipsoid surface, negative inside; ``ellipsoid_hit`` = the
       target is inside the ellipsoid somewhere on the arc (Posch sec. 4.2.5).
-    - ``box_pc``: Posch's box integral at the max-Pc instant, evaluated only where
+    - ``pc_box``: Posch's box integral at the max-Pc instant, evaluated only where
       ``ellipsoid_hit`` (as Posch does); NaN elsewhere.
     - ``horizon_pc`` / ``horizon_pc_stderr``: any-time-in-horizon entry probability by Monte
       Carlo; NaN when ``horizon_mc_samples`` = 0.
-    - ``max_pc_upper``: rigorous upper bound on the whole-grid max Pc: equal to the scan's
+    - ``pc_max_upper``: rigorous upper bound on the whole-grid max Pc: equal to the scan's
       max Pc where that is >= ``AssessmentConfig.check_floor``, <= the floor elsewhere (NaN
       with ``grid_check`` off).
     - ``pc_evaluations``: pc_sphere calls per epoch (mean over the epoch's batch).
-    - Recording: ``arc_means`` (N, A, 3) float32 at ``arc_tau_s`` (A,); ``max_pc_mean`` (N, 3)
-      and ``max_pc_cov`` (N, 3, 3) at the max-Pc instant; ``ellipsoid_means`` (N, E, 3) and
+    - Recording: ``arc_means`` (N, A, 3) float32 at ``arc_tau_s`` (A,); ``pc_max_mean`` (N, 3)
+      and ``pc_max_cov`` (N, 3, 3) at the max-Pc instant; ``ellipsoid_means`` (N, E, 3) and
       ``ellipsoid_covs`` (N, E, 3, 3) at ``ellipsoid_tau_s`` (E,).
     """
 
     t_s: np.ndarray
-    max_pc: np.ndarray
-    max_pc_tau_s: np.ndarray
-    max_pc_indicator: np.ndarray
-    indicator_max_pc: np.ndarray
-    grid_max_pc: np.ndarray
-    linear_max_pc: np.ndarray
-    projection_min: np.ndarray
-    projection_tau_s: np.ndarray
-    mahalanobis_min: np.ndarray
-    mahalanobis_tau_s: np.ndarray
-    mad_max: np.ndarray
-    mad_tau_s: np.ndarray
+    pc_max: np.ndarray
+    pc_max_tau_s: np.ndarray
+    pc_max_indicator: np.ndarray
+    indicator_pc_max: np.ndarray
+    grid_pc_max: np.ndarray
+    linear_pc_max: np.ndarray
+    projection_distance_sigma: np.ndarray
+    projection_distance_tau_s: np.ndarray
+    mahalanobis_distance: np.ndarray
+    mahalanobis_distance_tau_s: np.ndarray
+    pc_mad: np.ndarray
+    pc_mad_tau_s: np.ndarray
     min_range_m: np.ndarray
     min_range_tau_s: np.ndarray
-    ellipsoid_min_distance_m: np.ndarray
-    ellipsoid_min_tau_s: np.ndarray
+    ellipsoid_distance_m: np.ndarray
+    ellipsoid_distance_tau_s: np.ndarray
     ellipsoid_hit: np.ndarray
-    box_pc: np.ndarray
+    pc_box: np.ndarray
     horizon_pc: np.ndarray
     horizon_pc_stderr: np.ndarray
     arc_tau_s: np.ndarray
     arc_means: np.ndarray
-    max_pc_mean: np.ndarray
-    max_pc_cov: np.ndarray
+    pc_max_mean: np.ndarray
+    pc_max_cov: np.ndarray
     ellipsoid_tau_s: np.ndarray
     ellipsoid_means: np.ndarray
     ellipsoid_covs: np.ndarray
     pc_evaluations: np.ndarray
-    max_pc_upper: np.ndarray
+    pc_max_upper: np.ndarray
     indicator_names: tuple[str, ...] = field(default=INDICATOR_NAMES)
 
     @property
-    def max_pc_indicator_name(self) -> np.ndarray:
-        return np.asarray(self.indicator_names)[self.max_pc_indicator]
+    def pc_max_indicator_name(self) -> np.ndarray:
+        return np.asarray(self.indicator_names)[self.pc_max_indicator]
 
 
-def _check_inputs(t_s, x, P):
+def _check_inputs(
+    t_s: ArrayLike, x: ArrayLike, P: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
     x = np.asarray(x, dtype=float)
     P = np.asarray(P, dtype=float)
@@ -217,47 +221,49 @@ def _check_inputs(t_s, x, P):
         raise InputError(
             f"assess_epochs: expected t_s (N,), x (N, 6), P (N, 6, 6); got {t_s.shape}, {x.shape}, {P.shape}"
         )
-    bad = ~(np.all(np.isfinite(x), 1) & np.all(np.isfinite(P), (1, 2)))
+    bad = ~np.all(np.isfinite(x), 1)
     if bad.any():
-        raise InputError(
-            f"assess_epochs: non-finite state or covariance at epoch t = {t_s[bad][0]} s"
-        )
-    asym = np.abs(P - np.swapaxes(P, 1, 2)).max((1, 2)) > 1e-9 * np.abs(P).max((1, 2))
-    if asym.any():
-        raise CovarianceError(
-            f"assess_epochs: covariance not symmetric at epoch t = {t_s[asym][0]} s"
-        )
+        raise InputError(f"assess_epochs: non-finite state at epoch t = {t_s[bad][0]} s")
+    check_covariance(
+        P, "assess_epochs", dim=6, batched=True, require="symmetric",
+        element=lambda i: f"at epoch t = {t_s[i]} s",
+    )  # fmt: skip
     return t_s, x, P
 
 
-def _allocate(N: int, A: int, E: int) -> dict:
+def _allocate(N: int, A: int, E: int) -> dict[str, Any]:
     nan = lambda *s: np.full((N, *s), np.nan)  # noqa: E731
     return {
-        "max_pc": nan(), "max_pc_tau_s": nan(), "max_pc_indicator": np.zeros(N, np.int8),
-        "indicator_max_pc": nan(), "grid_max_pc": nan(), "linear_max_pc": nan(),
-        "projection_min": nan(), "projection_tau_s": nan(), "mahalanobis_min": nan(),
-        "mahalanobis_tau_s": nan(), "mad_max": nan(), "mad_tau_s": nan(),
-        "min_range_m": nan(), "min_range_tau_s": nan(), "ellipsoid_min_distance_m": nan(),
-        "ellipsoid_min_tau_s": nan(), "ellipsoid_hit": np.zeros(N, bool), "box_pc": nan(),
+        "pc_max": nan(), "pc_max_tau_s": nan(), "pc_max_indicator": np.zeros(N, np.int8),
+        "indicator_pc_max": nan(), "grid_pc_max": nan(), "linear_pc_max": nan(),
+        "projection_distance_sigma": nan(), "projection_distance_tau_s": nan(),
+        "mahalanobis_distance": nan(), "mahalanobis_distance_tau_s": nan(), "pc_mad": nan(),
+        "pc_mad_tau_s": nan(),
+        "min_range_m": nan(), "min_range_tau_s": nan(), "ellipsoid_distance_m": nan(),
+        "ellipsoid_distance_tau_s": nan(), "ellipsoid_hit": np.zeros(N, bool), "pc_box": nan(),
         "horizon_pc": nan(), "horizon_pc_stderr": nan(),
-        "arc_means": np.zeros((N, A, 3), np.float32), "max_pc_mean": nan(3),
-        "max_pc_cov": nan(3, 3), "ellipsoid_means": nan(E, 3), "ellipsoid_covs": nan(E, 3, 3),
-        "pc_evaluations": np.zeros(N, np.int64), "max_pc_upper": nan(),
+        "arc_means": np.zeros((N, A, 3), np.float32), "pc_max_mean": nan(3),
+        "pc_max_cov": nan(3, 3), "ellipsoid_means": nan(E, 3), "ellipsoid_covs": nan(E, 3, 3),
+        "pc_evaluations": np.zeros(N, np.int64), "pc_max_upper": nan(),
     }  # fmt: skip
 
 
-def ellipsoid_distance_bounds(mean, cov, k: float):
+def ellipsoid_distance_bounds(
+    mean: ArrayLike, cov: ArrayLike, k: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cheap rigorous bounds (lower, upper, M) on the signed target-to-ellipsoid distance.
 
     mean (..., 3) m, cov (..., 3, 3) m^2; see ``ellipsoid_bounds_from`` and
-    ``_supporting_planes`` (both applied here).
+    ``supporting_planes`` (both applied here).
     """
-    inv = ArcInvariants.of(mean, cov)
-    lower, upper, M = ellipsoid_bounds_from(inv, k)
-    return np.maximum(lower, _supporting_planes(inv, k)), upper, M
+    invariants = ArcInvariants.of(mean, cov)
+    lower, upper, M = ellipsoid_bounds_from(invariants, k)
+    return np.maximum(lower, supporting_planes(invariants, k)), upper, M
 
 
-def ellipsoid_bounds_from(inv: ArcInvariants, k: float):
+def ellipsoid_bounds_from(
+    invariants: ArcInvariants, k: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bounds (lower, upper) on the signed distance from the origin to the k-ellipsoid surface
     and the Mahalanobis distance M of the origin, from the shared invariants.
 
@@ -270,28 +276,34 @@ def ellipsoid_bounds_from(inv: ArcInvariants, k: float):
     d <= -(sqrt k - M) sqrt(lambda_min); always |rho| - sqrt(k lambda_max) <= d <=
     |rho| - sqrt(k lambda_min) (the ellipsoid lies between the balls of radii sqrt(k lambda)).
     """
-    rho = np.sqrt(inv.rho2)
-    M = np.sqrt(inv.M2)
+    rho = np.sqrt(invariants.rho2)
+    M = np.sqrt(invariants.M2)
     sk = np.sqrt(k)
     with np.errstate(divide="ignore", invalid="ignore"):
-        sl = np.sqrt(np.clip(np.nan_to_num(inv.det / inv.tr_adj), 0.0, None))
+        sqrt_lam_min = np.sqrt(
+            np.clip(np.nan_to_num(invariants.det / invariants.tr_adj), 0.0, None)
+        )
         ray = np.where(M > 0, rho * (1.0 - sk / M), -np.inf)
     outside = sk < M
     # inside: the chord through the origin along a unit u meets the surface within
     # (sqrt(b^2 + q (k - M^2)) - |b|) / q, q = u^T C^-1 u, b = u^T C^-1 rho; u = the axes
-    inside_lower = np.maximum(ray, -np.sqrt(k * inv.min_diag))
+    inside_lower = np.maximum(ray, -np.sqrt(k * invariants.min_diag))
     with np.errstate(divide="ignore", invalid="ignore"):
-        slack = np.clip(k - inv.M2, 0.0, None)
-        for A_ii, v_i in zip((inv.adj[0], inv.adj[3], inv.adj[5]), inv.v):
-            q, b = A_ii / inv.det, np.abs(v_i / inv.det)
+        slack = np.clip(k - invariants.M2, 0.0, None)
+        for A_ii, v_i in zip(
+            (invariants.adj[0], invariants.adj[3], invariants.adj[5]), invariants.v
+        ):
+            q, b = A_ii / invariants.det, np.abs(v_i / invariants.det)
             chord = (np.sqrt(b * b + q * slack) - b) / q
             inside_lower = np.maximum(inside_lower, np.nan_to_num(-chord, nan=-np.inf))
-    lower = np.maximum(rho - np.sqrt(k * inv.tr), np.where(outside, (M - sk) * sl, inside_lower))
-    upper = np.minimum(np.where(outside, ray, -(sk - M) * sl), rho - sk * sl)
+    lower = np.maximum(
+        rho - np.sqrt(k * invariants.tr), np.where(outside, (M - sk) * sqrt_lam_min, inside_lower)
+    )
+    upper = np.minimum(np.where(outside, ray, -(sk - M) * sqrt_lam_min), rho - sk * sqrt_lam_min)
     return lower, upper, M
 
 
-def _supporting_planes(inv: ArcInvariants, k: float) -> np.ndarray:
+def supporting_planes(invariants: ArcInvariants, k: float) -> np.ndarray:
     """max over a few unit u of u . rho - sqrt(k u^T C u) <= the signed distance.
 
     The ellipsoid lies in the half-space u . r >= u . rho - sqrt(k u^T C u) for every unit u,
@@ -303,38 +315,40 @@ def _supporting_planes(inv: ArcInvariants, k: float) -> np.ndarray:
     variance along rho, resp. |rho|^2 / M^2).
     """
     sk = np.sqrt(k)
-    rho2, M2 = inv.rho2, inv.M2
-    a, b, c, d, e, f = inv.c
+    rho2, M2 = invariants.rho2, invariants.M2
+    a, b, c, d, e, f = invariants.c
     best = np.full(rho2.shape, -np.inf)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        s_rho = inv.quad / rho2
+        s_rho = invariants.quad / rho2
         s_fis = rho2 / M2
         lams = (0.0, None, np.sqrt(s_rho * rho2 / k) - s_rho, np.sqrt(s_fis * rho2 / k) - s_fis)
         for lam in lams:
             if lam is None:
-                u = inv.m
+                u = invariants.m
             else:
                 lam = np.clip(np.nan_to_num(lam), 0.0, None)
                 u = tuple(
-                    v_i + lam * (inv.tr * m_i - u_i) + lam * lam * m_i
-                    for v_i, m_i, u_i in zip(inv.v, inv.m, inv.u)
+                    v_i + lam * (invariants.tr * m_i - u_i) + lam * lam * m_i
+                    for v_i, m_i, u_i in zip(invariants.v, invariants.m, invariants.u)
                 )
             un = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
             uCu = (a * u[0] * u[0] + d * u[1] * u[1] + f * u[2] * u[2]
                    + 2.0 * (b * u[0] * u[1] + c * u[0] * u[2] + e * u[1] * u[2]))  # fmt: skip
-            urho = u[0] * inv.m[0] + u[1] * inv.m[1] + u[2] * inv.m[2]
+            urho = u[0] * invariants.m[0] + u[1] * invariants.m[1] + u[2] * invariants.m[2]
             plane = (urho - sk * np.sqrt(np.clip(uCu, 0.0, None))) / un
             best = np.maximum(best, np.nan_to_num(plane, nan=-np.inf, posinf=-np.inf))
     return best
 
 
-def _within(lower, cutoff):
+def _within(lower: np.ndarray, cutoff: np.ndarray) -> np.ndarray:
     """lower <= cutoff up to a rounding allowance (the bounds and Eberly's value are computed
     differently, so a point equal to the minimum must not be pruned by its last ulp)."""
     return lower <= cutoff + 1e-12 * (np.abs(cutoff) + 1.0)
 
 
-def _min_ellipsoid_distance(arc: Arc, k: float, radius_m: float):
+def _min_ellipsoid_distance(
+    arc: Arc, k: float, radius_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact min over the grid of the signed ellipsoid distance, evaluating few points.
 
     Branch and bound: Eberly's distance is evaluated at the points with the lowest rigorous
@@ -372,7 +386,7 @@ def _min_ellipsoid_distance(arc: Arc, k: float, radius_m: float):
         rest = ~sel & _within(lower, cutoff[bi])
         bi, gi, lower, rank = bi[rest], gi[rest], lower[rest], rank[rest]
         start, per_round = start + per_round, per_round * 4
-    hit = (k >= scan.mahalanobis2).any(1)
+    hit = np.asarray((k >= scan.mahalanobis2).any(1))
     return best, idx, hit
 
 
@@ -380,7 +394,19 @@ def _downsample_indices(G: int, count: int) -> np.ndarray:
     return np.unique(np.linspace(0, G - 1, min(count, G)).round().astype(np.int64))
 
 
-def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
+def _assess_batch(
+    out: dict[str, np.ndarray],
+    sl: slice,
+    t0: np.ndarray,
+    x: np.ndarray,
+    P: np.ndarray,
+    chief: ChiefOrbit,
+    grid: PredictionGrid,
+    cfg: AssessmentConfig,
+    arc_idx: np.ndarray,
+    ell_idx: np.ndarray,
+    rng: np.random.Generator,
+) -> None:
     R = cfg.hardbody_radius_m
     means6, cov6 = predict_arc(t0, x, P, chief, grid, cfg.model)
     arc = Arc(means6[..., :3], cov6)
@@ -390,21 +416,22 @@ def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
     b = np.arange(x.shape[0])
     rng_m = arc.scan(R, cfg.ellipsoid_k).range_m
     dmin, didx, hit = _min_ellipsoid_distance(arc, cfg.ellipsoid_k, R)
-    best = ind.max_pc_idx
+    best = ind.pc_max_idx
     E = ell_idx.size
     values = {
-        "max_pc": ind.max_pc, "max_pc_tau_s": tau[best], "max_pc_indicator": ind.max_pc_indicator,
-        "indicator_max_pc": ind.indicator_max_pc, "grid_max_pc": ind.grid_max_pc,
-        "linear_max_pc": ind.max_pc, "projection_min": ind.projection_min,
-        "projection_tau_s": tau[ind.projection_idx], "mahalanobis_min": ind.mahalanobis_min,
-        "mahalanobis_tau_s": tau[ind.mahalanobis_idx], "mad_max": ind.mad_max,
-        "mad_tau_s": tau[ind.mad_idx], "min_range_m": rng_m.min(1),
-        "min_range_tau_s": tau[rng_m.argmin(1)], "ellipsoid_min_distance_m": dmin,
-        "ellipsoid_min_tau_s": tau[didx], "ellipsoid_hit": hit,
-        "arc_means": arc.means[:, arc_idx].astype(np.float32), "max_pc_mean": arc.mean_at(b, best),
-        "max_pc_cov": arc.cov_at(b, best), "ellipsoid_means": arc.means[:, ell_idx],
+        "pc_max": ind.pc_max, "pc_max_tau_s": tau[best], "pc_max_indicator": ind.pc_max_indicator,
+        "indicator_pc_max": ind.indicator_pc_max, "grid_pc_max": ind.grid_pc_max,
+        "linear_pc_max": ind.pc_max, "projection_distance_sigma": ind.projection_distance_sigma,
+        "projection_distance_tau_s": tau[ind.projection_distance_idx],
+        "mahalanobis_distance": ind.mahalanobis_distance,
+        "mahalanobis_distance_tau_s": tau[ind.mahalanobis_distance_idx], "pc_mad": ind.pc_mad,
+        "pc_mad_tau_s": tau[ind.pc_mad_idx], "min_range_m": rng_m.min(1),
+        "min_range_tau_s": tau[rng_m.argmin(1)], "ellipsoid_distance_m": dmin,
+        "ellipsoid_distance_tau_s": tau[didx], "ellipsoid_hit": hit,
+        "arc_means": arc.means[:, arc_idx].astype(np.float32), "pc_max_mean": arc.mean_at(b, best),
+        "pc_max_cov": arc.cov_at(b, best), "ellipsoid_means": arc.means[:, ell_idx],
         "ellipsoid_covs": arc.cov_at(np.repeat(b, E), np.tile(ell_idx, b.size)).reshape(-1, E, 3, 3),
-        "max_pc_upper": ind.max_pc_upper,
+        "pc_max_upper": ind.pc_max_upper,
     }  # fmt: skip
     for key, value in values.items():
         out[key][sl] = value
@@ -413,31 +440,52 @@ def _assess_batch(out, sl, t0, x, P, chief, grid, cfg, arc_idx, ell_idx, rng):
         _ut_reevaluate(out, sl, t0, x, P, chief, tau, ind, cfg)
     if hit.any():
         i = np.nonzero(hit)[0]
-        out["box_pc"][sl][i] = pc_box(out["max_pc_mean"][sl][i], out["max_pc_cov"][sl][i], cfg.box)
+        out["pc_box"][sl][i] = pc_box(out["pc_max_mean"][sl][i], out["pc_max_cov"][sl][i], cfg.box)
     if cfg.horizon_mc_samples > 0:
         p, se = horizon_mod.horizon_probability(x, P, grid, R, cfg.horizon_mc_samples, rng)
         out["horizon_pc"][sl] = p
         out["horizon_pc_stderr"][sl] = se
 
 
-def _ut_reevaluate(out, sl, t0, x, P, chief, tau, ind, cfg):
+def _ut_reevaluate(
+    out: dict[str, np.ndarray],
+    sl: slice,
+    t0: np.ndarray,
+    x: np.ndarray,
+    P: np.ndarray,
+    chief: ChiefOrbit,
+    tau: np.ndarray,
+    ind: IndicatorResult,
+    cfg: AssessmentConfig,
+) -> None:
     """Goggin: re-evaluate Pc by the unscented transform at the indicator instants."""
     R = cfg.hardbody_radius_m
     for j in range(x.shape[0]):
         idx = np.unique(
-            [ind.projection_idx[j], ind.mahalanobis_idx[j], ind.mad_idx[j], ind.max_pc_idx[j]]
+            [
+                ind.projection_distance_idx[j],
+                ind.mahalanobis_distance_idx[j],
+                ind.pc_mad_idx[j],
+                ind.pc_max_idx[j],
+            ]
         )
         m, c = unscented_positions(t0[j], x[j], P[j], chief, tau[idx], j2=cfg.ut_j2)
         pc = pc_sphere(m, c, R)
         k = int(pc.argmax())
         e = sl.start + j
-        out["max_pc"][e] = pc[k]
-        out["max_pc_tau_s"][e] = tau[idx[k]]
-        out["max_pc_mean"][e] = m[k]
-        out["max_pc_cov"][e] = c[k]
+        out["pc_max"][e] = pc[k]
+        out["pc_max_tau_s"][e] = tau[idx[k]]
+        out["pc_max_mean"][e] = m[k]
+        out["pc_max_cov"][e] = c[k]
 
 
-def assess_epochs(t_s, x, P, chief: ChiefOrbit, cfg: AssessmentConfig | None = None):
+def assess_epochs(
+    t_s: ArrayLike,
+    x: ArrayLike,
+    P: ArrayLike,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig | None = None,
+) -> EpochAssessment:
     """Assess N epochs: t_s (N,) s, x (N, 6) RIC m, m/s, P (N, 6, 6) -> EpochAssessment.
 
     See ``EpochAssessment`` for every output. Raises InputError / CovarianceError on bad

@@ -27,14 +27,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.errors import ConfigError
-from rvops.safety.predictor import PredictionGrid, _psd_sqrt
+from rvops.linalg import psd_sqrt
+from rvops.safety.predictor import PredictionGrid
 
 _CHUNK_FLOATS = 3_000_000  # bounds memory: samples x grid x 3 per chunk
 
 
-def _chord_inside(positions, radius_m: float) -> np.ndarray:
+def _chord_inside(positions: np.ndarray, radius_m: float) -> np.ndarray:
     """(S, G-1): whether the straight segment between consecutive points passes within R."""
     p0, p1 = positions[:, :-1], positions[:, 1:]
     seg = p1 - p0
@@ -47,13 +49,13 @@ def _chord_inside(positions, radius_m: float) -> np.ndarray:
     return c2 <= radius_m**2
 
 
-def entered_sphere(positions, radius_m: float) -> np.ndarray:
+def entered_sphere(positions: np.ndarray, radius_m: float) -> np.ndarray:
     """For sampled tracks (S, G, 3) m: whether each track comes within R, incl. between points."""
     r2 = np.einsum("sgi,sgi->sg", positions, positions)
     return (r2 <= radius_m**2).any(1) | _chord_inside(positions, radius_m).any(1)
 
 
-def count_entries(positions, radius_m: float) -> np.ndarray:
+def count_entries(positions: np.ndarray, radius_m: float) -> np.ndarray:
     """Entries (S,) into the sphere along sampled tracks (S, G, 3): outside at a node and
     inside at the next, or outside at both with the chord passing inside (in and out again)."""
     inside = np.einsum("sgi,sgi->sg", positions, positions) <= radius_m**2
@@ -74,7 +76,14 @@ class EntryMonteCarlo:
     mean_entries_se: np.ndarray
 
 
-def entries_monte_carlo(x, P, phi_pos, radius_m: float, n_samples: int, rng) -> EntryMonteCarlo:
+def entries_monte_carlo(
+    x: ArrayLike,
+    P: ArrayLike,
+    phi_pos: ArrayLike,
+    radius_m: float,
+    n_samples: int,
+    rng: np.random.Generator | int | None,
+) -> EntryMonteCarlo:
     """Monte Carlo of sphere entries for x (B, 6), P (B, 6, 6) on a model's grid.
 
     phi_pos (G, 3, 6) shared, or (B, G, 3, 6) per epoch: the position rows of Phi(tau_g) (any
@@ -90,7 +99,7 @@ def entries_monte_carlo(x, P, phi_pos, radius_m: float, n_samples: int, rng) -> 
     chunk = max(1, _CHUNK_FLOATS // (3 * G))
     sums = np.zeros((B, 4))  # any, entered, entries, entries^2
     for b in range(B):
-        L, phi = _psd_sqrt(P[b]), phi_pos if phi_pos.ndim == 3 else phi_pos[b]
+        L, phi = psd_sqrt(P[b]), phi_pos if phi_pos.ndim == 3 else phi_pos[b]
         for start in range(0, n_samples, chunk):
             s = min(chunk, n_samples - start)
             positions = np.einsum("gij,sj->sgi", phi, x[b] + rng.standard_normal((s, 6)) @ L.T)
@@ -110,7 +119,14 @@ def entries_monte_carlo(x, P, phi_pos, radius_m: float, n_samples: int, rng) -> 
     )  # fmt: skip
 
 
-def horizon_probability(x, P, grid: PredictionGrid, radius_m: float, n_samples: int, rng):
+def horizon_probability(
+    x: ArrayLike,
+    P: ArrayLike,
+    grid: PredictionGrid,
+    radius_m: float,
+    n_samples: int,
+    rng: np.random.Generator | int | None,
+) -> tuple[np.ndarray, np.ndarray]:
     """MC estimate and standard error (B,) of any-time entry, for x (B, 6) and P (B, 6, 6).
 
     ``rng`` is a numpy Generator or a seed; same seed, same result.
@@ -125,7 +141,7 @@ def horizon_probability(x, P, grid: PredictionGrid, radius_m: float, n_samples: 
     phi_r = grid.phi_pos
     p = np.empty(x.shape[0])
     for b in range(x.shape[0]):
-        L = _psd_sqrt(P[b])
+        L = psd_sqrt(P[b], f"horizon probability, epoch {b}")
         hits = 0
         for start in range(0, n_samples, chunk):
             s = min(chunk, n_samples - start)

@@ -1,6 +1,7 @@
 """Per-epoch safety state machine and the recommended abort manoeuvre.
 
-States, in increasing priority (each epoch takes the highest that applies):
+States (``rvops.safety.states.SafetyState``), in increasing priority (each epoch takes the
+highest that applies):
 
 - NOMINAL: the 3-sigma ellipsoid never contains the target over the horizon;
 - CAUTION: the ellipsoid test hits but Pc < threshold (Posch sec. 5.3, "ellipsoid warning,
@@ -24,28 +25,19 @@ safe candidates get their exact max Pc (``indicators.grid_max_pc``).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.bodies import ChiefOrbit
 from rvops.dynamics.maneuvers import execution_covariance_6x6
 from rvops.errors import InputError
-from rvops.safety.assess import AssessmentConfig
+from rvops.safety.assess import AssessmentConfig, EpochAssessment
 from rvops.safety.indicators import PC_FLOOR, Arc, evaluate_arc, grid_bounds, grid_max_pc
 from rvops.safety.predictor import predict_arc, prediction_grid, single_threaded_blas
-
-
-class SafetyState(IntEnum):
-    NOMINAL = 0
-    CAUTION = 1
-    WARNING = 2
-    ABORT = 3
-    CAPTURED = 4
-
-
-STATE_NAMES = tuple(s.name for s in SafetyState)
+from rvops.safety.states import STATE_NAMES, SafetyState
 
 _S = np.sqrt(0.5)
 ABORT_DIRECTIONS = {
@@ -84,7 +76,7 @@ class AbortRecommendation:
     candidate: str
     dv_ric_mps: np.ndarray
     dv_mps: float
-    predicted_max_pc: float
+    predicted_pc_max: float
 
 
 @dataclass
@@ -99,8 +91,14 @@ class MonitorResult:
 
 
 def classify_states(
-    max_pc, ellipsoid_hit, range_m, hardbody_radius_m, threshold, n_consecutive, armed=None
-):
+    max_pc: ArrayLike,
+    ellipsoid_hit: ArrayLike,
+    range_m: ArrayLike,
+    hardbody_radius_m: float,
+    threshold: float,
+    n_consecutive: int,
+    armed: ArrayLike | None = None,
+) -> np.ndarray:
     """Pure state machine over N epochs -> states (N,) int8 (see the module docstring).
 
     ``armed`` (N,) bool, default all True: epochs where the monitor may raise WARNING/ABORT.
@@ -124,7 +122,7 @@ def classify_states(
     return np.where(captured, SafetyState.CAPTURED, states).astype(np.int8)
 
 
-def transitions_of(t_s, states) -> list[Transition]:
+def transitions_of(t_s: np.ndarray, states: np.ndarray) -> list[Transition]:
     """Every change of state (the first epoch counts as a change from NOMINAL if it differs)."""
     prev = np.concatenate([[SafetyState.NOMINAL], states[:-1]])
     changed = np.nonzero(states != prev)[0]
@@ -134,7 +132,9 @@ def transitions_of(t_s, states) -> list[Transition]:
     ]
 
 
-def abort_candidates(magnitudes=ABORT_MAGNITUDES_MPS) -> tuple[list[str], np.ndarray]:
+def abort_candidates(
+    magnitudes: Iterable[float] = ABORT_MAGNITUDES_MPS,
+) -> tuple[list[str], np.ndarray]:
     """Candidate names and Delta-v (K, 3) m/s in RIC, sorted by magnitude."""
     names, dvs = [], []
     for m in magnitudes:
@@ -144,7 +144,9 @@ def abort_candidates(magnitudes=ABORT_MAGNITUDES_MPS) -> tuple[list[str], np.nda
     return names, np.asarray(dvs)
 
 
-def ei_separating_dv(x, n_rad_s: float, fractions=EI_SEPARATION_FRACTIONS) -> np.ndarray:
+def ei_separating_dv(
+    x: ArrayLike, mean_motion_rad_s: float, fractions: Iterable[float] = EI_SEPARATION_FRACTIONS
+) -> np.ndarray:
     """Radial + cross-track impulses (E, 2 F, 3) m/s that make the e/i vectors parallel.
 
     Linear (HCW) relative motion: the radial oscillation is x_osc = E_c cos nt + E_s sin nt
@@ -158,19 +160,20 @@ def ei_separating_dv(x, n_rad_s: float, fractions=EI_SEPARATION_FRACTIONS) -> np
     +- f J (E_c, I_c), J the 90-degree rotation, giving min separation f |(E_c, I_c)|, f <= 1.
     Names in ``EI_NAMES`` order (fraction-major, + then -).
     """
+    n = mean_motion_rad_s
     x = np.asarray(x, dtype=float).reshape(-1, 6)
-    c1 = np.stack([-(3.0 * x[:, 0] + 2.0 * x[:, 4] / n_rad_s), x[:, 2]], -1)  # (E_c, I_c)
-    c2 = np.stack([x[:, 3], x[:, 5]], -1) / n_rad_s  # (E_s, I_s)
+    c1 = np.stack([-(3.0 * x[:, 0] + 2.0 * x[:, 4] / n), x[:, 2]], -1)  # (E_c, I_c)
+    c2 = np.stack([x[:, 3], x[:, 5]], -1) / n  # (E_s, I_s)
     j_c1 = np.stack([-c1[:, 1], c1[:, 0]], -1)
     out = []
     for f in fractions:
         for sign in (1.0, -1.0):
-            d = (sign * f * j_c1 - c2) * n_rad_s
+            d = (sign * f * j_c1 - c2) * n
             out.append(np.stack([d[:, 0], np.zeros(len(x)), d[:, 1]], -1))
     return np.stack(out, 1)
 
 
-def _candidate_rows(x, P, dv):
+def _candidate_rows(x: np.ndarray, P: np.ndarray, dv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Post-impulse states (E K, 6) and covariances (E K, 6, 6) for E epochs x K candidates
     (dv (E, K, 3) m/s, per epoch)."""
     E, K = dv.shape[:2]
@@ -180,41 +183,39 @@ def _candidate_rows(x, P, dv):
     return xs, Ps
 
 
-def _sub(arc: Arc, rows) -> Arc:
+def _sub(arc: Arc, rows: np.ndarray) -> Arc:
     return Arc(arc.means[rows], arc.cov6[rows])
 
 
-def _exact_max_pc(arc: Arc, rows, pc0, idx0, R) -> np.ndarray:
+def _exact_max_pc(
+    arc: Arc, rows: np.ndarray, pc0: np.ndarray, idx0: np.ndarray, R: float
+) -> np.ndarray:
     """Exact grid max Pc (down to PC_FLOOR) of the given rows, from their running maxima."""
     if rows.size == 0:
         return np.empty(0)
     return grid_max_pc(_sub(arc, rows), R, pc0[rows], idx0[rows], PC_FLOOR)[0]
 
 
-def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, fixed_dv):
-    """Recommendations for E epochs at once (see ``recommend_aborts``)."""
-    E = x.shape[0]
-    ladder = np.unique(np.linalg.norm(fixed_dv, axis=1))
-    ei = ei_separating_dv(x, chief.mean_motion_rad_s)
-    dv = np.concatenate([np.broadcast_to(fixed_dv, (E,) + fixed_dv.shape), ei], 1)  # (E, K, 3)
-    K = dv.shape[1]
-    mag = np.linalg.norm(dv, axis=-1)  # (E, K)
-    # each candidate is searched with the smallest ladder level >= its magnitude
-    level_of = np.searchsorted(ladder, mag * (1.0 - 1e-12))
-    R, thr = cfg.hardbody_radius_m, cfg.warning_threshold
-    grid = prediction_grid(chief, cfg.horizon_revs, cfg.grid_points)
-    xs, Ps = _candidate_rows(x, P, dv)
-    means6, cov6 = predict_arc(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model)
-    arc = Arc(means6[..., :3], cov6)
-    # running maxima from the three indicator instants (one pc_sphere call for all rows)
-    ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)
-    best_pc, best_idx = ind.max_pc.copy(), ind.max_pc_idx.copy()
+def _ladder_search(
+    arc: Arc,
+    R: float,
+    thr: float,
+    best_pc: np.ndarray,
+    best_idx: np.ndarray,
+    level_of: np.ndarray,
+    n_levels: int,
+    mag: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate chosen per epoch (E,) (-1: none is safe) and the exact max Pc per row (E K,)
+    (inf where not needed), searching the magnitude ladder upwards (``recommend_aborts``).
+    ``best_pc`` / ``best_idx`` (E K,) are the rows' running maxima, updated in place."""
+    E, K = mag.shape
     bound = grid_bounds(arc, R, np.full(E * K, thr))
     chosen = np.full(E, -1)
     pc_rows = np.full(E * K, np.inf)
     open_epochs = np.ones(E, bool)
     flat_mag = mag.ravel()
-    for level in range(ladder.size):  # ascending magnitudes; vectorised over epochs, directions
+    for level in range(n_levels):  # ascending magnitudes; vectorised over epochs, directions
         if not open_epochs.any():
             break
         rows = np.nonzero((open_epochs[:, None] & (level_of == level)).ravel())[0]
@@ -240,6 +241,37 @@ def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, fixed_dv):
     if open_epochs.any():  # no safe candidate: the lowest exact max Pc of all of them
         rows = (np.nonzero(open_epochs)[0][:, None] * K + np.arange(K)).ravel()
         pc_rows[rows] = _exact_max_pc(arc, rows, best_pc, best_idx, R)
+    return chosen, pc_rows
+
+
+def _recommend_chunk(
+    t_s: np.ndarray,
+    x: np.ndarray,
+    P: np.ndarray,
+    idx: np.ndarray,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig,
+    names: list[str],
+    fixed_dv: np.ndarray,
+) -> list[AbortRecommendation]:
+    """Recommendations for E epochs at once (see ``recommend_aborts``)."""
+    E = x.shape[0]
+    ladder = np.unique(np.linalg.norm(fixed_dv, axis=1))
+    ei = ei_separating_dv(x, chief.mean_motion_rad_s)
+    dv = np.concatenate([np.broadcast_to(fixed_dv, (E,) + fixed_dv.shape), ei], 1)  # (E, K, 3)
+    K = dv.shape[1]
+    mag = np.linalg.norm(dv, axis=-1)  # (E, K)
+    # each candidate is searched with the smallest ladder level >= its magnitude
+    level_of = np.searchsorted(ladder, mag * (1.0 - 1e-12))
+    R, thr = cfg.hardbody_radius_m, cfg.warning_threshold
+    grid = prediction_grid(chief, cfg.horizon_revs, cfg.grid_points)
+    xs, Ps = _candidate_rows(x, P, dv)
+    means6, cov6 = predict_arc(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model)
+    arc = Arc(means6[..., :3], cov6)
+    # running maxima from the three indicator instants (one pc_sphere call for all rows)
+    ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)
+    best_pc, best_idx = ind.pc_max.copy(), ind.pc_max_idx.copy()
+    chosen, pc_rows = _ladder_search(arc, R, thr, best_pc, best_idx, level_of, ladder.size, mag)
     out = []
     for e in range(E):
         found = chosen[e] >= 0
@@ -253,7 +285,14 @@ def _recommend_chunk(t_s, x, P, idx, chief, cfg, names, fixed_dv):
     return out
 
 
-def recommend_aborts(t_s, x, P, chief: ChiefOrbit, cfg: AssessmentConfig, indices=None):
+def recommend_aborts(
+    t_s: ArrayLike,
+    x: ArrayLike,
+    P: ArrayLike,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig,
+    indices: ArrayLike | None = None,
+) -> list[AbortRecommendation]:
     """Smallest safe candidate Delta-v for each of E epochs: t_s (E,), x (E, 6), P (E, 6, 6).
 
     For each epoch: the smallest magnitude with a candidate whose exact predicted max Pc
@@ -271,30 +310,45 @@ def recommend_aborts(t_s, x, P, chief: ChiefOrbit, cfg: AssessmentConfig, indice
     out = []
     with single_threaded_blas(len(names), cfg.grid_points):
         for s in range(0, t_s.size, per_chunk):
-            sl = slice(s, s + per_chunk)
-            out += _recommend_chunk(t_s[sl], x[sl], P[sl], idx[sl], chief, cfg, names, dv)
+            rows = slice(s, s + per_chunk)
+            out += _recommend_chunk(t_s[rows], x[rows], P[rows], idx[rows], chief, cfg, names, dv)
     return out
 
 
-def recommend_abort(t_s: float, x, P, chief: ChiefOrbit, cfg: AssessmentConfig, index=-1):
+def recommend_abort(
+    t_s: float,
+    x: ArrayLike,
+    P: ArrayLike,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig,
+    index: int = -1,
+) -> AbortRecommendation:
     """Smallest candidate Delta-v at (x (6,), P (6, 6)) whose predicted max Pc < threshold."""
     return recommend_aborts([t_s], x, P, chief, cfg, [index])[0]
 
 
-def run_monitor(t_s, x, P, assessment, chief: ChiefOrbit, cfg: AssessmentConfig, recommend=True):
+def run_monitor(
+    t_s: ArrayLike,
+    x: ArrayLike,
+    P: ArrayLike,
+    assessment: EpochAssessment,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig,
+    recommend: bool = True,
+) -> MonitorResult:
     """States, transitions and abort recommendations over N epochs.
 
     ``assessment`` is the EpochAssessment of (t_s, x, P); the estimated range is |x[:3]|.
     """
     t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
     x = np.asarray(x, dtype=float)
-    if x.shape != (t_s.size, 6) or assessment.max_pc.shape != t_s.shape:
+    if x.shape != (t_s.size, 6) or assessment.pc_max.shape != t_s.shape:
         raise InputError(
             f"run_monitor: expected x ({t_s.size}, 6) and an assessment of {t_s.size} epochs"
         )
     range_m = np.linalg.norm(x[:, :3], axis=1)
     states = classify_states(
-        assessment.max_pc,
+        assessment.pc_max,
         assessment.ellipsoid_hit,
         range_m,
         cfg.hardbody_radius_m,

@@ -16,18 +16,26 @@ it on a grid of relative times tau in [0, horizon], for a whole batch of epochs 
 
 from __future__ import annotations
 
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.bodies import ChiefOrbit
 from rvops.dynamics.cw import cw_stm
-from rvops.errors import ConfigError, CovarianceError
-from rvops.safety.indicators import COV_PAIRS, cov_to_pairs
+from rvops.errors import ConfigError
+from rvops.linalg import sigma_points, sigma_weights
+from rvops.safety.invariants import COV_PAIRS, cov_to_pairs
 
-MODELS = ("cw", "roe")
+if TYPE_CHECKING:  # orbit is imported where the unscented re-evaluation needs it
+    from rvops.dynamics.orbit import DragModel
+
+# Free-drift prediction models: closed-form HCW, or ROE with J2 (Posch eq. 1-2).
+PredictionModel = Literal["cw", "roe"]
+PREDICTION_MODELS: tuple[PredictionModel, ...] = get_args(PredictionModel)
 # OpenBLAS multithreads a GEMM above m n k = 4 x 65536 (its GEMM_MULTITHREAD_THRESHOLD x
 # SMP_THRESHOLD_MIN); our batch products are ~40 MFlop, where thread start-up and, on a
 # loaded machine, oversubscription cost 10-50x the single-thread time (measured: 0.4 ms vs
@@ -36,7 +44,7 @@ _BLAS_THREAD_THRESHOLD = 4 * 65536
 
 
 @lru_cache(maxsize=1)
-def _blas_controller():
+def _blas_controller() -> Any:
     try:
         from threadpoolctl import ThreadpoolController
     except ImportError:  # optional: without it BLAS keeps its default threading
@@ -44,7 +52,7 @@ def _blas_controller():
     return ThreadpoolController()
 
 
-def single_threaded_blas(batch_epochs: int, grid_points: int):
+def single_threaded_blas(batch_epochs: int, grid_points: int) -> AbstractContextManager[Any]:
     """Context limiting BLAS to one thread when a batch's products would multithread."""
     controller = _blas_controller()
     if controller is None or batch_epochs * grid_points * 6 * 36 <= _BLAS_THREAD_THRESHOLD:
@@ -54,15 +62,15 @@ def single_threaded_blas(batch_epochs: int, grid_points: int):
 
 @dataclass(frozen=True)
 class PredictionGrid:
-    """Relative times ``tau_s`` (G,) and the HCW STM on them (G, 6, 6) for mean motion n."""
+    """Relative times ``tau_s`` (G,) and the HCW STM on them (G, 6, 6) for one mean motion."""
 
-    n_rad_s: float
+    mean_motion_rad_s: float
     tau_s: np.ndarray
     phi: np.ndarray
     phi_pos: np.ndarray  # position rows of Phi (G, 3, 6), contiguous: r(tau) = Phi_r x0
     phi_pos_t: np.ndarray  # their transposes (G, 6, 3), contiguous
     # cov_weights[p * G + g, (k, l)] = Phi[g, i, k] Phi[g, j, l] (+ the (l, k) term for k < l)
-    # for the p-th pair (i, j) of indicators.COV_PAIRS and the 21 upper-triangle entries (k, l)
+    # for the p-th pair (i, j) of invariants.COV_PAIRS and the 21 upper-triangle entries (k, l)
     # of the symmetric P: C_ij(tau_g) = sum_kl Phi_ik P_kl Phi_jl becomes ONE matrix product
     # (B, 21) @ (21, 6 G) for a whole batch (no small-matrix loops, no (B, G, 3, 6) temporary)
     cov_weights_t: np.ndarray  # (21, 6 G)
@@ -72,9 +80,9 @@ _UPPER = np.triu_indices(6)  # the 21 distinct entries of a symmetric 6x6 matrix
 
 
 @lru_cache(maxsize=32)
-def _cached_grid(n_rad_s: float, horizon_s: float, grid_points: int) -> PredictionGrid:
+def _cached_grid(mean_motion_rad_s: float, horizon_s: float, grid_points: int) -> PredictionGrid:
     tau = np.linspace(0.0, horizon_s, grid_points)
-    phi = cw_stm(n_rad_s, tau)
+    phi = cw_stm(mean_motion_rad_s, tau)
     phi_pos = np.ascontiguousarray(phi[:, :3, :])
     phi_pos_t = np.ascontiguousarray(np.swapaxes(phi_pos, 1, 2))
     w = np.stack([np.einsum("gk,gl->gkl", phi_pos[:, i], phi_pos[:, j]) for i, j in COV_PAIRS])
@@ -84,10 +92,12 @@ def _cached_grid(n_rad_s: float, horizon_s: float, grid_points: int) -> Predicti
     )
     for a in (tau, phi, phi_pos, phi_pos_t, cov_weights_t):
         a.setflags(write=False)
-    return PredictionGrid(n_rad_s, tau, phi, phi_pos, phi_pos_t, cov_weights_t)
+    return PredictionGrid(mean_motion_rad_s, tau, phi, phi_pos, phi_pos_t, cov_weights_t)
 
 
-def prediction_grid(chief: ChiefOrbit, horizon_revs: float = 1.0, grid_points: int = 1000):
+def prediction_grid(
+    chief: ChiefOrbit, horizon_revs: float = 1.0, grid_points: int = 1000
+) -> PredictionGrid:
     """The (cached) grid of ``grid_points`` instants over ``horizon_revs`` chief periods."""
     if not (np.isfinite(horizon_revs) and horizon_revs > 0):
         raise ConfigError(f"assessment: horizon_revs must be > 0, got {horizon_revs!r}")
@@ -97,7 +107,7 @@ def prediction_grid(chief: ChiefOrbit, horizon_revs: float = 1.0, grid_points: i
     return _cached_grid(chief.mean_motion_rad_s, horizon_s, int(grid_points))
 
 
-def predict_cw(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
+def predict_cw(x: ArrayLike, P: ArrayLike, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
     """HCW free drift of B epochs: x (B, 6) m, m/s; P (B, 6, 6) -> means (B, G, 6), C_r (B, G, 3, 3).
 
     C_r(tau) = Phi_r(tau) P Phi_r(tau)^T (linear covariance propagation, Goggin "simplified
@@ -112,11 +122,13 @@ def predict_cw(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
     return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
-def predict_cw_arc(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
+def predict_cw_arc(
+    x: ArrayLike, P: ArrayLike, grid: PredictionGrid
+) -> tuple[np.ndarray, np.ndarray]:
     """HCW free drift as means (B, G, 6) and distinct position-covariance entries (B, 6, G).
 
     Same C_r(tau) = Phi_r P Phi_r^T as ``predict_cw``, as two BLAS products for the batch;
-    the (B, 6, G) layout (indicators.COV_PAIRS order) feeds ``indicators.Arc`` directly.
+    the (B, 6, G) layout (invariants.COV_PAIRS order) feeds ``indicators.Arc`` directly.
     """
     x = np.asarray(x, dtype=float)
     P = np.asarray(P, dtype=float)
@@ -127,7 +139,14 @@ def predict_cw_arc(x, P, grid: PredictionGrid) -> tuple[np.ndarray, np.ndarray]:
     return means, cov6
 
 
-def predict_roe(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, **roe_kwargs):
+def predict_roe(
+    t0_s: ArrayLike,
+    x: np.ndarray,
+    P: np.ndarray,
+    chief: ChiefOrbit,
+    grid: PredictionGrid,
+    **roe_kwargs: Any,
+) -> tuple[np.ndarray, np.ndarray]:
     """Posch's ROE + J2 + drag prediction for B epochs (loops over epochs: per-epoch contract)."""
     from rvops.dynamics.roe import roe_predict
 
@@ -142,16 +161,32 @@ def predict_roe(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, **roe_kwarg
     return means, cov
 
 
-def predict(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, model: str = "cw"):
+def predict(
+    t0_s: ArrayLike,
+    x: np.ndarray,
+    P: np.ndarray,
+    chief: ChiefOrbit,
+    grid: PredictionGrid,
+    model: str = "cw",
+) -> tuple[np.ndarray, np.ndarray]:
     """Dispatch on ``model`` ("cw" or "roe"); returns means (B, G, 6) and C_r (B, G, 3, 3)."""
     if model == "cw":
         return predict_cw(x, P, grid)
     if model == "roe":
         return predict_roe(t0_s, x, P, chief, grid)
-    raise ConfigError(f"assessment: unknown prediction model {model!r}; known: {', '.join(MODELS)}")
+    raise ConfigError(
+        f"assessment: unknown prediction model {model!r}; known: {', '.join(PREDICTION_MODELS)}"
+    )
 
 
-def predict_arc(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, model: str = "cw"):
+def predict_arc(
+    t0_s: ArrayLike,
+    x: np.ndarray,
+    P: np.ndarray,
+    chief: ChiefOrbit,
+    grid: PredictionGrid,
+    model: str = "cw",
+) -> tuple[np.ndarray, np.ndarray]:
     """Like ``predict`` but returns (means (B, G, 6), cov6 (B, 6, G)) for ``indicators.Arc``."""
     if model == "cw":
         return predict_cw_arc(x, P, grid)
@@ -159,44 +194,14 @@ def predict_arc(t0_s, x, P, chief: ChiefOrbit, grid: PredictionGrid, model: str 
     return means, np.moveaxis(cov_to_pairs(cov), -1, 1)
 
 
-def sigma_points(x, P, kappa: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Julier's symmetric sigma points (2n+1, n) and weights (2n+1,) for x (n,), P (n, n).
-
-    chi_0 = x, chi_{+-i} = x +- sqrt(n + kappa) L_i with L L^T = P (Julier & Uhlmann 1997);
-    W_0 = kappa / (n + kappa), W_i = 1 / (2 (n + kappa)). kappa = 0 keeps every weight >= 0.
-    """
-    x = np.asarray(x, dtype=float)
-    n = x.size
-    L = _psd_sqrt(P)
-    scaled = np.sqrt(n + kappa) * L.T  # rows are the columns of L
-    chi = np.concatenate([x[None], x + scaled, x - scaled])
-    w = np.full(2 * n + 1, 0.5 / (n + kappa))
-    w[0] = kappa / (n + kappa)
-    return chi, w
-
-
-def _psd_sqrt(P) -> np.ndarray:
-    """A matrix square root L (L L^T = P) of a symmetric PSD matrix; Cholesky, else eigh."""
-    P = np.asarray(P, dtype=float)
-    try:
-        return np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        w, V = np.linalg.eigh(0.5 * (P + P.T))
-        if w.min() < -1e-9 * max(abs(w.max()), 1e-300):
-            raise CovarianceError(
-                f"unscented transform: covariance is not positive semi-definite (eig {w.min():.3g})"
-            ) from None
-        return V * np.sqrt(np.clip(w, 0.0, None))
-
-
 def unscented_positions(
     t0_s: float,
-    x,
-    P,
+    x: np.ndarray,
+    P: np.ndarray,
     chief: ChiefOrbit,
-    tau_s,
+    tau_s: ArrayLike,
     j2: bool = True,
-    drag=None,
+    drag: DragModel | None = None,
     kappa: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Goggin's UT re-evaluation: mean (K, 3) m and covariance (K, 3, 3) m^2 at tau_s (K,).
@@ -209,11 +214,13 @@ def unscented_positions(
 
     tau = np.atleast_1d(np.asarray(tau_s, dtype=float))
     t_grid = np.unique(np.concatenate([[0.0], tau]))
-    chi, w = sigma_points(x, P, kappa)
+    # Julier & Uhlmann's symmetric set: alpha = 1, beta = 0 (W_0 = kappa / (n + kappa))
+    lam, w_mean, w_cov = sigma_weights(6, 1.0, 0.0, kappa)
+    chi = sigma_points(x, P, lam, "unscented transform")
     states = propagate_relative(chief, chi, t0_s + t_grid, j2=j2, drag=drag, t0_s=t0_s)
     idx = np.searchsorted(t_grid, tau)
     pos = states[:, idx, :3]  # (2n+1, K, 3)
-    mean = np.einsum("s,ski->ki", w, pos)
+    mean = np.einsum("s,ski->ki", w_mean, pos)
     d = pos - mean
-    cov = np.einsum("s,ski,skj->kij", w, d, d)
+    cov = np.einsum("s,ski,skj->kij", w_cov, d, d)
     return mean, cov

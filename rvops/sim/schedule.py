@@ -13,18 +13,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rvops.config.limits import MAX_PHASE_BURNS
 from rvops.errors import ConfigError
 from rvops.guidance import approach
-from rvops.sim.scenario import (
-    EiOrbit,
+from rvops.sim.phases import (
     EiSpiralPhase,
     HoldPhase,
     RadialHopPhase,
-    Scenario,
     StraightLinePhase,
     TwoImpulsePhase,
     VbarHopsPhase,
 )
+from rvops.sim.scenario import EiOrbit, Scenario
 
 SAME_TIME_S = 1e-9  # burns closer than this are the same instant (MCAP log_time is integer ns)
 
@@ -133,6 +133,11 @@ class _Builder:
                     f"phase {p.name!r}: straight line of zero length (from {start} m to {p.to_m} m)"
                 )
             duration = abs(start - p.to_m) / p.speed_mps
+        if duration / p.impulse_spacing_s > MAX_PHASE_BURNS:
+            raise ConfigError(
+                f"[[phase]] ({p.name}) impulse_spacing_s: {duration:.6g} s of straight line at "
+                f"{p.impulse_spacing_s:g} s spacing is more than {MAX_PHASE_BURNS} burns"
+            )
         times, ys = approach.straight_line_schedule(start, p.to_m, duration, p.impulse_spacing_s)
         dt = duration / times.size
         for t_rel, y in zip(times, ys, strict=True):
@@ -208,7 +213,7 @@ def build_schedule(scn: Scenario) -> Schedule:
         try:
             getattr(b, _DISPATCH[type(p)])(p)
         except ConfigError as exc:
-            raise ConfigError(f"{scn.source}: {exc}") from None
+            raise ConfigError(f"{scn.label}: {exc}") from None
     b.flush_arrival(False)
     for m in scn.maneuvers:
         dv = np.array(m.dv_ric_mps)
@@ -217,7 +222,7 @@ def build_schedule(scn: Scenario) -> Schedule:
     for a, c in zip(slots, slots[1:], strict=False):
         if c.t_s - a.t_s < SAME_TIME_S:
             raise ConfigError(
-                f"{scn.source}: two burns at t = {a.t_s} s ({a.phase} {a.kind} and "
+                f"{scn.label}: two burns at t = {a.t_s} s ({a.phase} {a.kind} and "
                 f"{c.phase} {c.kind}); move the explicit [[maneuver]]"
             )
     return Schedule(tuple(slots), tuple(b.starts), float(quantize_ns(b.t)))

@@ -21,12 +21,11 @@ from mcap.writer import CompressionType, Writer
 
 from rvops.atomic import atomic_path
 from rvops.errors import (
-    CovarianceError,
     MeasurementError,
-    MissingTopicError,
     SchemaError,
     TimeOrderError,
 )
+from rvops.linalg import check_covariance
 from rvops.telemetry import schema as sch
 from rvops.telemetry.mcap_source import LossReport, McapSource, topic_counts
 from rvops.telemetry.records import (
@@ -40,7 +39,6 @@ from rvops.telemetry.records import (
 )
 
 T_S_TOLERANCE_S = 1e-6  # |t_s - (log_time - epoch)/1e9| allowed: float t_s vs integer-ns log_time
-SYMMETRY_RTOL = 1e-9  # covariance asymmetry allowed, relative to its largest entry
 LIBRARY = "rvops"
 
 
@@ -98,38 +96,12 @@ def record_to_message(record: Record) -> dict:
     raise TypeError(f"not an rvops record: {type(record).__name__}")
 
 
-def check_covariance3(c: list[float], where: str) -> None:
-    """Symmetric positive definite 3x3 (row-major list): Sylvester's criterion on leading minors."""
-    scale = max(abs(v) for v in c) or 1.0
-    if max(abs(c[1] - c[3]), abs(c[2] - c[6]), abs(c[5] - c[7])) > SYMMETRY_RTOL * scale:
-        raise CovarianceError(f"{where}: covariance_m2 is not symmetric: {c}")
-    m1 = c[0]
-    m2 = c[0] * c[4] - c[1] * c[3]
-    m3 = (
-        c[0] * (c[4] * c[8] - c[5] * c[7])
-        - c[1] * (c[3] * c[8] - c[5] * c[6])
-        + c[2] * (c[3] * c[7] - c[4] * c[6])
-    )
-    if not (m1 > 0 and m2 > 0 and m3 > 0):
-        raise CovarianceError(f"{where}: covariance_m2 is not positive definite: {c}")
-
-
-def check_covariance(P: np.ndarray, name: str, where: str) -> None:
-    scale = float(np.max(np.abs(P))) or 1.0
-    if float(np.max(np.abs(P - P.T))) > SYMMETRY_RTOL * scale:
-        raise CovarianceError(f"{where}: {name} is not symmetric")
-    try:
-        np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        raise CovarianceError(f"{where}: {name} is not positive definite") from None
-
-
 def message_to_record(topic: str, msg: dict, t_s: float, index: int, where: str) -> Record:
     """Typed record from a schema-valid message; checks covariances (CovarianceError)."""
     if topic == sch.TOPIC_RELATIVE_POSITION:
         if "covariance_m2" in msg:
             cov = msg["covariance_m2"]
-            check_covariance3(cov, where)
+            check_covariance(np.reshape(cov, (3, 3)), where, "covariance_m2")
         else:
             cov = np.diag(np.square(msg["sigma_m"]))
         return MeasurementRecord(
@@ -152,7 +124,7 @@ def message_to_record(topic: str, msg: dict, t_s: float, index: int, where: str)
         return TruthRecord(t_s, msg["state"], msg["frame"], index, where)
     if topic == sch.TOPIC_ONBOARD_ESTIMATE:
         rec = OnboardEstimateRecord(t_s, msg["x"], msg["P"], msg["frame"], index, where)
-        check_covariance(rec.P, "P", where)
+        check_covariance(rec.P, where, "P", dim=6)
         return rec
     return EventRecord(t_s, msg["kind"], msg["text"], dict(msg.get("data", {})), index, where)
 
@@ -194,7 +166,7 @@ class RunWriter:
     """Streaming writer of one run. Use as a context manager::
 
         with RunWriter("run.mcap", metadata) as w:
-            w.write_measurement(MeasurementRecord(...))
+            w.write(MeasurementRecord(...))
 
     The file appears under its final name only when the block ends without an exception.
     ``t_s`` is quantised to integer nanoseconds (log_time); the message's t_s is the quantised value.
@@ -232,13 +204,13 @@ class RunWriter:
 
     def _channel(self, topic: str) -> int:
         if topic not in self._channels:
-            sid = self._writer.register_schema(
+            schema_id = self._writer.register_schema(
                 name=sch.schema_name(topic),
                 encoding=sch.SCHEMA_ENCODING,
                 data=sch.schema_text(topic).encode(),
             )
             self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=sch.MESSAGE_ENCODING, schema_id=sid
+                topic=topic, message_encoding=sch.MESSAGE_ENCODING, schema_id=schema_id
             )
         return self._channels[topic]
 
@@ -270,26 +242,6 @@ class RunWriter:
             publish_time=log_time,
             sequence=seq,
         )
-
-    def _write_typed(self, record: Record, kind: type) -> None:
-        if not isinstance(record, kind):
-            raise TypeError(f"expected a {kind.__name__}, got {type(record).__name__}")
-        self.write(record)
-
-    def write_measurement(self, record: MeasurementRecord) -> None:
-        self._write_typed(record, MeasurementRecord)
-
-    def write_maneuver(self, record: ManeuverRecord) -> None:
-        self._write_typed(record, ManeuverRecord)
-
-    def write_truth(self, record: TruthRecord) -> None:
-        self._write_typed(record, TruthRecord)
-
-    def write_onboard_estimate(self, record: OnboardEstimateRecord) -> None:
-        self._write_typed(record, OnboardEstimateRecord)
-
-    def write_event(self, record: EventRecord) -> None:
-        self._write_typed(record, EventRecord)
 
 
 # ---------------------------------------------------------------- reader
@@ -404,18 +356,6 @@ class RunReader:
         known = {t: counts[t] for t in sch.TOPICS if t in counts}
         unknown = {t: n for t, n in counts.items() if t not in sch.TOPICS}
         return RunSummary(known, unknown, start, end)
-
-    def require_topics(self, *topics: str) -> None:
-        """MissingTopicError unless every topic has at least one message (needs the summary)."""
-        if not self.summary.counts_known:
-            return  # unknown until read; the caller sees an empty stream
-        missing = [t for t in topics if self.summary.message_counts.get(t, 0) == 0]
-        if missing:
-            present = ", ".join(sorted(self.summary.message_counts)) or "none"
-            raise MissingTopicError(
-                f"{self.path}: no messages on {', '.join(missing)} "
-                f"(rvops topics present: {present})"
-            )
 
     def iter_records(self, topics: Iterable[str] | None = None) -> Iterator[Record]:
         """Records of ``topics`` (default: all rvops topics) in log-time order, streaming.

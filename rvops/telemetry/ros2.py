@@ -28,8 +28,9 @@ from rvops.errors import (
     SchemaError,
     TimeOrderError,
 )
+from rvops.linalg import check_covariance
 from rvops.telemetry import schema as sch
-from rvops.telemetry.mcap_io import RunReader, RunSummary, check_covariance3, label, time_span
+from rvops.telemetry.mcap_io import RunReader, RunSummary, label, time_span
 from rvops.telemetry.mcap_source import DAMAGE_ERRORS, McapSource, topic_counts
 from rvops.telemetry.records import MeasurementRecord, RunMetadata
 
@@ -152,13 +153,14 @@ class Ros2RunReader(RunReader):
             index += 1
             kind = self._check_type(schema, channel)
             try:
-                ros = factory.decoder_for(channel.message_encoding, schema)(message.data)
+                ros_message = factory.decoder_for(channel.message_encoding, schema)(message.data)
             except DAMAGE_ERRORS as e:
                 raise SchemaError(
                     f"{where}: cannot decode {kind} ({type(e).__name__}: {e})"
                 ) from None
             stamp = (
-                ros.header.stamp.sec * 1_000_000_000 + ros.header.stamp.nanosec or message.log_time
+                ros_message.header.stamp.sec * 1_000_000_000 + ros_message.header.stamp.nanosec
+                or message.log_time
             )
             if last_stamp is not None and stamp <= last_stamp:
                 if stamp == last_stamp:
@@ -169,16 +171,20 @@ class Ros2RunReader(RunReader):
                 )
             last_stamp = stamp
             self.source.loss.messages_read += 1
-            yield self._measurement(kind, ros, (stamp - self._epoch_ns) / 1e9, index - 1, where)
+            yield self._measurement(
+                kind, ros_message, (stamp - self._epoch_ns) / 1e9, index - 1, where
+            )
 
-    def _measurement(self, kind: str, ros, t_s: float, index: int, where: str) -> MeasurementRecord:
-        frame = self.frame or frame_from_id(ros.header.frame_id, where)
+    def _measurement(
+        self, kind: str, ros_message, t_s: float, index: int, where: str
+    ) -> MeasurementRecord:
+        frame = self.frame or frame_from_id(ros_message.header.frame_id, where)
         if kind == POINT:
-            p = ros.point
+            p = ros_message.point
             cov = _sigma_cov(self.point_sigma_m)
         else:
-            p = ros.pose.pose.position
-            full = np.asarray(ros.pose.covariance, dtype=float).reshape(6, 6)
+            p = ros_message.pose.pose.position
+            full = np.asarray(ros_message.pose.covariance, dtype=float).reshape(6, 6)
             cov = full[:3, :3]
             if not np.any(full) and self.point_sigma_m is not None:
                 cov = _sigma_cov(self.point_sigma_m)
@@ -186,7 +192,7 @@ class Ros2RunReader(RunReader):
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(cov))):
             raise MeasurementError(f"{where}: non-finite position or covariance")
         try:
-            check_covariance3([float(v) for v in cov.ravel()], where)
+            check_covariance(cov, where, "covariance_m2")
         except CovarianceError as e:
             raise CovarianceError(f"{e} (position block of pose.covariance)") from None
         return MeasurementRecord(t_s, position, cov, frame, self.sensor_id, index, where)

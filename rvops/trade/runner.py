@@ -25,7 +25,7 @@ from pathlib import Path
 import polars as pl
 
 from rvops.atomic import atomic_path
-from rvops.errors import ConfigError
+from rvops.errors import ConfigError, TradeFailedError
 from rvops.trade.spec import TradeSpec
 from rvops.trade.table import (
     dedupe_tasks,
@@ -35,7 +35,7 @@ from rvops.trade.table import (
     rows_to_frame,
     write_parquet,
 )
-from rvops.trade.task import STATUS_FAILED, STATUS_OK, Task, make_tasks, run_batch
+from rvops.trade.task import STATUS_FAILED, STATUS_OK, TradeTask, make_tasks, run_batch
 
 BATCHES_PER_WORKER = 4  # enough batches for load balancing, few enough to amortise overhead
 MAX_AUTO_BATCH = 32
@@ -71,7 +71,7 @@ def auto_batch_size(n_tasks: int, n_workers: int) -> int:
     return max(1, min(MAX_AUTO_BATCH, per))
 
 
-def batches(tasks: list[Task], size: int) -> list[list[Task]]:
+def batches(tasks: list[TradeTask], size: int) -> list[list[TradeTask]]:
     return [tasks[i : i + size] for i in range(0, len(tasks), size)]
 
 
@@ -167,7 +167,7 @@ def _worker_count(client) -> int:
     return max(1, sum(client.nthreads().values()))
 
 
-def _failed_rows(batch: list[Task], exc: BaseException) -> list[dict]:
+def _failed_rows(batch: list[TradeTask], exc: BaseException) -> list[dict]:
     """Rows for a batch the cluster could not run at all (e.g. its workers kept dying)."""
     text = f"{type(exc).__name__}: {exc}"
     return [
@@ -184,7 +184,7 @@ def _failed_rows(batch: list[Task], exc: BaseException) -> list[dict]:
     ]
 
 
-def execute(client, spec: TradeSpec, todo: list[Task], batch_size: int, on_rows) -> None:
+def execute(client, spec: TradeSpec, todo: list[TradeTask], batch_size: int, on_rows) -> None:
     """Submit the batches and hand each finished batch's rows to ``on_rows`` as it completes."""
     from dask.distributed import as_completed
 
@@ -271,3 +271,66 @@ def _merge(spec, parts: Path, tasks_path: Path, points_path: Path, resume: bool,
     write_parquet(frame, tasks_path, fingerprint)
     write_parquet(point_aggregates(spec, frame), points_path, fingerprint)
     return frame
+
+
+@dataclass
+class TradeStudy:
+    """What ``run_trade_study`` did: the tables, every file written, the validation text."""
+
+    spec: TradeSpec
+    outputs: TradeOutputs
+    written: list[Path]  # OUT.parquet, OUT.points.parquet, [OUT.validation.parquet], plots
+    validation_report: str | None  # the fault Monte Carlo verdicts (fault_validation mode)
+    failure_warning: str | None  # one line counting the failed tasks when some (not all) failed
+
+    def report_line(self) -> str:
+        o = self.outputs
+        return (
+            f"{self.spec.name}: {o.tasks.height} tasks ({o.ran} run, {o.skipped} resumed, "
+            f"{o.failed} failed) -> {', '.join(map(str, self.written))}"
+        )
+
+
+def failure_check(source: str | Path, outputs: TradeOutputs) -> str | None:
+    """TradeFailedError (exit 1) when no task succeeded; the warning line when some failed."""
+    total, failed = outputs.tasks.height, outputs.failed
+    if not failed:
+        return None
+    errors = outputs.tasks.filter(outputs.tasks["status"] != STATUS_OK)["error"].to_list()
+    first = next((e.splitlines()[0] for e in errors if e), "no error text")
+    if failed == total:
+        raise TradeFailedError(
+            f"{source}: all {total} tasks failed (first: {first}); the rows in "
+            f"{outputs.tasks_path} hold every error"
+        )
+    return (
+        f"{source}: {failed} of {total} tasks failed (first: {first}); "
+        f"their rows in {outputs.tasks_path} have status = failed"
+    )
+
+
+def run_trade_study(
+    spec: TradeSpec,
+    out: Path,
+    plot_dir: Path | None = None,
+    source: str | Path | None = None,
+    **run,
+) -> TradeStudy:
+    """``rvops trade``: ``run_trade(spec, out, **run)``, the failure check (``source`` names the
+    trade file in its messages), then the fault Monte Carlo validation table (mode
+    fault_validation) and the PNG plots (``plot_dir``)."""
+    outputs = run_trade(spec, out, **run)
+    warning = failure_check(source or spec.source, outputs)
+    written = [outputs.tasks_path, outputs.points_path]
+    report = None
+    if spec.mode == "fault_validation":
+        from rvops.trade.validation import validation_report, write_validation
+
+        path, table = write_validation(spec, outputs.tasks, outputs.tasks_path)
+        written.append(path)
+        report = validation_report(table)
+    if plot_dir is not None:
+        from rvops.trade.plots import plot_trade
+
+        written += plot_trade(spec, outputs.points, outputs.tasks, plot_dir)
+    return TradeStudy(spec, outputs, written, report, warning)

@@ -43,7 +43,8 @@ def test_bad_plan_file_exits_2(tmp_path, capsys):
         main(["plan", str(bad), "-o", str(tmp_path / "x.json")])
     assert exc.value.code == 2
     assert (
-        "bad.toml [plan].mean_motion_rad_s: expected a positive number" in capsys.readouterr().err
+        f"rvops: error: {bad}: [plan] mean_motion_rad_s: expected a number > 0, got -1\n"
+        == capsys.readouterr().err
     )
 
 
@@ -65,6 +66,7 @@ def _simulate_and_analyze(tmp_path, mode):
     return json.loads((tmp_path / f"{mode}.summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_safe_plan_flies_with_lower_total_collision_probability(tmp_path):
     # rvops simulate flies aborts as passive drift (no burns after a fault), so the passive mode
     # is the safe plan to compare with the fuel-optimal one

@@ -1,4 +1,4 @@
-"""Acceptance (issue 7): SIGTERM to the batch mid-run, then a second run → complete outputs and
+"""SIGTERM to the batch mid-run, then a second run → complete outputs and
 no partial files."""
 
 from __future__ import annotations
@@ -17,8 +17,6 @@ import pytest
 from rvops.atomic import TMP_MARK
 from rvops.cli import main as cli_main
 
-from .conftest import make_site
-
 NIGHT = "2026-12-01"
 START_TIMEOUT_S = 120.0  # the loaded 2-core CI machine can take long to spawn the first worker
 POLL_S = 0.02
@@ -28,7 +26,8 @@ def _markers(night: Path) -> list[Path]:
     return sorted(p for p in night.glob("*.nightly.json") if TMP_MARK not in p.name)
 
 
-def test_sigterm_mid_batch_then_rerun_completes(tmp_path, pass_files):
+@pytest.mark.slow
+def test_sigterm_mid_batch_then_rerun_completes(tmp_path, pass_files, make_site):
     cfg = make_site(tmp_path, pass_files, workers=1, corrupt=False)
     night = tmp_path / "recordings" / NIGHT
     env = {**os.environ, "RERUN_ANALYTICS": "off", "MPLBACKEND": "Agg"}

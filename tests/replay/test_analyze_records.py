@@ -23,25 +23,21 @@ from rvops.errors import (
     SchemaError,
     TimeOrderError,
 )
-from rvops.replay.analyze import (
-    AnalysisOptions,
-    RecordStream,
-    analyze_records,
-    analyze_run,
-)
+from rvops.replay.analyze import analyze_records, analyze_run
 from rvops.replay.config import AnalysisConfig
+from rvops.replay.options import AnalysisOptions
 from rvops.replay.tables import epoch_table, summary
 from rvops.sim.scenario import load_scenario
 from rvops.sim.simulate import simulate, write_run
 from rvops.telemetry.mcap_io import RunWriter, open_run
+from rvops.telemetry.memory import RecordStream
 from rvops.telemetry.records import (
     EventRecord,
     MeasurementRecord,
     OnboardEstimateRecord,
     TruthRecord,
 )
-
-from . import passes
+from tests._support import passes
 
 SCENARIOS = Path(__file__).parents[2] / "pipelines" / "scenarios"
 # Goggin case 1 (Exhibits 4-6) shortened for speed: a 0.1-rev hold instead of half a rev and

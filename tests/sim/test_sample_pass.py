@@ -11,7 +11,7 @@ from rvops.cli import app, main
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample_pass.mcap"
-MAX_SAMPLE_BYTES = 2 * 1024 * 1024  # issue 4: the shipped sample stays under 2 MB
+MAX_SAMPLE_BYTES = 2 * 1024 * 1024  # the shipped sample stays under 2 MB
 
 
 def documented_command() -> list[str]:
@@ -66,5 +66,5 @@ def test_cli_reports_a_bad_scenario_in_one_line(tmp_path, capsys):
         main(["simulate", str(bad), "-o", str(tmp_path / "x.mcap"), "--quiet"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert err == "rvops: error: bad.toml: chief: required key is missing"
+    assert err == f"rvops: error: {bad}: [chief]: required table is missing"
     assert not (tmp_path / "x.mcap").exists()

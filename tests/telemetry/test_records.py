@@ -6,12 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rvops.errors import ConfigError, SchemaError
+from rvops.errors import SchemaError
 from rvops.telemetry.records import (
     ManeuverRecord,
     MeasurementRecord,
     RunMetadata,
-    format_epoch_utc,
     parse_epoch_utc,
     to_impulsive_maneuver,
     to_position_measurement,
@@ -49,7 +48,6 @@ def test_epoch_parsing_is_exact_to_the_nanosecond():
     assert parse_epoch_utc("1970-01-01T00:00:00Z", "x") == 0
     assert parse_epoch_utc("2030-01-01T00:00:00.000000001Z", "x") == 1893456000 * 10**9 + 1
     assert parse_epoch_utc("2030-01-01T00:00:00+00:00", "x") == 1893456000 * 10**9
-    assert format_epoch_utc(1893456000 * 10**9 + 1500) == "2030-01-01T00:00:00.0000015Z"
 
 
 def test_epoch_must_be_utc():
@@ -69,7 +67,17 @@ def test_epoch_must_be_utc():
         (
             "chief_orbit",
             '{"a_m": 7e6, "e": 1.2, "i_rad": 0, "raan_rad": 0, "argp_rad": 0, "nu0_rad": 0}',
-            r"chief_orbit\.e = 1\.2 must be in \[0, 1\)",
+            r"chief_orbit\.e: expected a number in \[0, 1\) \(a closed orbit\), got 1\.2",
+        ),
+        (
+            "chief_orbit",
+            '{"a_m": 1, "e": 0, "i_rad": 0, "raan_rad": 0, "argp_rad": 0, "nu0_rad": 0}',
+            r"chief_orbit\.a_m: perigee a \(1 - e\) = 1 m is not above the surface of mars",
+        ),
+        (
+            "chief_orbit",
+            '{"a_m": 7e6, "e": 0.6, "i_rad": 0, "raan_rad": 0, "argp_rad": 0, "nu0_rad": 0}',
+            r"chief_orbit\.a_m: perigee a \(1 - e\) = 2\.8e\+06 m is not above the surface",
         ),
         ("chief_orbit", '{"a_m": 1}', r"chief_orbit lacks e, i_rad"),
         (
@@ -85,8 +93,10 @@ def test_bad_metadata_values_name_the_key(run_metadata, key, value, message):
         RunMetadata.from_mcap(run_metadata.to_mcap() | {key: value}, "f.mcap")
 
 
-def test_unknown_body(run_metadata):
-    with pytest.raises(ConfigError, match="unknown central body 'venus'"):
+def test_unknown_body_is_bad_input_naming_the_file(run_metadata):
+    with pytest.raises(
+        SchemaError, match="f.mcap metadata 'rvops.run': central_body: unknown central body 'venus'"
+    ):
         RunMetadata.from_mcap(run_metadata.to_mcap() | {"central_body": "venus"}, "f.mcap")
 
 

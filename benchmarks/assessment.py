@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 from scipy import integrate, stats
 
-from rvops.benchmarks import BenchRow, median_seconds
+from benchmarks import BenchRow, median_seconds
 from rvops.bodies import MARS, ChiefOrbit
 from rvops.dynamics.cw import cw_stm, radial_hop_dv
 from rvops.safety.assess import AssessmentConfig, assess_epochs
-from rvops.safety.ellipsoid import ellipsoid_distance
+from rvops.safety.ellipsoid import K_3SIGMA_3D, ellipsoid_distance
 
 RADIUS_M = 2.0
 TARGETS = {1: "<= 0.3 ms/epoch", 8: "<= 1 ms/epoch"}
@@ -44,7 +44,7 @@ def benchmark_epochs(n_epochs: int, seed: int = 1):
 
 
 def naive_assessment(
-    x, P, chief, grid_points: int, horizon_revs: float, k=14.157, all_instants=True
+    x, P, chief, grid_points: int, horizon_revs: float, k=K_3SIGMA_3D, all_instants=True
 ):
     """Per-grid-point Python loop: indicators, ellipsoid distance; tplquad Pc at the indicator
     instants (only the min-Mahalanobis one when ``all_instants`` is False)."""
@@ -99,19 +99,22 @@ def _assess_call(t, x, P, chief, cfg):
 
 
 SAMPLE_SCENARIO = (
-    Path(__file__).resolve().parents[2] / "pipelines/scenarios/msr_four_hops_straight_line.toml"
+    Path(__file__).resolve().parents[1] / "pipelines/scenarios/msr_four_hops_straight_line.toml"
 )
 
 
 def sample_pass_estimates(seed: int = 1):
     """(chief, t_s, x, P) of the shipped sample pass' filter estimates (simulated in memory:
     the scenario and seed of recordings/sample_pass.mcap), i.e. a real pass' epoch mix."""
-    from rvops.replay.analyze import estimate_records
+    from rvops.replay.options import AnalysisOptions
+    from rvops.replay.read import read_records
+    from rvops.replay.stages import estimate
     from rvops.sim.scenario import load_scenario
     from rvops.sim.simulate import simulate
 
     sim = simulate(load_scenario(SAMPLE_SCENARIO), seed=seed)
-    est = estimate_records(sim.metadata, sim.records)
+    options = AnalysisOptions()
+    est = estimate(read_records(sim.metadata, sim.records, options), options)
     return sim.metadata.chief_orbit(), est.t_s, est.x, est.P
 
 
@@ -122,7 +125,7 @@ def _sample_pass_rows(repeat: int) -> list[BenchRow]:
         cfg = AssessmentConfig(horizon_revs=1, grid_points=1000, grid_check=check)
         per_epoch = median_seconds(_assess_call(t, x, P, chief, cfg), repeat=repeat) / t.size
         a = assess_epochs(t, x, P, chief, cfg)
-        risky = np.mean(a.max_pc > 1e-12)
+        risky = np.mean(a.pc_max > 1e-12)
         label = "with grid check" if check else "indicator instants only"
         rows.append(BenchRow(
             "assessment", f"1rev_1000pt_sample_pass{'' if check else '_no_grid_check'}",
