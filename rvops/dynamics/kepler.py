@@ -23,6 +23,7 @@ The relative state is a deputy's difference from the chief mapped into the chief
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.errors import InputError
 
@@ -31,18 +32,22 @@ _COMPLEX_STEPS = 3  # Newton steps in complex arithmetic: the derivative converg
 _STEP = 1e-30  # complex step (relative to the state's scale); any tiny value is exact
 
 
-def _dot(a, b):
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(a * b, axis=-1)  # no conjugation: analytic in complex-step arithmetic
 
 
-def _elements(mu: float, r0, v0):
+def _elements(
+    mu: float, r0: np.ndarray, v0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Semi-major axis, r0 and sigma0 = r0.v0 / sqrt(mu) (analytic in complex arithmetic)."""
     rn = np.sqrt(_dot(r0, r0))
     a = 1.0 / (2.0 / rn - _dot(v0, v0) / mu)
     return a, rn, _dot(r0, v0) / np.sqrt(mu)
 
 
-def _real_delta_e(mu: float, a, rn, sigma0, dt):
+def _real_delta_e(
+    mu: float, a: np.ndarray, rn: np.ndarray, sigma0: np.ndarray, dt: np.ndarray
+) -> np.ndarray:
     """The eccentric-anomaly change dE over dt from real parts (unwrapped: several revs)."""
     a, rn, sigma0 = np.real(a), np.real(rn), np.real(sigma0)
     ecos0 = 1.0 - rn / a  # e cos E0
@@ -58,7 +63,7 @@ def _real_delta_e(mu: float, a, rn, sigma0, dt):
     return E + 2 * np.pi * turns - E0
 
 
-def kepler_propagate(mu: float, state0, dt_s) -> np.ndarray:
+def kepler_propagate(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> np.ndarray:
     """Two-body states (..., 6) after dt_s (...) s (either sign) from state0 (..., 6), m, m/s.
 
     Elliptic orbits only (InputError otherwise). Accepts complex input for complex-step
@@ -92,7 +97,7 @@ def kepler_propagate(mu: float, state0, dt_s) -> np.ndarray:
     return np.concatenate([pos, vel], axis=-1)
 
 
-def inertial_stm(mu: float, state0, dt_s) -> tuple[np.ndarray, np.ndarray]:
+def inertial_stm(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Two-body states (T, 6) at dt_s (T,) and the inertial STM d x(t) / d x0 (T, 6, 6)."""
     state0 = np.asarray(state0, dtype=float)
     dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
@@ -106,7 +111,7 @@ def inertial_stm(mu: float, state0, dt_s) -> tuple[np.ndarray, np.ndarray]:
     return np.real(states[0]), phi
 
 
-def kepler_relative_stm(mu: float, chief_state0, tau_s) -> np.ndarray:
+def kepler_relative_stm(mu: float, chief_state0: ArrayLike, tau_s: ArrayLike) -> np.ndarray:
     """Phi (T, 6, 6) with rho(tau) = Phi(tau) rho(0) for the relative RIC state about a chief
     whose inertial state at tau = 0 is chief_state0 (6,); tau_s (T,) s, either sign."""
     from rvops.frames import inertial_delta_to_ric, ric_to_inertial_delta

@@ -40,7 +40,10 @@ Both are compiled (numba, ``entry_rate_kernel``). The small-HBR limit pi R^2 N3(
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
@@ -88,7 +91,9 @@ _GH = tuple(_gauss_hermite(n) for n in HERMITE_ORDERS)
 _CC = _nested_rule(CC_ORDER)
 
 
-def _check(mean, cov, radius_m):
+def _check(
+    mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
     mean = np.asarray(mean, dtype=float)
     cov = np.asarray(cov, dtype=float)
     if mean.shape[-1:] != (6,) or cov.shape[-2:] != (6, 6):
@@ -109,13 +114,22 @@ def _check(mean, cov, radius_m):
     )
 
 
-def principal_blocks(mean, cov, radius_m, exits: bool = False, frame: bool = False):
-    """The integrand's parameters in the principal frame of A, for N cases (flat inputs).
+class Blocks(NamedTuple):
+    """The integrand's parameters in the principal frame of A (N cases): eigenvalues lam
+    (N, 3) descending (clipped), mean m (N, 3), mean velocity mv (N, 3), Q1 = B A^-1 and
+    Q2 = C - B A^-1 B^T (N, 3, 3; rows velocity, columns position)."""
 
-    Returns lam (N, 3) descending (clipped), m (N, 3), mv (N, 3), Q1 = B A^-1 (N, 3, 3),
-    Q2 = C - B A^-1 B^T (N, 3, 3), all in that frame (rows: velocity, columns: position);
-    with ``frame`` also V (N, 3, 3), the frame's axes as columns.
-    """
+    lam: np.ndarray
+    m: np.ndarray
+    mv: np.ndarray
+    Q1: np.ndarray
+    Q2: np.ndarray
+
+
+def principal_blocks(
+    mean: np.ndarray, cov: np.ndarray, radius_m: np.ndarray, exits: bool = False
+) -> tuple[Blocks, np.ndarray]:
+    """``Blocks`` for N flat cases and the frame's axes V (N, 3, 3) as columns."""
     A = 0.5 * (cov[:, :3, :3] + np.swapaxes(cov[:, :3, :3], -1, -2))
     lam, V = np.linalg.eigh(A)
     if np.any(lam[:, 0] < -1e-9 * np.maximum(lam[:, -1], 1e-300)):
@@ -132,10 +146,10 @@ def principal_blocks(mean, cov, radius_m, exits: bool = False, frame: bool = Fal
     Q2 = 0.5 * (Q2 + np.swapaxes(Q2, -1, -2))
     if exits:
         mv, Q1 = -mv, -Q1
-    return (lam, m, mv, Q1, Q2, V) if frame else (lam, m, mv, Q1, Q2)
+    return Blocks(lam, m, mv, Q1, Q2), V
 
 
-def surface_gap_squared(m, lam, radius_m) -> np.ndarray:
+def surface_gap_squared(m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
     """A lower bound on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m) (N,).
 
     Weak duality for the equality constraint |x|^2 = R^2: for any t > -1/lam_max,
@@ -145,7 +159,7 @@ def surface_gap_squared(m, lam, radius_m) -> np.ndarray:
     return _dual(m, lam, radius_m)[0]
 
 
-def _dual(m, lam, radius_m):
+def _dual(m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(gap^2 lower bound, its multiplier t) of ``surface_gap_squared``."""
     frac = np.concatenate([-(1.0 - 2.0 ** -np.arange(1, 25)), np.logspace(-6, 14, 81)])
     t = frac[None, :] / lam[:, :1]  # (N, T), all inside the domain
@@ -159,7 +173,9 @@ def _dual(m, lam, radius_m):
     ]
 
 
-def surface_peak(m, lam, radius_m) -> tuple[np.ndarray, np.ndarray]:
+def surface_peak(
+    m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The density's peak on |x| = R, approximately: the dual minimiser x_i = m_i / (1 + t
     lam_i) scaled onto the sphere (N, 3), and the curvature diag(1/lam_i + t) (N, 3) of the
     Lagrangian there (u^T diag u is 1 / sigma^2 of the patch along a tangent u; t < 0 when the
@@ -172,7 +188,9 @@ def surface_peak(m, lam, radius_m) -> tuple[np.ndarray, np.ndarray]:
     return x * (radius_m / np.linalg.norm(x, axis=1))[:, None], 1.0 / lam + t[:, None]
 
 
-def _patch_sigmas(peak, curvature, r):
+def _patch_sigmas(
+    peak: np.ndarray, curvature: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The patch's sigmas (N,) along the theta and psi directions at the peak (pole axis 0)."""
     theta = np.arccos(np.clip(peak[:, 0] / r, -1, 1))
     psi = np.arctan2(peak[:, 2], peak[:, 1])
@@ -186,7 +204,10 @@ def _patch_sigmas(peak, curvature, r):
     return sig[0], sig[1]
 
 
-def _bound(lam, m, mv, Q1, Q2, r, gap2):
+def _bound(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, gap2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(bound, log C): the rate bound C exp(-gap2 / 2) = area x peak surface density x max nu."""
     q1 = np.linalg.norm(Q1, ord=2, axis=(1, 2))
     s_max = np.sqrt(np.maximum(np.linalg.eigvalsh(Q2)[:, -1], 0.0))
@@ -196,32 +217,36 @@ def _bound(lam, m, mv, Q1, Q2, r, gap2):
     return np.exp(log_c - 0.5 * gap2), log_c
 
 
-def rate_upper_bound(mean, cov, radius_m) -> np.ndarray:
+def rate_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike) -> np.ndarray:
     """A rigorous upper bound on the entry rate (...): area x peak surface density x max nu."""
     mean, cov, r, shape = _check(mean, cov, radius_m)
-    blocks = principal_blocks(mean, cov, r)
-    return _bound(*blocks, r, surface_gap_squared(blocks[1], blocks[0], r))[0].reshape(shape)
+    blocks, _ = principal_blocks(mean, cov, r)
+    return _bound(*blocks, r, surface_gap_squared(blocks.m, blocks.lam, r))[0].reshape(shape)
 
 
-def screened_rate(mean, cov, radius_m: float, floor_rate: float) -> dict:
+def screened_rate(
+    mean: ArrayLike, cov: ArrayLike, radius_m: float, floor_rate: float
+) -> dict[str, np.ndarray]:
     """The entry rate where its bound reaches ``floor_rate`` (0 elsewhere), for N flat cases,
     with what an adaptive time integration needs: ``rate``, ``err``, ``pruned`` (bound below
     the floor), ``gap2`` (surface gap), ``log_c`` (bound = exp(log_c - gap2 / 2)), and the
     position covariance's ``lam`` (N, 3) and axes ``V`` (N, 3, 3)."""
     mean, cov, r, _ = _check(mean, cov, radius_m)
-    lam, m, mv, Q1, Q2, V = principal_blocks(mean, cov, r, frame=True)
+    (lam, m, mv, Q1, Q2), V = principal_blocks(mean, cov, r)
     gap2 = surface_gap_squared(m, lam, r)
     bound, log_c = _bound(lam, m, mv, Q1, Q2, r, gap2)
     live = (bound >= floor_rate) & (r > 0)
     rate, err = np.zeros(r.size), np.zeros(r.size)
     if np.any(live):
-        blocks = tuple(b[live] for b in (lam, m, mv, Q1, Q2))
+        blocks = Blocks(lam[live], m[live], mv[live], Q1[live], Q2[live])
         rate[live], err[live] = _rate(blocks, r[live], gap2[live])
     return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
             "lam": lam, "V": V}  # fmt: skip
 
 
-def _hermite(lam, m, mv, Q1, Q2, r):
+def _hermite(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rate, err, accepted) of the transverse Gauss-Hermite rule."""
     s = np.sqrt(lam)
     rho0 = np.hypot(m[:, 1], m[:, 2])
@@ -236,7 +261,10 @@ def _hermite(lam, m, mv, Q1, Q2, r):
     return rate, err, accepted
 
 
-def _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho, peak, sig_theta):
+def _theta_edges(
+    lam_p: np.ndarray, m_p: np.ndarray, r: np.ndarray, compact: np.ndarray, rho0: np.ndarray,
+    sig_rho: np.ndarray, peak: np.ndarray, sig_theta: np.ndarray,
+) -> np.ndarray:  # fmt: skip
     """theta split points (N, E) sorted in [0, pi] (see the module docstring)."""
     k = np.asarray(_THETA_SIGMAS)
     theta_peak = np.arccos(np.clip(peak[:, 0] / r, -1, 1))
@@ -252,7 +280,9 @@ def _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho, peak, sig_theta):
     return np.sort(edges, axis=1)
 
 
-def _psi_edges(peak, sig_t, compact):
+def _psi_edges(
+    peak: np.ndarray, sig_t: np.ndarray, compact: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """psi split points (N, 10) over one turn about the density's peak on the sphere (sig_t:
     the patch's sigma along psi), and the periodic flag (N,)."""
     rho0 = np.hypot(peak[:, 1], peak[:, 2])
@@ -267,7 +297,10 @@ def _psi_edges(peak, sig_t, compact):
     return np.where(periodic[:, None], uniform, edges), periodic
 
 
-def _split_rule(lam, m, mv, Q1, Q2, r, gap2):
+def _split_rule(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, gap2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(rate, err) of the split product rule in (theta, psi) for every case given."""
     compact = np.sqrt(lam[:, 1]) < POLE_SWITCH * r
     perm = np.where(compact[:, None], np.array([0, 1, 2]), np.array([2, 0, 1]))
@@ -293,17 +326,19 @@ def _split_rule(lam, m, mv, Q1, Q2, r, gap2):
     return hi, np.abs(hi - lo)
 
 
-def _rate(blocks, r, gap2):
+def _rate(blocks: Blocks, r: np.ndarray, gap2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else split."""
     rate, err, ok = _hermite(*blocks, r)
     rest = ~ok
     if np.any(rest):
-        sub = tuple(b[rest] for b in blocks)
+        sub = Blocks(*(b[rest] for b in blocks))
         rate[rest], err[rest] = _split_rule(*sub, r[rest], gap2[rest])
     return rate, err
 
 
-def entry_rate(mean, cov, radius_m, exits: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def entry_rate(
+    mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike, exits: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Expected entries per second into |r| <= radius_m (Hall 2021), and its error estimate.
 
     mean (..., 6) [m, m/s], cov (..., 6, 6): the Gaussian relative state at one instant (a
@@ -315,7 +350,7 @@ def entry_rate(mean, cov, radius_m, exits: bool = False) -> tuple[np.ndarray, np
     rate, err = np.zeros(r.size), np.zeros(r.size)
     live = r > 0
     if np.any(live):
-        blocks = principal_blocks(mean[live], cov[live], r[live], exits)
-        gap2 = surface_gap_squared(blocks[1], blocks[0], r[live])
+        blocks, _ = principal_blocks(mean[live], cov[live], r[live], exits)
+        gap2 = surface_gap_squared(blocks.m, blocks.lam, r[live])
         rate[live], err[live] = _rate(blocks, r[live], gap2)
     return rate.reshape(shape), err.reshape(shape)

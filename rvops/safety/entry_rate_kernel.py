@@ -26,7 +26,7 @@ Q_SKIP = 76.0
 
 
 @numba.njit(inline="always")
-def inward_speed(mean, var):
+def inward_speed(mean: float, var: float) -> float:
     """E[(-X)^+] for X ~ N(mean, var): s [phi(k) - k Phi(-k)], k = mean / s (Coppola eq. 37)."""
     if not var > 0.0:
         return max(-mean, 0.0)  # Coppola eq. 39, the s -> 0 limit
@@ -39,7 +39,10 @@ def inward_speed(mean, var):
 
 
 @numba.njit(inline="always")
-def _radial(u0, u1, u2, d0, d1, d2, mv, Q1, Q2, c):
+def _radial(
+    u0: float, u1: float, u2: float, d0: float, d1: float, d2: float,
+    mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, c: int,
+) -> tuple[float, float]:  # fmt: skip
     """Conditional mean and variance of u.v at r = m + d (case c)."""
     u = (u0, u1, u2)
     dd = (d0, d1, d2)
@@ -55,7 +58,10 @@ def _radial(u0, u1, u2, d0, d1, d2, mv, Q1, Q2, c):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _hermite(lam, m, mv, Q1, Q2, r, z, w, out):
+def _hermite(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, z: np.ndarray, w: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
     for c in range(r.size):
         R = r[c]
         s1 = math.sqrt(lam[c, 1])
@@ -83,7 +89,10 @@ def _hermite(lam, m, mv, Q1, Q2, r, z, w, out):
         out[c] = total
 
 
-def hermite_rate(lam, m, mv, Q1, Q2, r, z, w) -> np.ndarray:
+def hermite_rate(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, z: np.ndarray, w: np.ndarray,
+) -> np.ndarray:  # fmt: skip
     """E over (x1, x2) of [1_disc (R/h) sum_+- p0(+-h) nu] by the tensor rule (z, w), (N,)."""
     out = np.empty(r.size)
     c = np.ascontiguousarray
@@ -92,7 +101,10 @@ def hermite_rate(lam, m, mv, Q1, Q2, r, z, w) -> np.ndarray:
 
 
 @numba.njit(inline="always")
-def _surface(R, ct, st, cp, sp, lam, m, mv, Q1, Q2, log_z, c):
+def _surface(
+    R: float, ct: float, st: float, cp: float, sp: float, lam: np.ndarray, m: np.ndarray,
+    mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_z: np.ndarray, c: int,
+) -> float:  # fmt: skip
     """R^2 sin(theta) N3(R u) nu(u), u = (ct, st cp, st sp)."""
     u1 = st * cp
     u2 = st * sp
@@ -108,7 +120,10 @@ def _surface(R, ct, st, cp, sp, lam, m, mv, Q1, Q2, log_z, c):
 
 
 @numba.njit(inline="always")
-def _radial_at(R, th, cp, sp, mv, Q1, Q2, m, c):
+def _radial_at(
+    R: float, th: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray,
+    Q2: np.ndarray, m: np.ndarray, c: int,
+) -> tuple[float, float]:  # fmt: skip
     st = math.sin(th)
     ct = math.cos(th)
     return _radial(ct, st * cp, st * sp, R * ct - m[c, 0], R * st * cp - m[c, 1],
@@ -116,7 +131,7 @@ def _radial_at(R, th, cp, sp, mv, Q1, Q2, m, c):
 
 
 @numba.njit(inline="always")
-def _min_sq(lo, hi, target):
+def _min_sq(lo: float, hi: float, target: float) -> float:
     """min over x in [lo, hi] of (x - target)^2."""
     if target < lo:
         return (lo - target) ** 2
@@ -126,7 +141,10 @@ def _min_sq(lo, hi, target):
 
 
 @numba.njit(inline="always")
-def _piece_qmin(R, ta, tb, ca, cb, sa, sb, cp, sp, lam, m, c):
+def _piece_qmin(
+    R: float, ta: float, tb: float, ca: float, cb: float, sa: float, sb: float,
+    cp: float, sp: float, lam: np.ndarray, m: np.ndarray, c: int,
+) -> float:  # fmt: skip
     """A lower bound on the Mahalanobis q over theta in [ta, tb] (cos, sin at the ends given)."""
     s_lo = min(sa, sb)
     s_hi = 1.0 if ta <= 0.5 * math.pi <= tb else max(sa, sb)
@@ -139,7 +157,10 @@ def _piece_qmin(R, ta, tb, ca, cb, sa, sb, cp, sp, lam, m, c):
 
 
 @numba.njit(inline="always")
-def _kink_edges(R, cp, sp, mv, Q1, Q2, m, c, t_lo, t_hi, edges, n):
+def _kink_edges(
+    R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int, t_lo: float, t_hi: float, edges: np.ndarray, n: int,
+) -> int:  # fmt: skip
     """Append to edges[:n] the theta roots of m(theta) in [t_lo, t_hi] and their layer bounds."""
     step = (t_hi - t_lo) / _KINK_SAMPLES
     prev, _ = _radial_at(R, t_lo, cp, sp, mv, Q1, Q2, m, c)
@@ -168,7 +189,7 @@ def _kink_edges(R, cp, sp, mv, Q1, Q2, m, c, t_lo, t_hi, edges, n):
 
 
 @numba.njit(inline="always")
-def _sort(edges, n):
+def _sort(edges: np.ndarray, n: int) -> None:
     for i in range(1, n):  # insertion sort (n <= _MAX_EDGES, mostly sorted)
         key = edges[i]
         j = i - 1
@@ -179,8 +200,12 @@ def _sort(edges, n):
 
 
 @numba.njit(inline="always")
-def _theta_integral(R, ps, lam, m, mv, Q1, Q2, log_z, th, cth, sth, q_floor, x, w_hi, w_lo, c,
-                    edges):  # fmt: skip
+def _theta_integral(
+    R: float, ps: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray,
+    Q2: np.ndarray, log_z: np.ndarray, th: np.ndarray, cth: np.ndarray, sth: np.ndarray,
+    q_floor: float, x: np.ndarray, w_hi: np.ndarray, w_lo: np.ndarray, c: int,
+    edges: np.ndarray,
+) -> tuple[float, float]:  # fmt: skip
     """(hi, lo) int over theta at fixed psi by the nested rule (x, w_hi, w_lo) on pieces split
     at the density features th (cos cth, sin sth) and at the kink of nu; pieces with a
     negligible density bound (``Q_SKIP``) are skipped."""
@@ -222,8 +247,12 @@ def _theta_integral(R, ps, lam, m, mv, Q1, Q2, log_z, th, cth, sth, q_floor, x, 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _split(lam, m, mv, Q1, Q2, r, log_z, gap2, th_edges, ps_edges, periodic, x, w_hi, w_lo,
-           n_periodic, hi, lo):  # fmt: skip
+def _split(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, log_z: np.ndarray, gap2: np.ndarray, th_edges: np.ndarray,
+    ps_edges: np.ndarray, periodic: np.ndarray, x: np.ndarray, w_hi: np.ndarray,
+    w_lo: np.ndarray, n_periodic: int, hi: np.ndarray, lo: np.ndarray,
+) -> None:  # fmt: skip
     edges = np.empty(_MAX_EDGES)
     n_th = th_edges.shape[1]
     cth = np.empty(n_th)
@@ -260,8 +289,12 @@ def _split(lam, m, mv, Q1, Q2, r, log_z, gap2, th_edges, ps_edges, periodic, x, 
         lo[c] = acc_lo
 
 
-def split_rate(lam, m, mv, Q1, Q2, r, log_z, gap2, th_edges, ps_edges, periodic, x, w_hi, w_lo,
-               n_periodic: int):  # fmt: skip
+def split_rate(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, log_z: np.ndarray, gap2: np.ndarray, th_edges: np.ndarray,
+    ps_edges: np.ndarray, periodic: np.ndarray, x: np.ndarray, w_hi: np.ndarray,
+    w_lo: np.ndarray, n_periodic: int,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(hi, lo) split product-rule rates (N,): the nested rule (x, w_hi, w_lo) on [0, 1] for
     every theta piece and psi piece, or n_periodic trapezoid nodes in psi."""
     hi, lo = np.empty(r.size), np.empty(r.size)

@@ -35,13 +35,18 @@ mass is at most ``nc_floor``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rvops.errors import ConfigError, InputError
 from rvops.safety.entry_rate import screened_rate
 
+# stm(epoch index (M,), tau (M,)) -> Phi (M, 6, 6); a node set is a dict of per-node arrays
+Stm = Callable[[np.ndarray, np.ndarray], np.ndarray]
+Node = dict[str, np.ndarray]
 MAX_LEVELS = 14
 STEEP_RATIO = 1e3
 MAHALANOBIS_STEP = 4.0
@@ -72,14 +77,19 @@ class HorizonNc:
         return np.minimum(self.p_inside_start + self.nc, 1.0)
 
 
-def _moments(x0, P0, phi, idx):
+def _moments(
+    x0: np.ndarray, P0: np.ndarray, phi: np.ndarray, idx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Means (M, 6) and covariances (M, 6, 6) at the pairs (epoch idx, Phi)."""
     mean = np.einsum("mij,mj->mi", phi, x0[idx])
     cov = phi @ P0[idx] @ np.swapaxes(phi, -1, -2)
     return mean, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
-def _nodes(x0, P0, stm, idx, tau, radius_m, floor_rate) -> dict:
+def _nodes(
+    x0: np.ndarray, P0: np.ndarray, stm: Stm, idx: np.ndarray, tau: np.ndarray,
+    radius_m: float, floor_rate: float,
+) -> Node:  # fmt: skip
     """Rate, its error, mean position, surface gap, the gap at which the rate bound reaches
     the floor, the mean's Mahalanobis speed and A^-1, at (epoch, tau) pairs."""
     parts = []
@@ -102,7 +112,7 @@ def _nodes(x0, P0, stm, idx, tau, radius_m, floor_rate) -> dict:
     )
 
 
-def _may_hide(a: dict, m: dict, b: dict) -> np.ndarray:
+def _may_hide(a: Node, m: Node, b: Node) -> np.ndarray:
     """Whether a crossing could hide inside [a, m] or [m, b]: the surface gap could fall
     below the gap at which the rate bound reaches the floor.
 
@@ -119,7 +129,9 @@ def _may_hide(a: dict, m: dict, b: dict) -> np.ndarray:
     return hide
 
 
-def _check(x0, P0, tau_s, radius_m):
+def _check(
+    x0: ArrayLike, P0: ArrayLike, tau_s: ArrayLike, radius_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     P0 = np.asarray(P0, dtype=float).reshape(-1, 6, 6)
     tau = np.asarray(tau_s, dtype=float)
@@ -134,19 +146,19 @@ def _check(x0, P0, tau_s, radius_m):
     return x0, P0, tau
 
 
-def _take(node: dict, sel) -> dict:
+def _take(node: Node, sel: np.ndarray | slice) -> Node:
     return {k: v[sel] for k, v in node.items()}
 
 
-def _join(x: dict, y: dict) -> dict:
+def _join(x: Node, y: Node) -> Node:
     return {k: np.concatenate([x[k], y[k]]) for k in x}
 
 
 def expected_entries(
-    x0,
-    P0,
-    stm,
-    tau_s,
+    x0: ArrayLike,
+    P0: ArrayLike,
+    stm: Stm,
+    tau_s: ArrayLike,
     radius_m: float,
     rtol: float = 1e-3,
     nc_floor: float = 1e-12,
@@ -206,7 +218,9 @@ def expected_entries(
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
 
 
-def _needs_split(five, h, time_err, tol) -> np.ndarray:
+def _needs_split(
+    five: tuple[Node, ...], h: np.ndarray, time_err: np.ndarray, tol: np.ndarray
+) -> np.ndarray:
     """Which intervals (nodes a, q1, m, q3, b) are halved (see the module docstring)."""
     a, q1, m, q3, b = five
     unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
@@ -223,7 +237,7 @@ def _needs_split(five, h, time_err, tol) -> np.ndarray:
     return (time_err > tol) | steep | coarse | (unseen & hide)
 
 
-def _update_peak(peak, peak_tau, m: dict) -> None:
+def _update_peak(peak: np.ndarray, peak_tau: np.ndarray, m: Node) -> None:
     """Raise each epoch's peak rate (and its time) with the new evaluations."""
     order = np.lexsort((m["f"], m["ep"]))
     ep = m["ep"][order]
@@ -233,6 +247,6 @@ def _update_peak(peak, peak_tau, m: dict) -> None:
     peak_tau[m["ep"][best][better]] = m["tau"][best][better]
 
 
-def shared_stm(phi_of_tau):
+def shared_stm(phi_of_tau: Callable[[np.ndarray], np.ndarray]) -> Stm:
     """An ``stm`` for epochs that share one model: phi_of_tau(tau (M,)) -> (M, 6, 6)."""
     return lambda idx, tau: phi_of_tau(tau)
