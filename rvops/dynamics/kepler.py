@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from rvops.bodies import ChiefOrbit
 from rvops.errors import InputError
 
 _NEWTON_STEPS = 30  # real Newton on dE from Danby's start: converged well before for e < 0.99
@@ -98,27 +99,41 @@ def kepler_propagate(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> np.ndarra
 
 
 def inertial_stm(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Two-body states (T, 6) at dt_s (T,) and the inertial STM d x(t) / d x0 (T, 6, 6)."""
+    """Two-body states (..., 6) after dt_s and the inertial STM d x(t) / d x0 (..., 6, 6);
+    state0 (..., 6) and dt_s (...) broadcast together."""
     state0 = np.asarray(state0, dtype=float)
-    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
-    scale = np.concatenate(
-        [np.full(3, np.linalg.norm(state0[:3])), np.full(3, np.linalg.norm(state0[3:]))]
-    )
-    h = _STEP * scale
-    perturbed = state0 + 1j * np.diag(h)  # (6 columns, 6)
-    states = kepler_propagate(mu, perturbed[:, None, :], dt[None, :])  # (6, T, 6)
-    phi = np.moveaxis(np.imag(states) / h[:, None, None], 0, -1)  # (T, 6 rows, 6 columns)
-    return np.real(states[0]), phi
+    dt = np.asarray(dt_s, dtype=float)
+    shape = np.broadcast_shapes(state0.shape[:-1], dt.shape)
+    state0, dt = np.broadcast_to(state0, shape + (6,)), np.broadcast_to(dt, shape)
+    scale = np.repeat(
+        np.stack([np.linalg.norm(state0[..., :3], axis=-1), np.linalg.norm(state0[..., 3:], axis=-1)], -1),
+        3, axis=-1,
+    )  # fmt: skip
+    h = _STEP * scale  # (..., 6)
+    perturbed = state0[..., None, :] + 1j * h[..., :, None] * np.eye(6)  # (..., 6 columns, 6)
+    states = kepler_propagate(mu, perturbed, dt[..., None])  # (..., 6 columns, 6)
+    phi = np.swapaxes(np.imag(states) / h[..., :, None], -1, -2)  # (..., 6 rows, 6 columns)
+    return np.real(states[..., 0, :]), phi
 
 
 def kepler_relative_stm(mu: float, chief_state0: ArrayLike, tau_s: ArrayLike) -> np.ndarray:
-    """Phi (T, 6, 6) with rho(tau) = Phi(tau) rho(0) for the relative RIC state about a chief
-    whose inertial state at tau = 0 is chief_state0 (6,); tau_s (T,) s, either sign."""
+    """Phi (..., 6, 6) with rho(tau) = Phi(tau) rho(0) for the relative RIC state about a chief
+    whose inertial state at tau = 0 is chief_state0 (..., 6); tau_s (...) s, either sign (the
+    two broadcast: one chief on a grid, or one chief state per epoch)."""
     from rvops.frames import inertial_delta_to_ric, ric_to_inertial_delta
 
     chief_state0 = np.asarray(chief_state0, dtype=float)
     chief_t, phi_in = inertial_stm(mu, chief_state0, tau_s)
-    to_inertial = ric_to_inertial_delta(chief_state0, np.eye(6))  # rows: images of RIC axes
-    columns = np.einsum("tij,kj->tki", phi_in, to_inertial)  # (T, 6 RIC inputs, 6 inertial)
-    ric = inertial_delta_to_ric(chief_t[:, None, :], columns)  # (T, 6 inputs, 6 RIC outputs)
+    shape = chief_t.shape[:-1]
+    basis = np.broadcast_to(np.eye(6), np.broadcast_shapes(chief_state0.shape[:-1], shape) + (6, 6))
+    to_inertial = ric_to_inertial_delta(
+        np.broadcast_to(chief_state0, shape + (6,))[..., None, :], basis
+    )
+    columns = np.einsum("...ij,...kj->...ki", phi_in, to_inertial)  # (..., 6 inputs, 6 inertial)
+    ric = inertial_delta_to_ric(chief_t[..., None, :], columns)  # (..., 6 inputs, 6 RIC)
     return np.swapaxes(ric, -1, -2)
+
+
+def chief_two_body_state(chief: ChiefOrbit, t_s: ArrayLike) -> np.ndarray:
+    """The chief's inertial state (..., 6) at t_s (...) s since the run epoch, two-body."""
+    return kepler_propagate(chief.body.mu_m3_s2, chief.inertial_state(), t_s)

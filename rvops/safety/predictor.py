@@ -9,6 +9,10 @@ it on a grid of relative times tau in [0, horizon], for a whole batch of epochs 
   B epochs as one batched matrix product: means (B, G, 6), position covariances (B, G, 3, 3).
 - ``"roe"``: Posch eq. 1-4 (ROE with J2 and differential drag) through
   ``rvops.dynamics.roe.roe_predict``, one call per epoch (its contract is per epoch).
+- ``"kepler"``: the linearised two-body STM about the chief's own orbit, valid for any
+  eccentricity (``rvops.dynamics.kepler``); Phi depends on the epoch (the chief's anomaly), so
+  it is evaluated per epoch. Chosen over cw/roe on eccentric chiefs
+  (``rvops.dynamics.relative_models``).
 - Goggin's unscented-transform re-evaluation: sigma points of (x, P) pushed through the
   nonlinear inertial J2 dynamics (``rvops.dynamics.orbit.propagate_relative``, all sigma
   points as one stacked ODE system) to selected instants, then recombined.
@@ -33,8 +37,9 @@ from rvops.safety.invariants import COV_PAIRS, cov_to_pairs
 if TYPE_CHECKING:  # orbit is imported where the unscented re-evaluation needs it
     from rvops.dynamics.orbit import DragModel
 
-# Free-drift prediction models: closed-form HCW, or ROE with J2 (Posch eq. 1-2).
-PredictionModel = Literal["cw", "roe"]
+# Free-drift prediction models: closed-form HCW, ROE with J2 (Posch eq. 1-2), or the two-body
+# STM about an eccentric chief (rvops.dynamics.kepler; chosen by rvops.dynamics.relative_models).
+PredictionModel = Literal["cw", "roe", "kepler"]
 PREDICTION_MODELS: tuple[PredictionModel, ...] = get_args(PredictionModel)
 # OpenBLAS multithreads a GEMM above m n k = 4 x 65536 (its GEMM_MULTITHREAD_THRESHOLD x
 # SMP_THRESHOLD_MIN); our batch products are ~40 MFlop, where thread start-up and, on a
@@ -161,6 +166,33 @@ def predict_roe(
     return means, cov
 
 
+_KEPLER_EPOCHS = 32  # epochs per two-body STM evaluation (complex-step temporaries ~ 20 MB)
+
+
+def predict_kepler(
+    t0_s: ArrayLike, x: np.ndarray, P: np.ndarray, chief: ChiefOrbit, grid: PredictionGrid
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two-body free drift about the chief's own (eccentric) orbit for B epochs: the chief's
+    state at each epoch t0_s (B,) is propagated from the run epoch, Phi(tau) is the linearised
+    relative STM about it (``kepler.kepler_relative_stm``). Means (B, G, 6), C_r (B, G, 3, 3)."""
+    from rvops.dynamics.kepler import chief_two_body_state, kepler_relative_stm
+
+    t0_s = np.broadcast_to(np.asarray(t0_s, dtype=float), (x.shape[0],))
+    B, G = x.shape[0], grid.tau_s.size
+    means, cov = np.empty((B, G, 6)), np.empty((B, G, 3, 3))
+    chief_states = chief_two_body_state(chief, t0_s)
+    for s in range(0, B, _KEPLER_EPOCHS):
+        sl = slice(s, min(B, s + _KEPLER_EPOCHS))
+        phi = kepler_relative_stm(
+            chief.body.mu_m3_s2, chief_states[sl, None, :], grid.tau_s[None, :]
+        )
+        means[sl] = np.einsum("bgij,bj->bgi", phi, x[sl])
+        phi_r = phi[:, :, :3, :]
+        c = phi_r @ P[sl][:, None] @ np.swapaxes(phi_r, -1, -2)
+        cov[sl] = 0.5 * (c + np.swapaxes(c, -1, -2))
+    return means, cov
+
+
 def predict(
     t0_s: ArrayLike,
     x: np.ndarray,
@@ -169,11 +201,13 @@ def predict(
     grid: PredictionGrid,
     model: str = "cw",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Dispatch on ``model`` ("cw" or "roe"); returns means (B, G, 6) and C_r (B, G, 3, 3)."""
+    """Dispatch on ``model`` (``PREDICTION_MODELS``); means (B, G, 6) and C_r (B, G, 3, 3)."""
     if model == "cw":
         return predict_cw(x, P, grid)
     if model == "roe":
         return predict_roe(t0_s, x, P, chief, grid)
+    if model == "kepler":
+        return predict_kepler(t0_s, x, P, chief, grid)
     raise ConfigError(
         f"assessment: unknown prediction model {model!r}; known: {', '.join(PREDICTION_MODELS)}"
     )

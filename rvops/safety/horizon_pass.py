@@ -1,0 +1,63 @@
+"""The deterministic horizon probability at every epoch of a pass (Hall's Nc per epoch).
+
+For each epoch's estimate (x, P) the expected number of entries into the hard-body sphere
+over the prediction horizon [0, horizon_s] of free drift (``horizon_nc.expected_entries``),
+with the relative-motion model of the assessment: HCW on a circular chief (one STM for all
+epochs), or the two-body STM about an eccentric chief (one chief state per epoch). ROE runs
+use HCW or two-body here (``circular_enough``): J2 is not in the horizon Nc, as it is not in
+the horizon Monte Carlo.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from rvops.bodies import ChiefOrbit
+from rvops.dynamics.cw import cw_stm
+from rvops.dynamics.kepler import chief_two_body_state, kepler_relative_stm
+from rvops.safety.horizon_nc import HorizonNc, Stm, expected_entries, shared_stm
+
+GRID_PER_REV = 32  # initial integration intervals per revolution (refined where needed)
+EPOCHS_PER_CALL = 256  # epochs integrated together (bounds the refinement's memory)
+
+
+def pass_stm(chief: ChiefOrbit, t_s: np.ndarray, model: str) -> Stm:
+    """The STM provider for epochs at t_s: HCW (``cw``, also for ``roe`` runs) or two-body."""
+    if model == "kepler":
+        chief_states = chief_two_body_state(chief, t_s)
+        mu = chief.body.mu_m3_s2
+        return lambda idx, tau: kepler_relative_stm(mu, chief_states[idx], tau)
+    n = chief.mean_motion_rad_s
+    return shared_stm(lambda tau: cw_stm(n, tau))
+
+
+def horizon_over_epochs(
+    t_s: ArrayLike,
+    x: ArrayLike,
+    P: ArrayLike,
+    chief: ChiefOrbit,
+    horizon_revs: float,
+    radius_m: float,
+    model: str = "cw",
+    rtol: float = 1e-3,
+) -> HorizonNc:
+    """``HorizonNc`` (N,) for the epochs t_s (N,) with estimates x (N, 6), P (N, 6, 6)."""
+    t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+    x = np.asarray(x, dtype=float).reshape(-1, 6)
+    P = np.asarray(P, dtype=float).reshape(-1, 6, 6)
+    revs = float(horizon_revs)
+    tau = np.linspace(0.0, revs * chief.period_s, max(2, int(np.ceil(GRID_PER_REV * revs)) + 1))
+    parts = []
+    evals = 0
+    for s in range(0, t_s.size, EPOCHS_PER_CALL):
+        sl = slice(s, s + EPOCHS_PER_CALL)
+        r = expected_entries(x[sl], P[sl], pass_stm(chief, t_s[sl], model), tau, radius_m, rtol)
+        parts.append(r)
+        evals += r.n_rate_evals
+    if not parts:
+        empty = np.zeros(0)
+        return HorizonNc(empty, empty, empty, empty, empty, 0)
+    cat = [np.concatenate([getattr(p, f) for p in parts]) for f in
+           ("nc", "nc_err", "p_inside_start", "peak_rate_per_s", "peak_rate_tau_s")]  # fmt: skip
+    return HorizonNc(*cat, evals)
