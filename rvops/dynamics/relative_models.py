@@ -32,12 +32,14 @@ CIRCULAR_MODELS = ("cw", "roe")
 
 @dataclass(frozen=True)
 class ModelChoice:
-    """The prediction model used, what was asked for, and why (warnings: outside validity)."""
+    """The prediction model used, what was asked for, why it was switched (notes) and what is
+    used outside its validity (warnings)."""
 
     model: str
     requested: str
     eccentricity: float
     warnings: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
 
 def circular_enough(chief: ChiefOrbit, horizon_revs: float = 1.0) -> bool:
@@ -55,8 +57,10 @@ def choose_prediction_model(
     if request == "auto":
         model = default if ok or default not in CIRCULAR_MODELS else "kepler"
         notes = () if model == default else (_switched(chief, default, horizon_revs),)
-        return ModelChoice(model, request, chief.e, notes)
-    notes = () if ok or request not in CIRCULAR_MODELS else (_outside(chief, request, horizon_revs),)
+        return ModelChoice(model, request, chief.e, notes=notes)
+    notes = (
+        () if ok or request not in CIRCULAR_MODELS else (_outside(chief, request, horizon_revs),)
+    )
     return ModelChoice(request, request, chief.e, notes)
 
 

@@ -31,7 +31,11 @@ from rvops.replay.stages import (
     assessment_config_for,
     estimate,
     fault_exposure,
+    horizon,
+    horizon_pc,
     instantaneous_pc,
+    model_choice,
+    model_warnings,
     monitor,
     risk,
 )
@@ -78,6 +82,12 @@ def analyze_pass(pass_input: PassInput, options: AnalysisOptions) -> AnalysisRes
     monitor_result = monitor(estimates, assessment, chief, assessment_config)
     exposure = fault_exposure(estimates, meta, options, assessment_config.hardbody_radius_m)
     total_risk = risk(instantaneous_pc(assessment.pc_max), exposure)
+    horizon_result = horizon(estimates, chief, assessment_config, options.config)
+    horizon_risk = (
+        None
+        if horizon_result is None
+        else risk(horizon_pc(horizon_result, len(estimates.t_s)), exposure)
+    )
     return build_result(
         pass_input,
         options,
@@ -87,6 +97,10 @@ def analyze_pass(pass_input: PassInput, options: AnalysisOptions) -> AnalysisRes
         monitor_result=monitor_result,
         exposure=exposure,
         total_risk=total_risk,
+        horizon_result=horizon_result,
+        horizon_risk=horizon_risk,
+        model=model_choice(meta, options),
+        model_warnings=model_warnings(meta, options),
     )
 
 

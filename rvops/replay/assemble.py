@@ -30,6 +30,10 @@ def build_result(
     monitor_result,
     exposure: FaultExposure,
     total_risk,
+    horizon_result=None,
+    horizon_risk=None,
+    model=None,
+    model_warnings: tuple[str, ...] = (),
 ) -> AnalysisResult:
     """The AnalysisResult of one pass from the outputs of every stage."""
     meta, origin = pass_input.metadata, pass_input.origin
@@ -37,11 +41,14 @@ def build_result(
     if estimates.unapplied_maneuvers:
         skipped["maneuver_outside_measurements"] = estimates.unapplied_maneuvers
     epochs = epoch_arrays(
-        estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry
-    )
+        estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry,
+        horizon_result,
+    )  # fmt: skip
     measurements = measurement_series(pass_input.telemetry, estimates, options)
     aborts = list(monitor_result.aborts)
     notes = telemetry_notes(pass_input.telemetry, skipped, origin.recovered)
+    notes += [Event(0.0, "WARN", f"model outside its validity: {w}") for w in model_warnings]
+    notes += [Event(0.0, "INFO", f"model: {n}") for n in (() if model is None else model.notes)]
     return AnalysisResult(
         input_path=origin.path,
         input_sha256=origin.sha256,
@@ -72,7 +79,41 @@ def build_result(
         central_body=meta.central_body,
         chief_elements={k: float(v) for k, v in meta.chief_elements.items()},
         maneuvers=maneuver_series(pass_input.telemetry),
+        model_validity=model_validity(model, model_warnings),
+        horizon=horizon_summary(epochs, horizon_risk, assessment_config.model),
     )
+
+
+def model_validity(model, warnings: tuple[str, ...]) -> dict:
+    """The summary's ``model_validity``: the prediction model used, asked for, and why not."""
+    from rvops.dynamics.relative_models import CIRCULAR_E_MAX
+
+    return {
+        "prediction_model": None if model is None else model.model,
+        "requested": None if model is None else model.requested,
+        "chief_eccentricity": None if model is None else float(model.eccentricity),
+        "circular_e_max": CIRCULAR_E_MAX,
+        "warnings": list(warnings),
+        "notes": [] if model is None else list(model.notes),
+    }
+
+
+def horizon_summary(epochs: EpochArrays, horizon_risk, model: str) -> dict | None:
+    """Pass-level figures of the horizon probability: Goggin eq. 11-12 with Pc = pc_horizon_nc
+    beside the instantaneous form, its peak, and the model it was integrated with."""
+    if horizon_risk is None or epochs.pc_horizon_nc is None:
+        return None
+    pc = epochs.pc_horizon_nc
+    peak = int(np.argmax(pc)) if pc.size else None
+    return {
+        "method": "Hall 2021 3D-Nc: expected entries over the horizon + inside at the epoch",
+        "model": "kepler" if model == "kepler" else "cw",
+        "total_collision_probability": horizon_risk.goggin_total,
+        "total_collision_probability_breger_eq21": horizon_risk.breger_exact,
+        "peak_pc": None if peak is None else float(pc[peak]),
+        "peak_pc_time_s": None if peak is None else float(epochs.t_s[peak]),
+        "peak_nc": None if peak is None else float(np.max(epochs.nc_entries)),
+    }
 
 
 def maneuver_series(telemetry: Telemetry) -> ManeuverSeries:
@@ -93,9 +134,14 @@ def epoch_arrays(
     exposure: FaultExposure,
     total_risk,
     telemetry: Telemetry,
+    horizon_result=None,
 ) -> EpochArrays:
     """The per-epoch series of the result (the epoch table's columns)."""
+    h = horizon_result
     return EpochArrays(
+        nc_entries=None if h is None else h.nc,
+        pc_inside_now=None if h is None else h.p_inside_start,
+        pc_horizon_nc=None if h is None else np.clip(h.pc_horizon, 0.0, 1.0),
         t_s=estimates.t_s,
         x=estimates.x,
         P=estimates.P,

@@ -34,6 +34,7 @@ from rvops.config.table import (
     show,
 )
 from rvops.config.toml_file import read_toml
+from rvops.dynamics.relative_models import MODEL_REQUESTS
 from rvops.errors import ConfigError
 from rvops.safety.ellipsoid import K_3SIGMA_3D
 
@@ -67,6 +68,11 @@ class AnalysisConfig:
         0  # Monte Carlo samples for the any-time horizon probability (0 = off)
     )
     ut_reevaluation: bool | None = None  # Goggin's unscented re-evaluation; None: on for hifi only
+    # the deterministic horizon probability (Hall's expected entries, docs/safety.md) per epoch
+    horizon_nc: bool = True
+    # free-drift model: auto = the analysis model's (cw / roe) on a circular chief, the
+    # two-body STM (kepler) above rvops.dynamics.relative_models.CIRCULAR_E_MAX
+    prediction_model: str = "auto"
     seed: int = 0  # seed of the horizon Monte Carlo
     arc_points: int = 64  # points per predicted arc in the recording (downsampled from the grid)
     max_arcs: int = 10_000  # at most this many arcs in the recording (size budget, see docs)
@@ -123,6 +129,8 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
         partial(expect_integer, low=0, high=MAX_HORIZON_MC_SAMPLES),
     ),
     "ut_reevaluation": ("prediction", _optional(expect_bool)),
+    "horizon_nc": ("prediction", expect_bool),
+    "prediction_model": ("prediction", partial(expect_string, choices=MODEL_REQUESTS)),
     "seed": ("prediction", partial(expect_integer, low=0, high=MAX_SEED)),
     "warning_threshold": ("monitor", _OPEN_PROBABILITY),
     "consecutive_warnings": (

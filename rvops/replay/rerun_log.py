@@ -67,6 +67,7 @@ SCALARS = {
     "metrics/log10_pc/max": ("log10 max Pc", [244, 67, 54]),
     "metrics/log10_pc/mad": ("log10 MAD Pc", [156, 39, 176]),
     "metrics/log10_pc/threshold": ("log10 warning threshold", [97, 97, 97]),
+    "metrics/log10_pc/horizon_nc": ("log10 horizon Pc (Hall Nc)", [0, 121, 107]),
     "metrics/pc/max": ("max Pc", [244, 67, 54]),
     "metrics/pc/total_cumulative": ("cumulative total P (Goggin eq. 12)", [33, 33, 33]),
     # lengths in metres
@@ -242,6 +243,11 @@ def _log_series(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         "metrics/log10_pc/box": log10_pc(epochs.pc_box),
         "metrics/log10_pc/horizon": np.where(
             np.isfinite(epochs.horizon_pc), log10_pc(epochs.horizon_pc), np.nan
+        ),
+        "metrics/log10_pc/horizon_nc": (
+            np.full(len(epochs), np.nan)
+            if epochs.pc_horizon_nc is None
+            else log10_pc(epochs.pc_horizon_nc)
         ),
         "metrics/log10_pc/threshold": np.full(
             len(epochs), np.log10(result.config["warning_threshold"])

@@ -24,6 +24,17 @@ def utc_iso(epoch_ns, unit: str = "ms") -> np.ndarray | str:
     return str(out) if out.ndim == 0 else out
 
 
+# model_validity of a result built without the model stages (e.g. in tests)
+UNKNOWN_MODEL_VALIDITY = {
+    "prediction_model": None,
+    "requested": None,
+    "chief_eccentricity": None,
+    "circular_e_max": None,
+    "warnings": [],
+    "notes": [],
+}
+
+
 @dataclass
 class EpochArrays:
     """Per-epoch series, all of length N (one entry per filter epoch)."""
@@ -50,6 +61,10 @@ class EpochArrays:
     accepted: np.ndarray  # (N,) bool, measurement accepted by the gate
     maneuver: np.ndarray  # (N,) bool, a manoeuvre was applied at this epoch
     truth_x: np.ndarray | None = None  # (N, 6) true state at the epochs, if the file has truth
+    # Hall's horizon probability (None when [prediction] horizon_nc = false), docs/safety.md §4:
+    nc_entries: np.ndarray | None = None  # (N,) expected entries into the sphere over the horizon
+    pc_inside_now: np.ndarray | None = None  # (N,) P(inside the sphere at the epoch itself)
+    pc_horizon_nc: np.ndarray | None = None  # (N,) min(1, pc_inside_now + nc_entries)
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -123,6 +138,10 @@ class AnalysisResult:
     skipped: dict[str, int] = field(default_factory=dict)  # reason -> records skipped
     recovered: str | None = None  # what --recover salvaged/lost, or None
     rvops_version: str = ""
+    # the free-drift model used and every model used outside its validity (warnings)
+    model_validity: dict = field(default_factory=lambda: dict(UNKNOWN_MODEL_VALIDITY))
+    # pass-level horizon figures from pc_horizon_nc (None when the horizon Nc is off)
+    horizon: dict | None = None
     central_body: str = ""  # rvops.bodies name of the chief's central body
     # The chief's osculating elements at the run epoch (rvops.bodies.ChiefOrbit fields):
     # a_m, e, i_rad, raan_rad, argp_rad, nu0_rad.

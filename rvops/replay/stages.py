@@ -98,6 +98,27 @@ def estimate(pass_input: PassInput, options: AnalysisOptions) -> Estimates:
 # ---------------------------------------------------------------- assess and monitor
 
 
+def model_choice(meta: RunMetadata, options: AnalysisOptions):
+    """The free-drift model for this chief (``relative_models.choose_prediction_model``)."""
+    from rvops.dynamics.relative_models import choose_prediction_model
+
+    cfg = options.config
+    return choose_prediction_model(
+        meta.chief_orbit(), PREDICTION_MODEL_OF[options.model], cfg.prediction_model,
+        cfg.horizon_revs,
+    )  # fmt: skip
+
+
+def model_warnings(meta: RunMetadata, options: AnalysisOptions) -> tuple[str, ...]:
+    """Every model used outside its validity in this analysis (filter and prediction)."""
+    from rvops.dynamics.relative_models import filter_warnings
+
+    filt = (
+        () if options.estimates == "onboard" else filter_warnings(meta.chief_orbit(), options.model)
+    )
+    return filt + model_choice(meta, options).warnings
+
+
 def assessment_config_for(meta: RunMetadata, options: AnalysisOptions):
     """The AssessmentConfig of a pass with run metadata ``meta`` analysed with ``options``."""
     from rvops.safety.assess import AssessmentConfig
@@ -107,7 +128,7 @@ def assessment_config_for(meta: RunMetadata, options: AnalysisOptions):
     return AssessmentConfig(
         horizon_revs=cfg.horizon_revs,
         grid_points=cfg.grid_points,
-        model=PREDICTION_MODEL_OF[options.model],
+        model=model_choice(meta, options).model,
         hardbody_radius_m=hardbody_radius_m(meta, cfg),
         box_half_extents_m=box_half_extents_m(meta, cfg),
         ellipsoid_k=cfg.ellipsoid_k,
@@ -167,6 +188,28 @@ def _concatenate(parts: list):
             first if f.name in shared else np.concatenate([getattr(p, f.name) for p in parts])
         )
     return EpochAssessment(**values)
+
+
+def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig):
+    """Hall's expected entries over the horizon at every epoch (``safety.horizon_pass``), or
+    None when ``cfg.horizon_nc`` is off. HCW for cw/roe runs, two-body for kepler ones."""
+    if not cfg.horizon_nc:
+        return None
+    from rvops.safety.horizon_pass import horizon_over_epochs
+
+    return horizon_over_epochs(
+        estimates.t_s, estimates.x, estimates.P, chief, assessment_config.horizon_revs,
+        assessment_config.hardbody_radius_m,
+        "kepler" if assessment_config.model == "kepler" else "cw",
+    )  # fmt: skip
+
+
+def horizon_pc(horizon_result, n: int) -> np.ndarray:
+    """(N,) P(inside at some time in the horizon) <= p_inside_now + Nc, clipped to [0, 1]
+    (NaN everywhere when the horizon Nc is off)."""
+    if horizon_result is None:
+        return np.full(n, np.nan)
+    return np.clip(np.nan_to_num(horizon_result.pc_horizon, nan=0.0), 0.0, 1.0)
 
 
 def monitor(estimates: Estimates, assessment, chief, assessment_config):

@@ -60,6 +60,9 @@ EPOCH_TABLE_UNITS: dict[str, str] = {
     "ellipsoid_distance_m": "m",
     "pc_box": "1",
     "horizon_pc": "1",
+    "nc_entries": "1",
+    "pc_inside_now": "1",
+    "pc_horizon_nc": "1",
     "state": "",
     "p_fault": "1",
     "in_risk_window": "",
@@ -94,6 +97,7 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
         "ellipsoid_distance_m": epochs.ellipsoid_distance_m,
         "pc_box": epochs.pc_box,
         "horizon_pc": epochs.horizon_pc,
+        **horizon_nc_columns(epochs),
         "state": pl.Series("state", epochs.state.astype(str), dtype=pl.Utf8),
         "p_fault": epochs.p_fault,
         "in_risk_window": epochs.in_risk_window.astype(bool),
@@ -107,6 +111,15 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
     if epochs.truth_x is not None:
         cols["position_error_m"] = position_error_m(epochs)
     return pl.DataFrame(cols)
+
+
+def horizon_nc_columns(epochs: EpochArrays) -> dict[str, np.ndarray]:
+    """The horizon Nc series (docs/safety.md), NaN where not computed."""
+    nan = np.full(len(epochs), np.nan)
+    return {
+        name: nan if getattr(epochs, name) is None else getattr(epochs, name)
+        for name in ("nc_entries", "pc_inside_now", "pc_horizon_nc")
+    }
 
 
 def position_error_m(epochs: EpochArrays) -> np.ndarray:
@@ -187,6 +200,8 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "hardbody_radius_m": result.hardbody_radius_m,
         "box_half_extents_m": [float(v) for v in result.box_half_extents_m],
         "period_s": result.period_s,
+        "horizon_probability": result.horizon,
+        "model_validity": dict(result.model_validity),
         "config": cfg,
     }
     return _json_clean(out)

@@ -60,8 +60,8 @@ central_body = "mars"
     ("text", "match"),
     [
         (
-            "[prediction]\nhorizon = 1",
-            r"cfg.toml: \[prediction\] horizon: unknown key; did you mean 'horizon_revs'\?",
+            "[prediction]\nhorizon_rev = 1",
+            r"cfg.toml: \[prediction\] horizon_rev: unknown key; did you mean 'horizon_revs'\?",
         ),
         ("[nonsense]\nx = 1", r"cfg.toml: \[nonsense\]: unknown table"),
         (

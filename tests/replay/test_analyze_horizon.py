@@ -1,0 +1,130 @@
+"""``rvops analyze`` with the deterministic horizon probability and the eccentric-chief model.
+
+A Goggin-like radial hop that passes the 2 m sphere at ~3 m (pipelines/scenarios/
+msr_ballistic.toml with the hop aimed at 3 m and 0.5 m fixes): the per-epoch horizon Pc
+(Hall's Nc + the mass inside now) is checked against an independent Monte Carlo of the same
+HCW drift on a fine grid, against the instantaneous maximum it must exceed, and its pass
+total against risk.py on the table. An eccentric chief (e = 0.05) switches the prediction to
+the two-body model and says that the CW filter is outside its validity.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rvops.config.toml_file import read_toml
+from rvops.dynamics.cw import cw_stm
+from rvops.replay.analyze import analyze_records
+from rvops.replay.config import AnalysisConfig
+from rvops.replay.options import AnalysisOptions
+from rvops.replay.tables import epoch_table, summary
+from rvops.safety.horizon import entries_monte_carlo
+from rvops.safety.risk import total_collision_probability
+from rvops.sim.scenario import scenario_from_dict
+from rvops.sim.simulate import simulate
+
+pytestmark = pytest.mark.slow  # simulating and analysing a pass takes seconds
+
+SCENARIO = Path(__file__).resolve().parents[2] / "pipelines/scenarios/msr_ballistic.toml"
+N_SE = 4.0  # Monte Carlo: 4 standard errors
+QUADRATURE_REL = 2e-3  # the Nc's own accuracy (rtol 1e-3 of the time integration)
+MC_SAMPLES = 10_000
+
+
+def _scenario(**chief):
+    doc = read_toml(SCENARIO, "scenario")
+    doc["phase"][1]["to_m"] = 3.0  # a near miss: the horizon Pc is informative, not 0 or 1
+    doc["sensor"]["sigma_m"] = 0.5
+    doc["run"]["end"], doc["run"]["duration_revs"] = "duration", 1.1
+    if "a_m" in chief:
+        doc["chief"].pop("altitude_m")
+    doc["chief"].update(chief)
+    return scenario_from_dict(doc)
+
+
+@pytest.fixture(scope="module")
+def hop():
+    sim = simulate(_scenario(), seed=3)
+    options = AnalysisOptions(config=AnalysisConfig(grid_points=200))
+    return sim, analyze_records(sim.metadata, sim.records, options)
+
+
+def test_horizon_pc_matches_a_fine_grid_monte_carlo(hop):
+    sim, result = hop
+    e = result.epochs
+    chief = sim.metadata.chief_orbit()
+    phi = cw_stm(chief.mean_motion_rad_s, np.linspace(0.0, chief.period_s, 600))[:, :3]
+    informative = np.flatnonzero((e.pc_horizon_nc > 0.05) & (e.pc_horizon_nc < 0.95))
+    assert informative.size > 10
+    for k in informative[:: max(1, informative.size // 3)][:3]:
+        mc = entries_monte_carlo(e.x[k], e.P[k], phi, result.hardbody_radius_m, MC_SAMPLES, int(k))
+        tol = N_SE * mc.p_any_se[0] + QUADRATURE_REL * e.pc_horizon_nc[k]
+        assert abs(e.pc_horizon_nc[k] - mc.p_any[0]) <= tol
+        assert abs(e.nc_entries[k] - mc.mean_entries[0]) <= N_SE * mc.mean_entries_se[0] + tol
+
+
+def test_horizon_pc_is_at_least_the_instantaneous_maximum(hop):
+    # P(inside at some time) >= max over instants of P(inside): the union bound's other side
+    e = hop[1].epochs
+    assert np.all(e.pc_horizon_nc >= e.pc_max * (1 - QUADRATURE_REL) - 1e-12)
+    assert np.all(e.pc_horizon_nc >= e.pc_inside_now - 1e-12)
+    assert np.any(e.pc_horizon_nc > 1.02 * e.pc_max)  # and it says more somewhere
+
+
+def test_pass_total_from_the_horizon_is_risk_py_on_the_table(hop):
+    result = hop[1]
+    df = epoch_table(result)
+    s = summary(result)
+    again = total_collision_probability(
+        df["pc_horizon_nc"].to_numpy(), result.p_fault_per_observation,
+        df["maneuver"].to_numpy(), result.p_fault_at_maneuver, mask=df["in_risk_window"].to_numpy(),
+    )  # fmt: skip
+    h = s["horizon_probability"]
+    assert h["total_collision_probability"] == pytest.approx(again.goggin_total, rel=1e-12)
+    assert h["total_collision_probability"] >= s["total_collision_probability"]
+    assert h["model"] == "cw"
+    assert s["model_validity"]["prediction_model"] == "cw"
+    assert s["model_validity"]["warnings"] == []
+
+
+def test_off_switch_leaves_nan_columns_and_a_null_summary_field():
+    sim = simulate(_scenario(), seed=3)
+    cfg = AnalysisConfig(grid_points=50, horizon_nc=False)
+    result = analyze_records(sim.metadata, sim.records, AnalysisOptions(config=cfg))
+    df = epoch_table(result)
+    assert df["nc_entries"].is_nan().all()
+    assert summary(result)["horizon_probability"] is None
+
+
+@pytest.mark.parametrize(
+    "model, request_, expected, warned",
+    [
+        ("simplified", "auto", "kepler", ("CW Kalman filter",)),
+        ("hifi", "auto", "kepler", ()),
+        ("simplified", "cw", "cw", ("CW Kalman filter", "used outside its validity")),
+    ],
+)
+def test_eccentric_chief_gets_the_two_body_model_and_warnings(model, request_, expected, warned):
+    # e = 0.05: HCW is ~18 % off over a rev; perigee 7600 km clears the Earth
+    sim = simulate(_scenario(body="earth", a_m=8.0e6, e=0.05), seed=1)
+    cfg = AnalysisConfig(grid_points=60, prediction_model=request_, horizon_revs=0.5)
+    result = analyze_records(sim.metadata, sim.records, AnalysisOptions(model=model, config=cfg))
+    validity = summary(result)["model_validity"]
+    assert validity["prediction_model"] == expected
+    assert validity["chief_eccentricity"] == pytest.approx(0.05)
+    for text in warned:
+        assert any(text in w for w in validity["warnings"]), validity["warnings"]
+    assert len(validity["warnings"]) == len(warned)
+    events = [ev.text for ev in result.events if ev.level == "WARN"]
+    assert sum("model outside its validity" in t for t in events) == len(warned)
+    assert summary(result)["horizon_probability"]["model"] == (
+        "kepler" if expected == "kepler" else "cw"
+    )
+    switched = request_ == "auto"  # the automatic switch is said once, as a note
+    assert len(validity["notes"]) == switched
+    assert (
+        sum(ev.text.startswith("model: ") for ev in result.events if ev.level == "INFO") == switched
+    )
