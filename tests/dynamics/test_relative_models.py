@@ -44,7 +44,8 @@ def test_choice_of_model():
     switched = choose_prediction_model(eccentric, "roe")
     assert (switched.model, switched.warnings, len(switched.notes)) == ("kepler", (), 1)
     forced = choose_prediction_model(eccentric, "roe", request="cw")
-    assert forced.model == "cw" and "outside its validity" in forced.warnings[0]
+    assert forced.model == "cw"
+    assert "outside its validity" in forced.warnings[0]
     assert choose_prediction_model(eccentric, "cw", request="kepler").warnings == ()
     # the limit is per revolution of horizon: 8 revs of Posch's horizon lower it 8 times
     slightly = ChiefOrbit(EARTH, 7.0e6, 0.5 * CIRCULAR_E_MAX)
