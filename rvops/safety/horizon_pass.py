@@ -58,6 +58,11 @@ def horizon_over_epochs(
     if not parts:
         empty = np.zeros(0)
         return HorizonNc(empty, empty, empty, empty, empty, 0)
-    cat = [np.concatenate([getattr(p, f) for p in parts]) for f in
-           ("nc", "nc_err", "p_inside_start", "peak_rate_per_s", "peak_rate_tau_s")]  # fmt: skip
-    return HorizonNc(*cat, evals)
+
+    def cat(name: str) -> np.ndarray:
+        return np.concatenate([getattr(p, name) for p in parts])
+
+    return HorizonNc(
+        cat("nc"), cat("nc_err"), cat("p_inside_start"), cat("peak_rate_per_s"),
+        cat("peak_rate_tau_s"), evals,
+    )  # fmt: skip
