@@ -14,7 +14,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-SUITES = ("probability", "assessment", "filters", "simulate", "analyze", "plan", "trade", "nightly")
+SUITES = (
+    "probability", "assessment", "horizon", "filters", "simulate", "analyze", "plan", "trade",
+    "nightly",
+)  # fmt: skip
 
 
 @dataclass

@@ -17,7 +17,7 @@ import numpy as np
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _KINK_SAMPLES = 12  # samples over the live theta range to bracket the roots of m(theta) = 0
-_KINK_BISECTIONS = 30
+_KINK_ITERATIONS = 12  # Illinois steps: superlinear, to ~1e-12 of the bracket in ~6-8
 _KINK_LAYER = 3.0  # extra theta splits at the kink +- this many boundary-layer widths
 _MAX_EDGES = 64
 # Pieces whose Mahalanobis lower bound exceeds the case's surface gap^2 by more than this are
@@ -157,6 +157,33 @@ def _piece_qmin(
 
 
 @numba.njit(inline="always")
+def _illinois(
+    R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int, a: float, b: float, fa: float, fb: float,
+) -> float:  # fmt: skip
+    """The root of m(theta) in [a, b] (fa, fb of opposite signs): regula falsi with the
+    Illinois modification (Dowell & Jarratt 1971), stopped at 1e-12 of the bracket."""
+    tol = 1e-12 * (b - a)
+    side = 0
+    for _ in range(_KINK_ITERATIONS):
+        x = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+        fx, _ = _radial_at(R, x, cp, sp, mv, Q1, Q2, m, c)
+        if (fx < 0.0) == (fb < 0.0):
+            b, fb = x, fx
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = x, fx
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        if abs(b - a) <= tol or fx == 0.0:
+            return x
+    return 0.5 * (a + b)
+
+
+@numba.njit(inline="always")
 def _kink_edges(
     R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     m: np.ndarray, c: int, t_lo: float, t_hi: float, edges: np.ndarray, n: int,
@@ -168,15 +195,7 @@ def _kink_edges(
         th = t_lo + k * step
         cur, _ = _radial_at(R, th, cp, sp, mv, Q1, Q2, m, c)
         if (prev < 0.0) != (cur < 0.0) and n + 3 <= _MAX_EDGES:
-            lo_t, hi_t, f_lo = th - step, th, prev
-            for _ in range(_KINK_BISECTIONS):
-                mid = 0.5 * (lo_t + hi_t)
-                f_mid, _ = _radial_at(R, mid, cp, sp, mv, Q1, Q2, m, c)
-                if (f_mid < 0.0) == (f_lo < 0.0):
-                    lo_t, f_lo = mid, f_mid
-                else:
-                    hi_t = mid
-            root = 0.5 * (lo_t + hi_t)
+            root = _illinois(R, cp, sp, mv, Q1, Q2, m, c, th - step, th, prev, cur)
             _, var = _radial_at(R, root, cp, sp, mv, Q1, Q2, m, c)
             slope = abs(cur - prev) / step
             layer = _KINK_LAYER * math.sqrt(max(var, 0.0)) / slope if slope > 0.0 else 0.0
@@ -227,6 +246,7 @@ def _theta_integral(
     hi = 0.0
     lo = 0.0
     ca, sa = math.cos(edges[0]), math.sin(edges[0])
+    last_t, last_f = -1.0, 0.0  # the previous piece's end node (Clenshaw-Curtis has both ends)
     for p in range(n - 1):
         a = edges[p]
         width = edges[p + 1] - a
@@ -238,11 +258,16 @@ def _theta_integral(
         ca, sa = cb, sb
         if not live:
             continue
+        f = 0.0
         for k in range(x.size):
             t = a + width * x[k]
-            f = _surface(R, math.cos(t), math.sin(t), cp, sp, lam, m, mv, Q1, Q2, log_z, c)
+            if k == 0 and t == last_t:
+                f = last_f
+            else:
+                f = _surface(R, math.cos(t), math.sin(t), cp, sp, lam, m, mv, Q1, Q2, log_z, c)
             hi += width * w_hi[k] * f
             lo += width * w_lo[k] * f
+        last_t, last_f = a + width, f
     return hi, lo
 
 
@@ -275,16 +300,23 @@ def _split(
                 if k % 2 == 0:
                     acc_lo += 2.0 * step * f_lo
         else:
+            last_p, last_hi, last_lo = -1e300, 0.0, 0.0  # shared end node of adjacent pieces
             for p in range(ps_edges.shape[1] - 1):
                 a = ps_edges[c, p]
                 width = ps_edges[c, p + 1] - a
                 if width <= 0.0:
                     continue
+                f_hi, f_lo = 0.0, 0.0
                 for k in range(x.size):
-                    f_hi, f_lo = _theta_integral(R, a + width * x[k], lam, m, mv, Q1, Q2, log_z,
-                                                 th, cth, sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
+                    psi = a + width * x[k]
+                    if k == 0 and psi == last_p:
+                        f_hi, f_lo = last_hi, last_lo
+                    else:
+                        f_hi, f_lo = _theta_integral(R, psi, lam, m, mv, Q1, Q2, log_z, th, cth,
+                                                     sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
                     acc_hi += width * w_hi[k] * f_hi
                     acc_lo += width * w_lo[k] * f_lo
+                last_p, last_hi, last_lo = a + width, f_hi, f_lo
         hi[c] = acc_hi
         lo[c] = acc_lo
 

@@ -49,7 +49,7 @@ Stm = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Node = dict[str, np.ndarray]
 MAX_LEVELS = 14
 STEEP_RATIO = 1e3
-MAHALANOBIS_STEP = 4.0
+MAHALANOBIS_STEP = 6.0
 _BATCH = 4096  # rate evaluations per call (memory of the (M, 6, 6) temporaries)
 
 

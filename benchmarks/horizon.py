@@ -1,0 +1,130 @@
+"""Benchmarks of the deterministic horizon probability (Hall's 3D-Nc, rvops.safety.horizon_nc)
+on NASA CARA's Alfano (2009) suite and per epoch of a pass.
+
+Rows per Alfano case (tests/data/alfano_2009: CARA's CDM states in rvops's RIC frame,
+CARA's 1e8-trial Monte Carlo and Pc3D_Hall values): the wall-time median of one case (window
+TCA +- T, two-body model, a 17-point initial grid), with the ratio to CARA's Monte Carlo and
+the CPU time in the note (the machine is shared: CPU is the steadier figure). Cases 1-4 and
+9-10 also with HCW, which shows why eccentric chiefs get the two-body model. The baseline is
+the same question answered the way the tests check it: a numpy Monte Carlo of entries on the
+same two-body grid (``horizon.entries_monte_carlo``), at the sample count that brings its
+standard error to 1 % on case 1. The last rows: the horizon Nc of every epoch of the shipped
+sample pass (CW), per epoch.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import BenchRow, median_seconds
+from rvops.dynamics.cw import cw_stm
+from rvops.dynamics.kepler import kepler_relative_stm
+from rvops.safety.horizon import entries_monte_carlo
+from rvops.safety.horizon_nc import expected_entries, shared_stm
+
+SUITE = "horizon"
+ROOT = Path(__file__).resolve().parents[1]
+CASES = ROOT / "tests/data/alfano_2009/cases.json"
+SAMPLE = ROOT / "recordings/sample_pass.mcap"
+GRID = 17
+TARGET = "<= 50 ms a case; within 3 % of CARA's Monte Carlo (cases 1-8; 9-10 eccentric)"
+
+
+def _cpu_median(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return statistics.median(times)
+
+
+def _case_rows(gm: float, case: dict, repeat: int) -> list[BenchRow]:
+    x, P = np.array(case["rel_ric_tca"]), np.array(case["P_ric_tca"])
+    T, R, k = case["final_time_s"], case["hbr_m"], case["case"]
+    chief = np.array(case["x1_eci"])
+    tau = np.linspace(-T, T, GRID)
+    models = {"two-body": shared_stm(lambda t: kepler_relative_stm(gm, chief, t))}
+    if k in (1, 2, 3, 4, 9, 10):
+        n = case["orbit1"]["n_mean_rad_s"]
+        models["HCW"] = shared_stm(lambda t: cw_stm(n, t))
+    rows = []
+    for name, stm in models.items():
+
+        def one(stm=stm):
+            return expected_entries(x, P, stm, tau, R)
+
+        wall = median_seconds(one, repeat=repeat)
+        cpu = _cpu_median(one, repeat)
+        res = one()
+        ratio = res.nc[0] / case["ref"]["CARA_PcMC"]
+        rows.append(
+            BenchRow(
+                SUITE, f"Alfano {k:2d}: Nc, {name} model", wall, repeat,
+                TARGET if name == "two-body" else "",
+                f"Nc {res.nc[0]:.5g} = {ratio:.4f} x CARA MC, {res.nc[0] / case['ref']['CARA_Pc3D']:.4f} "
+                f"x CARA Pc3D; inside at start {res.p_inside_start[0]:.3g}; CPU {cpu * 1e3:.1f} ms; "
+                f"{res.n_rate_evals} rate evaluations",
+            )
+        )  # fmt: skip
+    return rows
+
+
+def _baseline(gm: float, case: dict, quick: bool) -> BenchRow:
+    x, P = np.array(case["rel_ric_tca"]), np.array(case["P_ric_tca"])
+    T, R = case["final_time_s"], case["hbr_m"]
+    phi = kepler_relative_stm(gm, np.array(case["x1_eci"]), np.linspace(-T, T, 2000))[:, :3]
+    samples = 5_000 if quick else 40_000  # 40k: 1 % standard error at Pc = 0.22
+    t0 = time.perf_counter()
+    mc = entries_monte_carlo(x, P, phi, R, samples, 1)
+    wall = time.perf_counter() - t0
+    return BenchRow(
+        SUITE, f"Alfano {case['case']:2d}: baseline Monte Carlo of entries", wall, 1,
+        "", f"{samples} samples x 2000-point two-body grid: mean entries "
+        f"{mc.mean_entries[0]:.4g} +- {mc.mean_entries_se[0]:.2g}",
+    )  # fmt: skip
+
+
+def _pass_rows(quick: bool) -> list[BenchRow]:
+    from rvops.replay.analyze import analyze_run
+    from rvops.replay.config import AnalysisConfig
+    from rvops.replay.options import AnalysisOptions
+    from rvops.replay.read import read_file
+    from rvops.safety.horizon_pass import horizon_over_epochs
+
+    options = AnalysisOptions(config=AnalysisConfig(horizon_nc=False))
+    result = analyze_run(SAMPLE, options)
+    chief = read_file(SAMPLE, options).metadata.chief_orbit()
+    e = result.epochs
+    n = len(e) if not quick else min(len(e), 300)
+
+    def run():
+        return horizon_over_epochs(
+            e.t_s[:n], e.x[:n], e.P[:n], chief, 1.0, result.hardbody_radius_m
+        )
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = run()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return [
+        BenchRow(
+            SUITE, "sample pass: horizon Nc per epoch (HCW, 1 rev)", wall / n, 1, "",
+            f"{n} epochs in {wall:.2f} s wall, {cpu:.2f} s CPU; {out.n_rate_evals / n:.0f} rate "
+            f"evaluations per epoch; peak Nc {out.nc.max():.3g}",
+        )
+    ]  # fmt: skip
+
+
+def run(quick: bool = False) -> list[BenchRow]:
+    data = json.loads(CASES.read_text())
+    gm, cases = data["gm"], data["cases"]
+    repeat = 3 if quick else 7
+    rows = [r for case in cases for r in _case_rows(gm, case, repeat)]
+    rows.append(_baseline(gm, cases[0], quick))
+    rows += _pass_rows(quick)
+    return rows
