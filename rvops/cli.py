@@ -16,7 +16,8 @@ from rvops import __version__
 from rvops.errors import RvopsError
 
 COMMANDS = (
-    "simulate", "analyze", "view", "export", "report", "nightly", "trade", "plan", "bench",
+    "simulate", "analyze", "view", "export", "conjunction", "report", "nightly", "trade", "plan",
+    "bench",
 )  # fmt: skip
 
 app = typer.Typer(

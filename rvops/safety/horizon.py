@@ -74,6 +74,7 @@ class EntryMonteCarlo:
     p_any_se: np.ndarray
     p_entered_se: np.ndarray
     mean_entries_se: np.ndarray
+    n_samples: int = 0
 
 
 def entries_monte_carlo(
@@ -115,7 +116,7 @@ def entries_monte_carlo(
     return EntryMonteCarlo(
         p_any, p_in, mean_n,
         np.sqrt(p_any * (1 - p_any) / n_samples), np.sqrt(p_in * (1 - p_in) / n_samples),
-        np.sqrt(var_n / n_samples),
+        np.sqrt(var_n / n_samples), int(n_samples),
     )  # fmt: skip
 
 

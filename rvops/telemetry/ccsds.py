@@ -115,12 +115,37 @@ def _write(path: Path, build) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+# Optional CDM 1.0 OD / physical parameters (CCSDS 508.0-B-1, tables 3-5 and 3-6) that some
+# producers set to NaN for "not available" (NASA CARA's sample CDMs do); the library rejects
+# NaN, so such lines are dropped before parsing. A NaN anywhere else still fails.
+CDM_OPTIONAL_NUMERIC = frozenset(
+    [
+        "RECOMMENDED_OD_SPAN", "ACTUAL_OD_SPAN", "OBS_AVAILABLE", "OBS_USED", "TRACKS_AVAILABLE",
+        "TRACKS_USED", "RESIDUALS_ACCEPTED", "WEIGHTED_RMS", "AREA_PC", "AREA_DRG", "AREA_SRP",
+        "MASS", "CD_AREA_OVER_MASS", "CR_AREA_OVER_MASS", "THRUST_ACCELERATION", "SEDR",
+    ]
+)  # fmt: skip
+
+
+def _without_nan_optionals(text: str) -> str:
+    kept = []
+    for line in text.splitlines():
+        key, _, value = line.partition("=")
+        if key.strip() in CDM_OPTIONAL_NUMERIC and value.split()[:1] == ["NaN"]:
+            continue
+        kept.append(line)
+    return "\n".join(kept) + "\n"
+
+
 def _read(path: Path, kind: type):
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with _library_errors(path):
-        message = ccsds_ndm.from_file(str(path))
+        if kind is ccsds_ndm.Cdm:
+            message = ccsds_ndm.from_str(_without_nan_optionals(path.read_text(encoding="utf-8")))
+        else:
+            message = ccsds_ndm.from_file(str(path))
         message.validate()
     if not isinstance(message, kind):
         raise InputError(
@@ -273,14 +298,20 @@ def read_cdm(path: Path) -> Conjunction:
         message_id=str(cdm.header.message_id),
         tca_ns=int(tca),
         relative_state_m=_relative_state(rel.relative_state_vector),
-        collision_probability=float(rel.collision_probability),
-        method=str(rel.collision_probability_method),
+        collision_probability=_optional_float(rel.collision_probability),  # optional keys
+        method=""
+        if rel.collision_probability_method is None
+        else str(rel.collision_probability_method),
         hardbody_radius_m=_hbr_from_comments(rel.comment),
-        orbit_center=str(cdm.body.segments[0].metadata.orbit_center),
+        orbit_center=str(cdm.body.segments[0].metadata.orbit_center or "EARTH"),  # CDM default
         target=objects[0],
         chaser=objects[1],
         comments=tuple(rel.comment),
     )
+
+
+def _optional_float(value) -> float:
+    return float("nan") if value is None else float(value)
 
 
 def _relative_state(v) -> np.ndarray:
@@ -289,9 +320,13 @@ def _relative_state(v) -> np.ndarray:
 
 
 def _hbr_from_comments(comments) -> float:
-    """The hard-body radius of an rvops CDM comment 'HBR = R m' (NaN if absent: CDM 1.0 has
-    no keyword for it)."""
+    """The hard-body radius of a comment 'HBR = R [m]' (rvops' and CARA's CDMs; NaN if absent:
+    CDM 1.0 has no keyword for it)."""
     for line in comments or ():
-        if line.startswith("HBR = "):
-            return float(line.split()[2])
+        key, _, value = line.partition("=")
+        if key.strip() == "HBR" and value.split():
+            try:
+                return float(value.split()[0])
+            except ValueError:
+                return float("nan")
     return float("nan")
