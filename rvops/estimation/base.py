@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError, TimeOrderError
@@ -26,7 +26,9 @@ from rvops.estimation.measurements import Measurement, validate_vector
 from rvops.linalg import check_covariance
 
 DEFAULT_GATE_PROBABILITY = 0.999  # chi2(3) threshold 16.27: 1 false rejection in 1000
-DEFAULT_VELOCITY_SIGMA_MPS = 0.01  # prior 1-sigma per axis on the velocity at the first fix
+# Prior 1-sigma per axis on the velocity at the first fix: diffuse (a few times any relative
+# velocity of proximity operations), so that the first fixes, not the prior, give the velocity.
+DEFAULT_VELOCITY_SIGMA_MPS = 1.0
 DEFAULT_Q_M2_S3 = 1e-12  # white-acceleration PSD: velocity random walk 1e-6 m/s per sqrt(s)
 
 
@@ -36,7 +38,7 @@ def gate_threshold(gate_probability: float | None, dim: int = 3) -> float:
         return np.inf
     if not 0.0 < gate_probability < 1.0:
         raise ConfigError(f"filter: gate_probability must be in (0, 1), got {gate_probability}")
-    return float(chi2.ppf(gate_probability, dim))
+    return float(2.0 * gammaincinv(0.5 * dim, gate_probability))  # chi2.ppf without scipy.stats
 
 
 def prior_from_position(
@@ -75,6 +77,8 @@ def inv3(S: np.ndarray) -> np.ndarray:
 
 class SequentialFilter:
     """Common state, time bookkeeping, initialisation, manoeuvres and gating (module doc)."""
+
+    mean_motion_rad_s: float  # of the chief (subclasses set it; the CW parts of recovery use it)
 
     def __init__(
         self,

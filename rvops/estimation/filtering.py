@@ -11,6 +11,11 @@ The first measurement initialises the filter (position from the fix, velocity pr
 rvops.estimation.base) unless the filter was initialised by the caller; manoeuvres at or
 before that first fix are taken as already contained in the velocity prior and are listed
 in ``unapplied_maneuver_epochs_s``, as are burns after the last measurement.
+
+With a ``RecoveryConfig`` the loop also watches its own innovations after every update and
+re-acquires after a lock-out, detects unknown manoeuvres, follows burn sequences or inflates
+the covariance (``rvops.estimation.recovery``); what it did is in ``nav_event`` /
+``nav_events`` and ``detected_maneuvers``.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import numpy as np
 
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import TimeOrderError
+from rvops.estimation import recovery as rc
 from rvops.estimation.base import SequentialFilter
 from rvops.estimation.measurements import Measurement
 
@@ -48,6 +54,9 @@ class FilterHistory:
     rejected: list[RejectedMeasurement] = field(default_factory=list)
     maneuver_epochs_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     unapplied_maneuver_epochs_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    nav_event: np.ndarray | None = None  # (N,) int8: recovery.EVENT_NAMES code per epoch
+    nav_events: list[rc.NavigationEvent] = field(default_factory=list)
+    detected_maneuvers: list[rc.DetectedManeuver] = field(default_factory=list)
 
     @property
     def n_rejected(self) -> int:
@@ -72,9 +81,11 @@ def run_filter(
     filt: SequentialFilter,
     measurements: Iterable[Measurement],
     maneuvers: Iterable[ImpulsiveManeuver] = (),
+    recovery: rc.RecoveryConfig | None = None,
 ) -> FilterHistory:
     """Filter ``measurements`` (time-ordered; equal times allowed) with ``maneuvers``
     (ImpulsiveManeuver, any order) and return the per-epoch FilterHistory (module doc).
+    ``recovery``: watch the innovations and recover (``rvops.estimation.recovery``).
 
     ``filt`` is a CWKalmanFilter or J2UnscentedFilter; it is left at the last epoch, so the
     caller can keep using it incrementally.
@@ -93,6 +104,9 @@ def run_filter(
     unapplied: list[float] = []
     b = 0
     previous = -np.inf
+    nav = None
+    if recovery is not None:
+        nav = rc.Navigator(filt, measurements, burns, recovery, x, P, accepted)
     for k, m in enumerate(measurements):
         _check_time_order(m.t_s, previous, m, k)
         previous = m.t_s
@@ -106,15 +120,33 @@ def run_filter(
                 filt.apply_maneuver(burns[b])
                 applied.append(burns[b].t_s)
                 b += 1
-            ok, nis[k] = filt.step(m)
-            innovation[k] = filt.last_innovation
-            if not ok:
-                accepted[k] = False
+            nis[k], innovation[k], accepted[k] = _update(filt, m, k, nav)
+            if not accepted[k]:
                 rejected.append(RejectedMeasurement(m.t_s, nis[k], m.record))
         t[k] = filt.t_s
         x[k] = filt.x
         P[k] = filt.P
     unapplied.extend(burn.t_s for burn in burns[b:])
-    return FilterHistory(
+    history = FilterHistory(
         t, x, P, innovation, nis, accepted, rejected, np.array(applied), np.array(unapplied)
     )
+    if nav is not None:
+        history.nav_event, history.nav_events = nav.codes, nav.events
+        history.detected_maneuvers = nav.detected
+    return history
+
+
+def _update(
+    filt: SequentialFilter, m: Measurement, k: int, nav: rc.Navigator | None
+) -> tuple[float, np.ndarray, bool]:
+    """Predict to the fix and update, with the navigator's checks: (NIS, innovation, used)."""
+    filt.predict(m.t_s, m.record)
+    if nav is not None:
+        nav.before_update(k)
+    ok, nis = filt.update(m)
+    innovation = filt.last_innovation
+    if nav is None:
+        return nis, innovation, ok
+    nav.accepted[k] = ok
+    nav.after_update(k, ok, nis)  # a recovery may use the fix after all
+    return nis, innovation, bool(nav.accepted[k])

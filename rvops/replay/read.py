@@ -33,6 +33,9 @@ class Telemetry:
     truth_x: list = field(default_factory=list)
     onboard: list = field(default_factory=list)  # OnboardEstimateRecord
     events: list = field(default_factory=list)  # EventRecord
+    maneuvers_given: bool = (
+        True  # the input has a manoeuvre source (rvops layout, ROS 2 topic/file)
+    )
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,11 @@ def read_file(path: str | Path, options: AnalysisOptions) -> PassInput:
     with _open_reader(path, options) as reader:
         total = sum(reader.summary.message_counts.values()) or None
         telemetry = collect(reader.iter_records(), total, options.quiet)
+        ros2 = bool(options.topic or options.config.topic)
+        maneuver_topic = options.maneuver_topic or options.config.maneuver_topic
+        telemetry.maneuvers_given = not ros2 or maneuver_topic is not None
+        if options.maneuvers is not None:
+            add_maneuver_file(telemetry, options, path)
         recovered = reader.loss.describe() if reader.loss.damaged else None
         origin = Origin(path, sha256_file(path), path.stem, _reader_skipped(reader), recovered)
         return PassInput(reader.metadata, telemetry, origin)
@@ -108,7 +116,8 @@ def collect(records, total: int | None, quiet: bool) -> Telemetry:
         for rec in records:
             bar.update(1)
             if isinstance(rec, MeasurementRecord):
-                telemetry.measurements.append(to_position_measurement(rec))
+                # the reader has validated it (covariance checked once, there)
+                telemetry.measurements.append(to_position_measurement(rec, validated=True))
             elif isinstance(rec, ManeuverRecord):
                 if rec.executed:
                     telemetry.maneuvers.append(to_impulsive_maneuver(rec))
@@ -122,6 +131,23 @@ def collect(records, total: int | None, quiet: bool) -> Telemetry:
             elif isinstance(rec, EventRecord):
                 telemetry.events.append(rec)
     return telemetry
+
+
+def add_maneuver_file(telemetry: Telemetry, options: AnalysisOptions, path: Path) -> None:
+    """The executed burns of ``--maneuvers FILE`` (rvops.replay.maneuver_file) for an input
+    that carries none (ConfigError if it does: two sources of the same burns)."""
+    from rvops.replay.maneuver_file import load_maneuvers
+    from rvops.telemetry.records import to_impulsive_maneuver
+
+    if telemetry.maneuvers or telemetry.not_executed:
+        raise ConfigError(
+            f"--maneuvers {options.maneuvers}: {path} already carries its manoeuvres; "
+            "--maneuvers is for input without them (ROS 2 bags)"
+        )
+    records = load_maneuvers(options.maneuvers, options.config)
+    telemetry.maneuvers.extend(to_impulsive_maneuver(m) for m in records if m.executed)
+    telemetry.not_executed.extend(m for m in records if not m.executed)
+    telemetry.maneuvers_given = True
 
 
 def require_data(pass_input: PassInput, options: AnalysisOptions) -> None:
@@ -171,7 +197,11 @@ def _open_reader(path: Path, options: AnalysisOptions):
             frame=options.frame or cfg.frame,
             point_sigma_m=cfg.point_sigma_m,
             recover=options.recover,
+            maneuver_topic=options.maneuver_topic or cfg.maneuver_topic,
+            maneuver_sigmas=(cfg.maneuver_magnitude_sigma_frac, cfg.maneuver_pointing_sigma_rad),
         )
+    if options.maneuver_topic:
+        raise ConfigError("--maneuver-topic applies to ROS 2 input only: give --topic too")
     if options.frame:
         raise ConfigError("--frame applies to ROS 2 input only: give the topic with --topic")
     from rvops.telemetry.mcap_io import open_run

@@ -22,6 +22,7 @@ from rvops.replay.versions import (
     SUMMARY_SCHEMA_VERSION,
     layout_versions,
 )
+from rvops.safety.states import STATE_NAMES, worst_state
 
 # Parquet key-value metadata of the epoch table (docs/recording-layout.md).
 EPOCH_TABLE_LAYOUT_KEY = "rvops.epoch_table_layout_version"
@@ -72,6 +73,17 @@ EPOCH_TABLE_UNITS: dict[str, str] = {
     "accepted": "",
     "maneuver": "",
     "position_error_m": "m",
+    "state_reason": "",
+    "armed": "",
+    "in_corridor": "",
+    "nis_window_mean": "1",
+    "nis_window_limit": "1",
+    "rejected_run": "1",
+    "rejected_fraction": "1",
+    "time_since_accepted_s": "s",
+    "covariance_growth": "1",
+    "nav_reasons": "",
+    "nav_event": "",
 }
 
 
@@ -99,6 +111,9 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
         "horizon_pc": epochs.horizon_pc,
         **horizon_nc_columns(epochs),
         "state": pl.Series("state", epochs.state.astype(str), dtype=pl.Utf8),
+        "state_reason": pl.Series("state_reason", epochs.state_reason.astype(str), dtype=pl.Utf8),
+        "armed": epochs.armed.astype(bool),
+        "in_corridor": epochs.in_corridor.astype(bool),
         "p_fault": epochs.p_fault,
         "in_risk_window": epochs.in_risk_window.astype(bool),
         "p_ct": epochs.p_ct,
@@ -108,6 +123,17 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
         "maneuver": epochs.maneuver.astype(bool),
     }
     cols |= {covariance_column(i, j): epochs.P[:, i, j] for i, j in COV_OFF_DIAGONAL}
+    nav = epochs.navigation
+    cols |= {
+        "nis_window_mean": nav.nis_window_mean,
+        "nis_window_limit": nav.nis_window_limit,
+        "rejected_run": nav.rejected_run.astype(np.int64),
+        "rejected_fraction": nav.rejected_fraction,
+        "time_since_accepted_s": nav.time_since_accepted_s,
+        "covariance_growth": nav.covariance_growth,
+        "nav_reasons": nav.reasons.astype(np.int64),
+        "nav_event": pl.Series("nav_event", nav.event.astype(str), dtype=pl.Utf8),
+    }
     if epochs.truth_x is not None:
         cols["position_error_m"] = position_error_m(epochs)
     return pl.DataFrame(cols)
@@ -141,10 +167,84 @@ def time_on_collision_trajectory_s(epochs: EpochArrays, pc_level: float) -> floa
     """
     if len(epochs) == 0:
         return 0.0
+    return float(np.sum(epoch_durations_s(epochs)[epochs.pc_max >= pc_level]))
+
+
+def epoch_durations_s(epochs: EpochArrays) -> np.ndarray:
+    """(N,) how long each epoch's values hold: until the next epoch; the last one the median
+    epoch spacing."""
     dt = np.diff(epochs.t_s)
-    last = float(np.median(dt)) if dt.size else 0.0
-    dt = np.append(dt, last)
-    return float(np.sum(dt[epochs.pc_max >= pc_level]))
+    return np.append(dt, float(np.median(dt)) if dt.size else 0.0)
+
+
+def _peak(epochs: EpochArrays, mask: np.ndarray) -> tuple[float | None, float | None]:
+    """(max Pc, its time) over the epochs in ``mask`` (None, None if there are none)."""
+    idx = np.flatnonzero(mask & np.isfinite(epochs.pc_max))
+    if idx.size == 0:
+        return None, None
+    k = idx[int(np.argmax(epochs.pc_max[idx]))]
+    return float(epochs.pc_max[k]), float(epochs.t_s[k])
+
+
+def pass_worst_state(epochs: EpochArrays) -> str | None:
+    """The most severe state of the pass (``rvops.safety.states.SEVERITY``) over the armed
+    epochs: the start-up CAUTION of a converging filter is not a verdict on the pass (as for
+    ``peak_pc``); NAV_DEGRADED counts at any epoch."""
+    state = epochs.state.astype(str)
+    return worst_state(state[epochs.armed | (state == "NAV_DEGRADED")]) or worst_state(state)
+
+
+def time_in_states_s(epochs: EpochArrays) -> dict[str, float]:
+    """Seconds spent in each state that occurs (``epoch_durations_s``), in state order."""
+    dur = epoch_durations_s(epochs)
+    state = epochs.state.astype(str)
+    return {s: float(dur[state == s].sum()) for s in STATE_NAMES if np.any(state == s)}
+
+
+def became_healthy(epochs: EpochArrays) -> bool:
+    """Was the navigation healthy at some armed epoch (after the filter's start-up)?"""
+    return bool(np.any(~epochs.navigation.degraded & epochs.armed))
+
+
+def navigation_summary(result: AnalysisResult) -> dict[str, Any]:
+    """The navigation part of the summary: degraded time, rejections, recoveries."""
+    epochs = result.epochs
+    nav = epochs.navigation
+    dur = epoch_durations_s(epochs)
+    degraded = nav.degraded
+    n_meas = int(result.measurements.t_s.shape[0])
+    return {
+        "degraded_time_s": float(dur[degraded].sum()),
+        "degraded_epochs": int(np.count_nonzero(degraded)),
+        "first_degraded_time_s": _first_time(epochs, degraded),
+        "ever_healthy": became_healthy(epochs),
+        "final_healthy": bool(not degraded[-1]) if len(epochs) else False,
+        "rejected_fix_fraction": result.rejected_count / n_meas if n_meas else 0.0,
+        "events": [{"t_s": ev.t_s, "kind": ev.name, "text": ev.text} for ev in result.nav_events],
+        "detected_maneuvers": [
+            {
+                "t_s": d.t_s,
+                "detected_t_s": d.detected_t_s,
+                "dv_ric_mps": [float(v) for v in d.dv_ric_mps],
+                "dv_sigma_mps": [float(v) for v in np.sqrt(np.diag(d.dv_cov))],
+                "statistic": d.statistic,
+            }
+            for d in result.detected_maneuvers
+        ],
+    }
+
+
+def verdict(result: AnalysisResult) -> dict[str, Any]:
+    """The pass's verdict fields of the summary: worst state, time per state, navigation."""
+    navigation = navigation_summary(result)
+    return {
+        "worst_state": pass_worst_state(result.epochs),
+        "time_in_state_s": time_in_states_s(result.epochs),
+        "nav_degraded_time_s": navigation["degraded_time_s"],
+        "rejected_fix_fraction": navigation["rejected_fix_fraction"],
+        "navigation": navigation,
+        "abort_recommendation_count": len(result.aborts),
+    }
 
 
 def summary(result: AnalysisResult) -> dict[str, Any]:
@@ -152,7 +252,8 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
     epochs = result.epochs
     cfg = result.config
     n = len(epochs)
-    peak = int(np.nanargmax(epochs.pc_max)) if n and np.any(np.isfinite(epochs.pc_max)) else None
+    peak_pc, peak_t = _peak(epochs, epochs.armed)
+    unarmed_pc, unarmed_t = _peak(epochs, ~epochs.armed)
     out: dict[str, Any] = {
         "schema_version": SUMMARY_SCHEMA_VERSION,
         "input": str(result.input_path),
@@ -169,8 +270,10 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "epochs": n,
         "total_collision_probability": result.totals.get("goggin_eq12"),
         "total_collision_probability_formulas": dict(result.totals),
-        "peak_pc": float(epochs.pc_max[peak]) if peak is not None else None,
-        "peak_pc_time_s": float(epochs.t_s[peak]) if peak is not None else None,
+        "peak_pc": peak_pc,
+        "peak_pc_time_s": peak_t,
+        "peak_pc_unarmed": unarmed_pc,
+        "peak_pc_unarmed_time_s": unarmed_t,
         "time_on_collision_trajectory_s": time_on_collision_trajectory_s(
             epochs, cfg["collision_trajectory_pc"]
         ),
@@ -179,6 +282,7 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "abort_time_s": _first_time(epochs, epochs.state == "ABORT"),
         "captured_time_s": _first_time(epochs, epochs.state == "CAPTURED"),
         "final_state": str(epochs.state[-1]) if n else None,
+        **verdict(result),
         "abort_recommendations": [
             {
                 "t_s": a.t_s,
