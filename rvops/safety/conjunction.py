@@ -27,6 +27,7 @@ object 1's rotating RIC frame (``frames.inertial_delta_to_ric``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,7 +138,11 @@ def _q_function(mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def usage_violations_2d(
-    x_rel: np.ndarray, P_rel: np.ndarray, period_min_s: float, stm, npd: bool = False
+    x_rel: np.ndarray,
+    P_rel: np.ndarray,
+    period_min_s: float,
+    stm: Callable[[np.ndarray], np.ndarray],
+    npd: bool = False,
 ) -> UsageViolations2D:
     """The indicators for the relative state x_rel (6,), covariance P_rel (6, 6) at TCA.
 

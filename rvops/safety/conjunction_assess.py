@@ -31,7 +31,7 @@ from rvops.safety.conjunction import (
     usage_violations_2d,
 )
 from rvops.safety.horizon import EntryMonteCarlo, entries_monte_carlo
-from rvops.safety.horizon_nc import expected_entries, shared_stm
+from rvops.safety.horizon_nc import Stm, expected_entries, shared_stm
 from rvops.safety.probability import pc_sphere
 
 N_SE = 4.0  # Monte Carlo vs Nc: standard errors allowed
@@ -79,8 +79,10 @@ def default_window_s(mu: float, state1: ArrayLike, state2: ArrayLike) -> float:
     return 0.5 * min(periods)
 
 
-def _instant_max(x, P, stm, tau, radius_m) -> tuple[float, float]:
-    phi = stm(None, tau)
+def _instant_max(
+    x: np.ndarray, P: np.ndarray, stm: Stm, tau: np.ndarray, radius_m: float
+) -> tuple[float, float]:
+    phi = stm(np.zeros(tau.size, np.int64), tau)
     means = phi @ x
     covs = phi[:, :3] @ P @ np.swapaxes(phi[:, :3], -1, -2)
     pc = pc_sphere(means[:, :3], covs, radius_m)
@@ -111,7 +113,7 @@ def assess_conjunction(
     r, v = s2[:3] - s1[:3], s2[3:] - s1[3:]
     periods = [2 * default_window_s(mu, s, s) for s in (s1, s2)]
     usage = usage_violations_2d(
-        x, P, min(periods), lambda tau: stm(None, tau),
+        x, P, min(periods), lambda tau: stm(np.zeros(tau.size, np.int64), tau),
         not_positive_definite(cov1_inertial, cov2_inertial, cov_in),
     )  # fmt: skip
     pc2d = pc_2d_foster(r, v, cov_in[:3, :3], radius_m)
