@@ -25,6 +25,7 @@ SUITES = (
     "assessment",
     "horizon",
     "filters",
+    "consistency",
     "simulate",
     "analyze",
     "long_pass",

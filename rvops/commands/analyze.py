@@ -97,9 +97,13 @@ def main(
         recover=recover,
         quiet=quiet,
     )
-    analyzed = analyze_file(input, output, options, chief_oem=chief_oem)
+    analyzed = analyze_file(
+        input, output, options, chief_oem=chief_oem, other_inputs=[config, chief_oem]
+    )
     if analyzed.result.recovered:
         print(f"rvops: warning: {input}: {analyzed.result.recovered}", file=sys.stderr)
+    for line in analyzed.result.input_warning_lines:
+        print(f"rvops: warning: {input}: {line}", file=sys.stderr)
     warning = analyzed.navigation_warning()
     if warning:
         print(f"rvops: warning: {input}: {warning}", file=sys.stderr)

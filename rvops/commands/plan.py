@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from rvops.atomic import atomic_path
+from rvops.atomic import atomic_path, check_outputs
 from rvops.config.toml_file import to_toml
 from rvops.extras import require_extra
 from rvops.guidance.safe_lp import plan, plan_table
@@ -37,6 +37,7 @@ def main(
     """Breger-How safe trajectory optimisation (MILP, HiGHS): write PLAN.json."""
     if plot is not None:
         require_extra("report", "rvops plan --plot")
+    check_outputs([p for p in (output, scenario_out, plot) if p is not None], [plan_file])
     plan_input = load_plan(plan_file)
     problem = plan_input.problem
     result = plan(problem, get_mode(mode))

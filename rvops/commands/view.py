@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from rvops.atomic import check_outputs
 from rvops.replay.viewer import check_recording, open_in_viewer, screenshot, serve_web
 
 
@@ -44,6 +45,7 @@ def main(
     the command says so and exits 1."""
     check_recording(recording)
     if screenshot_png is not None:
+        check_outputs([screenshot_png], [recording])
         method = screenshot(recording, screenshot_png, at)
         typer.echo(f"wrote {screenshot_png} ({method})")
     elif web:

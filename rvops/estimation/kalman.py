@@ -21,7 +21,7 @@ from rvops.estimation.base import (
     SequentialFilter,
 )
 from rvops.estimation.measurements import Measurement, PositionMeasurement
-from rvops.estimation.process_noise import cw_transition, white_acceleration_q
+from rvops.estimation.process_noise import ProcessNoise, cw_transition
 
 _I6 = np.eye(6)
 _POSITION_H = PositionMeasurement.H
@@ -76,9 +76,14 @@ class CWKalmanFilter(SequentialFilter):
         gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
         initial_velocity_mps: ArrayLike = (0.0, 0.0, 0.0),
         initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
+        process_noise: ProcessNoise | None = None,
     ) -> None:
         super().__init__(
-            q_m2_s3, gate_probability, initial_velocity_mps, initial_velocity_sigma_mps
+            q_m2_s3,
+            gate_probability,
+            initial_velocity_mps,
+            initial_velocity_sigma_mps,
+            process_noise,
         )
         if not (np.isfinite(mean_motion_rad_s) and mean_motion_rad_s > 0.0):
             raise ConfigError(f"CW filter: mean_motion_rad_s must be > 0, got {mean_motion_rad_s}")
@@ -91,7 +96,7 @@ class CWKalmanFilter(SequentialFilter):
             self.x,
             self.P,
             cw_transition(self.mean_motion_rad_s, dt),
-            white_acceleration_q(self.mean_motion_rad_s, dt, self.q_m2_s3),
+            self.process_q(dt),
         )
 
     def _innovation(self, measurement: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

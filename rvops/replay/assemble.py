@@ -8,7 +8,7 @@ from rvops import __version__
 from rvops.replay.config import AnalysisConfig
 from rvops.replay.events import build_events, navigation_notes, state_reasons
 from rvops.replay.options import AnalysisOptions
-from rvops.replay.read import PassInput, Telemetry, truth_at
+from rvops.replay.read import Origin, PassInput, Telemetry, truth_at
 from rvops.replay.result import (
     AnalysisResult,
     EpochArrays,
@@ -51,7 +51,7 @@ def build_result(
     )
     measurements = measurement_series(pass_input.telemetry, estimates, options)
     aborts = list(monitor_result.aborts)
-    notes = telemetry_notes(pass_input.telemetry, skipped, origin.recovered)
+    notes = telemetry_notes(pass_input.telemetry, skipped, origin)
     notes += [Event(0.0, "WARN", f"model outside its validity: {w}") for w in model_warnings]
     notes += [Event(0.0, "INFO", f"model: {n}") for n in (() if model is None else model.notes)]
     return AnalysisResult(
@@ -66,7 +66,7 @@ def build_result(
         hardbody_radius_m=assessment_config.hardbody_radius_m,
         box_half_extents_m=np.asarray(assessment_config.box, dtype=float),
         p_fault_per_observation=exposure.p_fault_per_observation,
-        p_fault_at_maneuver=exposure.p_fault_at_maneuver,
+        p_fault_per_maneuver=exposure.p_fault_per_maneuver,
         config=options.config.as_dict(),
         epochs=epochs,
         measurements=measurements,
@@ -84,6 +84,9 @@ def build_result(
         ),
         skipped=skipped,
         recovered=origin.recovered,
+        lost_messages=origin.lost_messages,
+        input_warnings=dict(pass_input.telemetry.odd.counts),
+        input_warning_lines=pass_input.telemetry.odd.lines(),
         rvops_version=__version__,
         central_body=meta.central_body,
         chief_elements={k: float(v) for k, v in meta.chief_elements.items()},
@@ -252,7 +255,7 @@ def predicted_arcs(assessment, cfg: AnalysisConfig) -> PredictedArcs:
     )
 
 
-def telemetry_notes(telemetry: Telemetry, skipped: dict, recovered: str | None) -> list[Event]:
+def telemetry_notes(telemetry: Telemetry, skipped: dict, origin: Origin) -> list[Event]:
     """Event-log lines about the input itself: telemetry events, commanded burns that were not
     executed, records skipped while reading, what --recover lost."""
     notes = [
@@ -267,9 +270,11 @@ def telemetry_notes(telemetry: Telemetry, skipped: dict, recovered: str | None) 
                 f"manoeuvre [{m.kind}] commanded but not executed ({m.record})",
             )
         )
+    notes += [Event(0.0, "WARN", f"odd input: {line}") for line in telemetry.odd.lines()]
     if skipped:
         text = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items()))
         notes.append(Event(0.0, "WARN", f"records skipped or reordered while reading: {text}"))
-    if recovered:
-        notes.append(Event(0.0, "ERROR", f"damaged input, analysed what was readable: {recovered}"))
+    if origin.recovered:
+        lost = "an unknown number of" if origin.lost_messages is None else origin.lost_messages
+        notes.append(Event(0.0, "WARN", f"damaged input: {lost} messages lost; {origin.recovered}"))
     return notes

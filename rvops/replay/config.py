@@ -62,11 +62,16 @@ class AnalysisConfig:
         0.5  # Pc at or above which an epoch counts as "on a collision trajectory"
     )
     p_fault_per_observation: float | None = None  # None: from the run metadata
-    p_fault_at_maneuver: float | None = None  # None: from the run metadata
+    p_fault_per_maneuver: float | None = None  # None: from the run metadata
     hardbody_radius_m: float | None = None  # None: from the run metadata
     box_half_extents_m: tuple[float, float, float] | None = None  # None: from the run metadata
     gate_probability: float | None = 0.999  # filter's chi2(3) NIS gate probability (None: no gate)
-    q_m2_s3: float = 1e-12  # filter's white-acceleration PSD (velocity random walk)
+    # filter's white-acceleration PSD per axis, m^2/s^3; None: derived at every time update from
+    # the pass's unmodelled-acceleration budget (docs/filters.md, "Process noise")
+    q_m2_s3: float | None = None
+    # RMS per RIC axis, m/s^2, of accelerations the pass's dynamics do not describe (solar
+    # radiation pressure, drag of a real pass, thruster leaks): added to the budget
+    unmodelled_accel_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # filter's velocity prior (1 sigma per axis) at the first fix: diffuse by default, so the
     # velocity comes from the first fixes (docs/filters.md, "Initialisation")
     initial_velocity_sigma_mps: float = 1.0
@@ -119,7 +124,7 @@ class AnalysisConfig:
         out = {f.name: getattr(self, f.name) for f in fields(self)}
         if out["capture_corridor"] is not None:
             out["capture_corridor"] = dict(out["capture_corridor"])
-        for key in ("box_half_extents_m", "point_sigma_m"):
+        for key in ("box_half_extents_m", "point_sigma_m", "unmodelled_accel_mps2"):
             if out[key] is not None:
                 out[key] = list(out[key])
         return out
@@ -137,6 +142,10 @@ def _table(value) -> dict[str, Any]:
 
 def _triple(value) -> tuple[float, float, float]:
     return expect_vector(value, 3, low=0.0, low_open=True)
+
+
+def _nonnegative_triple(value) -> tuple[float, float, float]:
+    return expect_vector(value, 3, scalar_ok=True, low=0.0)
 
 
 def _point_sigma(value) -> tuple[float, float, float]:
@@ -190,14 +199,15 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
     "ellipsoid_k": ("monitor", _POSITIVE),
     "collision_trajectory_pc": ("monitor", _OPEN_PROBABILITY),
     "p_fault_per_observation": ("risk", _optional(_PROBABILITY)),
-    "p_fault_at_maneuver": ("risk", _optional(_PROBABILITY)),
+    "p_fault_per_maneuver": ("risk", _optional(_PROBABILITY)),
     "hardbody_radius_m": ("target", _optional(_POSITIVE)),
     "box_half_extents_m": ("target", _optional(_triple)),
     "gate_probability": (
         "filter",
         _optional(partial(expect_number, low=0.0, high=1.0, low_open=True, high_open=True)),
     ),
-    "q_m2_s3": ("filter", partial(expect_number, low=0.0)),
+    "q_m2_s3": ("filter", _optional(partial(expect_number, low=0.0))),
+    "unmodelled_accel_mps2": ("filter", _nonnegative_triple),
     "initial_velocity_sigma_mps": ("filter", _POSITIVE),
     "topic": ("ros2", _optional(partial(expect_string, nonempty=True))),
     "frame": ("ros2", _optional(partial(expect_string, choices=("RIC", "LVLH")))),

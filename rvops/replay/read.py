@@ -18,6 +18,7 @@ import numpy as np
 
 from rvops.errors import ConfigError, MissingTopicError
 from rvops.replay.options import AnalysisOptions
+from rvops.telemetry.bounds import OddInputs
 from rvops.telemetry.memory import MEMORY_SOURCE, RecordStream
 from rvops.telemetry.records import RunMetadata
 
@@ -33,6 +34,7 @@ class Telemetry:
     truth_x: list = field(default_factory=list)
     onboard: list = field(default_factory=list)  # OnboardEstimateRecord
     events: list = field(default_factory=list)  # EventRecord
+    odd: OddInputs = field(default_factory=OddInputs)  # odd-but-possible records, counted
     maneuvers_given: bool = (
         True  # the input has a manoeuvre source (rvops layout, ROS 2 topic/file)
     )
@@ -47,6 +49,7 @@ class Origin:
     stem: str  # run id stem
     skipped: dict  # reason -> records dropped or reordered while reading
     recovered: str | None = None  # what --recover salvaged and lost, None if undamaged
+    lost_messages: int | None = 0  # messages --recover could not read (None: unknown)
 
 
 @dataclass
@@ -77,8 +80,12 @@ def read_file(path: str | Path, options: AnalysisOptions) -> PassInput:
         telemetry.maneuvers_given = not ros2 or maneuver_topic is not None
         if options.maneuvers is not None:
             add_maneuver_file(telemetry, options, path)
-        recovered = reader.loss.describe() if reader.loss.damaged else None
-        origin = Origin(path, sha256_file(path), path.stem, _reader_skipped(reader), recovered)
+        loss = reader.loss
+        recovered = loss.describe() if loss.damaged else None
+        lost = loss.messages_lost if loss.damaged else 0
+        origin = Origin(
+            path, sha256_file(path), path.stem, _reader_skipped(reader), recovered, lost
+        )
         return PassInput(reader.metadata, telemetry, origin)
 
 
@@ -99,7 +106,8 @@ def read_records(
 
 
 def collect(records, total: int | None, quiet: bool) -> Telemetry:
-    """Sort validated records by kind into the estimation layer's objects (progress bar)."""
+    """Sort validated records by kind into the estimation layer's objects (progress bar), and
+    count the odd-but-possible ones (``bounds.OddInputs``)."""
     from rvops.progress import progress_bar
     from rvops.telemetry.records import (
         EventRecord,
@@ -115,6 +123,7 @@ def collect(records, total: int | None, quiet: bool) -> Telemetry:
     with progress_bar(total, "read", quiet, unit="msg") as bar:
         for rec in records:
             bar.update(1)
+            telemetry.odd.note_record(rec)
             if isinstance(rec, MeasurementRecord):
                 # the reader has validated it (covariance checked once, there)
                 telemetry.measurements.append(to_position_measurement(rec, validated=True))

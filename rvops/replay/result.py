@@ -172,7 +172,7 @@ class AnalysisResult:
     hardbody_radius_m: float
     box_half_extents_m: np.ndarray  # (3,)
     p_fault_per_observation: float
-    p_fault_at_maneuver: float
+    p_fault_per_maneuver: float
     config: dict  # AnalysisConfig.as_dict()
     epochs: EpochArrays
     measurements: MeasurementSeries
@@ -184,6 +184,9 @@ class AnalysisResult:
     events: list[Event] = field(default_factory=list)
     skipped: dict[str, int] = field(default_factory=dict)  # reason -> records skipped
     recovered: str | None = None  # what --recover salvaged/lost, or None
+    lost_messages: int | None = 0  # messages of a damaged input not read (None: unknown)
+    input_warnings: dict[str, int] = field(default_factory=dict)  # odd records: kind -> count
+    input_warning_lines: list[str] = field(default_factory=list)  # one line per kind
     rvops_version: str = ""
     # the free-drift model used and every model used outside its validity (warnings)
     model_validity: dict = field(default_factory=lambda: dict(UNKNOWN_MODEL_VALIDITY))

@@ -4,9 +4,9 @@ one does not. Kept apart so that the summary can name all three without importin
 
 from __future__ import annotations
 
-RECORDING_LAYOUT_VERSION = 2
+RECORDING_LAYOUT_VERSION = 3
 EPOCH_TABLE_LAYOUT_VERSION = 2
-SUMMARY_SCHEMA_VERSION = 2
+SUMMARY_SCHEMA_VERSION = 3
 
 
 def layout_versions() -> dict[str, int]:

@@ -31,6 +31,7 @@ from rvops.frames import to_ric
 from rvops.guidance.approach import ei_orbit_state
 from rvops.sim.overrides import apply_overrides
 from rvops.sim.phases import EiSpiralPhase, Phase, duration, read_phases
+from rvops.telemetry.bounds import EARLIEST_UTC, LATEST_UTC, parse_utc_ns, utc_problem
 
 DEFAULT_EPOCH_UTC = "2030-01-01T00:00:00Z"
 # Truth models of the simulator: nonlinear two-body + J2 [+ drag], or closed-form HCW.
@@ -83,7 +84,8 @@ class SensorConfig:
 @dataclass(frozen=True)
 class OnboardConfig:
     filter: str  # "kf" | "ukf"
-    q_m2_s3: float
+    q_m2_s3: float | None  # None: from the acceleration budget (docs/filters.md)
+    unmodelled_accel_mps2: tuple[float, float, float]  # RMS per RIC axis added to the budget
     gate_probability: float | None  # None: no gate
     initial_velocity_sigma_mps: float
 
@@ -99,7 +101,7 @@ class SafetyConfig:
     hardbody_radius_m: float
     box_half_extents_m: tuple[float, float, float]
     p_fault_per_observation: float
-    p_fault_maneuver: float
+    p_fault_per_maneuver: float
 
 
 @dataclass(frozen=True)
@@ -236,13 +238,16 @@ def _run(r: TableReader, model: str, period_s: float) -> RunConfig:
 
 
 def _check_epoch(r: TableReader, epoch: str) -> None:
-    body = epoch[:-1] if epoch.endswith("Z") else None
     try:
-        if body is None:
-            raise ValueError
-        np.datetime64(body, "ns")
+        problem = utc_problem(parse_utc_ns(epoch))
     except ValueError:
-        r.fail("epoch_utc", f"expected ISO-8601 UTC like '2030-01-01T00:00:00Z', got {show(epoch)}")
+        problem = "not ISO-8601 UTC"
+    if problem:
+        r.fail(
+            "epoch_utc",
+            f"expected ISO-8601 UTC like '2030-01-01T00:00:00Z' from {EARLIEST_UTC} to "
+            f"{LATEST_UTC}, got {show(epoch)} ({problem})",
+        )
 
 
 def _chief(r: TableReader, model: str) -> ChiefOrbit:
@@ -363,7 +368,8 @@ def _onboard(r: TableReader, model: str) -> OnboardConfig:
     gate = r.number("gate_probability", 0.999, positive=True, max_value=1.0)
     cfg = OnboardConfig(
         kind,
-        r.number("q_m2_s3", 1e-12, min_value=0.0),
+        r.number("q_m2_s3", None, min_value=0.0),
+        tuple(r.vector("unmodelled_accel_mps2", 3, [0.0] * 3, scalar_ok=True, min_value=0.0)),
         None if gate >= 1.0 else gate,
         r.number("initial_velocity_sigma_mps", 0.01, positive=True),
     )
@@ -396,7 +402,7 @@ def _safety(r: TableReader) -> SafetyConfig:
     radius = r.number("hardbody_radius_m", positive=True)
     box = r.vector("box_half_extents_m", 3, [radius] * 3, scalar_ok=True, positive=True)
     p_obs = r.number("p_fault_per_observation", 0.0, min_value=0.0, max_value=1.0)
-    p_man = r.number("p_fault_maneuver", p_obs, min_value=0.0, max_value=1.0)
+    p_man = r.number("p_fault_per_maneuver", p_obs, min_value=0.0, max_value=1.0)
     r.finish()
     return SafetyConfig(radius, tuple(float(v) for v in box), p_obs, p_man)
 

@@ -24,7 +24,7 @@ CONFIG = """[target]
 hardbody_radius_m = 2.0
 [risk]
 p_fault_per_observation = 1e-4
-p_fault_at_maneuver = 1e-4
+p_fault_per_maneuver = 1e-4
 """
 
 
