@@ -12,7 +12,7 @@ from rvops.atomic import atomic_path, check_outputs
 from rvops.config.toml_file import to_toml
 from rvops.extras import require_extra
 from rvops.guidance.safe_lp import plan, plan_table
-from rvops.guidance.safe_modes import MODES, TABLE1_MODES, get_mode
+from rvops.guidance.safe_modes import DEFAULT_MODE, LONG_HORIZON_REVS, MODES, TABLE1_MODES, get_mode
 from rvops.plan.documents import plan_document, scenario_document
 from rvops.plan.plan_file import load_plan
 
@@ -20,9 +20,14 @@ from rvops.plan.plan_file import load_plan
 def main(
     plan_file: Annotated[Path, typer.Argument(help="PLAN.toml (docs/planning.md).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="PLAN.json to write.")],
-    mode: Annotated[str, typer.Option("--mode", help=f"One of: {', '.join(MODES)}.")] = (
-        "active_optimized"
-    ),
+    mode: Annotated[
+        str,
+        typer.Option(
+            "--mode",
+            help=f"One of: {', '.join(MODES)}. The default ends every abort on a closed "
+            "relative orbit: passively safe for as long as HCW holds (docs/planning.md).",
+        ),
+    ] = DEFAULT_MODE,
     table: Annotated[
         bool, typer.Option("--table", help="Also solve every Table 1 mode and print it.")
     ] = False,
@@ -55,7 +60,8 @@ def main(
     if not quiet:
         typer.echo(
             f"{output}: mode {result.mode}, nominal {result.nominal_cost_mmps:.2f} mm/s, safety "
-            f"{sum(result.safety_cost_mmps.values()):.2f} mm/s, P_col {result.p_col:.4f}, "
+            f"{sum(result.safety_cost_mmps.values()):.2f} mm/s, P_col {result.p_col:.4f} "
+            f"(>= {LONG_HORIZON_REVS} orbits: {result.p_col_long:.4f}), "
             f"solved in {result.solve_time_s:.2f} s ({result.strategy}: {result.status})",
             err=True,
         )

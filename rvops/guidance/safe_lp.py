@@ -29,8 +29,9 @@ from scipy.optimize import Bounds, LinearConstraint, OptimizeResult, milp
 from rvops.errors import ConfigError, InfeasibleError, SolverError
 from rvops.guidance import safe_lp_build as build
 from rvops.guidance.safe_lp_build import Cut, Rows
-from rvops.guidance.safe_metrics import collision_report
+from rvops.guidance.safe_metrics import collision_report, unresolved_failure_steps
 from rvops.guidance.safe_modes import (
+    LONG_HORIZON_REVS,
     Mode,
     SafeSequence,
     get_mode,
@@ -86,6 +87,12 @@ class PlanResult:
     signed_mmps: np.ndarray | None = field(repr=False, default=None)  # the solver's signed s
     strategy: str = "milp"  # how eq. 14 was solved: milp, milp_incumbent, fixed_faces (+ why)
     mip_gap: float = 0.0  # relative MIP gap of the final solve (nan for the fixed_faces LP)
+    # the same over the long horizon (safe_metrics: >= LONG_HORIZON_REVS orbits after each
+    # safe sequence, until the drift has left); unresolved: still in reach at MAX_DRIFT_REVS
+    p_col_long: float = 0.0
+    p_col_long_by_sequence: dict[str, float] = field(default_factory=dict)
+    colliding_failure_steps_long: dict[str, list[int]] = field(default_factory=dict)
+    long_horizon_unresolved_steps: list[int] = field(default_factory=list)
 
 
 def plan(
@@ -411,6 +418,7 @@ def _result(
             safe[seq.name] = np.zeros((0, 3))
     costs = {k: float(np.abs(v).sum() / build.MM) for k, v in safe.items()}
     pc, by_seq, colliding = collision_report(p, mode, seqs, s)
+    pc_long, by_seq_long, colliding_long = collision_report(p, mode, seqs, s, long=True)
     status, gap = _status(strategy, limited, res)
     return PlanResult(
         mode=mode.name,
@@ -429,6 +437,10 @@ def _result(
         p_col_by_sequence=by_seq,
         p_col_overbound=p_col_overbound(p),
         colliding_failure_steps=colliding,
+        p_col_long=pc_long,
+        p_col_long_by_sequence=by_seq_long,
+        colliding_failure_steps_long=colliding_long,
+        long_horizon_unresolved_steps=unresolved_failure_steps(p, mode, seqs, s),
         problem=p,
         mode_spec=mode,
         sequences=seqs,
@@ -455,6 +467,7 @@ def plan_table(p: PlanProblem, modes: Iterable[str | Mode]) -> str:
         ("Nominal cost (mm/s)", [f"{r.nominal_cost_mmps:.2f}" for r in results]),
         ("Safety cost (mm/s)", [f"{sum(r.safety_cost_mmps.values()):.2f}" for r in results]),
         ("P(collision)", [f"{r.p_col:.4f}" for r in results]),
+        (f"P(coll.), >= {LONG_HORIZON_REVS} orbits", [f"{r.p_col_long:.4f}" for r in results]),
         ("Solve time (s)", [f"{r.solve_time_s:.2f}" for r in results]),
     ]
     width = max(12, *(len(r.mode) for r in results))

@@ -3,8 +3,22 @@
 A mode says which abort trajectory follows a failure at step T in F: none (no safety
 constraints), passive drift (thrusters off), a fixed a-priori sequence (eq. 13), one sequence
 optimised jointly with the nominal plan (eq. 15), or one optimised sequence per thruster
-direction (eq. 23); whether the abort must end on a closed relative orbit (eq. 16); and whether
-the safety constraints are posed for a sample of initial states (sec. V.A).
+direction (eq. 23); whether the abort must end on a closed relative orbit (eq. 16); whether
+the safety constraints are posed for a sample of initial states (sec. V.A); and over how long.
+
+Breger & How impose eq. 14 over the safety horizon S (one orbit in Table 1) and say so:
+passive safety holds for the horizon it is imposed over. An abort that is safe for one orbit
+can re-enter later (the slow drift of a non-closed relative orbit brings it back). Every
+mode's P_col is therefore also reported over a long horizon
+(``safe_metrics.collision_report(..., long=True)``): the mode's horizon and, after the safe
+sequence, free drift for at least LONG_HORIZON_REVS orbits and until the abort's along-track
+drift has carried its whole relative ellipse past the target (in HCW the drift is linear in
+time, so it never comes back), at most MAX_DRIFT_REVS orbits. The invariant modes end every
+abort on a closed orbit (eq. 16, checked over one full period): safe for as long as HCW
+holds; ``passive_invariant`` is the default of ``rvops plan`` (DEFAULT_MODE). Imposing eq. 14
+over a longer fixed horizon only moves the problem: on the Table 1 scenario a passive plan
+with horizon_steps = 60 (3 orbits) still has its aborts at T = 15..19 re-enter after the third
+orbit (long-horizon P_col 0.0049).
 """
 
 from __future__ import annotations
@@ -42,6 +56,12 @@ MODES = {
         ),
     )
 }
+# The long-horizon P_col every plan reports (module docstring): at least this many orbits
+# after the safe sequence, longer until the drift has left, at most MAX_DRIFT_REVS.
+LONG_HORIZON_REVS = 3
+MAX_DRIFT_REVS = 50
+CLOSED_DRIFT_M = 1e-3  # drift over MAX_DRIFT_REVS orbits below which an orbit counts as closed
+DEFAULT_MODE = "passive_invariant"  # rvops plan's default: passively safe for all time (HCW)
 TABLE1_MODES = tuple(list(MODES)[:7])
 
 

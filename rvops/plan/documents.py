@@ -11,6 +11,7 @@ import numpy as np
 
 from rvops.guidance.safe_lp import PlanResult
 from rvops.guidance.safe_metrics import nominal_states
+from rvops.guidance.safe_modes import LONG_HORIZON_REVS, MAX_DRIFT_REVS
 from rvops.plan.plan_file import ScenarioExport
 
 PLAN_SCHEMA = "rvops.plan/1"
@@ -70,6 +71,15 @@ def plan_document(r: PlanResult) -> dict:
         "p_col_by_sequence": r.p_col_by_sequence,
         "p_col_overbound": r.p_col_overbound,
         "colliding_failure_steps": r.colliding_failure_steps,
+        "p_col_long": r.p_col_long,
+        "p_col_long_by_sequence": r.p_col_long_by_sequence,
+        "colliding_failure_steps_long": r.colliding_failure_steps_long,
+        "long_horizon": {
+            "min_orbits": LONG_HORIZON_REVS,
+            "max_orbits": MAX_DRIFT_REVS,
+            "until": "the abort's drift has left the target's along-track reach",
+            "unresolved_failure_steps": r.long_horizon_unresolved_steps,
+        },
         "solver": _solver_report(r),
     }
 
