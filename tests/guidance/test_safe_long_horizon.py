@@ -50,7 +50,8 @@ def test_drift_exit_bounds_the_last_along_track_visit_and_is_tight_within_one_or
     last_s, inside = _last_time_in_slab(states, t_s, center_y, half_y)
     rate = np.abs(6 * N_RAD_S * states[:, 0] + 3 * states[:, 4])
     covered = exit_s < 59 * PERIOD_S  # the brute force sees the whole reach interval
-    assert covered.sum() > 150 and inside[covered].any(axis=1).sum() > 50
+    assert covered.sum() > 150
+    assert inside[covered].any(axis=1).sum() > 50
     # never in the slab after the bound (under HCW the drift does not come back)
     assert np.all(last_s[covered] <= exit_s[covered] + 1e-6)
     # tight: the oscillation sweeps its full amplitude each orbit, so when it drifts less than
@@ -118,7 +119,9 @@ def test_one_orbit_safe_plans_report_their_late_re_entries(problem, results, mod
     assert r.p_col_long == pytest.approx(_weights(problem, hits), rel=1e-12)
     assert r.p_col_long > 1e-3  # the 0.0049, same as the plan without safety
     # the truth window covers every abort's long horizon, so nothing was missed
-    span = long_horizon_s(problem, end_of_sequence_states(problem, seq, r.signed_mmps, np.array(sorted(hits))))
+    span = long_horizon_s(
+        problem, end_of_sequence_states(problem, seq, r.signed_mmps, np.array(sorted(hits)))
+    )
     assert np.all(span <= TRUTH_ORBITS * 2 * np.pi / problem.n_rad_s)
 
 
@@ -142,7 +145,8 @@ def test_plan_table_and_plan_json_carry_the_long_horizon(problem, tmp_path):
     assert f"P_col 0.0000 (>= {LONG_HORIZON_REVS} orbits: 0.0000)" in res.output
     doc = json.loads(out.read_text())
     assert doc["mode"] == DEFAULT_MODE
-    assert doc["p_col_long"] == 0.0 and doc["colliding_failure_steps_long"] == {"passive": []}
+    assert doc["p_col_long"] == 0.0
+    assert doc["colliding_failure_steps_long"] == {"passive": []}
     assert doc["long_horizon"]["min_orbits"] == LONG_HORIZON_REVS
     assert doc["long_horizon"]["max_orbits"] == MAX_DRIFT_REVS
     assert doc["long_horizon"]["unresolved_failure_steps"] == []
