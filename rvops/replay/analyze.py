@@ -36,6 +36,7 @@ from rvops.replay.stages import (
     horizon_pc,
     instantaneous_pc,
     model_choice,
+    model_disagreement,
     model_warnings,
     monitor,
     navigation_integrity,
@@ -105,6 +106,9 @@ def analyze_pass(pass_input: PassInput, options: AnalysisOptions) -> AnalysisRes
         horizon_risk=horizon_risk,
         model=model_choice(meta, options),
         model_warnings=model_warnings(meta, options),
+        disagreement=model_disagreement(
+            estimates, chief, assessment_config, assessment, options.config
+        ),
     )
 
 

@@ -36,6 +36,7 @@ def build_result(
     horizon_risk=None,
     model=None,
     model_warnings: tuple[str, ...] = (),
+    disagreement=None,
 ) -> AnalysisResult:
     """The AnalysisResult of one pass from the outputs of every stage."""
     meta, origin = pass_input.metadata, pass_input.origin
@@ -49,11 +50,15 @@ def build_result(
     add_verdict_series(
         epochs, estimates, integrity, assessment, assessment_config, monitor_result, options
     )
+    if disagreement is not None:
+        epochs.pc_other_model = disagreement.pc_other
+        epochs.model_disagreement = disagreement.disagree
     measurements = measurement_series(pass_input.telemetry, estimates, options)
     aborts = list(monitor_result.aborts)
     notes = telemetry_notes(pass_input.telemetry, skipped, origin)
     notes += [Event(0.0, "WARN", f"model outside its validity: {w}") for w in model_warnings]
     notes += [Event(0.0, "INFO", f"model: {n}") for n in (() if model is None else model.notes)]
+    notes += disagreement_events(estimates.t_s, epochs.pc_max, disagreement)
     return AnalysisResult(
         input_path=origin.path,
         input_sha256=origin.sha256,
@@ -93,6 +98,7 @@ def build_result(
         maneuvers=maneuver_series(pass_input.telemetry),
         model_validity=model_validity(model, model_warnings),
         horizon=horizon_summary(epochs, horizon_risk, assessment_config.model),
+        model_disagreement=disagreement_summary(estimates.t_s, epochs.pc_max, disagreement),
     )
 
 
@@ -107,6 +113,45 @@ def model_validity(model, warnings: tuple[str, ...]) -> dict:
         "circular_e_max": CIRCULAR_E_MAX,
         "warnings": list(warnings),
         "notes": [] if model is None else list(model.notes),
+    }
+
+
+def disagreement_events(t_s: np.ndarray, pc: np.ndarray, d) -> list[Event]:
+    """One WARN event per stretch of epochs where the two predictors disagree, at its start,
+    with the stretch's largest ratio."""
+    if d is None:
+        return []
+    from rvops.safety.model_disagreement import disagreement_stretches
+
+    out = []
+    for first, last in disagreement_stretches(d.disagree):
+        k = first + int(np.argmax(d.ratio[first : last + 1]))
+        out.append(Event(float(t_s[first]), "WARN", (
+            f"prediction models disagree until t = {t_s[last]:.1f} s ({last - first + 1} "
+            f"epochs): peak Pc {pc[k]:.2e} ({d.model}) vs {d.pc_other[k]:.2e} "
+            f"({d.other_model}) at t = {t_s[k]:.1f} s, ratio {d.ratio[k]:.3g} > {d.factor:g}"
+        )))  # fmt: skip
+    return out
+
+
+def disagreement_summary(t_s: np.ndarray, pc: np.ndarray, d) -> dict | None:
+    """The summary's ``model_disagreement``: how the two predictors were compared, where and
+    how much they differ."""
+    if d is None:
+        return None
+    ratio = np.where(d.compared, d.ratio, -np.inf)
+    k = int(np.argmax(ratio)) if np.any(d.compared) else None
+    return {
+        "model": d.model,
+        "other_model": d.other_model,
+        "factor": d.factor,
+        "floor": d.floor,
+        "epochs_compared": int(np.count_nonzero(d.compared)),
+        "epochs_disagreeing": int(np.count_nonzero(d.disagree)),
+        "max_ratio": None if k is None else float(d.ratio[k]),
+        "max_ratio_time_s": None if k is None else float(t_s[k]),
+        "pc_at_max_ratio": None if k is None else float(pc[k]),
+        "pc_other_at_max_ratio": None if k is None else float(d.pc_other[k]),
     }
 
 

@@ -84,6 +84,11 @@ class AnalysisConfig:
     # free-drift model: auto = the analysis model's (cw / roe) on a circular chief, the
     # two-body STM (kepler) above rvops.dynamics.relative_models.CIRCULAR_E_MAX
     prediction_model: str = "auto"
+    # the other predictor (cw <-> roe + UT) beside the one in use where its peak Pc >= floor;
+    # a ratio above factor is a model disagreement (rvops.safety.model_disagreement)
+    model_disagreement: bool = True
+    model_disagreement_factor: float = 3.0
+    model_disagreement_floor: float = 1e-7
     seed: int = 0  # seed of the horizon Monte Carlo
     arc_points: int = 64  # points per predicted arc in the recording (downsampled from the grid)
     max_arcs: int = 10_000  # at most this many arcs in the recording (size budget, see docs)
@@ -189,6 +194,9 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
     "ut_reevaluation": ("prediction", _optional(expect_bool)),
     "horizon_nc": ("prediction", expect_bool),
     "prediction_model": ("prediction", partial(expect_string, choices=MODEL_REQUESTS)),
+    "model_disagreement": ("prediction", expect_bool),
+    "model_disagreement_factor": ("prediction", partial(expect_number, low=1.0)),
+    "model_disagreement_floor": ("prediction", _OPEN_PROBABILITY),
     "seed": ("prediction", partial(expect_integer, low=0, high=MAX_SEED)),
     "warning_threshold": ("monitor", _OPEN_PROBABILITY),
     "consecutive_warnings": (

@@ -258,6 +258,11 @@ def _log_series(rec: rr.RecordingStream, result: AnalysisResult) -> None:
             if epochs.pc_horizon_nc is None
             else log10_pc(epochs.pc_horizon_nc)
         ),
+        "metrics/log10_pc/other_model": (
+            np.full(len(epochs), np.nan)
+            if epochs.pc_other_model is None
+            else log10_pc(epochs.pc_other_model)
+        ),
         "metrics/log10_pc/threshold": np.full(
             len(epochs), np.log10(result.config["warning_threshold"])
         ),

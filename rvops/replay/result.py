@@ -99,6 +99,10 @@ class EpochArrays:
     nc_entries: np.ndarray | None = None  # (N,) expected entries into the sphere over the horizon
     pc_inside_now: np.ndarray | None = None  # (N,) P(inside the sphere at the epoch itself)
     pc_horizon_nc: np.ndarray | None = None  # (N,) min(1, pc_inside_now + nc_entries)
+    # the other predictor's peak Pc (NaN where not compared; None when the comparison is off)
+    # and whether the two differ by more than the factor (docs/safety.md)
+    pc_other_model: np.ndarray | None = None
+    model_disagreement: np.ndarray | None = None  # (N,) bool
 
     def __post_init__(self) -> None:
         n = len(self)
@@ -192,6 +196,8 @@ class AnalysisResult:
     model_validity: dict = field(default_factory=lambda: dict(UNKNOWN_MODEL_VALIDITY))
     # pass-level horizon figures from pc_horizon_nc (None when the horizon Nc is off)
     horizon: dict | None = None
+    # where the two predictors disagree on the peak Pc (None when the comparison is off)
+    model_disagreement: dict | None = None
     central_body: str = ""  # rvops.bodies name of the chief's central body
     # The chief's osculating elements at the run epoch (rvops.bodies.ChiefOrbit fields):
     # a_m, e, i_rad, raan_rad, argp_rad, nu0_rad.

@@ -276,6 +276,21 @@ def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig)
     )  # fmt: skip
 
 
+def model_disagreement(estimates: Estimates, chief, assessment_config, assessment, cfg):
+    """The other predictor's peak Pc where the one in use gives >= the floor, and where they
+    differ by more than the factor (``safety.model_disagreement``); None when off or for a
+    kepler prediction (no counterpart)."""
+    if not cfg.model_disagreement:
+        return None
+    from rvops.safety.model_disagreement import compare_models
+
+    return compare_models(
+        estimates.t_s, estimates.x, estimates.P, chief, assessment_config,
+        instantaneous_pc(assessment.pc_max), cfg.model_disagreement_factor,
+        cfg.model_disagreement_floor,
+    )  # fmt: skip
+
+
 def horizon_pc(horizon_result, n: int) -> np.ndarray:
     """(N,) P(inside at some time in the horizon) <= p_inside_now + Nc, clipped to [0, 1]
     (NaN everywhere when the horizon Nc is off)."""

@@ -65,6 +65,8 @@ EPOCH_TABLE_UNITS: dict[str, str] = {
     "nc_entries": "1",
     "pc_inside_now": "1",
     "pc_horizon_nc": "1",
+    "pc_other_model": "1",
+    "model_disagreement": "",
     "state": "",
     "p_fault": "1",
     "in_risk_window": "",
@@ -111,6 +113,7 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
         "pc_box": epochs.pc_box,
         "horizon_pc": epochs.horizon_pc,
         **horizon_nc_columns(epochs),
+        **disagreement_columns(epochs),
         "state": pl.Series("state", epochs.state.astype(str), dtype=pl.Utf8),
         "state_reason": pl.Series("state_reason", epochs.state_reason.astype(str), dtype=pl.Utf8),
         "armed": epochs.armed.astype(bool),
@@ -146,6 +149,16 @@ def horizon_nc_columns(epochs: EpochArrays) -> dict[str, np.ndarray]:
     return {
         name: nan if getattr(epochs, name) is None else getattr(epochs, name)
         for name in ("nc_entries", "pc_inside_now", "pc_horizon_nc")
+    }
+
+
+def disagreement_columns(epochs: EpochArrays) -> dict[str, np.ndarray]:
+    """The other predictor's peak Pc (NaN where not compared) and the disagreement flag."""
+    n = len(epochs)
+    other, flag = epochs.pc_other_model, epochs.model_disagreement
+    return {
+        "pc_other_model": np.full(n, np.nan) if other is None else other,
+        "model_disagreement": np.zeros(n, bool) if flag is None else flag.astype(bool),
     }
 
 
@@ -309,6 +322,7 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "period_s": result.period_s,
         "horizon_probability": result.horizon,
         "model_validity": dict(result.model_validity),
+        "model_disagreement": result.model_disagreement,
         "config": cfg,
     }
     return _json_clean(out)

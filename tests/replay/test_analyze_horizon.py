@@ -80,7 +80,7 @@ def test_pass_total_from_the_horizon_is_risk_py_on_the_table(hop):
     s = summary(result)
     again = total_collision_probability(
         df["pc_horizon_nc"].to_numpy(), result.p_fault_per_observation,
-        df["maneuver"].to_numpy(), result.p_fault_at_maneuver, mask=df["in_risk_window"].to_numpy(),
+        df["maneuver"].to_numpy(), result.p_fault_per_maneuver, mask=df["in_risk_window"].to_numpy(),
     )  # fmt: skip
     h = s["horizon_probability"]
     assert h["total_collision_probability"] == pytest.approx(again.goggin_total, rel=1e-12)
@@ -88,6 +88,45 @@ def test_pass_total_from_the_horizon_is_risk_py_on_the_table(hop):
     assert h["model"] == "cw"
     assert s["model_validity"]["prediction_model"] == "cw"
     assert s["model_validity"]["warnings"] == []
+
+
+def test_predictor_comparison_is_in_the_table_summary_events_and_recording(hop, tmp_path):
+    from rvops.replay.analyze import write_outputs
+    from tests._support.rrd_read import scalar_series, texts
+
+    result = hop[1]
+    df = epoch_table(result)
+    d = summary(result)["model_disagreement"]
+    assert (d["model"], d["other_model"], d["factor"], d["floor"]) == ("cw", "roe", 3.0, 1e-7)
+    pc, other = df["pc_max"].to_numpy(), df["pc_other_model"].to_numpy()
+    compared = np.isfinite(other)
+    assert compared.sum() == d["epochs_compared"] == np.count_nonzero(pc >= 1e-7) > 10
+    lo, hi = np.maximum(np.fmin(pc, other), 1e-15), np.maximum(np.fmax(pc, other), 1e-15)
+    flagged = compared & (hi / lo > 3.0)
+    assert df["model_disagreement"].to_numpy().tolist() == flagged.tolist()
+    assert d["epochs_disagreeing"] == flagged.sum()
+    assert d["max_ratio"] == pytest.approx(np.max((hi / lo)[compared]), rel=1e-12)
+    starts = np.flatnonzero(np.diff(np.r_[False, flagged].astype(int)) == 1)
+    events = [ev for ev in result.events if "prediction models disagree" in ev.text]
+    assert [ev.t_s for ev in events] == pytest.approx(df["t_s"].to_numpy()[starts].tolist())
+    rrd, _, _ = write_outputs(result, tmp_path / "hop.rrd")
+    t_rec, v_rec = scalar_series(rrd, "/metrics/log10_pc/other_model")
+    assert v_rec.size == compared.sum()
+    np.testing.assert_allclose(v_rec, np.maximum(np.log10(other[compared]), -30.0), rtol=1e-6)
+    assert sum("prediction models disagree" in t for t in texts(rrd)) == len(events)
+
+
+def test_a_forced_disagreement_gives_an_event_per_stretch():
+    sim = simulate(_scenario(), seed=3)
+    cfg = AnalysisConfig(grid_points=100, model_disagreement_factor=1.0)  # any difference
+    result = analyze_records(sim.metadata, sim.records, AnalysisOptions(config=cfg))
+    d = summary(result)["model_disagreement"]
+    assert d["epochs_disagreeing"] > 0
+    assert any("prediction models disagree" in ev.text for ev in result.events)
+    off = AnalysisConfig(grid_points=50, model_disagreement=False)
+    result = analyze_records(sim.metadata, sim.records, AnalysisOptions(config=off))
+    assert summary(result)["model_disagreement"] is None
+    assert epoch_table(result)["pc_other_model"].is_nan().all()
 
 
 def test_off_switch_leaves_nan_columns_and_a_null_summary_field():
