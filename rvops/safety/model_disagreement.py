@@ -20,10 +20,11 @@ from numpy.typing import ArrayLike
 from rvops.bodies import ChiefOrbit
 from rvops.safety.assess import AssessmentConfig, assess_epochs
 from rvops.safety.indicators import PC_FLOOR
+from rvops.safety.predictor import PredictionModel
 
 DEFAULT_FACTOR = 3.0  # peak Pc ratio above which the two predictors "disagree"
 DEFAULT_FLOOR = 1e-7  # compare where the model in use gives a peak Pc >= this
-OTHER_MODEL = {"cw": "roe", "roe": "cw"}
+OTHER_MODEL: dict[str, PredictionModel] = {"cw": "roe", "roe": "cw"}
 
 
 @dataclass(frozen=True)

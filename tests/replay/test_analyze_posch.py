@@ -98,3 +98,51 @@ def test_abort_recommendation_is_logged_with_its_dv(posch):
     assert rec["dv_mps"] > 0
     texts = rrd_read.texts(rrd)
     assert any(t.startswith("ABORT recommended") and "m/s RIC" in t for t in texts)
+
+
+# Sec. 5.3 as a sustained phase: Posch's early CAUTION ("the initial navigation error is quite
+# big") needs a navigation error that stays large for ~1,200 s. With the scenario's 5 m / 0.1 Hz
+# fixes the filter converges within a minute; a far-range sensor (1 % of the 10 km range
+# along-track, 100 m radial and cross-track, one fix per 100 s) keeps it large (docs/safety.md).
+FAR_RANGE_SENSOR = {
+    "rate_hz = 0.1\n": "rate_hz = 0.01\n",
+    "sigma_m = 5.0\n": "sigma_m = [100.0, 1000.0, 100.0]\n",
+    'frame = "LVLH"': 'frame = "RIC"',
+}
+
+
+@pytest.fixture(scope="module")
+def posch_far_range_nav(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("posch_far")
+    text = SCENARIO.read_text()
+    for old, new in FAR_RANGE_SENSOR.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    scenario, mcap, cfg = folder / "far.toml", folder / "far.mcap", folder / "posch.toml"
+    scenario.write_text(text)
+    cfg.write_text(ANALYSIS_CONFIG)
+    for args in (
+        ["simulate", str(scenario), "-o", str(mcap), "--quiet"],
+        ["analyze", str(mcap), "--model", MODEL, "--config", str(cfg), "--quiet"],
+    ):
+        code = 0
+        try:
+            cli_main(args)
+        except SystemExit as exc:
+            code = exc.code or 0
+        assert code == 0, f"rvops {' '.join(args)} exited {code}"
+    return pl.read_parquet(folder / "far.epochs.parquet")
+
+
+@pytest.mark.slow
+def test_sustained_caution_with_a_far_range_sensor(posch_far_range_nav):
+    df = posch_far_range_nav
+    t = df["t_s"].to_numpy()
+    states = np.array(df["state"].to_list())
+    pc = df["pc_max"].to_numpy()
+    first_other = int(np.argmax(states != "CAUTION"))
+    assert t[first_other] >= 1000.0  # CAUTION from the first fix for >= 1,000 s
+    phase = slice(0, first_other)
+    assert np.all(df["ellipsoid_distance_m"].to_numpy()[phase] <= 0.0)
+    assert pc[phase].max() < THRESHOLD
+    assert pc[phase].max() > 1e-8  # Posch: ~8e-7
