@@ -83,10 +83,12 @@ SCALARS = {
     "metrics/filter/position_error_m": ("|position error| vs truth [m]", [233, 30, 99]),
 }
 # Series that exist only at some epochs (box Pc where the ellipsoid test hits, horizon Pc
-# where computed): drawn as points so that no line bridges the epochs without a value.
+# and the other predictor's Pc where computed): drawn as points so that no line bridges the epochs without a value.
 SPARSE_SCALARS = {
     "metrics/log10_pc/box": ("log10 box Pc", [255, 152, 0]),
     "metrics/log10_pc/horizon": ("log10 horizon Pc", [121, 85, 72]),
+    # where compared (docs/safety.md, "Predictor disagreement")
+    "metrics/log10_pc/other_model": ("log10 max Pc, the other predictor", [63, 81, 181]),
 }
 
 

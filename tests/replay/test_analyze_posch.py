@@ -41,14 +41,11 @@ THRESHOLD = 1e-5
 EARLY_FRACTION = 1.0 / 3.0
 
 
-@pytest.fixture(scope="module")
-def posch(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("posch")
-    mcap = folder / "leo.mcap"
-    cfg = folder / "posch.toml"
+def _simulate_and_analyze(scenario: Path, mcap: Path) -> None:
+    cfg = mcap.parent / "posch.toml"
     cfg.write_text(ANALYSIS_CONFIG)
     for args in (
-        ["simulate", str(SCENARIO), "-o", str(mcap), "--quiet"],
+        ["simulate", str(scenario), "-o", str(mcap), "--quiet"],
         ["analyze", str(mcap), "--model", MODEL, "--config", str(cfg), "--quiet"],
     ):
         code = 0
@@ -57,6 +54,12 @@ def posch(tmp_path_factory):
         except SystemExit as exc:
             code = exc.code or 0
         assert code == 0, f"rvops {' '.join(args)} exited {code}"
+
+
+@pytest.fixture(scope="module")
+def posch(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("posch")
+    _simulate_and_analyze(SCENARIO, folder / "leo.mcap")
     return (
         pl.read_parquet(folder / "leo.epochs.parquet"),
         json.loads((folder / "leo.summary.json").read_text()),
@@ -118,19 +121,9 @@ def posch_far_range_nav(tmp_path_factory):
     for old, new in FAR_RANGE_SENSOR.items():
         assert old in text, old
         text = text.replace(old, new)
-    scenario, mcap, cfg = folder / "far.toml", folder / "far.mcap", folder / "posch.toml"
+    scenario = folder / "far.toml"
     scenario.write_text(text)
-    cfg.write_text(ANALYSIS_CONFIG)
-    for args in (
-        ["simulate", str(scenario), "-o", str(mcap), "--quiet"],
-        ["analyze", str(mcap), "--model", MODEL, "--config", str(cfg), "--quiet"],
-    ):
-        code = 0
-        try:
-            cli_main(args)
-        except SystemExit as exc:
-            code = exc.code or 0
-        assert code == 0, f"rvops {' '.join(args)} exited {code}"
+    _simulate_and_analyze(scenario, folder / "far.mcap")
     return pl.read_parquet(folder / "far.epochs.parquet")
 
 
