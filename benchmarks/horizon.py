@@ -15,13 +15,12 @@ sample pass (CW), per epoch.
 from __future__ import annotations
 
 import json
-import statistics
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks import BenchRow, median_seconds
+from benchmarks import BenchRow, measure
 from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.kepler import kepler_relative_stm
 from rvops.safety.horizon import entries_monte_carlo
@@ -33,15 +32,6 @@ CASES = ROOT / "tests/data/alfano_2009/cases.json"
 SAMPLE = ROOT / "recordings/sample_pass.mcap"
 GRID = 17
 TARGET = "<= 50 ms a case; within 3 % of CARA's Monte Carlo (cases 1-8; 9-10 eccentric)"
-
-
-def _cpu_median(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-    return statistics.median(times)
 
 
 def _case_rows(gm: float, case: dict, repeat: int) -> list[BenchRow]:
@@ -59,17 +49,19 @@ def _case_rows(gm: float, case: dict, repeat: int) -> list[BenchRow]:
         def one(stm=stm):
             return expected_entries(x, P, stm, tau, R)
 
-        wall = median_seconds(one, repeat=repeat)
-        cpu = _cpu_median(one, repeat)
+        t = measure(one, repeat=repeat)
         res = one()
         ratio = res.nc[0] / case["ref"]["CARA_PcMC"]
+        judged = name == "two-body" and k <= 8  # the target: cases 1-8 (9-10: eccentric)
+        ok = t.cpu_s <= 0.05 and abs(ratio - 1.0) <= 0.03
         rows.append(
             BenchRow(
-                SUITE, f"Alfano {k:2d}: Nc, {name} model", wall, repeat,
-                TARGET if name == "two-body" else "",
-                f"Nc {res.nc[0]:.5g} = {ratio:.4f} x CARA MC, {res.nc[0] / case['ref']['CARA_Pc3D']:.4f} "
-                f"x CARA Pc3D; inside at start {res.p_inside_start[0]:.3g}; CPU {cpu * 1e3:.1f} ms; "
-                f"{res.n_rate_evals} rate evaluations",
+                suite=SUITE, name=f"Alfano {k:2d}: Nc, {name} model", cpu_s=t.cpu_s,
+                wall_s=t.wall_s, repeats=repeat, target=TARGET if name == "two-body" else "",
+                verdict=("PASS" if ok else "OVER") if judged else "",
+                note=f"Nc {res.nc[0]:.5g} = {ratio:.4f} x CARA MC, "
+                f"{res.nc[0] / case['ref']['CARA_Pc3D']:.4f} x CARA Pc3D; inside at start "
+                f"{res.p_inside_start[0]:.3g}; {res.n_rate_evals} rate evaluations",
             )
         )  # fmt: skip
     return rows
@@ -80,12 +72,13 @@ def _baseline(gm: float, case: dict, quick: bool) -> BenchRow:
     T, R = case["final_time_s"], case["hbr_m"]
     phi = kepler_relative_stm(gm, np.array(case["x1_eci"]), np.linspace(-T, T, 2000))[:, :3]
     samples = 5_000 if quick else 40_000  # 40k: 1 % standard error at Pc = 0.22
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     mc = entries_monte_carlo(x, P, phi, R, samples, 1)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return BenchRow(
-        SUITE, f"Alfano {case['case']:2d}: baseline Monte Carlo of entries", wall, 1,
-        "", f"{samples} samples x 2000-point two-body grid: mean entries "
+        suite=SUITE, name=f"Alfano {case['case']:2d}: baseline Monte Carlo of entries",
+        cpu_s=cpu, wall_s=wall, repeats=1,
+        note=f"{samples} samples x 2000-point two-body grid: mean entries "
         f"{mc.mean_entries[0]:.4g} +- {mc.mean_entries_se[0]:.2g}",
     )  # fmt: skip
 
@@ -113,9 +106,10 @@ def _pass_rows(quick: bool) -> list[BenchRow]:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return [
         BenchRow(
-            SUITE, "sample pass: horizon Nc per epoch (HCW, 1 rev)", wall / n, 1, "",
-            f"{n} epochs in {wall:.2f} s wall, {cpu:.2f} s CPU; {out.n_rate_evals / n:.0f} rate "
-            f"evaluations per epoch; peak Nc {out.nc.max():.3g}",
+            suite=SUITE, name="sample pass: horizon Nc per epoch (HCW, 1 rev)", cpu_s=cpu / n,
+            wall_s=wall / n, repeats=1,
+            note=f"{n} epochs in {wall:.2f} s wall, {cpu:.2f} s CPU; "
+            f"{out.n_rate_evals / n:.0f} rate evaluations per epoch; peak Nc {out.nc.max():.3g}",
         )
     ]  # fmt: skip
 
