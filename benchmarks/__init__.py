@@ -23,6 +23,7 @@ SUITES = (
     "startup",
     "probability",
     "assessment",
+    "horizon",
     "filters",
     "consistency",
     "simulate",

@@ -27,7 +27,8 @@ _click = sys.modules[typer.BadParameter.__module__]
 _NoArgsIsHelp = getattr(_click, "NoArgsIsHelpError", ())
 
 COMMANDS = (
-    "simulate", "analyze", "view", "export", "report", "nightly", "trade", "plan", "bench",
+    "simulate", "analyze", "view", "export", "conjunction", "report", "nightly", "trade", "plan",
+    "bench",
 )  # fmt: skip
 
 

@@ -32,6 +32,11 @@ def build_result(
     monitor_result,
     exposure: FaultExposure,
     total_risk,
+    horizon_result=None,
+    horizon_risk=None,
+    model=None,
+    model_warnings: tuple[str, ...] = (),
+    disagreement=None,
 ) -> AnalysisResult:
     """The AnalysisResult of one pass from the outputs of every stage."""
     meta, origin = pass_input.metadata, pass_input.origin
@@ -39,14 +44,21 @@ def build_result(
     if estimates.unapplied_maneuvers:
         skipped["maneuver_outside_measurements"] = estimates.unapplied_maneuvers
     epochs = epoch_arrays(
-        estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry
-    )
+        estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry,
+        horizon_result,
+    )  # fmt: skip
     add_verdict_series(
         epochs, estimates, integrity, assessment, assessment_config, monitor_result, options
     )
+    if disagreement is not None:
+        epochs.pc_other_model = disagreement.pc_other
+        epochs.model_disagreement = disagreement.disagree
     measurements = measurement_series(pass_input.telemetry, estimates, options)
     aborts = list(monitor_result.aborts)
     notes = telemetry_notes(pass_input.telemetry, skipped, origin)
+    notes += [Event(0.0, "WARN", f"model outside its validity: {w}") for w in model_warnings]
+    notes += [Event(0.0, "INFO", f"model: {n}") for n in (() if model is None else model.notes)]
+    notes += disagreement_events(estimates.t_s, epochs.pc_max, disagreement)
     return AnalysisResult(
         input_path=origin.path,
         input_sha256=origin.sha256,
@@ -84,7 +96,81 @@ def build_result(
         central_body=meta.central_body,
         chief_elements={k: float(v) for k, v in meta.chief_elements.items()},
         maneuvers=maneuver_series(pass_input.telemetry),
+        model_validity=model_validity(model, model_warnings),
+        horizon=horizon_summary(epochs, horizon_risk, assessment_config.model),
+        model_disagreement=disagreement_summary(estimates.t_s, epochs.pc_max, disagreement),
     )
+
+
+def model_validity(model, warnings: tuple[str, ...]) -> dict:
+    """The summary's ``model_validity``: the prediction model used, asked for, and why not."""
+    from rvops.dynamics.relative_models import CIRCULAR_E_MAX
+
+    return {
+        "prediction_model": None if model is None else model.model,
+        "requested": None if model is None else model.requested,
+        "chief_eccentricity": None if model is None else float(model.eccentricity),
+        "circular_e_max": CIRCULAR_E_MAX,
+        "warnings": list(warnings),
+        "notes": [] if model is None else list(model.notes),
+    }
+
+
+def disagreement_events(t_s: np.ndarray, pc: np.ndarray, d) -> list[Event]:
+    """One WARN event per stretch of epochs where the two predictors disagree, at its start,
+    with the stretch's largest ratio."""
+    if d is None:
+        return []
+    from rvops.safety.model_disagreement import disagreement_stretches
+
+    out = []
+    for first, last in disagreement_stretches(d.disagree):
+        k = first + int(np.argmax(d.ratio[first : last + 1]))
+        out.append(Event(float(t_s[first]), "WARN", (
+            f"prediction models disagree until t = {t_s[last]:.1f} s ({last - first + 1} "
+            f"epochs): peak Pc {pc[k]:.2e} ({d.model}) vs {d.pc_other[k]:.2e} "
+            f"({d.other_model}) at t = {t_s[k]:.1f} s, ratio {d.ratio[k]:.3g} > {d.factor:g}"
+        )))  # fmt: skip
+    return out
+
+
+def disagreement_summary(t_s: np.ndarray, pc: np.ndarray, d) -> dict | None:
+    """The summary's ``model_disagreement``: how the two predictors were compared, where and
+    how much they differ."""
+    if d is None:
+        return None
+    ratio = np.where(d.compared, d.ratio, -np.inf)
+    k = int(np.argmax(ratio)) if np.any(d.compared) else None
+    return {
+        "model": d.model,
+        "other_model": d.other_model,
+        "factor": d.factor,
+        "floor": d.floor,
+        "epochs_compared": int(np.count_nonzero(d.compared)),
+        "epochs_disagreeing": int(np.count_nonzero(d.disagree)),
+        "max_ratio": None if k is None else float(d.ratio[k]),
+        "max_ratio_time_s": None if k is None else float(t_s[k]),
+        "pc_at_max_ratio": None if k is None else float(pc[k]),
+        "pc_other_at_max_ratio": None if k is None else float(d.pc_other[k]),
+    }
+
+
+def horizon_summary(epochs: EpochArrays, horizon_risk, model: str) -> dict | None:
+    """Pass-level figures of the horizon probability: Goggin eq. 11-12 with Pc = pc_horizon_nc
+    beside the instantaneous form, its peak, and the model it was integrated with."""
+    if horizon_risk is None or epochs.pc_horizon_nc is None:
+        return None
+    pc = epochs.pc_horizon_nc
+    peak = int(np.argmax(pc)) if pc.size else None
+    return {
+        "method": "Hall 2021 3D-Nc: expected entries over the horizon + inside at the epoch",
+        "model": "kepler" if model == "kepler" else "cw",
+        "total_collision_probability": horizon_risk.goggin_total,
+        "total_collision_probability_breger_eq21": horizon_risk.breger_exact,
+        "peak_pc": None if peak is None else float(pc[peak]),
+        "peak_pc_time_s": None if peak is None else float(epochs.t_s[peak]),
+        "peak_nc": None if peak is None else float(np.max(epochs.nc_entries)),
+    }
 
 
 def maneuver_series(telemetry: Telemetry) -> ManeuverSeries:
@@ -105,9 +191,14 @@ def epoch_arrays(
     exposure: FaultExposure,
     total_risk,
     telemetry: Telemetry,
+    horizon_result=None,
 ) -> EpochArrays:
     """The per-epoch series of the result (the epoch table's columns)."""
+    h = horizon_result
     return EpochArrays(
+        nc_entries=None if h is None else h.nc,
+        pc_inside_now=None if h is None else h.p_inside_start,
+        pc_horizon_nc=None if h is None else np.clip(h.pc_horizon, 0.0, 1.0),
         t_s=estimates.t_s,
         x=estimates.x,
         P=estimates.P,

@@ -35,6 +35,7 @@ from rvops.config.table import (
     show,
 )
 from rvops.config.toml_file import read_toml
+from rvops.dynamics.relative_models import MODEL_REQUESTS
 from rvops.errors import ConfigError
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, corridor_problems
 from rvops.safety.ellipsoid import K_3SIGMA_3D
@@ -78,6 +79,16 @@ class AnalysisConfig:
         0  # Monte Carlo samples for the any-time horizon probability (0 = off)
     )
     ut_reevaluation: bool | None = None  # Goggin's unscented re-evaluation; None: on for hifi only
+    # the deterministic horizon probability (Hall's expected entries, docs/safety.md) per epoch
+    horizon_nc: bool = True
+    # free-drift model: auto = the analysis model's (cw / roe) on a circular chief, the
+    # two-body STM (kepler) above rvops.dynamics.relative_models.CIRCULAR_E_MAX
+    prediction_model: str = "auto"
+    # the other predictor (cw <-> roe + UT) beside the one in use where its peak Pc >= floor;
+    # a ratio above factor is a model disagreement (rvops.safety.model_disagreement)
+    model_disagreement: bool = True
+    model_disagreement_factor: float = 3.0
+    model_disagreement_floor: float = 1e-7
     seed: int = 0  # seed of the horizon Monte Carlo
     arc_points: int = 64  # points per predicted arc in the recording (downsampled from the grid)
     max_arcs: int = 10_000  # at most this many arcs in the recording (size budget, see docs)
@@ -183,6 +194,11 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
         partial(expect_integer, low=0, high=MAX_HORIZON_MC_SAMPLES),
     ),
     "ut_reevaluation": ("prediction", _optional(expect_bool)),
+    "horizon_nc": ("prediction", expect_bool),
+    "prediction_model": ("prediction", partial(expect_string, choices=MODEL_REQUESTS)),
+    "model_disagreement": ("prediction", expect_bool),
+    "model_disagreement_factor": ("prediction", partial(expect_number, low=1.0)),
+    "model_disagreement_floor": ("prediction", _OPEN_PROBABILITY),
     "seed": ("prediction", partial(expect_integer, low=0, high=MAX_SEED)),
     "warning_threshold": ("monitor", _OPEN_PROBABILITY),
     "consecutive_warnings": (

@@ -25,6 +25,17 @@ def utc_iso(epoch_ns, unit: str = "ms") -> np.ndarray | str:
     return str(out) if out.ndim == 0 else out
 
 
+# model_validity of a result built without the model stages (e.g. in tests)
+UNKNOWN_MODEL_VALIDITY = {
+    "prediction_model": None,
+    "requested": None,
+    "chief_eccentricity": None,
+    "circular_e_max": None,
+    "warnings": [],
+    "notes": [],
+}
+
+
 @dataclass
 class NavigationSeries:
     """Per-epoch navigation integrity (``rvops.estimation.integrity``), arrays (N,)."""
@@ -84,6 +95,14 @@ class EpochArrays:
     armed: np.ndarray | None = None  # (N,) bool, the monitor may raise WARNING/ABORT
     in_corridor: np.ndarray | None = None  # (N,) bool, inside the planned capture corridor
     navigation: NavigationSeries | None = None  # integrity statistics and navigation events
+    # Hall's horizon probability (None when [prediction] horizon_nc = false), docs/safety.md §4:
+    nc_entries: np.ndarray | None = None  # (N,) expected entries into the sphere over the horizon
+    pc_inside_now: np.ndarray | None = None  # (N,) P(inside the sphere at the epoch itself)
+    pc_horizon_nc: np.ndarray | None = None  # (N,) min(1, pc_inside_now + nc_entries)
+    # the other predictor's peak Pc (NaN where not compared; None when the comparison is off)
+    # and whether the two differ by more than the factor (docs/safety.md)
+    pc_other_model: np.ndarray | None = None
+    model_disagreement: np.ndarray | None = None  # (N,) bool
 
     def __post_init__(self) -> None:
         n = len(self)
@@ -173,6 +192,12 @@ class AnalysisResult:
     input_warnings: dict[str, int] = field(default_factory=dict)  # odd records: kind -> count
     input_warning_lines: list[str] = field(default_factory=list)  # one line per kind
     rvops_version: str = ""
+    # the free-drift model used and every model used outside its validity (warnings)
+    model_validity: dict = field(default_factory=lambda: dict(UNKNOWN_MODEL_VALIDITY))
+    # pass-level horizon figures from pc_horizon_nc (None when the horizon Nc is off)
+    horizon: dict | None = None
+    # where the two predictors disagree on the peak Pc (None when the comparison is off)
+    model_disagreement: dict | None = None
     central_body: str = ""  # rvops.bodies name of the chief's central body
     # The chief's osculating elements at the run epoch (rvops.bodies.ChiefOrbit fields):
     # a_m, e, i_rad, raan_rad, argp_rad, nu0_rad.
