@@ -23,6 +23,7 @@ SUITES = (
     "startup",
     "probability",
     "assessment",
+    "horizon",
     "filters",
     "consistency",
     "simulate",
@@ -70,6 +71,14 @@ def measure(fn: Callable[[], object], repeat: int = 5, number: int = 1) -> Timin
         cpu.append((time.process_time() - c0) / number)
         wall.append((time.perf_counter() - w0) / number)
     return Timing(statistics.median(cpu), statistics.median(wall))
+
+
+QUICK_REPEAT = 5  # --quick keeps medians of 5 where a row reports a median; it shrinks the work
+
+
+def full_run_only(suite: str, name: str, target: str) -> BenchRow:
+    """The row ``--quick`` gives for a batch-scale target it cannot answer in its budget."""
+    return BenchRow(suite, name, None, None, 0, target, "", "full run only (--quick skips it)")
 
 
 def verdict(value: float, limit: float, at_least: bool = False) -> str:

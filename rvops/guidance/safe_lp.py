@@ -29,8 +29,9 @@ from scipy.optimize import Bounds, LinearConstraint, OptimizeResult, milp
 from rvops.errors import ConfigError, InfeasibleError, SolverError
 from rvops.guidance import safe_lp_build as build
 from rvops.guidance.safe_lp_build import Cut, Rows
-from rvops.guidance.safe_metrics import collision_report
+from rvops.guidance.safe_metrics import collision_report, unresolved_failure_steps
 from rvops.guidance.safe_modes import (
+    LONG_HORIZON_REVS,
     Mode,
     SafeSequence,
     get_mode,
@@ -86,6 +87,12 @@ class PlanResult:
     signed_mmps: np.ndarray | None = field(repr=False, default=None)  # the solver's signed s
     strategy: str = "milp"  # how eq. 14 was solved: milp, milp_incumbent, fixed_faces (+ why)
     mip_gap: float = 0.0  # relative MIP gap of the final solve (nan for the fixed_faces LP)
+    # the same over the long horizon (safe_metrics: >= LONG_HORIZON_REVS orbits after each
+    # safe sequence, until the drift has left); unresolved: still in reach at MAX_DRIFT_REVS
+    p_col_long: float = 0.0
+    p_col_long_by_sequence: dict[str, float] = field(default_factory=dict)
+    colliding_failure_steps_long: dict[str, list[int]] = field(default_factory=dict)
+    long_horizon_unresolved_steps: list[int] = field(default_factory=list)
 
 
 def plan(
@@ -297,7 +304,9 @@ def _solve(
     ub_cont = _variable_bounds(p, seqs, nvar, "input_bounds" in families)
     if budget is not None:
         ub_cont = np.minimum(ub_cont, budget / np.maximum(weights, 1e-12))
-    blocks, lbs, ubs = [], [], []
+    blocks: list[Any] = []
+    lbs: list[ArrayLike] = []
+    ubs: list[ArrayLike] = []
     if G.shape[0]:
         zeros = sp.csr_matrix((G.shape[0], 6 * n_cut))
         blocks.append(sp.hstack([sp.csr_matrix(G), -sp.csr_matrix(G), zeros]))
@@ -310,6 +319,7 @@ def _solve(
         m_face, forced = build.face_big_m(rng, keepout, p.big_m_m)
         if m_face is None:
             m_face, forced = np.full((cp.shape[0], 6), p.big_m_m), np.zeros((cp.shape[0], 6))
+        assert forced is not None  # face_big_m returns both arrays or neither
         blocks.append(build.bigm_block(Lp, cp, keepout, m_face, col, ncols))
         lbs.append(np.full(7 * cp.shape[0], -np.inf))
         ubs.append(build.bigm_rhs(cp, keepout))
@@ -329,12 +339,13 @@ def _solve(
     if blocks:
         A = sp.vstack(blocks).tocsr()
         constraints = [LinearConstraint(A, np.concatenate(lbs), np.concatenate(ubs))]
-    options = {
-        "time_limit": max(time_left, 1e-3),
-        "mip_rel_gap": p.mip_rel_gap,
-        "disp": False,
-    }
-    return milp(c, integrality=integrality, bounds=bounds, constraints=constraints, options=options)
+    return milp(
+        c,
+        integrality=integrality,
+        bounds=bounds,
+        constraints=constraints,
+        options={"time_limit": max(time_left, 1e-3), "mip_rel_gap": p.mip_rel_gap, "disp": False},
+    )
 
 
 def _cost_weights(p: PlanProblem, seqs: list[SafeSequence], nvar: int) -> np.ndarray:
@@ -411,6 +422,7 @@ def _result(
             safe[seq.name] = np.zeros((0, 3))
     costs = {k: float(np.abs(v).sum() / build.MM) for k, v in safe.items()}
     pc, by_seq, colliding = collision_report(p, mode, seqs, s)
+    pc_long, by_seq_long, colliding_long = collision_report(p, mode, seqs, s, long=True)
     status, gap = _status(strategy, limited, res)
     return PlanResult(
         mode=mode.name,
@@ -429,6 +441,10 @@ def _result(
         p_col_by_sequence=by_seq,
         p_col_overbound=p_col_overbound(p),
         colliding_failure_steps=colliding,
+        p_col_long=pc_long,
+        p_col_long_by_sequence=by_seq_long,
+        colliding_failure_steps_long=colliding_long,
+        long_horizon_unresolved_steps=unresolved_failure_steps(p, mode, seqs, s),
         problem=p,
         mode_spec=mode,
         sequences=seqs,
@@ -455,6 +471,7 @@ def plan_table(p: PlanProblem, modes: Iterable[str | Mode]) -> str:
         ("Nominal cost (mm/s)", [f"{r.nominal_cost_mmps:.2f}" for r in results]),
         ("Safety cost (mm/s)", [f"{sum(r.safety_cost_mmps.values()):.2f}" for r in results]),
         ("P(collision)", [f"{r.p_col:.4f}" for r in results]),
+        (f"P(coll.), >= {LONG_HORIZON_REVS} orbits", [f"{r.p_col_long:.4f}" for r in results]),
         ("Solve time (s)", [f"{r.solve_time_s:.2f}" for r in results]),
     ]
     width = max(12, *(len(r.mode) for r in results))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
 from rvops import __version__
@@ -21,6 +24,25 @@ from rvops.replay.result import (
 from rvops.replay.stages import Estimates, FaultExposure, instantaneous_pc
 
 
+@dataclass(frozen=True)
+class PassModels:
+    """The pass-level outputs of the model stages: the free-drift model chosen
+    (``stages.model_choice``), every model used outside its validity (``stages.model_warnings``),
+    how the two predictors were compared (``compared_models``, None when not) and the total
+    risk with the horizon probability (None when the horizon Nc is off)."""
+
+    model: Any = None
+    warnings: tuple[str, ...] = ()
+    compared: tuple[str, str, float, float] | None = None
+    horizon_risk: Any = None
+
+
+def compared_models(disagreement) -> tuple[str, str, float, float] | None:
+    """(model, other model, factor, floor) of a ``ModelDisagreement`` (None: not compared)."""
+    d = disagreement
+    return None if d is None else (d.model, d.other_model, d.factor, d.floor)
+
+
 def build_result(
     pass_input: PassInput,
     options: AnalysisOptions,
@@ -32,11 +54,17 @@ def build_result(
     monitor_result,
     exposure: FaultExposure,
     total_risk,
+    horizon_result=None,
+    horizon_risk=None,
+    model=None,
+    model_warnings: tuple[str, ...] = (),
+    disagreement=None,
 ) -> AnalysisResult:
     """The AnalysisResult of one pass from the outputs of every stage (a pass of one batch)."""
     epochs = batch_epochs(
         pass_input, options, estimates, integrity, assessment_config, assessment,
-        monitor_result, exposure, total_risk,
+        monitor_result, exposure, total_risk, horizon_result=horizon_result,
+        disagreement=disagreement,
     )  # fmt: skip
     measurements = measurement_series(pass_input.telemetry, estimates, options)
     aborts = list(monitor_result.aborts)
@@ -54,6 +82,7 @@ def build_result(
         detected_maneuvers=list(estimates.detected_maneuvers),
         unapplied_maneuvers=estimates.unapplied_maneuvers,
         events=[batch_events(epochs, measurements, aborts)],
+        models=PassModels(model, model_warnings, compared_models(disagreement), horizon_risk),
     )
 
 
@@ -68,15 +97,22 @@ def batch_epochs(
     exposure: FaultExposure,
     total_risk,
     t_first_s: float | None = None,
+    *,
+    horizon_result=None,
+    disagreement=None,
 ) -> EpochArrays:
     """The per-epoch series of a batch of epochs (``t_first_s``: the pass's first epoch)."""
     epochs = epoch_arrays(
-        estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry
-    )
+        estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry,
+        horizon_result,
+    )  # fmt: skip
     add_verdict_series(
         epochs, estimates, integrity, assessment, assessment_config, monitor_result, options,
         t_first_s,
     )  # fmt: skip
+    if disagreement is not None:
+        epochs.pc_other_model = disagreement.pc_other
+        epochs.model_disagreement = disagreement.disagree
     return epochs
 
 
@@ -95,15 +131,18 @@ def pass_result(
     detected_maneuvers: list,
     unapplied_maneuvers: int,
     events: list[tuple],
+    models: PassModels = PassModels(),
 ) -> AnalysisResult:
     """The AnalysisResult of a pass (or of a batch of it): run-level values from the input
     and the stages, ``total_risk`` the pass's (so far), ``events`` the batches'
-    ``events.batch_events`` (the notes about the input are added here)."""
+    ``events.batch_events`` (the notes about the input and the models are added here)."""
     meta, origin = pass_input.metadata, pass_input.origin
     skipped = dict(origin.skipped)
     if unapplied_maneuvers:
         skipped["maneuver_outside_measurements"] = unapplied_maneuvers
-    notes = telemetry_notes(pass_input.telemetry, skipped, origin)
+    disagreement = pass_disagreement(epochs, models.compared)
+    notes = telemetry_notes(pass_input.telemetry, skipped, origin) + model_notes(models)
+    notes += disagreement_events(epochs.t_s, epochs.pc_max, disagreement)
     return AnalysisResult(
         input_path=origin.path,
         input_sha256=origin.sha256,
@@ -139,7 +178,98 @@ def pass_result(
         central_body=meta.central_body,
         chief_elements={k: float(v) for k, v in meta.chief_elements.items()},
         maneuvers=maneuver_series(pass_input.telemetry),
+        model_validity=model_validity(models.model, models.warnings),
+        horizon=horizon_summary(epochs, models.horizon_risk, assessment_config.model),
+        model_disagreement=disagreement_summary(epochs.t_s, epochs.pc_max, disagreement),
     )
+
+
+def model_notes(models: PassModels) -> list[Event]:
+    """Event-log lines of the models: used outside their validity (WARN), chosen (INFO)."""
+    notes = [Event(0.0, "WARN", f"model outside its validity: {w}") for w in models.warnings]
+    model_text = () if models.model is None else models.model.notes
+    return notes + [Event(0.0, "INFO", f"model: {n}") for n in model_text]
+
+
+def pass_disagreement(epochs: EpochArrays, compared: tuple[str, str, float, float] | None):
+    """The ``ModelDisagreement`` of the epochs' ``pc_max`` and ``pc_other_model`` (None when
+    the predictors were not compared): the same from the batches' columns as from the pass."""
+    if compared is None or epochs.pc_other_model is None:
+        return None
+    from rvops.safety.model_disagreement import disagreement_of
+
+    return disagreement_of(*compared, epochs.pc_max, epochs.pc_other_model)
+
+
+def model_validity(model, warnings: tuple[str, ...]) -> dict:
+    """The summary's ``model_validity``: the prediction model used, asked for, and why not."""
+    from rvops.dynamics.relative_models import CIRCULAR_E_MAX
+
+    return {
+        "prediction_model": None if model is None else model.model,
+        "requested": None if model is None else model.requested,
+        "chief_eccentricity": None if model is None else float(model.eccentricity),
+        "circular_e_max": CIRCULAR_E_MAX,
+        "warnings": list(warnings),
+        "notes": [] if model is None else list(model.notes),
+    }
+
+
+def disagreement_events(t_s: np.ndarray, pc: np.ndarray, d) -> list[Event]:
+    """One WARN event per stretch of epochs where the two predictors disagree, at its start,
+    with the stretch's largest ratio."""
+    if d is None:
+        return []
+    from rvops.safety.model_disagreement import disagreement_stretches
+
+    out = []
+    for first, last in disagreement_stretches(d.disagree):
+        k = first + int(np.argmax(d.ratio[first : last + 1]))
+        out.append(Event(float(t_s[first]), "WARN", (
+            f"prediction models disagree until t = {t_s[last]:.1f} s ({last - first + 1} "
+            f"epochs): peak Pc {pc[k]:.2e} ({d.model}) vs {d.pc_other[k]:.2e} "
+            f"({d.other_model}) at t = {t_s[k]:.1f} s, ratio {d.ratio[k]:.3g} > {d.factor:g}"
+        )))  # fmt: skip
+    return out
+
+
+def disagreement_summary(t_s: np.ndarray, pc: np.ndarray, d) -> dict | None:
+    """The summary's ``model_disagreement``: how the two predictors were compared, where and
+    how much they differ."""
+    if d is None:
+        return None
+    ratio = np.where(d.compared, d.ratio, -np.inf)
+    k = int(np.argmax(ratio)) if np.any(d.compared) else None
+    return {
+        "model": d.model,
+        "other_model": d.other_model,
+        "factor": d.factor,
+        "floor": d.floor,
+        "epochs_compared": int(np.count_nonzero(d.compared)),
+        "epochs_disagreeing": int(np.count_nonzero(d.disagree)),
+        "max_ratio": None if k is None else float(d.ratio[k]),
+        "max_ratio_time_s": None if k is None else float(t_s[k]),
+        "pc_at_max_ratio": None if k is None else float(pc[k]),
+        "pc_other_at_max_ratio": None if k is None else float(d.pc_other[k]),
+    }
+
+
+def horizon_summary(epochs: EpochArrays, horizon_risk, model: str) -> dict | None:
+    """Pass-level figures of the horizon probability: Goggin eq. 11-12 with Pc = pc_horizon_nc
+    beside the instantaneous form, its peak, and the model it was integrated with."""
+    if horizon_risk is None or epochs.pc_horizon_nc is None:
+        return None
+    pc = epochs.pc_horizon_nc
+    peak = int(np.argmax(pc)) if pc.size else None
+    return {
+        "method": "Hall 2021 3D-Nc: expected entries over the horizon + inside at the epoch",
+        "model": "kepler" if model == "kepler" else "cw",
+        "total_collision_probability": horizon_risk.goggin_total,
+        "total_collision_probability_breger_eq21": horizon_risk.breger_exact,
+        "peak_pc": None if peak is None else float(pc[peak]),
+        "peak_pc_time_s": None if peak is None else float(epochs.t_s[peak]),
+        "peak_nc": None if peak is None else float(np.max(epochs.nc_entries)),
+    }
 
 
 def maneuver_series(telemetry: Telemetry) -> ManeuverSeries:
@@ -160,9 +290,14 @@ def epoch_arrays(
     exposure: FaultExposure,
     total_risk,
     telemetry: Telemetry,
+    horizon_result=None,
 ) -> EpochArrays:
     """The per-epoch series of the result (the epoch table's columns)."""
+    h = horizon_result
     return EpochArrays(
+        nc_entries=None if h is None else h.nc,
+        pc_inside_now=None if h is None else h.p_inside_start,
+        pc_horizon_nc=None if h is None else np.clip(h.pc_horizon, 0.0, 1.0),
         t_s=estimates.t_s,
         x=estimates.x,
         P=estimates.P,

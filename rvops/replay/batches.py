@@ -14,11 +14,17 @@ the whole pass at once (tests/replay/test_streaming.py).
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from rvops.replay.assemble import batch_epochs, pass_result, predicted_arcs
+from rvops.replay.assemble import (
+    PassModels,
+    batch_epochs,
+    compared_models,
+    pass_result,
+    predicted_arcs,
+)
 from rvops.replay.column_store import ColumnStore
 from rvops.replay.events import batch_events
 from rvops.replay.options import AnalysisOptions
@@ -37,7 +43,12 @@ from rvops.replay.stages import (
     assessment_config_for,
     exposure_start,
     fault_exposure_batch,
+    horizon,
+    horizon_pc,
     instantaneous_pc,
+    model_choice,
+    model_disagreement,
+    model_warnings,
     monitor_batch,
     navigation_integrity_batch,
     risk,
@@ -110,9 +121,10 @@ class PassBatches:
         self.integrity = None
         self.monitor = None
         self.exposure_carry = exposure_start(fp.maneuver_epochs_s, t_last)
-        self.risk_carry = None
+        self.risk_carry = self.horizon_carry = None
         self.exposure = None
         self.total_risk = None
+        self.models = PassModels(model_choice(meta, options), model_warnings(meta, options))
         self.previous_state: str | None = None
         self.aborts: list = []
         self.events: list[tuple] = []
@@ -149,9 +161,16 @@ class PassBatches:
         )  # fmt: skip
         total_risk = risk(instantaneous_pc(assessment.pc_max), exposure, self.risk_carry)
         self.risk_carry, self.exposure, self.total_risk = total_risk.carry, exposure, total_risk
+        horizon_result = horizon(estimates, self.chief, cfg, options.config)
+        self._horizon_risk(horizon_result, exposure)
+        disagreement = model_disagreement(
+            estimates, self.chief, cfg, assessment, options.config, start
+        )
+        self.models = replace(self.models, compared=compared_models(disagreement))
         epochs = batch_epochs(
             fp.pass_input, options, estimates, integrity, cfg, assessment, monitor_result,
-            exposure, total_risk, self.t_first,
+            exposure, total_risk, self.t_first, horizon_result=horizon_result,
+            disagreement=disagreement,
         )  # fmt: skip
         measurements = self._measurements(start, stop, estimates)
         aborts = list(monitor_result.aborts)
@@ -161,6 +180,15 @@ class PassBatches:
             self.previous_state = str(epochs.state[-1])
         arcs = predicted_arcs(assessment, options.config, self.n, start)
         return self._result(epochs, measurements, arcs, aborts, [], [])
+
+    def _horizon_risk(self, horizon_result, exposure) -> None:
+        """The total risk with the horizon probability so far (its own carry), when on."""
+        if horizon_result is None:
+            return
+        n = horizon_result.nc.size
+        h = risk(horizon_pc(horizon_result, n), exposure, self.horizon_carry)
+        self.horizon_carry = h.carry
+        self.models = replace(self.models, horizon_risk=h)
 
     def _measurements(self, start: int, stop: int, estimates: Estimates) -> MeasurementSeries:
         """The batch's measurements: the epochs' own when the filter re-ran; else a share of
@@ -194,6 +222,7 @@ class PassBatches:
             detected_maneuvers=detected,
             unapplied_maneuvers=self.fp.unapplied_maneuvers,
             events=events or [],
+            models=self.models,
         )
 
     def pass_result(self, epochs, measurements, arcs) -> AnalysisResult:
@@ -266,6 +295,8 @@ def _join_epochs(parts: list[EpochArrays]) -> EpochArrays:
 # The epoch columns the summary, the review aids and the report line read; the others of the
 # pass result of ``PassScalars`` are placeholders that take no memory.
 SUMMARY_EPOCH_FIELDS = ("t_s", "x", "range_m", "pc_max", "state", "armed", "in_risk_window")
+# kept when the stage ran (None otherwise): the horizon figures and the model comparison
+OPTIONAL_SUMMARY_FIELDS = ("nc_entries", "pc_horizon_nc", "pc_other_model", "model_disagreement")
 
 
 class PassScalars:
@@ -282,6 +313,9 @@ class PassScalars:
         e = batch.epochs
         for name in SUMMARY_EPOCH_FIELDS:
             self.kept[name].append(getattr(e, name))
+        for name in OPTIONAL_SUMMARY_FIELDS:
+            if getattr(e, name) is not None:
+                self.kept.setdefault(name, []).append(getattr(e, name))
         self.navigation.append(e.navigation)
         self.accepted.append(batch.measurements.accepted)
 
@@ -303,6 +337,8 @@ class PassScalars:
             total_cumulative=_absent(n), nis=_absent(n), accepted=_absent(n, (), True),
             maneuver=_absent(n, (), False), truth_x=None, state_reason=_absent(n, (), ""),
             armed=kept["armed"], in_corridor=_absent(n, (), False), navigation=navigation,
+            pc_inside_now=None if "pc_horizon_nc" not in kept else _absent(n),
+            **{name: kept.get(name) for name in OPTIONAL_SUMMARY_FIELDS},
         )  # fmt: skip
         accepted = np.concatenate(self.accepted)
         m = accepted.size

@@ -8,6 +8,7 @@ logging); styles, the target and whole trajectories are static.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,7 @@ SCALARS = {
     "metrics/log10_pc/max": ("log10 max Pc", [244, 67, 54]),
     "metrics/log10_pc/mad": ("log10 MAD Pc", [156, 39, 176]),
     "metrics/log10_pc/threshold": ("log10 warning threshold", [97, 97, 97]),
+    "metrics/log10_pc/horizon_nc": ("log10 horizon Pc (Hall Nc)", [0, 121, 107]),
     "metrics/pc/max": ("max Pc", [244, 67, 54]),
     "metrics/pc/total_cumulative": ("cumulative total P (Goggin eq. 12)", [33, 33, 33]),
     # lengths in metres
@@ -82,10 +84,12 @@ SCALARS = {
     "metrics/filter/position_error_m": ("|position error| vs truth [m]", [233, 30, 99]),
 }
 # Series that exist only at some epochs (box Pc where the ellipsoid test hits, horizon Pc
-# where computed): drawn as points so that no line bridges the epochs without a value.
+# and the other predictor's Pc where computed): drawn as points so that no line bridges the epochs without a value.
 SPARSE_SCALARS = {
     "metrics/log10_pc/box": ("log10 box Pc", [255, 152, 0]),
     "metrics/log10_pc/horizon": ("log10 horizon Pc", [121, 85, 72]),
+    # where compared (docs/safety.md, "Predictor disagreement")
+    "metrics/log10_pc/other_model": ("log10 max Pc, the other predictor", [63, 81, 181]),
 }
 
 
@@ -168,7 +172,11 @@ class RecordingWriter:
     def __enter__(self) -> RecordingWriter:
         self._pipe = piped_to(self.path)
         pipe = self._pipe.__enter__()
-        self.rec.save(str(pipe))
+        try:  # save inside: an interrupt during it must still close the pipe (disconnect)
+            self.rec.save(str(pipe))
+        except BaseException:
+            self.close(*sys.exc_info())
+            raise
         return self
 
     def __exit__(self, *exc) -> None:
@@ -320,6 +328,16 @@ def _log_series(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         "metrics/log10_pc/box": log10_pc(epochs.pc_box),
         "metrics/log10_pc/horizon": np.where(
             np.isfinite(epochs.horizon_pc), log10_pc(epochs.horizon_pc), np.nan
+        ),
+        "metrics/log10_pc/horizon_nc": (
+            np.full(len(epochs), np.nan)
+            if epochs.pc_horizon_nc is None
+            else log10_pc(epochs.pc_horizon_nc)
+        ),
+        "metrics/log10_pc/other_model": (
+            np.full(len(epochs), np.nan)
+            if epochs.pc_other_model is None
+            else log10_pc(epochs.pc_other_model)
         ),
         "metrics/log10_pc/threshold": np.full(
             len(epochs), np.log10(result.config["warning_threshold"])

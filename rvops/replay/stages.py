@@ -180,6 +180,27 @@ def navigation_integrity_batch(estimates: Estimates, cfg: AnalysisConfig, carry=
 # ---------------------------------------------------------------- assess and monitor
 
 
+def model_choice(meta: RunMetadata, options: AnalysisOptions):
+    """The free-drift model for this chief (``relative_models.choose_prediction_model``)."""
+    from rvops.dynamics.relative_models import choose_prediction_model
+
+    cfg = options.config
+    return choose_prediction_model(
+        meta.chief_orbit(), PREDICTION_MODEL_OF[options.model], cfg.prediction_model,
+        cfg.horizon_revs,
+    )  # fmt: skip
+
+
+def model_warnings(meta: RunMetadata, options: AnalysisOptions) -> tuple[str, ...]:
+    """Every model used outside its validity in this analysis (filter and prediction)."""
+    from rvops.dynamics.relative_models import filter_warnings
+
+    filt = (
+        () if options.estimates == "onboard" else filter_warnings(meta.chief_orbit(), options.model)
+    )
+    return filt + model_choice(meta, options).warnings
+
+
 def assessment_config_for(meta: RunMetadata, options: AnalysisOptions):
     """The AssessmentConfig of a pass with run metadata ``meta`` analysed with ``options``."""
     from rvops.safety.assess import AssessmentConfig
@@ -189,7 +210,7 @@ def assessment_config_for(meta: RunMetadata, options: AnalysisOptions):
     return AssessmentConfig(
         horizon_revs=cfg.horizon_revs,
         grid_points=cfg.grid_points,
-        model=PREDICTION_MODEL_OF[options.model],
+        model=model_choice(meta, options).model,
         hardbody_radius_m=hardbody_radius_m(meta, cfg),
         box_half_extents_m=box_half_extents_m(meta, cfg),
         ellipsoid_k=cfg.ellipsoid_k,
@@ -226,6 +247,16 @@ def box_half_extents_m(meta: RunMetadata, cfg: AnalysisConfig) -> tuple[float, f
     return tuple(float(v) for v in (meta.target_box_half_extents_m if box is None else box))
 
 
+def pass_blocks(n: int, first_epoch: int = 0) -> list[tuple[int, int]]:
+    """(start, stop) of the blocks of ASSESS_BATCH_EPOCHS pass epochs met by a batch of ``n``
+    epochs from pass index ``first_epoch`` (the first and last may be partial)."""
+    cuts = list(range(0, n, ASSESS_BATCH_EPOCHS))
+    if first_epoch % ASSESS_BATCH_EPOCHS:
+        head = ASSESS_BATCH_EPOCHS - first_epoch % ASSESS_BATCH_EPOCHS
+        cuts = [0, *range(head, n, ASSESS_BATCH_EPOCHS)]
+    return list(zip(cuts, [*cuts[1:], n], strict=True))
+
+
 def assess(
     estimates: Estimates,
     chief,
@@ -243,12 +274,8 @@ def assess(
 
     n = estimates.t_s.size
     parts = []
-    cuts = list(range(0, n, ASSESS_BATCH_EPOCHS))
-    if first_epoch % ASSESS_BATCH_EPOCHS:
-        head = ASSESS_BATCH_EPOCHS - first_epoch % ASSESS_BATCH_EPOCHS
-        cuts = [0, *range(head, n, ASSESS_BATCH_EPOCHS)]
     with progress_bar(n, "assess", quiet or bar is not None, unit="epoch") as own_bar:
-        for start, stop in zip(cuts, [*cuts[1:], n], strict=True):
+        for start, stop in pass_blocks(n, first_epoch):
             sl = slice(start, stop)
             # A distinct, reproducible seed per block for the horizon Monte Carlo.
             block = (first_epoch + start) // ASSESS_BATCH_EPOCHS
@@ -276,6 +303,63 @@ def _concatenate(parts: list):
             first if f.name in shared else np.concatenate([getattr(p, f.name) for p in parts])
         )
     return EpochAssessment(**values)
+
+
+def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig):
+    """Hall's expected entries over the horizon at every epoch (``safety.horizon_pass``), or
+    None when ``cfg.horizon_nc`` is off. HCW for cw/roe runs, two-body for kepler ones."""
+    if not cfg.horizon_nc:
+        return None
+    from rvops.safety.horizon_pass import horizon_over_epochs
+
+    return horizon_over_epochs(
+        estimates.t_s, estimates.x, estimates.P, chief, assessment_config.horizon_revs,
+        assessment_config.hardbody_radius_m,
+        "kepler" if assessment_config.model == "kepler" else "cw",
+    )  # fmt: skip
+
+
+def model_disagreement(
+    estimates: Estimates, chief, assessment_config, assessment, cfg, first_epoch: int = 0
+):
+    """The other predictor's peak Pc where the one in use gives >= the floor, and where they
+    differ by more than the factor (``safety.model_disagreement``); None when off or for a
+    kepler prediction (no counterpart). Compared in the assessment's blocks of the pass
+    (``pass_blocks``; ``first_epoch`` as for ``assess``): the other model's integration of
+    the epochs of a block is shared, so its bits are the whole pass's when batches start at
+    multiples of the block size."""
+    if not cfg.model_disagreement:
+        return None
+    from rvops.safety.model_disagreement import compare_models, disagreement_of
+
+    pc = instantaneous_pc(assessment.pc_max)
+    e = estimates
+    parts = [
+        compare_models(
+            e.t_s[a:b],
+            e.x[a:b],
+            e.P[a:b],
+            chief,
+            assessment_config,
+            pc[a:b],
+            cfg.model_disagreement_factor,
+            cfg.model_disagreement_floor,
+        )  # fmt: skip
+        for a, b in pass_blocks(e.t_s.size, first_epoch) or [(0, 0)]
+    ]
+    d = parts[0]
+    if d is None:
+        return None
+    pc_other = np.concatenate([p.pc_other for p in parts])
+    return disagreement_of(d.model, d.other_model, d.factor, d.floor, pc, pc_other)
+
+
+def horizon_pc(horizon_result, n: int) -> np.ndarray:
+    """(N,) P(inside at some time in the horizon) <= p_inside_now + Nc, clipped to [0, 1]
+    (NaN everywhere when the horizon Nc is off)."""
+    if horizon_result is None:
+        return np.full(n, np.nan)
+    return np.clip(np.nan_to_num(horizon_result.pc_horizon, nan=0.0), 0.0, 1.0)
 
 
 def monitor(estimates: Estimates, assessment, chief, assessment_config, integrity=None):

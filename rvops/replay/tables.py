@@ -63,6 +63,11 @@ EPOCH_TABLE_UNITS: dict[str, str] = {
     "ellipsoid_distance_m": "m",
     "pc_box": "1",
     "horizon_pc": "1",
+    "nc_entries": "1",
+    "pc_inside_now": "1",
+    "pc_horizon_nc": "1",
+    "pc_other_model": "1",
+    "model_disagreement": "",
     "state": "",
     "p_fault": "1",
     "in_risk_window": "",
@@ -108,6 +113,8 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
         "ellipsoid_distance_m": epochs.ellipsoid_distance_m,
         "pc_box": epochs.pc_box,
         "horizon_pc": epochs.horizon_pc,
+        **horizon_nc_columns(epochs),
+        **disagreement_columns(epochs),
         "state": pl.Series("state", epochs.state.astype(str), dtype=pl.Utf8),
         "state_reason": pl.Series("state_reason", epochs.state_reason.astype(str), dtype=pl.Utf8),
         "armed": epochs.armed.astype(bool),
@@ -135,6 +142,25 @@ def epoch_table(result: AnalysisResult) -> pl.DataFrame:
     if epochs.truth_x is not None:
         cols["position_error_m"] = position_error_m(epochs)
     return pl.DataFrame(cols)
+
+
+def horizon_nc_columns(epochs: EpochArrays) -> dict[str, np.ndarray]:
+    """The horizon Nc series (docs/safety.md), NaN where not computed."""
+    nan = np.full(len(epochs), np.nan)
+    return {
+        name: nan if getattr(epochs, name) is None else getattr(epochs, name)
+        for name in ("nc_entries", "pc_inside_now", "pc_horizon_nc")
+    }
+
+
+def disagreement_columns(epochs: EpochArrays) -> dict[str, np.ndarray]:
+    """The other predictor's peak Pc (NaN where not compared) and the disagreement flag."""
+    n = len(epochs)
+    other, flag = epochs.pc_other_model, epochs.model_disagreement
+    return {
+        "pc_other_model": np.full(n, np.nan) if other is None else other,
+        "model_disagreement": np.zeros(n, bool) if flag is None else flag.astype(bool),
+    }
 
 
 def position_error_m(epochs: EpochArrays) -> np.ndarray:
@@ -167,12 +193,15 @@ def epoch_durations_s(epochs: EpochArrays) -> np.ndarray:
 
 
 def _peak(epochs: EpochArrays, mask: np.ndarray) -> tuple[float | None, float | None]:
-    """(max Pc, its time) over the epochs in ``mask`` (None, None if there are none)."""
+    """(max Pc, its time) over the epochs in ``mask`` (None, None if there are none; the
+    time is None when the max is 0)."""
     idx = np.flatnonzero(mask & np.isfinite(epochs.pc_max))
     if idx.size == 0:
         return None, None
     k = idx[int(np.argmax(epochs.pc_max[idx]))]
-    return float(epochs.pc_max[k]), float(epochs.t_s[k])
+    peak = float(epochs.pc_max[k])
+    # a peak of 0 has no instant: every epoch shares it
+    return peak, (float(epochs.t_s[k]) if peak > 0.0 else None)
 
 
 def pass_worst_state(epochs: EpochArrays) -> str | None:
@@ -191,8 +220,14 @@ def time_in_states_s(epochs: EpochArrays) -> dict[str, float]:
 
 
 def became_healthy(epochs: EpochArrays) -> bool:
-    """Was the navigation healthy at some armed epoch (after the filter's start-up)?"""
-    return bool(np.any(~epochs.navigation.degraded & epochs.armed))
+    """Was the navigation healthy at some armed epoch (after the filter's start-up)? A pass
+    that ends before the monitor is armed (a short hold) is judged at its last epoch: the
+    integrity tests run from the first fix, so a clean short pass is healthy and one locked
+    out by the gate is degraded there."""
+    degraded = epochs.navigation.degraded
+    if not np.any(epochs.armed):
+        return bool(len(epochs)) and not bool(degraded[-1])
+    return bool(np.any(~degraded & epochs.armed))
 
 
 def navigation_summary(result: AnalysisResult) -> dict[str, Any]:
@@ -295,6 +330,9 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "hardbody_radius_m": result.hardbody_radius_m,
         "box_half_extents_m": [float(v) for v in result.box_half_extents_m],
         "period_s": result.period_s,
+        "horizon_probability": result.horizon,
+        "model_validity": dict(result.model_validity),
+        "model_disagreement": result.model_disagreement,
         "config": cfg,
     }
     return _json_clean(out)

@@ -16,6 +16,16 @@ from rerun.chunk import RrdReader
 # With a tolerance, floats near zero are compared to this absolute level too (log10 of a Pc
 # next to 1 is a difference of two nearly equal numbers).
 ATOL = 1e-12
+# The other predictor's peak Pc (the model comparison) re-evaluates through the nonlinear J2
+# dynamics with one DOP853 integration (shared steps) for the epochs compared together:
+# regrouped epochs change it by ~1e-8 relative, the integrator's tolerance amplified by Pc.
+MODEL_COMPARISON_RTOL = 1e-6
+MODEL_COMPARISON_PARTS = ("pc_other_model", "model_disagreement", "metrics/log10_pc/other_model")
+
+
+def _rtol(name: str, rtol: float) -> float:
+    """The tolerance for a column, an entity or a summary field of that name."""
+    return max(rtol, MODEL_COMPARISON_RTOL) if rtol and name in MODEL_COMPARISON_PARTS else rtol
 
 
 def recording_content(path: Path) -> dict[tuple[str, bool], pl.DataFrame]:
@@ -62,8 +72,9 @@ def assert_same_recording(a: Path, b: Path, rtol: float = 0.0) -> None:
             x, y = _flat(da[name]), _flat(db[name])
             if x.dtype.is_float():
                 np.testing.assert_allclose(
-                    x.to_numpy(), y.to_numpy(), rtol=rtol, atol=ATOL, err_msg=str(key)
-                )
+                    x.to_numpy(), y.to_numpy(), rtol=_rtol(key[0], rtol), atol=ATOL,
+                    err_msg=str(key),
+                )  # fmt: skip
             else:
                 assert x.equals(y, null_equal=True), (key, name)
     ra, rb = RrdReader(str(a)), RrdReader(str(b))
@@ -105,8 +116,9 @@ def assert_same_table(a: Path, b: Path, rtol: float = 0.0) -> None:
         assert ta[name].dtype == tb[name].dtype, name
         if rtol and ta[name].dtype == pl.Float64:
             np.testing.assert_allclose(
-                ta[name].to_numpy(), tb[name].to_numpy(), rtol=rtol, atol=ATOL, err_msg=name
-            )
+                ta[name].to_numpy(), tb[name].to_numpy(), rtol=_rtol(name, rtol), atol=ATOL,
+                err_msg=name,
+            )  # fmt: skip
         else:
             assert ta[name].equals(tb[name], check_names=True), name
     ma = pq.read_metadata(a).metadata
@@ -124,7 +136,7 @@ def assert_same_summary(a: Path, b: Path, rtol: float = 0.0) -> None:
     assert sa.keys() == sb.keys()
     for key in sa:
         if rtol:
-            assert _close(sa[key], sb[key], rtol), key
+            assert _close(sa[key], sb[key], _rtol(key, rtol)), key
         else:
             assert sa[key] == sb[key], key
 
