@@ -25,7 +25,8 @@ MODEL_COMPARISON_PARTS = ("pc_other_model", "model_disagreement", "metrics/log10
 
 def _rtol(name: str, rtol: float) -> float:
     """The tolerance for a column, an entity or a summary field of that name."""
-    return max(rtol, MODEL_COMPARISON_RTOL) if rtol and name in MODEL_COMPARISON_PARTS else rtol
+    loose = rtol and name.lstrip("/") in MODEL_COMPARISON_PARTS
+    return max(rtol, MODEL_COMPARISON_RTOL) if loose else rtol
 
 
 def recording_content(path: Path) -> dict[tuple[str, bool], pl.DataFrame]:
