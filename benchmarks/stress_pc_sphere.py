@@ -1,9 +1,10 @@
 """Stress run of pc_sphere over the specified range against the adaptive oracles, by hand.
 
-Not collected by pytest (the oracles take seconds to over a minute per case): run it after
-changing a branch of pc_sphere, from the root of the checkout:
+Not a suite of ``rvops bench`` and not collected by pytest: the oracles take seconds to over a
+minute per case. Run it after changing a branch of pc_sphere, from the root of the checkout
+(so that the oracles of tests/_support/ import):
 
-    python -m tests.safety.stress_pc_sphere --seed 1 --cases 150
+    python -m benchmarks.stress_pc_sphere --seed 1 --cases 150
 
 Random covariances with sigma_max 1e-3..1e3 R, condition numbers up to 1e8 (every sigma
 >= 1e-3 R), random orientation, means from the centre to ~12 sigma beyond the surface; only
