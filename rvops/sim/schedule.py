@@ -33,7 +33,7 @@ SAME_TIME_S = 1e-9  # burns closer than this are the same instant (MCAP log_time
 
 def quantize_ns(t_s):
     """Times (s) rounded to whole nanoseconds, as MCAP log_time stores them, so in-memory
-    records equal the ones read back from the file (rvops.telemetry.mcap_io.log_time_ns)."""
+    records equal the ones read back from the file (rvops.telemetry.messages.log_time_ns)."""
     return np.round(np.asarray(t_s, dtype=float) * 1e9) / 1e9
 
 

@@ -51,7 +51,8 @@ class RecordStream:
         return self._hash.hexdigest()
 
     def __iter__(self) -> Iterator:
-        from rvops.telemetry.mcap_io import Deduplicator, label, message_to_record
+        from rvops.telemetry.mcap_io import Deduplicator
+        from rvops.telemetry.messages import label, message_to_record
 
         epoch_ns = self.metadata.epoch_ns
         index: Counter = Counter()
@@ -79,7 +80,7 @@ class RecordStream:
     def _message(self, topic: str, rec, t_s: float, where: str) -> tuple[dict, bytes]:
         """The validated message of ``rec`` and its JSON bytes (as RunWriter writes them)."""
         from rvops.telemetry import schema as sch
-        from rvops.telemetry.mcap_io import record_to_message
+        from rvops.telemetry.messages import record_to_message
 
         msg = {"schema_version": self.metadata.schema_version, "t_s": t_s}
         msg |= record_to_message(rec)
@@ -93,7 +94,7 @@ class RecordStream:
 
 
 def _record_topic(rec, where: str) -> str:
-    from rvops.telemetry.mcap_io import record_topic
+    from rvops.telemetry.messages import record_topic
 
     try:
         return record_topic(rec)
@@ -103,7 +104,7 @@ def _record_topic(rec, where: str) -> str:
 
 def _record_log_time(rec, epoch_ns: int, where: str) -> int:
     """MCAP log_time (int ns) of a record, with the writer's checks."""
-    from rvops.telemetry.mcap_io import log_time_ns
+    from rvops.telemetry.messages import log_time_ns
 
     try:
         t = float(rec.t_s)

@@ -35,14 +35,9 @@ from rvops.errors import (
 )
 from rvops.telemetry import bounds
 from rvops.telemetry import schema as sch
-from rvops.telemetry.mcap_io import (
-    RunReader,
-    RunSummary,
-    check_record_covariance,
-    label,
-    time_span,
-)
+from rvops.telemetry.mcap_io import RunReader, RunSummary, time_span
 from rvops.telemetry.mcap_source import DAMAGE_ERRORS, McapSource, topic_counts
+from rvops.telemetry.messages import check_record_covariance, label
 from rvops.telemetry.records import ManeuverRecord, MeasurementRecord, RunMetadata
 
 POSE_WITH_COVARIANCE = "geometry_msgs/msg/PoseWithCovarianceStamped"

@@ -11,7 +11,7 @@ import pytest
 
 from rvops.errors import SchemaError
 from rvops.telemetry import schema as sch
-from rvops.telemetry.mcap_io import record_to_message, record_topic
+from rvops.telemetry.messages import record_to_message, record_topic
 
 
 def full_message(record) -> dict:
