@@ -15,10 +15,16 @@ from rvops.replay.options import AnalysisOptions
 from rvops.sim.scenario import Scenario
 from rvops.sim.simulate import SimulatedRun, simulate
 
+# Per-epoch extras of ``rvops analyze`` that no trade metric reads (each about as costly as the
+# rest of the analysis): off in a trade unless its [analysis] table turns them on.
+TRADE_ANALYSIS_DEFAULTS = {"horizon_nc": False, "model_disagreement": False}
+
 
 def analysis_options(model: str, analysis: dict[str, Any]) -> AnalysisOptions:
-    """AnalysisOptions for a trade: quiet, from the [analysis] table of the trade file."""
-    return AnalysisOptions(model=model, config=AnalysisConfig(**analysis), quiet=True)
+    """AnalysisOptions for a trade: quiet, from the [analysis] table of the trade file over
+    TRADE_ANALYSIS_DEFAULTS."""
+    config = AnalysisConfig(**{**TRADE_ANALYSIS_DEFAULTS, **analysis})
+    return AnalysisOptions(model=model, config=config, quiet=True)
 
 
 def analyze_simulated(sim: SimulatedRun, options: AnalysisOptions):
