@@ -20,6 +20,7 @@ from rvops.errors import MeasurementError
 from rvops.replay.analyze import analyze_run, stream_outputs, write_outputs
 from rvops.replay.batches import PassBatches
 from rvops.replay.column_store import ColumnStore
+from rvops.replay.config import AnalysisConfig
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.output_set import output_paths
 from tests._support import passes
@@ -130,15 +131,18 @@ def test_a_pass_of_several_batches_equals_the_in_memory_analysis(tmp_path):
     from benchmarks.analyze import write_long_pass
 
     src = write_long_pass(tmp_path / "long.mcap", 6000)
+    # The horizon Nc of this pass's approach costs minutes; the sample-pass tests above stream
+    # that stage through batches of every kind.
+    options = AnalysisOptions(config=AnalysisConfig(horizon_nc=False))
     whole = tmp_path / "whole" / "l.rrd"
     whole.parent.mkdir()
-    result = analyze_run(src, AnalysisOptions())
+    result = analyze_run(src, options)
     write_outputs(result, whole)
     assert {"CAPTURED", "NOMINAL"} <= set(result.epochs.state)
     assert result.epochs.maneuver.any()
     streamed = tmp_path / "streamed" / "l.rrd"
     streamed.parent.mkdir()
-    stream_outputs(src, streamed, AnalysisOptions(), 1000)  # 6 batches
+    stream_outputs(src, streamed, options, 1000)  # 6 batches
     assert_same_outputs(whole, streamed)
 
 
