@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
 from rvops import __version__
 from rvops.replay.config import AnalysisConfig
-from rvops.replay.events import build_events, navigation_notes, state_reasons
+from rvops.replay.events import batch_events, navigation_notes, pass_events, state_reasons
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.read import Origin, PassInput, Telemetry, truth_at
 from rvops.replay.result import (
@@ -19,6 +22,25 @@ from rvops.replay.result import (
     PredictedArcs,
 )
 from rvops.replay.stages import Estimates, FaultExposure, instantaneous_pc
+
+
+@dataclass(frozen=True)
+class PassModels:
+    """The pass-level outputs of the model stages: the free-drift model chosen
+    (``stages.model_choice``), every model used outside its validity (``stages.model_warnings``),
+    how the two predictors were compared (``compared_models``, None when not) and the total
+    risk with the horizon probability (None when the horizon Nc is off)."""
+
+    model: Any = None
+    warnings: tuple[str, ...] = ()
+    compared: tuple[str, str, float, float] | None = None
+    horizon_risk: Any = None
+
+
+def compared_models(disagreement) -> tuple[str, str, float, float] | None:
+    """(model, other model, factor, floor) of a ``ModelDisagreement`` (None: not compared)."""
+    d = disagreement
+    return None if d is None else (d.model, d.other_model, d.factor, d.floor)
 
 
 def build_result(
@@ -38,27 +60,89 @@ def build_result(
     model_warnings: tuple[str, ...] = (),
     disagreement=None,
 ) -> AnalysisResult:
-    """The AnalysisResult of one pass from the outputs of every stage."""
-    meta, origin = pass_input.metadata, pass_input.origin
-    skipped = dict(origin.skipped)
-    if estimates.unapplied_maneuvers:
-        skipped["maneuver_outside_measurements"] = estimates.unapplied_maneuvers
+    """The AnalysisResult of one pass from the outputs of every stage (a pass of one batch)."""
+    epochs = batch_epochs(
+        pass_input, options, estimates, integrity, assessment_config, assessment,
+        monitor_result, exposure, total_risk, horizon_result=horizon_result,
+        disagreement=disagreement,
+    )  # fmt: skip
+    measurements = measurement_series(pass_input.telemetry, estimates, options)
+    aborts = list(monitor_result.aborts)
+    return pass_result(
+        pass_input,
+        options,
+        assessment_config=assessment_config,
+        exposure=exposure,
+        total_risk=total_risk,
+        epochs=epochs,
+        measurements=measurements,
+        arcs=predicted_arcs(assessment, options.config),
+        aborts=aborts,
+        nav_events=list(estimates.nav_events),
+        detected_maneuvers=list(estimates.detected_maneuvers),
+        unapplied_maneuvers=estimates.unapplied_maneuvers,
+        events=[batch_events(epochs, measurements, aborts)],
+        models=PassModels(model, model_warnings, compared_models(disagreement), horizon_risk),
+    )
+
+
+def batch_epochs(
+    pass_input: PassInput,
+    options: AnalysisOptions,
+    estimates: Estimates,
+    integrity,
+    assessment_config,
+    assessment,
+    monitor_result,
+    exposure: FaultExposure,
+    total_risk,
+    t_first_s: float | None = None,
+    *,
+    horizon_result=None,
+    disagreement=None,
+) -> EpochArrays:
+    """The per-epoch series of a batch of epochs (``t_first_s``: the pass's first epoch)."""
     epochs = epoch_arrays(
         estimates, assessment, monitor_result, exposure, total_risk, pass_input.telemetry,
         horizon_result,
     )  # fmt: skip
     add_verdict_series(
-        epochs, estimates, integrity, assessment, assessment_config, monitor_result, options
-    )
+        epochs, estimates, integrity, assessment, assessment_config, monitor_result, options,
+        t_first_s,
+    )  # fmt: skip
     if disagreement is not None:
         epochs.pc_other_model = disagreement.pc_other
         epochs.model_disagreement = disagreement.disagree
-    measurements = measurement_series(pass_input.telemetry, estimates, options)
-    aborts = list(monitor_result.aborts)
-    notes = telemetry_notes(pass_input.telemetry, skipped, origin)
-    notes += [Event(0.0, "WARN", f"model outside its validity: {w}") for w in model_warnings]
-    notes += [Event(0.0, "INFO", f"model: {n}") for n in (() if model is None else model.notes)]
-    notes += disagreement_events(estimates.t_s, epochs.pc_max, disagreement)
+    return epochs
+
+
+def pass_result(
+    pass_input: PassInput,
+    options: AnalysisOptions,
+    *,
+    assessment_config,
+    exposure: FaultExposure,
+    total_risk,
+    epochs: EpochArrays,
+    measurements: MeasurementSeries,
+    arcs: PredictedArcs,
+    aborts: list,
+    nav_events: list,
+    detected_maneuvers: list,
+    unapplied_maneuvers: int,
+    events: list[tuple],
+    models: PassModels = PassModels(),
+) -> AnalysisResult:
+    """The AnalysisResult of a pass (or of a batch of it): run-level values from the input
+    and the stages, ``total_risk`` the pass's (so far), ``events`` the batches'
+    ``events.batch_events`` (the notes about the input and the models are added here)."""
+    meta, origin = pass_input.metadata, pass_input.origin
+    skipped = dict(origin.skipped)
+    if unapplied_maneuvers:
+        skipped["maneuver_outside_measurements"] = unapplied_maneuvers
+    disagreement = pass_disagreement(epochs, models.compared)
+    notes = telemetry_notes(pass_input.telemetry, skipped, origin) + model_notes(models)
+    notes += disagreement_events(epochs.t_s, epochs.pc_max, disagreement)
     return AnalysisResult(
         input_path=origin.path,
         input_sha256=origin.sha256,
@@ -75,18 +159,16 @@ def build_result(
         config=options.config.as_dict(),
         epochs=epochs,
         measurements=measurements,
-        arcs=predicted_arcs(assessment, options.config),
+        arcs=arcs,
         totals={
             "goggin_eq12": total_risk.goggin_total,
             "breger_eq21_exact": total_risk.breger_exact,
             "breger_eq22_overbound": total_risk.breger_overbound,
         },
         aborts=aborts,
-        nav_events=list(estimates.nav_events),
-        detected_maneuvers=list(estimates.detected_maneuvers),
-        events=build_events(
-            epochs, measurements, aborts, notes + navigation_notes(estimates.nav_events)
-        ),
+        nav_events=nav_events,
+        detected_maneuvers=detected_maneuvers,
+        events=pass_events(notes + navigation_notes(nav_events), events),
         skipped=skipped,
         recovered=origin.recovered,
         lost_messages=origin.lost_messages,
@@ -96,10 +178,27 @@ def build_result(
         central_body=meta.central_body,
         chief_elements={k: float(v) for k, v in meta.chief_elements.items()},
         maneuvers=maneuver_series(pass_input.telemetry),
-        model_validity=model_validity(model, model_warnings),
-        horizon=horizon_summary(epochs, horizon_risk, assessment_config.model),
-        model_disagreement=disagreement_summary(estimates.t_s, epochs.pc_max, disagreement),
+        model_validity=model_validity(models.model, models.warnings),
+        horizon=horizon_summary(epochs, models.horizon_risk, assessment_config.model),
+        model_disagreement=disagreement_summary(epochs.t_s, epochs.pc_max, disagreement),
     )
+
+
+def model_notes(models: PassModels) -> list[Event]:
+    """Event-log lines of the models: used outside their validity (WARN), chosen (INFO)."""
+    notes = [Event(0.0, "WARN", f"model outside its validity: {w}") for w in models.warnings]
+    model_text = () if models.model is None else models.model.notes
+    return notes + [Event(0.0, "INFO", f"model: {n}") for n in model_text]
+
+
+def pass_disagreement(epochs: EpochArrays, compared: tuple[str, str, float, float] | None):
+    """The ``ModelDisagreement`` of the epochs' ``pc_max`` and ``pc_other_model`` (None when
+    the predictors were not compared): the same from the batches' columns as from the pass."""
+    if compared is None or epochs.pc_other_model is None:
+        return None
+    from rvops.safety.model_disagreement import disagreement_of
+
+    return disagreement_of(*compared, epochs.pc_max, epochs.pc_other_model)
 
 
 def model_validity(model, warnings: tuple[str, ...]) -> dict:
@@ -232,11 +331,13 @@ def add_verdict_series(
     assessment_config,
     monitor_result,
     options: AnalysisOptions,
+    t_first_s: float | None = None,
 ) -> None:
-    """The epochs' monitor arming, corridor, navigation integrity and state reasons."""
+    """The epochs' monitor arming, corridor, navigation integrity and state reasons
+    (``t_first_s``: the pass's first epoch, default the first of ``estimates``)."""
     from rvops.safety.monitor import armed_epochs
 
-    epochs.armed = armed_epochs(estimates.t_s, assessment_config.arm_after_s)
+    epochs.armed = armed_epochs(estimates.t_s, assessment_config.arm_after_s, t_first_s)
     if monitor_result.in_corridor is not None:
         epochs.in_corridor = monitor_result.in_corridor
     if integrity is not None:
@@ -283,12 +384,20 @@ def measurement_series(
     return MeasurementSeries(t, pos, np.ones(t.size, bool), np.full(t.size, np.nan))
 
 
-def predicted_arcs(assessment, cfg: AnalysisConfig) -> PredictedArcs:
-    """Arcs for the recording, at most ``cfg.max_arcs`` epochs (evenly strided)."""
+def predicted_arcs(
+    assessment, cfg: AnalysisConfig, pass_epochs: int | None = None, first_epoch: int = 0
+) -> PredictedArcs:
+    """Arcs for the recording, at most ``cfg.max_arcs`` epochs of the pass (evenly strided).
+    For a batch of a pass: ``pass_epochs`` the pass's epoch count, ``first_epoch`` the
+    batch's first; the indices are the batch's."""
     a = assessment
     n = a.t_s.size
-    stride = max(1, -(-n // cfg.max_arcs)) if cfg.max_arcs else n + 1
-    idx = np.arange(0, n, stride) if cfg.max_arcs else np.zeros(0, np.int64)
+    total = n if pass_epochs is None else pass_epochs
+    stride = max(1, -(-total // cfg.max_arcs)) if cfg.max_arcs else total + 1
+    first = -(-first_epoch // stride) * stride  # the first strided epoch in the batch
+    idx = np.arange(first, first_epoch + n, stride) - first_epoch
+    if not cfg.max_arcs:
+        idx = np.zeros(0, np.int64)
     j = cfg.arc_ellipsoids
     return PredictedArcs(
         epoch_index=idx,

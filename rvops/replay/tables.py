@@ -7,9 +7,10 @@ go up when a column or field is renamed, removed or changes its meaning.
 from __future__ import annotations
 
 import datetime as dt
-import io
 import json
 import math
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -369,10 +370,59 @@ def epoch_table_metadata(result: AnalysisResult) -> dict[str, str]:
 
 
 def write_epoch_table(result: AnalysisResult, path: Path) -> None:
-    # Encoded in memory, written by Python: a full disk is an OSError (polars wraps it).
-    buffer = io.BytesIO()
-    epoch_table(result).write_parquet(buffer, metadata=epoch_table_metadata(result))
-    Path(path).write_bytes(buffer.getvalue())
+    """The epoch table of ``result``: one batch of ``EpochTableWriter``."""
+    with EpochTableWriter(path, result) as writer:
+        writer.add(result)
+
+
+class EpochTableWriter:
+    """The epoch table written batch by batch: one parquet row group per ``add(batch)``
+    (pyarrow's ParquetWriter), the run-level key-value metadata of the first batch.
+
+    The row groups go to an anonymous temporary file and are copied into ``path`` when the
+    writer closes: the output folder receives the table after the recording is complete, as
+    when the files were written one after the other (a full disk is reported on the file
+    that filled it). Python writes both files, so a full disk or a file-size limit is an
+    OSError."""
+
+    def __init__(self, path: Path, first: AnalysisResult) -> None:
+        self.path, self.metadata = Path(path), epoch_table_metadata(first)
+        self._file = None
+        self._writer = None
+
+    def __enter__(self) -> EpochTableWriter:
+        self._file = tempfile.TemporaryFile(prefix="rvops-")  # closed by __exit__
+        return self
+
+    def add(self, batch: AnalysisResult) -> None:
+        import pyarrow.parquet as pq
+
+        table = epoch_table(batch).to_arrow()
+        if self._writer is None:
+            schema = table.schema.with_metadata(self.metadata)
+            self._writer = pq.ParquetWriter(self._file, schema, compression="zstd")
+        self._writer.write_table(table.cast(self._writer.schema), row_group_size=len(table) or 1)
+
+    def __exit__(self, *exc) -> None:
+        failed = bool(exc) and exc[0] is not None
+        assert self._file is not None
+        try:
+            writer, self._writer = self._writer, None
+            if writer is not None:
+                try:
+                    writer.close()
+                except Exception:
+                    if not failed:  # after a failure the table is discarded: the first error
+                        raise
+            if failed:
+                return
+            if writer is None:
+                raise ValueError("EpochTableWriter: no batch was added")
+            self._file.seek(0)
+            with open(self.path, "wb") as out:
+                shutil.copyfileobj(self._file, out, 1 << 20)
+        finally:
+            self._file.close()
 
 
 def write_summary(result: AnalysisResult, path: Path, outputs: dict | None = None) -> None:

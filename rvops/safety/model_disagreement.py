@@ -67,11 +67,20 @@ def compare_models(
         other_cfg = replace(cfg, model=other, ut_reevaluation=other == "roe", horizon_mc_samples=0)
         t_s, x, P = np.asarray(t_s, float), np.asarray(x, float), np.asarray(P, float)
         pc_other[idx] = assess_epochs(t_s[idx], x[idx], P[idx], chief, other_cfg).pc_max
+    return disagreement_of(cfg.model, other, factor, floor, pc_max, pc_other)
+
+
+def disagreement_of(
+    model: str, other: str, factor: float, floor: float, pc_max: ArrayLike, pc_other: ArrayLike
+) -> ModelDisagreement:
+    """The comparison of the peaks ``pc_max`` (the model in use, (N,)) and ``pc_other`` (the
+    other model's, NaN where not compared)."""
+    pc_max, pc_other = np.asarray(pc_max, dtype=float), np.asarray(pc_other, dtype=float)
     lo = np.maximum(np.fmin(pc_max, pc_other), PC_FLOOR)
     hi = np.maximum(np.fmax(pc_max, pc_other), PC_FLOOR)
     ratio = np.where(np.isfinite(pc_other), hi / lo, np.nan)
     disagree = np.nan_to_num(ratio, nan=0.0) > factor
-    return ModelDisagreement(cfg.model, other, factor, floor, pc_other, ratio, disagree)
+    return ModelDisagreement(model, other, factor, floor, pc_other, ratio, disagree)
 
 
 def disagreement_stretches(disagree: np.ndarray) -> list[tuple[int, int]]:
