@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import expm
 
-from rvops.dynamics.cw import cw_matrix, cw_stm
+from rvops.dynamics.cw import constant_acceleration_response, cw_matrix, cw_stm
 from rvops.errors import ConfigError
 from rvops.estimation.acceleration_budget import AccelerationBudget
 
@@ -73,14 +73,9 @@ def _unit_axis_q(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
 @lru_cache(maxsize=256)
 def _constant_acceleration_response(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
     """(3, 6): g_i = integral_0^dt Phi(s) G e_i ds, the state change from a unit constant
-    acceleration on axis i over dt (read-only, cached per (mean motion, dt)): the top-right
-    block of expm([[A, G], [0, 0]] dt), by Van Loan like the Q_i above. The closed form
-    ``dynamics.cw.constant_acceleration_response`` agrees to rounding (~1e-15 relative)
-    (tests/estimation/test_process_noise.py uses it); the filter's numbers come from this one."""
-    M = np.zeros((9, 9))
-    M[:6, :6] = cw_matrix(mean_motion_rad_s)
-    M[3:6, 6:] = np.eye(3)
-    g = expm(M * dt_s)[:6, 6:].T.copy()
+    acceleration on axis i over dt (``dynamics.cw.constant_acceleration_response``, transposed;
+    read-only, cached per (mean motion, dt))."""
+    g = constant_acceleration_response(mean_motion_rad_s, dt_s).T.copy()
     g.setflags(write=False)
     return g
 
