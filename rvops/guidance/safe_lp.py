@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -61,6 +60,28 @@ class _CheckSet:
     t_s: np.ndarray  # (B,)
     const: np.ndarray  # (J, B, 3) position part for each initial-state sample
     L: np.ndarray  # (B, 3, nvar)
+
+
+@dataclass(frozen=True)
+class _Program:
+    """What every solve of one plan shares: the problem, its safe sequences, the number of
+    signed variables, the keep-out box and the constraint families imposed."""
+
+    p: PlanProblem
+    seqs: list[SafeSequence]
+    nvar: int
+    keepout: Box
+    families: tuple[str, ...]
+
+
+@dataclass
+class _Budget:
+    """The objective cut J <= cut (mm/s) of ``_budget_loop``: ``floor`` a lower bound of the
+    optimum (None before the first solve), ``big_m`` the per-cut Big-M cache."""
+
+    floor: float | None = None
+    cut: float | None = None
+    big_m: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
 @dataclass
@@ -122,13 +143,14 @@ def plan(
     base = _base_rows(p, mode, seqs, nvar, set(families))
     checks = _check_sets(p, mode, seqs, nvar, p.failure_steps) if "safety" in families else []
     keepout = p.target.inflated(p.keepout_margin_m)
+    program = _Program(p, seqs, nvar, keepout, families)
     cuts: list[tuple[np.ndarray, np.ndarray]] = []  # (cp (C,3), Lp (C,3,nvar)) blocks
-    budget: list[Any] = [None, None, {}]  # [no-safety optimum, objective cut, M cache]
+    budget = _Budget()
     for iteration in range(1, MAX_ITERATIONS + 1):
         remaining = p.time_limit_s - (time.perf_counter() - start)
         if strategy == "milp_incumbent":
             remaining = min(remaining, p.iteration_time_limit_s)
-        res = _budget_loop(p, seqs, nvar, base, cuts, keepout, remaining, families, budget)
+        res = _budget_loop(program, base, cuts, remaining, budget)
         if res.status == 2:
             detail = _diagnose(p, mode, families, strategy) if diagnose else "infeasible"
             raise InfeasibleError(detail)
@@ -194,43 +216,38 @@ def _add_face_rows(
 
 
 def _budget_loop(
-    p: PlanProblem,
-    seqs: list[SafeSequence],
-    nvar: int,
-    base: Rows,
-    cuts: list[Cut],
-    keepout: Box,
-    time_left: float,
-    families: tuple[str, ...],
-    budget: list[Any],
+    program: _Program, base: Rows, cuts: list[Cut], time_left: float, budget: _Budget
 ) -> OptimizeResult:
-    """Solve with an objective cut J <= budget (mm/s), which bounds every variable and gives
+    """Solve with an objective cut J <= budget.cut (mm/s), which bounds every variable and gives
     each Big-M row its own small, valid M (a much tighter LP relaxation than one global M).
 
     Exact: an optimum strictly below the cut is the optimum without it; when the cut binds or
     makes the problem infeasible, its excess over the no-safety optimum (a lower bound of
-    every mode) is tripled and the problem re-solved. ``budget`` = [floor, cut, M cache], updated
-    in place; after an optimum the floor becomes it (every later iteration only adds constraints)
-    and the next cut is that floor + ITER_SLACK_MMPS.
+    every mode) is tripled and the problem re-solved. ``budget`` is updated in place; after an
+    optimum the floor becomes it (every later iteration only adds constraints) and the next cut
+    is that floor + ITER_SLACK_MMPS.
     """
     t0 = time.perf_counter()
     if not cuts:
-        res = _solve(p, seqs, nvar, base, cuts, keepout, time_left, families, None)
-        if res.x is not None and budget[0] is None:
-            budget[0], budget[1] = res.fun, res.fun + BUDGET_SLACK_MMPS
+        res = _solve(program, base, cuts, time_left, None, budget.big_m)
+        if res.x is not None and budget.floor is None:
+            budget.floor, budget.cut = res.fun, res.fun + BUDGET_SLACK_MMPS
         return res
+    # set by the first solve, which found an optimum (plan stops otherwise)
+    assert budget.floor is not None
+    assert budget.cut is not None
     while True:
         left = time_left - (time.perf_counter() - t0)
-        res = _solve(p, seqs, nvar, base, cuts, keepout, left, families, budget[1], budget[2])
-        binding = res.x is not None and res.fun >= budget[1] - 1e-6 * max(1.0, abs(budget[1]))
+        res = _solve(program, base, cuts, left, budget.cut, budget.big_m)
+        binding = res.x is not None and res.fun >= budget.cut - 1e-6 * max(1.0, abs(budget.cut))
         if res.status not in (0, 2) or not (binding or res.status == 2):
             if res.status == 0:
-                budget[0] = res.fun * (1.0 - p.mip_rel_gap)
-                budget[1] = min(budget[1], res.fun + ITER_SLACK_MMPS)
+                budget.floor = res.fun * (1.0 - program.p.mip_rel_gap)
+                budget.cut = min(budget.cut, res.fun + ITER_SLACK_MMPS)
             return res
-        if budget[1] >= MAX_BUDGET_MMPS:
+        if budget.cut >= MAX_BUDGET_MMPS:
             return res
-        budget[1] = min(budget[1] + 2 * (budget[1] - budget[0]), MAX_BUDGET_MMPS)
+        budget.cut = min(budget.cut + 2 * (budget.cut - budget.floor), MAX_BUDGET_MMPS)
 
 
 def _base_rows(
@@ -286,59 +303,34 @@ def _violations(
 
 
 def _solve(
-    p: PlanProblem,
-    seqs: list[SafeSequence],
-    nvar: int,
+    program: _Program,
     base: Rows,
     cuts: list[Cut],
-    keepout: Box,
     time_left: float,
-    families: tuple[str, ...],
     budget: float | None,
-    cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] | None = None,
+    big_m: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]],
 ) -> OptimizeResult:
-    G, lo, hi = base
+    """One MILP (or LP without cuts): the signed inputs s = s+ - s- (2 nvar columns) and six
+    face binaries per safety sample, under the objective cut ``budget`` if given."""
+    p, nvar = program.p, program.nvar
     n_cut = sum(cp.shape[0] for cp, _ in cuts)
-    ncols = 2 * nvar + 6 * n_cut
-    weights = _cost_weights(p, seqs, nvar)
-    ub_cont = _variable_bounds(p, seqs, nvar, "input_bounds" in families)
+    weights = _cost_weights(p, program.seqs, nvar)
+    ub_cont = _variable_bounds(p, program.seqs, nvar, "input_bounds" in program.families)
     if budget is not None:
         ub_cont = np.minimum(ub_cont, budget / np.maximum(weights, 1e-12))
-    blocks: list[Any] = []
-    lbs: list[ArrayLike] = []
-    ubs: list[ArrayLike] = []
-    if G.shape[0]:
-        zeros = sp.csr_matrix((G.shape[0], 6 * n_cut))
-        blocks.append(sp.hstack([sp.csr_matrix(G), -sp.csr_matrix(G), zeros]))
-        lbs.append(lo)
-        ubs.append(hi)
-    y_lb = np.zeros(6 * n_cut)
-    col = 2 * nvar
-    ranges = build.position_ranges(base, cuts, weights, ub_cont, budget, cache)
-    for (cp, Lp), rng in zip(cuts, ranges):
-        m_face, forced = build.face_big_m(rng, keepout, p.big_m_m)
-        if m_face is None:
-            m_face, forced = np.full((cp.shape[0], 6), p.big_m_m), np.zeros((cp.shape[0], 6))
-        assert forced is not None  # face_big_m returns both arrays or neither
-        blocks.append(build.bigm_block(Lp, cp, keepout, m_face, col, ncols))
-        lbs.append(np.full(7 * cp.shape[0], -np.inf))
-        ubs.append(build.bigm_rhs(cp, keepout))
-        y_lb[col - 2 * nvar : col - 2 * nvar + 6 * cp.shape[0]] = forced.ravel()
-        col += 6 * cp.shape[0]
-    if budget is not None:
-        blocks.append(sp.csr_matrix(np.concatenate([weights, weights, np.zeros(6 * n_cut)])[None]))
-        lbs.append([-np.inf])
-        ubs.append([budget])
     c = np.concatenate([weights, weights, np.zeros(6 * n_cut)])
+    A, lo, hi, y_lb = build.milp_rows(
+        base, cuts, weights, ub_cont, budget, big_m, program.keepout, p.big_m_m
+    )
+    if budget is not None:
+        A = sp.vstack([A, sp.csr_matrix(c[None])]).tocsr()
+        lo, hi = np.append(lo, -np.inf), np.append(hi, budget)
     bounds = Bounds(
         np.concatenate([np.zeros(2 * nvar), y_lb]),
         np.concatenate([ub_cont, ub_cont, np.ones(6 * n_cut)]),
     )
     integrality = np.concatenate([np.zeros(2 * nvar), np.ones(6 * n_cut)])
-    constraints = []
-    if blocks:
-        A = sp.vstack(blocks).tocsr()
-        constraints = [LinearConstraint(A, np.concatenate(lbs), np.concatenate(ubs))]
+    constraints = [LinearConstraint(A, lo, hi)] if A.shape[0] else []
     return milp(
         c,
         integrality=integrality,

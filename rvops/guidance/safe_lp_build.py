@@ -14,7 +14,7 @@ forms of exactly this sum, with the failure at step T cutting the nominal inputs
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -244,3 +244,44 @@ def position_ranges(
             cache[key] = (Lp, rng)  # keeps Lp alive so its id is not reused
         out.append(cache[key][1])
     return out
+
+
+def milp_rows(
+    base: Rows,
+    cuts: list[Cut],
+    weights: np.ndarray,
+    ub: np.ndarray,
+    budget: float | None,
+    cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]],
+    keepout: Box,
+    big_m_m: float,
+) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, lo, hi) of the nominal rows on [s+, s-] and the Big-M rows of every safety sample
+    (eq. 9-10) with six face binaries each, and the binaries' lower bounds (1 where a face is
+    forced by the bound tightening of ``position_ranges``)."""
+    G, lo, hi = base
+    nvar = weights.size
+    n_cut = sum(cp.shape[0] for cp, _ in cuts)
+    ncols = 2 * nvar + 6 * n_cut
+    blocks: list[Any] = [sp.csr_matrix((0, ncols))]
+    lbs: list[ArrayLike] = [np.empty(0)]
+    ubs: list[ArrayLike] = [np.empty(0)]
+    if G.shape[0]:
+        zeros = sp.csr_matrix((G.shape[0], 6 * n_cut))
+        blocks.append(sp.hstack([sp.csr_matrix(G), -sp.csr_matrix(G), zeros]))
+        lbs.append(lo)
+        ubs.append(hi)
+    y_lb = np.zeros(6 * n_cut)
+    col = 2 * nvar
+    for (cp, Lp), rng in zip(cuts, position_ranges(base, cuts, weights, ub, budget, cache)):
+        m_face, forced = face_big_m(rng, keepout, big_m_m)
+        if m_face is None:
+            m_face, forced = np.full((cp.shape[0], 6), big_m_m), np.zeros((cp.shape[0], 6))
+        assert forced is not None  # face_big_m returns both arrays or neither
+        blocks.append(bigm_block(Lp, cp, keepout, m_face, col, ncols))
+        lbs.append(np.full(7 * cp.shape[0], -np.inf))
+        ubs.append(bigm_rhs(cp, keepout))
+        y_lb[col - 2 * nvar : col - 2 * nvar + 6 * cp.shape[0]] = forced.ravel()
+        col += 6 * cp.shape[0]
+    A = sp.vstack(blocks).tocsr()
+    return A, np.concatenate(lbs).astype(float), np.concatenate(ubs).astype(float), y_lb
