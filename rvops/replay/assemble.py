@@ -136,27 +136,15 @@ def pass_result(
     """The AnalysisResult of a pass (or of a batch of it): run-level values from the input
     and the stages, ``total_risk`` the pass's (so far), ``events`` the batches'
     ``events.batch_events`` (the notes about the input and the models are added here)."""
-    meta, origin = pass_input.metadata, pass_input.origin
-    skipped = dict(origin.skipped)
+    skipped = dict(pass_input.origin.skipped)
     if unapplied_maneuvers:
         skipped["maneuver_outside_measurements"] = unapplied_maneuvers
     disagreement = pass_disagreement(epochs, models.compared)
-    notes = telemetry_notes(pass_input.telemetry, skipped, origin) + model_notes(models)
+    notes = telemetry_notes(pass_input.telemetry, skipped, pass_input.origin)
+    notes += model_notes(models)
     notes += disagreement_events(epochs.t_s, epochs.pc_max, disagreement)
     return AnalysisResult(
-        input_path=origin.path,
-        input_sha256=origin.sha256,
-        run_id=run_id(origin.stem, meta),
-        scenario=meta.scenario,
-        model=options.model,
-        estimates=options.estimates,
-        epoch_utc_ns=int(meta.epoch_ns),
-        period_s=float(meta.chief_orbit().period_s),
-        hardbody_radius_m=assessment_config.hardbody_radius_m,
-        box_half_extents_m=np.asarray(assessment_config.box, dtype=float),
-        p_fault_per_observation=exposure.p_fault_per_observation,
-        p_fault_per_maneuver=exposure.p_fault_per_maneuver,
-        config=options.config.as_dict(),
+        **_run_fields(pass_input, options, assessment_config, exposure),
         epochs=epochs,
         measurements=measurements,
         arcs=arcs,
@@ -170,18 +158,40 @@ def pass_result(
         detected_maneuvers=detected_maneuvers,
         events=pass_events(notes + navigation_notes(nav_events), events),
         skipped=skipped,
-        recovered=origin.recovered,
-        lost_messages=origin.lost_messages,
-        input_warnings=dict(pass_input.telemetry.odd.counts),
-        input_warning_lines=pass_input.telemetry.odd.lines(),
-        rvops_version=__version__,
-        central_body=meta.central_body,
-        chief_elements={k: float(v) for k, v in meta.chief_elements.items()},
         maneuvers=maneuver_series(pass_input.telemetry),
         model_validity=model_validity(models.model, models.warnings),
         horizon=horizon_summary(epochs, models.horizon_risk, assessment_config.model),
         model_disagreement=disagreement_summary(epochs.t_s, epochs.pc_max, disagreement),
     )
+
+
+def _run_fields(
+    pass_input: PassInput, options: AnalysisOptions, assessment_config, exposure: FaultExposure
+) -> dict[str, Any]:
+    """The AnalysisResult fields that come from the input and the options alone."""
+    meta, origin = pass_input.metadata, pass_input.origin
+    return {
+        "input_path": origin.path,
+        "input_sha256": origin.sha256,
+        "run_id": run_id(origin.stem, meta),
+        "scenario": meta.scenario,
+        "model": options.model,
+        "estimates": options.estimates,
+        "epoch_utc_ns": int(meta.epoch_ns),
+        "period_s": float(meta.chief_orbit().period_s),
+        "hardbody_radius_m": assessment_config.hardbody_radius_m,
+        "box_half_extents_m": np.asarray(assessment_config.box, dtype=float),
+        "p_fault_per_observation": exposure.p_fault_per_observation,
+        "p_fault_per_maneuver": exposure.p_fault_per_maneuver,
+        "config": options.config.as_dict(),
+        "recovered": origin.recovered,
+        "lost_messages": origin.lost_messages,
+        "input_warnings": dict(pass_input.telemetry.odd.counts),
+        "input_warning_lines": pass_input.telemetry.odd.lines(),
+        "rvops_version": __version__,
+        "central_body": meta.central_body,
+        "chief_elements": {k: float(v) for k, v in meta.chief_elements.items()},
+    }
 
 
 def model_notes(models: PassModels) -> list[Event]:

@@ -24,6 +24,7 @@ from rvops.replay.versions import (
     SUMMARY_SCHEMA_VERSION,
     layout_versions,
 )
+from rvops.safety.monitor import AbortRecommendation
 from rvops.safety.states import STATE_NAMES, worst_state
 
 # Parquet key-value metadata of the epoch table (docs/recording-layout.md).
@@ -279,18 +280,7 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
     peak_pc, peak_t = _peak(epochs, epochs.armed)
     unarmed_pc, unarmed_t = _peak(epochs, ~epochs.armed)
     out: dict[str, Any] = {
-        "schema_version": SUMMARY_SCHEMA_VERSION,
-        "input": str(result.input_path),
-        "input_sha256": result.input_sha256,
-        "run_id": result.run_id,
-        "scenario": result.scenario,
-        "model": result.model,
-        "estimates": result.estimates,
-        "rvops_version": result.rvops_version,
-        "layout_versions": layout_versions(),
-        "epoch_utc": utc_iso(result.epoch_utc_ns),
-        "central_body": result.central_body,
-        "chief_orbit": dict(result.chief_elements),
+        **_identity(result),
         "epochs": n,
         "total_collision_probability": result.totals.get("goggin_eq12"),
         "total_collision_probability_formulas": dict(result.totals),
@@ -307,17 +297,7 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "captured_time_s": _first_time(epochs, epochs.state == "CAPTURED"),
         "final_state": str(epochs.state[-1]) if n else None,
         **verdict(result),
-        "abort_recommendations": [
-            {
-                "t_s": a.t_s,
-                "candidate": a.candidate,
-                "found": a.found,
-                "dv_ric_mps": [float(v) for v in a.dv_ric_mps],
-                "dv_mps": a.dv_mps,
-                "predicted_pc_max": a.predicted_pc_max,
-            }
-            for a in result.aborts
-        ],
+        "abort_recommendations": [_abort_entry(a) for a in result.aborts],
         "rejected_measurements": result.rejected_count,
         "measurements": int(result.measurements.t_s.shape[0]),
         "skipped_records": dict(result.skipped),
@@ -336,6 +316,35 @@ def summary(result: AnalysisResult) -> dict[str, Any]:
         "config": cfg,
     }
     return _json_clean(out)
+
+
+def _identity(result: AnalysisResult) -> dict[str, Any]:
+    """What the summary is of: versions, input, run, model, epoch and chief."""
+    return {
+        "schema_version": SUMMARY_SCHEMA_VERSION,
+        "input": str(result.input_path),
+        "input_sha256": result.input_sha256,
+        "run_id": result.run_id,
+        "scenario": result.scenario,
+        "model": result.model,
+        "estimates": result.estimates,
+        "rvops_version": result.rvops_version,
+        "layout_versions": layout_versions(),
+        "epoch_utc": utc_iso(result.epoch_utc_ns),
+        "central_body": result.central_body,
+        "chief_orbit": dict(result.chief_elements),
+    }
+
+
+def _abort_entry(a: AbortRecommendation) -> dict[str, Any]:
+    return {
+        "t_s": a.t_s,
+        "candidate": a.candidate,
+        "found": a.found,
+        "dv_ric_mps": [float(v) for v in a.dv_ric_mps],
+        "dv_mps": a.dv_mps,
+        "predicted_pc_max": a.predicted_pc_max,
+    }
 
 
 def _json_clean(v: Any) -> Any:

@@ -420,7 +420,7 @@ def monitor_batch(
     capture = capture_flags(
         t_s, x, P, cfg.hardbody_radius_m, inside, ~degraded, cfg.capture_sigma, c.t_last_s
     )
-    warning_run0 = c.warning_run
+    armed = armed_epochs(t_s, cfg.arm_after_s, t_first)
     states = classify_states(
         assessment.pc_max,
         assessment.ellipsoid_hit,
@@ -428,33 +428,42 @@ def monitor_batch(
         cfg.hardbody_radius_m,
         cfg.warning_threshold,
         cfg.consecutive_warnings,
-        armed=armed_epochs(t_s, cfg.arm_after_s, t_first),
+        armed=armed,
         nav_degraded=degraded,
         corridor=inside,
         capture=capture,
-        warning_run0=warning_run0,
+        warning_run0=c.warning_run,
         captured0=c.captured,
     )
     transitions = transitions_of(t_s, states, c.state, c.epochs)
-    aborts = []
-    if recommend:
-        i = np.array([tr.index for tr in transitions if tr.to_state == SafetyState.ABORT], int)
-        if i.size:
-            j = i - c.epochs
-            aborts = recommend_aborts(t_s[j], x[j], P[j], chief, cfg, i)
-    warn = (np.asarray(assessment.pc_max, float) >= cfg.warning_threshold) & (
-        armed_epochs(t_s, cfg.arm_after_s, t_first) & ~inside
-    )
-    run = _trailing_run(warn, warning_run0)
+    aborts = _recommend(transitions, c.epochs, t_s, x, P, chief, cfg) if recommend else []
+    warn = (np.asarray(assessment.pc_max, float) >= cfg.warning_threshold) & armed & ~inside
     new_carry = MonitorCarry(
         c.epochs + t_s.size,
         t_first,
         float(t_s[-1]),
-        run,
+        _trailing_run(warn, c.warning_run),
         bool(states[-1] == SafetyState.CAPTURED),
         int(states[-1]),
     )
     return MonitorResult(states, transitions, aborts, inside), new_carry
+
+
+def _recommend(
+    transitions: list[Transition],
+    first_index: int,
+    t_s: np.ndarray,
+    x: np.ndarray,
+    P: np.ndarray,
+    chief: ChiefOrbit,
+    cfg: AssessmentConfig,
+) -> list[AbortRecommendation]:
+    """Abort recommendations at the batch's transitions to ABORT (pass-wide indices)."""
+    i = np.array([tr.index for tr in transitions if tr.to_state == SafetyState.ABORT], int)
+    if not i.size:
+        return []
+    j = i - first_index
+    return recommend_aborts(t_s[j], x[j], P[j], chief, cfg, i)
 
 
 def _trailing_run(flags: np.ndarray, run0: int) -> int:
