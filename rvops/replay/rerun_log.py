@@ -1,9 +1,9 @@
-"""The Rerun recording of an analysed pass: entity layout, styles, blueprint, columnar logging.
+"""The Rerun recording of an analysed pass: columnar logging, batch by batch, and the parts
+that need the whole pass.
 
-Layout and conventions are documented in ``docs/recording-layout.md`` (keep them in step:
-``RECORDING_LAYOUT_VERSION`` goes up when an entity path or its meaning changes).
-Every series is sent with ``send_columns`` (one call per entity, ~100x faster than per-row
-logging); styles, the target and whole trajectories are static.
+Entity paths, styles and series are ``rvops.replay.recording_layout`` (documented in
+``docs/recording-layout.md``). Every series is sent with ``send_columns`` (one call per entity,
+~100x faster than per-row logging); styles, the target and whole trajectories are static.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
+from rvops.replay import recording_layout as layout
 from rvops.replay.blueprint import review_blueprint
 from rvops.replay.file_pipe import piped_to
 from rvops.replay.rerun_review import COLOR_COV_DISPLAY, E_COV_DISPLAY, log_review_aids
@@ -25,72 +26,6 @@ from rvops.replay.state_style import state_colors_rgba, state_label
 from rvops.replay.tables import summary
 from rvops.replay.versions import RECORDING_LAYOUT_VERSION
 from rvops.safety.states import STATE_NAMES
-
-APPLICATION_ID = "rvops"
-
-# RIC with radial up: x radial = Up, y in-track = Right, z cross-track = Forward (into the
-# screen). Right-handed (Up x Right = Forward), so the V-bar runs left-right and R-bar up-down
-# as in Goggin's and Breger's plots.
-VIEW_COORDINATES = rr.ViewCoordinates.URF
-
-COLOR_ESTIMATE = [33, 150, 243]
-COLOR_TRUTH = [158, 158, 158]
-COLOR_ACCEPTED = [76, 175, 80]
-COLOR_REJECTED = [244, 67, 54]
-COLOR_ARC = [255, 152, 0]
-COLOR_ELLIPSOID = [33, 150, 243, 160]
-COLOR_MAX_PC = [244, 67, 54, 200]
-COLOR_ALONG = [255, 193, 7, 120]
-COLOR_HARDBODY = [244, 67, 54, 90]
-COLOR_BOX = [120, 144, 156]
-
-# log10 of a Pc that underflowed to 0: plotted at this floor so the series has no holes.
-LOG10_PC_FLOOR = -30.0
-
-# Entity paths (documented in docs/recording-layout.md).
-E_WORLD = "world"
-E_HARDBODY = "world/target/hardbody"
-E_BOX = "world/target/box"
-E_ESTIMATE = "world/chaser/estimate"
-E_COV = "world/chaser/estimate/cov3sigma"
-E_EST_TRAJ = "world/chaser/estimated_trajectory"
-E_TRUTH = "world/chaser/truth"
-E_TRUE_TRAJ = "world/chaser/true_trajectory"
-E_MEAS = "world/measurements/latest"
-E_MEAS_REJ = "world/measurements/rejected"
-E_ARC = "world/prediction/arc"
-E_ARC_MAXPC = "world/prediction/pc_max_cov3sigma"
-E_ARC_ALONG = "world/prediction/along_arc_cov3sigma"
-E_STATUS = "status"
-E_EVENTS = "events"
-
-SCALARS = {
-    # entity -> (series name, colour); drawn as lines
-    "metrics/log10_pc/max": ("log10 max Pc", [244, 67, 54]),
-    "metrics/log10_pc/mad": ("log10 MAD Pc", [156, 39, 176]),
-    "metrics/log10_pc/threshold": ("log10 warning threshold", [97, 97, 97]),
-    "metrics/log10_pc/horizon_nc": ("log10 horizon Pc (Hall Nc)", [0, 121, 107]),
-    "metrics/pc/max": ("max Pc", [244, 67, 54]),
-    "metrics/pc/total_cumulative": ("cumulative total P (Goggin eq. 12)", [33, 33, 33]),
-    # lengths in metres
-    "metrics/distance/range_m": ("range [m]", [33, 150, 243]),
-    "metrics/distance/ellipsoid_distance_m": ("ellipsoid distance [m]", [255, 152, 0]),
-    # Goggin's distance indicators, in standard deviations (dimensionless)
-    "metrics/sigma/projection_distance_sigma": ("projection distance [σ]", [0, 150, 136]),
-    "metrics/sigma/mahalanobis_distance": ("Mahalanobis distance [σ]", [103, 58, 183]),
-    "metrics/statistics/nis": ("NIS [-]", [96, 125, 139]),
-    "metrics/statistics/nis_window_mean": ("windowed mean NIS [-]", [0, 0, 0]),
-    "metrics/statistics/nis_window_limit": ("its chi-square limit [-]", [156, 39, 176]),
-    "metrics/filter/position_error_m": ("|position error| vs truth [m]", [233, 30, 99]),
-}
-# Series that exist only at some epochs (box Pc where the ellipsoid test hits, horizon Pc
-# and the other predictor's Pc where computed): drawn as points so that no line bridges the epochs without a value.
-SPARSE_SCALARS = {
-    "metrics/log10_pc/box": ("log10 box Pc", [255, 152, 0]),
-    "metrics/log10_pc/horizon": ("log10 horizon Pc", [121, 85, 72]),
-    # where compared (docs/safety.md, "Predictor disagreement")
-    "metrics/log10_pc/other_model": ("log10 max Pc, the other predictor", [63, 81, 181]),
-}
 
 
 def ellipsoid_axes(cov: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
@@ -113,7 +48,7 @@ def ellipsoid_axes(cov: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
 
 def log10_pc(pc: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore"):
-        return np.maximum(np.log10(np.clip(pc, 0.0, 1.0)), LOG10_PC_FLOOR)
+        return np.maximum(np.log10(np.clip(pc, 0.0, 1.0)), layout.LOG10_PC_FLOOR)
 
 
 def _times(result: AnalysisResult, t_s: np.ndarray) -> list[rr.TimeColumn]:
@@ -160,7 +95,7 @@ class RecordingWriter:
 
     def __init__(self, path: str | Path, first: AnalysisResult) -> None:
         self.path = path
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=first.run_id or None)
+        self.rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=first.run_id or None)
         self.previous_state: str | None = None
         self.kept: dict[str, list[np.ndarray]] = {
             k: [] for k in ("t_s", "pos", "half", "quat", "trace", "truth", "rejected")
@@ -275,13 +210,13 @@ def _log_properties(rec: rr.RecordingStream, result: AnalysisResult) -> None:
 
 
 def _log_statics(rec: rr.RecordingStream, result: AnalysisResult) -> None:
-    rec.log(E_WORLD, VIEW_COORDINATES, static=True)
+    rec.log(layout.E_WORLD, layout.VIEW_COORDINATES, static=True)
     rec.log(
-        E_HARDBODY,
+        layout.E_HARDBODY,
         rr.Ellipsoids3D(
             centers=[[0.0, 0.0, 0.0]],
             radii=[result.hardbody_radius_m],
-            colors=[COLOR_HARDBODY],
+            colors=[layout.COLOR_HARDBODY],
             fill_mode=rr.components.FillMode.Solid,
             labels=[f"hard body R = {result.hardbody_radius_m:g} m"],
             show_labels=False,  # it would cover the estimate's label at capture; /about names it
@@ -289,18 +224,18 @@ def _log_statics(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         static=True,
     )
     rec.log(
-        E_BOX,
-        rr.Boxes3D(half_sizes=[result.box_half_extents_m], colors=[COLOR_BOX]),
+        layout.E_BOX,
+        rr.Boxes3D(half_sizes=[result.box_half_extents_m], colors=[layout.COLOR_BOX]),
         static=True,
     )
-    for entity, (name, color) in SCALARS.items():
+    for entity, (name, color) in layout.SCALARS.items():
         rec.log(entity, rr.SeriesLines(names=name, colors=[color]), static=True)
-    for entity, (name, color) in SPARSE_SCALARS.items():
+    for entity, (name, color) in layout.SPARSE_SCALARS.items():
         rec.log(
             entity, rr.SeriesPoints(names=name, colors=[color], marker_sizes=[2.0]), static=True
         )
     rec.log(
-        E_STATUS,
+        layout.E_STATUS,
         rr.StateConfiguration(
             values=list(STATE_NAMES),
             labels=[state_label(n) for n in STATE_NAMES],
@@ -372,14 +307,14 @@ def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult) -> tuple:
     times = _times(result, epochs.t_s)
     pos = epochs.x[:, :3].astype(np.float32)
     rec.send_columns(
-        E_ESTIMATE,
+        layout.E_ESTIMATE,
         indexes=times,
         columns=rr.Points3D.columns(
-            positions=pos, colors=np.tile(COLOR_ESTIMATE, (n, 1))
+            positions=pos, colors=np.tile(layout.COLOR_ESTIMATE, (n, 1))
         ).partition(_ones(n)),
     )
     rec.send_columns(
-        E_COV,
+        layout.E_COV,
         indexes=times,
         columns=rr.Ellipsoids3D.columns(
             centers=pos, half_sizes=half.astype(np.float32), quaternions=quat
@@ -388,7 +323,7 @@ def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult) -> tuple:
     if epochs.truth_x is not None:
         truth = epochs.truth_x[:, :3].astype(np.float32)
         rec.send_columns(
-            E_TRUTH,
+            layout.E_TRUTH,
             indexes=times,
             columns=rr.Points3D.columns(positions=truth).partition(_ones(n)),
         )
@@ -405,7 +340,7 @@ def _log_whole_pass_geometry(
     n = int(kept["t_s"].size)
     times = _times(result, kept["t_s"])
     pos = kept["pos"]
-    rec.log(E_COV, rr.Ellipsoids3D.from_fields(colors=[COLOR_ELLIPSOID]), static=True)
+    rec.log(layout.E_COV, rr.Ellipsoids3D.from_fields(colors=[layout.COLOR_ELLIPSOID]), static=True)
     # The same ellipsoid enlarged so that it can be seen at the scale of the scene.
     rec.send_columns(
         E_COV_DISPLAY,
@@ -425,10 +360,14 @@ def _log_whole_pass_geometry(
         ),
         static=True,
     )
-    rec.log(E_EST_TRAJ, rr.LineStrips3D([pos], colors=[COLOR_ESTIMATE]), static=True)
+    rec.log(layout.E_EST_TRAJ, rr.LineStrips3D([pos], colors=[layout.COLOR_ESTIMATE]), static=True)
     if truth:
-        rec.log(E_TRUTH, rr.Points3D.from_fields(colors=[COLOR_TRUTH]), static=True)
-        rec.log(E_TRUE_TRAJ, rr.LineStrips3D([kept["truth"]], colors=[COLOR_TRUTH]), static=True)
+        rec.log(layout.E_TRUTH, rr.Points3D.from_fields(colors=[layout.COLOR_TRUTH]), static=True)
+        rec.log(
+            layout.E_TRUE_TRAJ,
+            rr.LineStrips3D([kept["truth"]], colors=[layout.COLOR_TRUTH]),
+            static=True,
+        )
 
 
 def _log_measurements(rec: rr.RecordingStream, result: AnalysisResult) -> None:
@@ -436,11 +375,11 @@ def _log_measurements(rec: rr.RecordingStream, result: AnalysisResult) -> None:
     n = int(measurements.t_s.shape[0])
     if n == 0:
         return
-    colors = np.where(measurements.accepted[:, None], COLOR_ACCEPTED, COLOR_REJECTED).astype(
-        np.uint8
-    )
+    colors = np.where(
+        measurements.accepted[:, None], layout.COLOR_ACCEPTED, layout.COLOR_REJECTED
+    ).astype(np.uint8)
     rec.send_columns(
-        E_MEAS,
+        layout.E_MEAS,
         indexes=_times(result, measurements.t_s),
         columns=rr.Points3D.columns(
             positions=measurements.position_m.astype(np.float32), colors=colors
@@ -452,8 +391,8 @@ def _log_rejected(rec: rr.RecordingStream, rejected: np.ndarray | None) -> None:
     if rejected is not None and rejected.size:
         # All rejected measurements stay visible (static) so outliers are seen at any time.
         rec.log(
-            E_MEAS_REJ,
-            rr.Points3D(rejected, colors=[COLOR_REJECTED], radii=[-4.0]),
+            layout.E_MEAS_REJ,
+            rr.Points3D(rejected, colors=[layout.COLOR_REJECTED], radii=[-4.0]),
             static=True,
         )
 
@@ -465,7 +404,7 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
         return
     times = _times(result, result.epochs.t_s[arcs.epoch_index])
     rec.send_columns(
-        E_ARC,
+        layout.E_ARC,
         indexes=times,
         columns=rr.LineStrips3D.columns(strips=arcs.positions_m.astype(np.float32)).partition(
             _ones(n_arcs)
@@ -474,7 +413,7 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
     k = result.config["ellipsoid_k"]
     _send_ellipsoids(
         rec,
-        E_ARC_MAXPC,
+        layout.E_ARC_MAXPC,
         times,
         arcs.pc_max_center_m,
         arcs.pc_max_cov_m2,
@@ -485,7 +424,7 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
     if j == 0:
         return
     _send_ellipsoids(
-        rec, E_ARC_ALONG, times, arcs.along_center_m.reshape(-1, 3),
+        rec, layout.E_ARC_ALONG, times, arcs.along_center_m.reshape(-1, 3),
         arcs.along_cov_m2.reshape(-1, 3, 3), k, np.full(n_arcs, j, dtype=np.int64),
     )  # fmt: skip
 
@@ -493,10 +432,18 @@ def _log_arcs(rec: rr.RecordingStream, result: AnalysisResult) -> None:
 def _log_arc_styles(rec: rr.RecordingStream, arcs: bool, along: bool) -> None:
     """The static styles of the predicted arcs and their ellipsoids (when any was logged)."""
     if arcs:
-        rec.log(E_ARC, rr.LineStrips3D.from_fields(colors=[COLOR_ARC]), static=True)
-        rec.log(E_ARC_MAXPC, rr.Ellipsoids3D.from_fields(colors=[COLOR_MAX_PC]), static=True)
+        rec.log(layout.E_ARC, rr.LineStrips3D.from_fields(colors=[layout.COLOR_ARC]), static=True)
+        rec.log(
+            layout.E_ARC_MAXPC,
+            rr.Ellipsoids3D.from_fields(colors=[layout.COLOR_MAX_PC]),
+            static=True,
+        )
     if along:
-        rec.log(E_ARC_ALONG, rr.Ellipsoids3D.from_fields(colors=[COLOR_ALONG]), static=True)
+        rec.log(
+            layout.E_ARC_ALONG,
+            rr.Ellipsoids3D.from_fields(colors=[layout.COLOR_ALONG]),
+            static=True,
+        )
 
 
 def _send_ellipsoids(rec, entity, times, centers, covs, k, partition) -> None:
@@ -526,7 +473,7 @@ def _log_states(
         idx = idx[1:]
     if idx.size:
         rec.send_columns(
-            E_STATUS,
+            layout.E_STATUS,
             indexes=_times(result, epochs.t_s[idx]),
             columns=rr.StateChange.columns(state=[str(s) for s in epochs.state[idx]]),
         )
@@ -539,7 +486,7 @@ def _log_events(rec: rr.RecordingStream, result: AnalysisResult) -> None:
     events = sorted(result.events, key=lambda ev: ev.t_s)
     t = np.array([ev.t_s for ev in events], dtype=float)
     rec.send_columns(
-        E_EVENTS,
+        layout.E_EVENTS,
         indexes=_times(result, t),
         columns=rr.TextLog.columns(
             text=[ev.text for ev in events], level=[ev.level for ev in events]

@@ -9,7 +9,7 @@ import pytest
 from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
-from rvops.replay import rerun_log
+from rvops.replay import recording_layout, rerun_log
 from rvops.safety.states import STATE_NAMES
 from tests._support import rrd_read
 
@@ -44,7 +44,7 @@ def test_ellipsoid_axes_put_surface_points_on_the_k_level_set():
 
 def test_log10_pc_floors_zero_and_keeps_values():
     out = rerun_log.log10_pc(np.array([0.0, 1e-7, 1.0]))
-    np.testing.assert_allclose(out, [rerun_log.LOG10_PC_FLOOR, -7.0, 0.0])
+    np.testing.assert_allclose(out, [recording_layout.LOG10_PC_FLOOR, -7.0, 0.0])
 
 
 def test_state_changes_marks_every_transition():
@@ -71,7 +71,7 @@ def test_pc_series_reads_back(written):
     np.testing.assert_allclose(met, r.epochs.t_s, atol=TIME_ATOL_S)
     np.testing.assert_allclose(pc, r.epochs.pc_max, rtol=SCALAR_RTOL)
     _, lg = rrd_read.scalar_series(path, "/metrics/log10_pc/max")
-    assert lg.min() == rerun_log.LOG10_PC_FLOOR
+    assert lg.min() == recording_layout.LOG10_PC_FLOOR
     # horizon probability only where computed (every 10th epoch in the synthetic pass)
     met_h, _ = rrd_read.scalar_series(path, "/metrics/log10_pc/horizon")
     np.testing.assert_allclose(met_h, r.epochs.t_s[::10], atol=TIME_ATOL_S)
@@ -104,7 +104,7 @@ def test_indicator_distances_in_sigma_are_plotted_apart_from_the_metres(written)
     # Goggin's projection and Mahalanobis distances are dimensionless (1-sigma units): they
     # must not share the y axis of the range and the ellipsoid distance, which are metres.
     path, r = written
-    paths = set(rerun_log.SCALARS)
+    paths = set(recording_layout.SCALARS)
     assert {p for p in paths if p.startswith("metrics/distance/")} == {
         "metrics/distance/range_m",
         "metrics/distance/ellipsoid_distance_m",

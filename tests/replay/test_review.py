@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rvops.replay import rerun_log, rerun_review, review, state_style, tables
+from rvops.replay import recording_layout, rerun_log, rerun_review, review, state_style, tables
 from rvops.replay.result import ManeuverSeries
 from rvops.safety import states
 from tests._support import rrd_read
@@ -125,7 +125,9 @@ def test_axes_scale_bar_and_arrows_are_logged_with_labels(reviewed):
 
 def test_the_display_ellipsoid_is_the_true_one_times_the_documented_scale(reviewed):
     path, r, frame = reviewed
-    true = np.array(rrd_read.component_rows(path, rerun_log.E_COV, "Ellipsoids3D:half_sizes"))
+    true = np.array(
+        rrd_read.component_rows(path, recording_layout.E_COV, "Ellipsoids3D:half_sizes")
+    )
     shown = np.array(
         rrd_read.component_rows(path, rerun_review.E_COV_DISPLAY, "Ellipsoids3D:half_sizes")
     )
@@ -147,4 +149,4 @@ def test_the_blueprint_opens_on_the_window_and_scales_the_log_pc_axis(reviewed):
     assert "Safety state, around the events" in names
     assert "log10 Pc, around the events" in names
     assert "About this pass" in names
-    assert frame.log10_pc_range[0] > rerun_log.LOG10_PC_FLOOR
+    assert frame.log10_pc_range[0] > recording_layout.LOG10_PC_FLOOR
