@@ -25,17 +25,6 @@ def plan_document(r: PlanResult) -> dict:
     """PLAN.json: manoeuvres (t, dv RIC), safe sequences, costs (mm/s), P_col, solver report."""
     p = r.problem
     dt = p.dt_s
-    maneuvers = [
-        {
-            "step": k,
-            "t_s": k * dt,
-            "duration_s": dt if p.thrust_model == "zoh" else 0.0,
-            "dv_ric_mps": _round(r.dv_mps[k]),
-            "accel_ric_mps2": _round(r.dv_mps[k] / dt) if p.thrust_model == "zoh" else None,
-        }
-        for k in range(p.steps)
-        if np.any(np.abs(r.dv_mps[k]) > 1e-12)
-    ]
     sequences = {
         name: {
             "dv_ric_mps": _round(dv),
@@ -57,7 +46,7 @@ def plan_document(r: PlanResult) -> dict:
         "steps": p.steps,
         "mass_kg": p.mass_kg,
         "initial_state_ric": _round(p.x0),
-        "maneuvers": maneuvers,
+        "maneuvers": _maneuvers(r),
         "nominal_states_ric": _round(nominal_states(p, r.signed_mmps)),
         "safe_sequences": sequences,
         "fuel_cost_mmps": {
@@ -82,6 +71,23 @@ def plan_document(r: PlanResult) -> dict:
         },
         "solver": _solver_report(r),
     }
+
+
+def _maneuvers(r: PlanResult) -> list[dict]:
+    """The nominal burns (steps with a non-zero delta-v)."""
+    p, dt = r.problem, r.problem.dt_s
+    zoh = p.thrust_model == "zoh"
+    return [
+        {
+            "step": k,
+            "t_s": k * dt,
+            "duration_s": dt if zoh else 0.0,
+            "dv_ric_mps": _round(r.dv_mps[k]),
+            "accel_ric_mps2": _round(r.dv_mps[k] / dt) if zoh else None,
+        }
+        for k in range(p.steps)
+        if np.any(np.abs(r.dv_mps[k]) > 1e-12)
+    ]
 
 
 def _solver_report(r: PlanResult) -> dict:

@@ -62,9 +62,25 @@ def _lane(name: str, time_range) -> rrb.StateTimelineView:
 
 
 def review_blueprint(frame: ReviewFrame) -> rrb.Blueprint:
-    focus = focus_range(frame)
+    """The review layout: the scene left, the metrics right, time selected on the focus."""
+    lo, hi = frame.focus_s
+    return rrb.Blueprint(
+        rrb.Horizontal(_scene_column(frame), _metrics_column(frame), column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(
+            timeline="utc",
+            play_state="paused",
+            state="collapsed",
+            time_selection=rr.encodings.AbsoluteTimeRange(_utc_ns(frame, lo), _utc_ns(frame, hi)),
+        ),
+    )
+
+
+def _scene_column(frame: ReviewFrame) -> rrb.Vertical:
+    """The 3D views (whole scene, close-up) above the pass description and the event log."""
     centre = 0.5 * (frame.scene_lo_m + frame.scene_hi_m)
-    left = rrb.Vertical(
+    return rrb.Vertical(
         rrb.Horizontal(
             rrb.Spatial3DView(
                 origin="/world",
@@ -84,7 +100,12 @@ def review_blueprint(frame: ReviewFrame) -> rrb.Blueprint:
         ),
         row_shares=[3, 1.6],
     )
-    right = rrb.Vertical(
+
+
+def _metrics_column(frame: ReviewFrame) -> rrb.Vertical:
+    """State lanes and time series: around the events (the focus) and over the whole pass."""
+    focus = focus_range(frame)
+    return rrb.Vertical(
         _lane("Safety state, whole pass", WHOLE),
         _lane("Safety state, around the events", focus),
         _plot("log10 Pc, around the events", "/metrics/log10_pc", focus, frame.log10_pc_range),
@@ -109,16 +130,4 @@ def review_blueprint(frame: ReviewFrame) -> rrb.Blueprint:
             _plot("Position error vs truth [m]", "/metrics/filter", WHOLE),
         ),
         row_shares=[0.8, 0.8, 2.2, 1.6, 1.6, 1.4, 1.8],
-    )
-    lo, hi = frame.focus_s
-    return rrb.Blueprint(
-        rrb.Horizontal(left, right, column_shares=[3, 2]),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(
-            timeline="utc",
-            play_state="paused",
-            state="collapsed",
-            time_selection=rr.encodings.AbsoluteTimeRange(_utc_ns(frame, lo), _utc_ns(frame, hi)),
-        ),
     )

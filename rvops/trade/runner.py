@@ -315,23 +315,7 @@ def run_trade(
             bar.update(len(rows))
 
         if todo:
-            try:
-                with contextlib.ExitStack() as stack:
-                    if client is None:
-                        client = stack.enter_context(dask_client(scheduler, n_workers))
-                    eta.workers = _worker_count(client)
-                    size = batch_size or spec.batch_size or auto_batch_size(len(todo), eta.workers)
-                    stack.callback(_quiet_dask_shutdown_if, eta)
-                    try:
-                        execute(client, spec, todo, size, on_rows)
-                    except KeyboardInterrupt:
-                        eta.interrupted = True
-                        raise
-            except KeyboardInterrupt:
-                raise TradeInterruptedError(
-                    f"{spec.source}: interrupted after {eta.done} of {len(todo)} tasks; the "
-                    f"finished ones are kept in {parts}: run again with --resume"
-                ) from None
+            _execute_todo(spec, todo, eta, on_rows, parts, client, scheduler, n_workers, batch_size)
     final = _merge(spec, parts, tasks_path, points_path, resume, {t.task_id for t in tasks})
     failed = final.filter(pl.col("status") != STATUS_OK).height
     outputs = TradeOutputs(
@@ -345,6 +329,38 @@ def run_trade(
     )
     shutil.rmtree(parts)
     return outputs
+
+
+def _execute_todo(
+    spec: TradeSpec,
+    todo: list,
+    eta: TaskCostEta,
+    on_rows,
+    parts: Path,
+    client,
+    scheduler: str | None,
+    n_workers: int | None,
+    batch_size: int | None,
+) -> None:
+    """Run ``todo`` on ``client`` (or a Dask client of its own); Ctrl-C keeps the finished
+    tasks and says how to resume."""
+    try:
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(dask_client(scheduler, n_workers))
+            eta.workers = _worker_count(client)
+            size = batch_size or spec.batch_size or auto_batch_size(len(todo), eta.workers)
+            stack.callback(_quiet_dask_shutdown_if, eta)
+            try:
+                execute(client, spec, todo, size, on_rows)
+            except KeyboardInterrupt:
+                eta.interrupted = True
+                raise
+    except KeyboardInterrupt:
+        raise TradeInterruptedError(
+            f"{spec.source}: interrupted after {eta.done} of {len(todo)} tasks; the "
+            f"finished ones are kept in {parts}: run again with --resume"
+        ) from None
 
 
 def _merge(spec, parts: Path, tasks_path: Path, points_path: Path, resume: bool, ids: set):
