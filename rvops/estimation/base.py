@@ -15,6 +15,10 @@ cross-covariance Pxz (6, 3); the gate and the correction are common. The process
 time update is ``self.process_q(dt)`` (rvops.estimation.process_noise.ProcessNoise: a fixed
 PSD, or one derived from an acceleration budget at the current state, the latest fix's
 position variance and the interval between fixes, which the shell keeps track of).
+With ``model_compensation = "gauss_markov"`` the filter also estimates the unmodelled
+acceleration as three Gauss-Markov states (``self.gauss_markov``,
+rvops.estimation.gauss_markov); x and P stay the 6-state marginal, the measurement update
+corrects both parts and a re-initialisation resets the acceleration states.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from scipy.special import gammaincinv
 
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError, MeasurementError, TimeOrderError
+from rvops.estimation.gauss_markov import GaussMarkovAcceleration
 from rvops.estimation.measurements import Measurement, validate_vector
 from rvops.estimation.process_noise import ProcessNoise
 from rvops.linalg import check_covariance
@@ -102,6 +107,11 @@ class SequentialFilter:
             )
         self.q_m2_s3 = float(q_m2_s3)
         self.process_noise = ProcessNoise(self.q_m2_s3) if process_noise is None else process_noise
+        self.gauss_markov = (
+            GaussMarkovAcceleration(self.process_noise)
+            if self.process_noise.compensation == "gauss_markov"
+            else None
+        )
         self.mean_motion_rad_s = np.nan  # set by the subclass: the CW rate of the process noise
         self.fix_variance_m2 = np.full(3, np.nan)  # latest fix's position variance per RIC axis
         self.fix_interval_s = np.nan  # time between the two latest fixes
@@ -127,6 +137,8 @@ class SequentialFilter:
         self.P = check_covariance(P0, record, "initial covariance", dim=6)
         self.t_s = float(t_s)
         self.initialized = True
+        if self.gauss_markov is not None:
+            self.gauss_markov.reset(self.x)
         self._on_initialize()
 
     def initialize_from(self, measurement: Measurement) -> None:
@@ -217,6 +229,8 @@ class SequentialFilter:
         if not nis <= self.gate:
             return False, nis
         K = Pxz @ S_inv  # K = Pxz S^-1
+        if self.gauss_markov is not None:
+            self.gauss_markov.correct(K, S, nu, measurement.jacobian(self.x))
         self.x = self.x + K @ nu
         self._correct(K, S, measurement)
         return True, nis

@@ -1,7 +1,9 @@
 """Goggin's "simplified model": a linear Kalman filter on the discrete CW dynamics.
 
 Time update with the closed-form HCW transition matrix (rvops.dynamics.cw.cw_stm) and the
-Van Loan process noise of a continuous white-acceleration model (rvops.estimation.process_noise);
+Van Loan process noise of a continuous white-acceleration model (rvops.estimation.process_noise),
+or, with Gauss-Markov model compensation, of the augmented [r, v, a_u] system
+(rvops.estimation.gauss_markov);
 measurement update in Joseph form. Position fixes are linear (H = [I 0]); range/azimuth/
 elevation fixes are linearised about the prior (an extended-KF update).
 Pure functions ``kf_predict`` / ``kf_innovation`` / ``kf_joseph_update`` are the core;
@@ -92,6 +94,11 @@ class CWKalmanFilter(SequentialFilter):
 
     def _propagate(self, t_new_s: float) -> None:
         dt = t_new_s - self.t_s
+        gm = self.gauss_markov
+        if gm is not None:  # the augmented [r, v, a_u] system (rvops.estimation.gauss_markov)
+            Phi9, Q9 = gm.step(self.mean_motion_rad_s, dt, self.x)
+            self.x, self.P = gm.split(*kf_predict(*gm.joint(self.x, self.P), Phi9, Q9))
+            return
         self.x, self.P = kf_predict(
             self.x,
             self.P,

@@ -21,7 +21,7 @@ from rvops.estimation.base import (
     DEFAULT_VELOCITY_SIGMA_MPS,
     SequentialFilter,
 )
-from rvops.estimation.process_noise import ProcessNoise
+from rvops.estimation.process_noise import ModelCompensation, ProcessNoise
 
 FilterKind = Literal["kf", "ukf"]
 UKF_DYNAMICS = Dynamics("nonlinear", j2=True)  # J2UnscentedFilter's model (no drag)
@@ -40,13 +40,21 @@ def process_noise_for(
     world: Dynamics,
     q_m2_s3: float | None = None,
     unmodelled_accel_mps2: ArrayLike = (0.0, 0.0, 0.0),
+    model_compensation: ModelCompensation = "white",
 ) -> ProcessNoise:
     """A fixed PSD ``q_m2_s3`` on every axis, or (None) the budget of ``kind`` in ``world``
-    plus the configured ``unmodelled_accel_mps2`` (3,) RMS per RIC axis."""
+    plus the configured ``unmodelled_accel_mps2`` (3,) RMS per RIC axis, as white noise or
+    as Gauss-Markov acceleration states (``model_compensation``, docs/filters.md)."""
     if q_m2_s3 is not None:
+        if model_compensation != "white":
+            raise ConfigError(
+                f"navigation filter: model_compensation {model_compensation!r} needs the "
+                "acceleration budget; it cannot be used with a fixed q_m2_s3"
+            )
         return ProcessNoise(q_m2_s3)
     model = filter_dynamics(kind)
-    return ProcessNoise(budget=acceleration_budget(chief, world, model, unmodelled_accel_mps2))
+    budget = acceleration_budget(chief, world, model, unmodelled_accel_mps2)
+    return ProcessNoise(budget=budget, compensation=model_compensation)
 
 
 def make_navigation_filter(
@@ -58,10 +66,13 @@ def make_navigation_filter(
     unmodelled_accel_mps2: ArrayLike = (0.0, 0.0, 0.0),
     gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
     initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
+    model_compensation: ModelCompensation = "white",
 ) -> SequentialFilter:
     """CWKalmanFilter (``kf``) or J2UnscentedFilter (``ukf``) about ``chief`` with the process
     noise of ``process_noise_for``."""
-    noise = process_noise_for(kind, chief, world, q_m2_s3, unmodelled_accel_mps2)
+    noise = process_noise_for(
+        kind, chief, world, q_m2_s3, unmodelled_accel_mps2, model_compensation
+    )
     if kind == "kf":
         from rvops.estimation.kalman import CWKalmanFilter
 

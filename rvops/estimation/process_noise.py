@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -53,19 +54,31 @@ _EMPTY = np.zeros((6, 6))
 _EMPTY.setflags(write=False)
 
 
+def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Transition Phi = expm(A dt) and process-noise covariance
+    Q = integral_0^dt Phi(s) W Phi(s)^T ds of x_dot = A x + w, E[w w^T] = W delta (both (n, n)),
+    exact for any dt (Van Loan 1978, Theorem 1: E = expm([[-A, W], [0, A^T]] dt),
+    Phi = E22^T, Q = E22^T E12)."""
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -A
+    M[:n, n:] = W
+    M[n:, n:] = A.T
+    E = expm(M * dt_s)
+    Phi = E[n:, n:].T
+    Q = Phi @ E[:n, n:]
+    return Phi, 0.5 * (Q + Q.T)
+
+
 @lru_cache(maxsize=256)
 def _unit_axis_q(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
     """(3, 6, 6): Q_i(dt) of unit PSD on RIC axis i (module doc)."""
     A = cw_matrix(mean_motion_rad_s)
     out = np.empty((3, 6, 6))
     for i in range(3):
-        M = np.zeros((12, 12))
-        M[:6, :6] = -A
-        M[3 + i, 9 + i] = 1.0  # G e_i e_i^T G^T
-        M[6:, 6:] = A.T
-        E = expm(M * dt_s)
-        Q = E[6:, 6:].T @ E[:6, 6:]  # Van Loan 1978, Theorem 1: Q = F^T G with F = Phi^T
-        out[i] = 0.5 * (Q + Q.T)
+        W = np.zeros((6, 6))
+        W[3 + i, 3 + i] = 1.0  # G e_i e_i^T G^T
+        out[i] = van_loan(A, W, dt_s)[1]
     out.setflags(write=False)
     return out
 
@@ -124,16 +137,34 @@ def equivalent_psd(
     return 2.0**0.4 * np.asarray(sigma_mps2, dtype=float) ** 1.6 * r**0.2
 
 
+ModelCompensation = Literal["white", "gauss_markov"]
+MODEL_COMPENSATIONS: tuple[ModelCompensation, ...] = ("white", "gauss_markov")
+
+
 @dataclass(frozen=True, eq=False)
 class ProcessNoise:
     """A filter's process noise: a fixed white-acceleration PSD per RIC axis, or, with a
     ``budget``, the PSD derived at every time update from the budget at the current state and
-    the latest fix's variance and interval (module doc)."""
+    the latest fix's variance and interval (module doc). ``compensation = "gauss_markov"``
+    (with a budget) models the budget's acceleration as three first-order Gauss-Markov
+    states of the filter instead (rvops.estimation.gauss_markov; the fixed PSD, if any, stays
+    white)."""
 
     psd_m2_s3: np.ndarray | float = 0.0
     budget: AccelerationBudget | None = None
+    compensation: ModelCompensation = "white"
 
     def __post_init__(self) -> None:
+        if self.compensation not in MODEL_COMPENSATIONS:
+            raise ConfigError(
+                f"process noise: model_compensation must be one of {MODEL_COMPENSATIONS}, "
+                f"got {self.compensation!r}"
+            )
+        if self.compensation == "gauss_markov" and self.budget is None:
+            raise ConfigError(
+                "process noise: model_compensation 'gauss_markov' needs the acceleration "
+                "budget (leave q_m2_s3 unset)"
+            )
         psd = np.broadcast_to(np.asarray(self.psd_m2_s3, dtype=float), (3,)).copy()
         if not np.all(np.isfinite(psd) & (psd >= 0.0)):
             raise ConfigError(f"process noise: PSD must be >= 0 per axis, got {self.psd_m2_s3!r}")

@@ -14,6 +14,8 @@ over 3 LEO revolutions at 1 km; tests/estimation/test_relative_dynamics.py check
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -23,14 +25,37 @@ from rvops.dynamics.orbit import acceleration
 DEFAULT_MAX_STEP_S = 20.0
 
 
+@dataclass(frozen=True)
+class DecayingAcceleration:
+    """An acceleration of the deputies, RIC (K, 3) m/s^2 at the start of a propagation,
+    decaying as exp(-t / tau_s) (the mean of a first-order Gauss-Markov process,
+    rvops.estimation.gauss_markov), turning with the chief's RIC frame."""
+
+    ric_mps2: np.ndarray
+    tau_s: float
+
+    def inertial(self, chief_state: np.ndarray, t_s: float) -> np.ndarray:
+        """(K, 3) inertial acceleration at ``t_s`` after the start, chief state (6,) then."""
+        return (self.ric_mps2 * np.exp(-t_s / self.tau_s)) @ ric_rotation(chief_state)
+
+
 def _derivative(
-    body: Body, c: np.ndarray, d: np.ndarray, j2: bool
+    body: Body,
+    c: np.ndarray,
+    d: np.ndarray,
+    j2: bool,
+    extra: DecayingAcceleration | None = None,
+    t_s: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Time derivative of the chief state c (6,) and the differences d (K, 6)."""
+    """Time derivative of the chief state c (6,) and the differences d (K, 6) (``extra``:
+    the deputies' additional acceleration, at ``t_s`` since its start)."""
     r = np.concatenate([c[None, :3], c[None, :3] + d[:, :3]])
     acc = acceleration(body, r, None, j2)
     dc = np.concatenate([c[3:], acc[0]])
-    dd = np.concatenate([d[:, 3:], acc[1:] - acc[0]], axis=1)
+    diff = acc[1:] - acc[0]
+    if extra is not None:
+        diff = diff + extra.inertial(c, t_s)
+    dd = np.concatenate([d[:, 3:], diff], axis=1)
     return dc, dd
 
 
@@ -41,15 +66,18 @@ def rk4_encke(
     dt_s: float,
     j2: bool,
     max_step_s: float = DEFAULT_MAX_STEP_S,
+    extra: DecayingAcceleration | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Chief state (6,) and inertial differences (K, 6) after ``dt_s`` seconds (RK4, module doc)."""
+    """Chief state (6,) and inertial differences (K, 6) after ``dt_s`` seconds (RK4, module doc);
+    ``extra``: an additional acceleration of the deputies."""
     n_steps = max(1, int(np.ceil(abs(dt_s) / max_step_s)))
     h = dt_s / n_steps
-    for _ in range(n_steps):
-        k1c, k1d = _derivative(body, c, d, j2)
-        k2c, k2d = _derivative(body, c + 0.5 * h * k1c, d + 0.5 * h * k1d, j2)
-        k3c, k3d = _derivative(body, c + 0.5 * h * k2c, d + 0.5 * h * k2d, j2)
-        k4c, k4d = _derivative(body, c + h * k3c, d + h * k3d, j2)
+    for k in range(n_steps):
+        t = k * h
+        k1c, k1d = _derivative(body, c, d, j2, extra, t)
+        k2c, k2d = _derivative(body, c + 0.5 * h * k1c, d + 0.5 * h * k1d, j2, extra, t + 0.5 * h)
+        k3c, k3d = _derivative(body, c + 0.5 * h * k2c, d + 0.5 * h * k2d, j2, extra, t + 0.5 * h)
+        k4c, k4d = _derivative(body, c + h * k3c, d + h * k3d, j2, extra, t + h)
         c = c + (h / 6.0) * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
         d = d + (h / 6.0) * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
     return c, d
@@ -70,16 +98,18 @@ def propagate_relative_states(
     dt_s: float,
     j2: bool = True,
     max_step_s: float = DEFAULT_MAX_STEP_S,
+    extra: DecayingAcceleration | None = None,
 ) -> np.ndarray:
     """Relative RIC states (K, 6) after ``dt_s`` s of RIC states ``rel_ric`` (K, 6) at t0.
 
     ``chief_t0`` / ``chief_t1`` (6,) are the chief's inertial states at t0 and t0 + dt (from an
-    accurate reference, e.g. ``orbit.chief_state_at``) defining the RIC frames at both ends.
+    accurate reference, e.g. ``orbit.chief_state_at``) defining the RIC frames at both ends;
+    ``extra``: an additional acceleration of each deputy (unmodelled-acceleration states).
     """
     rel_ric = np.asarray(rel_ric, dtype=float)
     chief_t0, chief_t1 = np.asarray(chief_t0, float), np.asarray(chief_t1, float)
     d0 = ric_to_delta(rel_ric, *chief_frame(body, chief_t0, j2))
-    _, d1 = rk4_encke(body, chief_t0, d0, dt_s, j2, max_step_s)
+    _, d1 = rk4_encke(body, chief_t0, d0, dt_s, j2, max_step_s, extra)
     return delta_to_ric(d1, *chief_frame(body, chief_t1, j2))
 
 
@@ -87,6 +117,14 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
+
+
+def ric_rotation(chief_state: np.ndarray) -> np.ndarray:
+    """RIC rotation C (3, 3) (rows = axes) of a chief state (6,)."""
+    r, v = chief_state[:3], chief_state[3:]
+    h = _cross(r, v)
+    x_hat, z_hat = r / np.sqrt(r @ r), h / np.sqrt(h @ h)
+    return np.stack([x_hat, _cross(z_hat, x_hat), z_hat])
 
 
 def chief_frame(body: Body, chief_state: np.ndarray, j2: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -99,8 +137,8 @@ def chief_frame(body: Body, chief_state: np.ndarray, j2: bool) -> tuple[np.ndarr
     r, v = chief_state[:3], chief_state[3:]
     h = _cross(r, v)
     rn, hn = np.sqrt(r @ r), np.sqrt(h @ h)
-    x_hat, z_hat = r / rn, h / hn
-    C = np.stack([x_hat, _cross(z_hat, x_hat), z_hat])
+    z_hat = h / hn
+    C = ric_rotation(chief_state)
     acc = chief_frame_accel(body, chief_state, j2)
     w = np.array([0.0 if acc is None else rn * (z_hat @ acc) / hn, 0.0, hn / rn**2])
     Wt = np.array([[0.0, w[2], -w[1]], [-w[2], 0.0, w[0]], [w[1], -w[0], 0.0]])

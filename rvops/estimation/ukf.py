@@ -18,7 +18,10 @@ Time update: every sigma point is propagated through ``relative_dynamics`` (all 
 vectorised RK4 call together with the chief) and the additive process noise Q of the
 white-acceleration model is added (its CW form, rvops.estimation.process_noise, evaluated at
 the chief's mean motion: q is a tuning knob for unmodelled accelerations and the CW Q is an
-accurate enough shape for it). Measurement update: sigma points redrawn from the predicted
+accurate enough shape for it). With Gauss-Markov model compensation the time update runs 19
+sigma points of [r, v, a_u] (rvops.estimation.gauss_markov): a_u is added to each point's
+dynamics (decaying exactly as exp(-t / tau), turning with the RIC frame), and the additive
+noise is the augmented CW system's Q9. Measurement update: sigma points redrawn from the predicted
 (x, P) are pushed through the measurement model; angles use wrapped residuals.
 """
 
@@ -37,7 +40,11 @@ from rvops.estimation.base import (
 )
 from rvops.estimation.measurements import Measurement
 from rvops.estimation.process_noise import ProcessNoise
-from rvops.estimation.relative_dynamics import DEFAULT_MAX_STEP_S, propagate_relative_states
+from rvops.estimation.relative_dynamics import (
+    DEFAULT_MAX_STEP_S,
+    DecayingAcceleration,
+    propagate_relative_states,
+)
 from rvops.linalg import sigma_points, sigma_weights, unscented_moments
 
 DEFAULT_ALPHA = 1.0
@@ -78,12 +85,17 @@ class J2UnscentedFilter(SequentialFilter):
         self.j2 = bool(j2)
         self.max_step_s = float(max_step_s)
         self.lam, self.Wm, self.Wc = sigma_weights(6, alpha, beta, kappa)
+        # the time update of the augmented [r, v, a_u] state (model compensation) has 19 points
+        self.lam9, self.Wm9, self.Wc9 = sigma_weights(9, alpha, beta, kappa)
         self.chief_state = np.full(6, np.nan)
 
     def _on_initialize(self) -> None:
         self.chief_state = chief_state_at(self.chief, self.t_s, self.j2)
 
     def _propagate(self, t_new_s: float) -> None:
+        if self.gauss_markov is not None:
+            self._propagate_augmented(t_new_s)
+            return
         dt = t_new_s - self.t_s
         Q = self.process_q(dt)  # from the state at the start of the step
         X = sigma_points(self.x, self.P, self.lam, f"UKF at t={self.t_s} s")
@@ -94,6 +106,28 @@ class J2UnscentedFilter(SequentialFilter):
         x, P = unscented_moments(Y, self.Wm, self.Wc)
         P = P + Q  # additive process noise
         self.x, self.P = x, 0.5 * (P + P.T)
+        self.chief_state = chief_new
+
+    def _propagate_augmented(self, t_new_s: float) -> None:
+        """Time update of [r, v, a_u] (rvops.estimation.gauss_markov): each sigma point's a_u
+        is added to its J2 dynamics with its exact Gauss-Markov mean decay; Q9 additive, from
+        the augmented CW system like the white-noise Q (module doc)."""
+        gm = self.gauss_markov
+        assert gm is not None
+        dt = t_new_s - self.t_s
+        _, Q9 = gm.step(self.mean_motion_rad_s, dt, self.x)
+        X9, P9 = gm.joint(self.x, self.P)
+        X = sigma_points(X9, P9, self.lam9, f"UKF at t={self.t_s} s")
+        chief_new = chief_state_at(self.chief, t_new_s, self.j2)
+        extra = DecayingAcceleration(X[:, 6:], gm.tau_s)
+        Y = np.empty_like(X)
+        Y[:, :6] = propagate_relative_states(
+            self.chief.body, self.chief_state, chief_new, X[:, :6], dt, self.j2,
+            self.max_step_s, extra,
+        )  # fmt: skip
+        Y[:, 6:] = X[:, 6:] * gm.decay(dt)
+        x9, P = unscented_moments(Y, self.Wm9, self.Wc9)
+        self.x, self.P = gm.split(x9, P + Q9)
         self.chief_state = chief_new
 
     def _innovation(self, measurement: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

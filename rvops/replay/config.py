@@ -43,6 +43,8 @@ from rvops.safety.ellipsoid import K_3SIGMA_3D
 # detect_maneuvers: "auto" = on when the pass carries no manoeuvres (a ROS 2 bag without a
 # manoeuvre topic or --maneuvers file), "on", "off".
 DETECT_MANEUVERS = ("auto", "on", "off")
+# rvops.estimation.process_noise.MODEL_COMPENSATIONS (written out: see the navigation defaults)
+MODEL_COMPENSATIONS = ("white", "gauss_markov")
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,9 @@ class AnalysisConfig:
     # RMS per RIC axis, m/s^2, of accelerations the pass's dynamics do not describe (solar
     # radiation pressure, drag of a real pass, thruster leaks): added to the budget
     unmodelled_accel_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # how the filter carries that budget: white acceleration noise, or gauss_markov: three
+    # estimated first-order Gauss-Markov acceleration states (docs/filters.md, "Process noise")
+    model_compensation: str = "white"
     # filter's velocity prior (1 sigma per axis) at the first fix: diffuse by default, so the
     # velocity comes from the first fixes (docs/filters.md, "Initialisation")
     initial_velocity_sigma_mps: float = 1.0
@@ -123,6 +128,11 @@ class AnalysisConfig:
                 object.__setattr__(self, name, check(getattr(self, name)))
             except Problem as exc:
                 raise ConfigError(f"{name}: {exc}") from None
+        if self.model_compensation != "white" and self.q_m2_s3 is not None:
+            raise ConfigError(
+                f"model_compensation: {self.model_compensation!r} estimates the acceleration "
+                "budget's accelerations; it cannot be used with a fixed q_m2_s3"
+            )
 
     def as_dict(self) -> dict[str, Any]:
         """The configuration as plain JSON-able values (for summary.json and properties)."""
@@ -218,6 +228,7 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
     ),
     "q_m2_s3": ("filter", _optional(partial(expect_number, low=0.0))),
     "unmodelled_accel_mps2": ("filter", _nonnegative_triple),
+    "model_compensation": ("filter", partial(expect_string, choices=MODEL_COMPENSATIONS)),
     "initial_velocity_sigma_mps": ("filter", _POSITIVE),
     "topic": ("ros2", _optional(partial(expect_string, nonempty=True))),
     "frame": ("ros2", _optional(partial(expect_string, choices=("RIC", "LVLH")))),

@@ -63,6 +63,7 @@ def make_filter(model: str, chief, cfg: AnalysisConfig, world=None):
         unmodelled_accel_mps2=cfg.unmodelled_accel_mps2,
         gate_probability=cfg.gate_probability,
         initial_velocity_sigma_mps=cfg.initial_velocity_sigma_mps,
+        model_compensation=cfg.model_compensation,
     )
 
 
