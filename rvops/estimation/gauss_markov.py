@@ -43,6 +43,8 @@ from rvops.dynamics.cw import cw_matrix
 from rvops.estimation.acceleration_budget import AccelerationBudget
 from rvops.estimation.process_noise import ProcessNoise, van_loan, white_acceleration_q
 
+_ORDERS = np.repeat([0.0, 1.0, 2.0], 3)  # r, v, a_u: scaling of van_loan
+
 
 def time_constant_s(budget: AccelerationBudget) -> float:
     """tau = 1 / n of the budget's chief orbit (module doc)."""
@@ -67,7 +69,7 @@ def _augmented_step(mean_motion_rad_s: float, tau_s: float, dt_s: float) -> tupl
     for i in range(3):
         W = np.zeros((9, 9))
         W[6 + i, 6 + i] = 1.0
-        Phi, units[i] = van_loan(A9, W, dt_s)
+        Phi, units[i] = van_loan(A9, W, dt_s, _ORDERS)
     for a in (Phi, units):
         a.setflags(write=False)
     return Phi, units

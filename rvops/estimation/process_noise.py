@@ -54,20 +54,33 @@ _EMPTY = np.zeros((6, 6))
 _EMPTY.setflags(write=False)
 
 
-def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def van_loan(
+    A: np.ndarray, W: np.ndarray, dt_s: float, orders: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Transition Phi = expm(A dt) and process-noise covariance
     Q = integral_0^dt Phi(s) W Phi(s)^T ds of x_dot = A x + w, E[w w^T] = W delta (both (n, n)),
     exact for any dt (Van Loan 1978, Theorem 1: E = expm([[-A, W], [0, A^T]] dt),
-    Phi = E22^T, Q = E22^T E12)."""
+    Phi = E22^T, Q = E22^T E12). ``orders`` (n,): each state's time-derivative order
+    (0 position, 1 velocity, 2 acceleration); the states are then scaled by dt^order before
+    the exponential, and W to unit size, so that position (~dt^5 W) and acceleration (~dt W)
+    variances keep their relative precision (unscaled, expm loses ~1e-5 of the position
+    block of the Gauss-Markov system at dt = 3000 s)."""
     n = A.shape[0]
+    d = np.ones(n) if orders is None else float(dt_s) ** np.asarray(orders, dtype=float)
     M = np.zeros((2 * n, 2 * n))
-    M[:n, :n] = -A
-    M[:n, n:] = W
-    M[n:, n:] = A.T
+    M[:n, :n] = -(d[:, None] * A / d[None, :])
+    Ws = d[:, None] * W * d[None, :]
+    w = float(np.abs(Ws).max()) * dt_s or 1.0  # Q is linear in W: scale it to O(1) too
+    M[:n, n:] = Ws / w
+    M[n:, n:] = -M[:n, :n].T
     E = expm(M * dt_s)
     Phi = E[n:, n:].T
-    Q = Phi @ E[:n, n:]
+    Q = (Phi @ E[:n, n:]) * (w / d[:, None] / d[None, :])
+    Phi = Phi * d[None, :] / d[:, None]
     return Phi, 0.5 * (Q + Q.T)
+
+
+_CW_ORDERS = np.repeat([0.0, 1.0], 3)
 
 
 @lru_cache(maxsize=256)
@@ -78,7 +91,7 @@ def _unit_axis_q(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
     for i in range(3):
         W = np.zeros((6, 6))
         W[3 + i, 3 + i] = 1.0  # G e_i e_i^T G^T
-        out[i] = van_loan(A, W, dt_s)[1]
+        out[i] = van_loan(A, W, dt_s, _CW_ORDERS)[1]
     out.setflags(write=False)
     return out
 

@@ -118,6 +118,14 @@ central_body = "mars"
             r"\[capture_corridor\]: length_m: not with planned_arc \(a tube\)",
         ),
         ("[monitor]\ncapture_sigma = -1", r"\[monitor\] capture_sigma: expected a number >= 0"),
+        (
+            '[filter]\nmodel_compensation = "colored"',
+            r'\[filter\] model_compensation: expected one of "white", "gauss_markov", got "colored"',
+        ),
+        (
+            '[filter]\nmodel_compensation = "gauss_markov"\nq_m2_s3 = 1e-12',
+            r"model_compensation: 'gauss_markov' .* cannot be used with a fixed q_m2_s3",
+        ),
     ],
 )
 def test_bad_config_is_one_line_config_error(tmp_path, text, match):
@@ -179,3 +187,20 @@ def test_the_analysis_defaults_are_the_library_defaults():
         cfg.maneuver_magnitude_sigma_frac,
         cfg.maneuver_pointing_sigma_rad,
     ) == DEFAULT_MANEUVER_SIGMAS
+
+
+def test_model_compensation_round_trips_and_reaches_the_filter(tmp_path):
+    from rvops.bodies import MARS, ChiefOrbit
+    from rvops.estimation.process_noise import MODEL_COMPENSATIONS
+    from rvops.replay.config import MODEL_COMPENSATIONS as CONFIG_CHOICES
+    from rvops.replay.stages import make_filter
+
+    assert CONFIG_CHOICES == MODEL_COMPENSATIONS
+    assert AnalysisConfig().model_compensation == "white"
+    cfg = load_config(write(tmp_path, '[filter]\nmodel_compensation = "gauss_markov"'))
+    assert cfg.model_compensation == "gauss_markov"
+    assert AnalysisConfig(**cfg.as_dict()) == cfg
+    chief = ChiefOrbit.circular(MARS, 479e3)
+    assert make_filter("simplified", chief, cfg).gauss_markov is not None
+    assert make_filter("hifi", chief, cfg).gauss_markov is not None
+    assert make_filter("hifi", chief, AnalysisConfig()).gauss_markov is None
