@@ -10,7 +10,8 @@ gives the mean NEES (ideal 6) and the fraction per phase; the times are the CPU 
 seconds of the study (simulation and both filters, shared by the scenario's two rows).
 
 ``python -m benchmarks.consistency --plot docs/img/nees_msr_four_hops_straight_line.png``
-(from the checkout root) writes the figure of docs/filters.md.
+(from the checkout root) writes the figure of docs/filters.md; ``--rows SCENARIO gauss_markov``
+prints one scenario's rows with Gauss-Markov model compensation (docs/filters.md).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 from benchmarks import BenchRow, full_run_only, progress, verdict
+from rvops.replay.config import AnalysisConfig
 from rvops.replay.options import ANALYSIS_MODELS
 from rvops.sim.scenario import load_scenario
 from rvops.trade.nees_study import TARGET_FRACTION, NeesStudy, nees_study
@@ -42,8 +44,8 @@ def _note(s: NeesStudy) -> str:
     )
 
 
-def studies(name: str, seeds) -> dict[str, NeesStudy]:
-    return nees_study(load_scenario(SCENARIOS / f"{name}.toml"), seeds)
+def studies(name: str, seeds, config: AnalysisConfig | None = None) -> dict[str, NeesStudy]:
+    return nees_study(load_scenario(SCENARIOS / f"{name}.toml"), seeds, config=config)
 
 
 def run(quick: bool) -> list[BenchRow]:
@@ -80,13 +82,25 @@ def run(quick: bool) -> list[BenchRow]:
     return rows
 
 
-def main(argv: list[str]) -> None:
-    if len(argv) != 2 or argv[0] != "--plot":
-        raise SystemExit("usage: python -m benchmarks.consistency --plot OUT.png")
-    from rvops.report.nees_plot import write_nees_figure
+USAGE = (
+    "usage: python -m benchmarks.consistency --plot OUT.png\n"
+    "       python -m benchmarks.consistency --rows SCENARIO [white|gauss_markov]"
+)
 
-    result = studies(PLOT_SCENARIO, SEEDS)
-    write_nees_figure(list(result.values()), argv[1])
+
+def main(argv: list[str]) -> None:
+    """``--plot OUT.png``: the figure of docs/filters.md; ``--rows SCENARIO [COMPENSATION]``:
+    one scenario's two rows over seeds 0-19 with the given ``[filter] model_compensation``."""
+    if len(argv) == 2 and argv[0] == "--plot":
+        from rvops.report.nees_plot import write_nees_figure
+
+        result = studies(PLOT_SCENARIO, SEEDS)
+        write_nees_figure(list(result.values()), argv[1])
+    elif argv[:1] == ["--rows"] and len(argv) in (2, 3):
+        compensation = argv[2] if len(argv) == 3 else "white"
+        result = studies(argv[1], SEEDS, AnalysisConfig(model_compensation=compensation))
+    else:
+        raise SystemExit(USAGE)
     for s in result.values():
         print(f"{s.model}: {verdict(s.worst_fraction, TARGET_FRACTION, at_least=True)}, {_note(s)}")
 
