@@ -138,7 +138,7 @@ class SequentialFilter:
         self.t_s = float(t_s)
         self.initialized = True
         if self.gauss_markov is not None:
-            self.gauss_markov.reset(self.x, self.t_s)
+            self.gauss_markov.reset(self.x)
         self._on_initialize()
 
     def initialize_from(self, measurement: Measurement) -> None:

@@ -18,12 +18,10 @@ process noise over a step dt are exact for the augmented linear system, by Van L
 Both numbers come from the filter's acceleration budget (rvops.estimation.acceleration_budget),
 the same object the white-noise model is built from:
 
-- sigma_i: the budget's RMS of D_i(t') x(t') over the last chief revolution along the current
-  state's HCW past x(t') (its eq. 2 over a window of one period,
-  ``AccelerationBudget.sigma_mps2(x, t, period)``: the acceleration the trajectory meets, not
-  the one a fixed state would; a relative orbit that circles the target sees cross-track
-  terms at the orbit rate that its present state alone misses), re-evaluated at every time
-  update;
+- sigma_i: the budget's RMS over the chief's orbit at the current relative state (its eq. 2,
+  ``AccelerationBudget.sigma_mps2(x)``), re-evaluated at every time update (the RMS along the
+  state's HCW past over the last revolution instead, ``sigma_mps2(x, t, period)``, measured
+  worse on the consistency study: docs/filters.md);
 - tau = 1 / n = period / (2 pi): the budget's mismatch D(t) x(t) along an HCW trajectory and
   its drag term are periodic in the orbit, made of harmonics of the orbit rate n; a first-order
   Gauss-Markov process of time constant 1 / n has its corner frequency at the first harmonic.
@@ -108,15 +106,15 @@ class GaussMarkovAcceleration:
         self.P_xa = np.zeros((6, 3))
         self.P_aa = np.zeros((3, 3))
 
-    def sigma_mps2(self, x: np.ndarray, t_s: float) -> np.ndarray:
-        """Steady-state RMS (3,) of a_u at the relative state x at time ``t_s`` (module doc)."""
-        return self.budget.sigma_mps2(x, t_s, self.budget.period_s)
+    def sigma_mps2(self, x: np.ndarray) -> np.ndarray:
+        """Steady-state RMS (3,) of a_u at the relative state x (module doc)."""
+        return self.budget.sigma_mps2(x)
 
-    def reset(self, x: np.ndarray, t_s: float) -> None:
+    def reset(self, x: np.ndarray) -> None:
         """a_u = 0 with its steady-state covariance, uncorrelated with x."""
         self.a_mps2 = np.zeros(3)
         self.P_xa = np.zeros((6, 3))
-        self.P_aa = np.diag(np.square(self.sigma_mps2(x, t_s)))
+        self.P_aa = np.diag(np.square(self.sigma_mps2(x)))
 
     def joint(self, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The augmented (X (9,), P9 (9, 9)) with the filter's x and P."""
@@ -133,12 +131,12 @@ class GaussMarkovAcceleration:
         return X[:6].copy(), P9[:6, :6].copy()
 
     def step(
-        self, mean_motion_rad_s: float, dt_s: float, x: np.ndarray, t_s: float
+        self, mean_motion_rad_s: float, dt_s: float, x: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(Phi9, Q9) of a time update over ``dt_s`` from the state x at ``t_s``; a fixed
-        white PSD of the process noise, if any, adds its CW covariance to the [r, v] block."""
+        """(Phi9, Q9) of a time update over ``dt_s`` from the state x; a fixed white PSD of
+        the process noise, if any, adds its CW covariance to the [r, v] block."""
         n = mean_motion_rad_s
-        Q9 = augmented_q(n, self.tau_s, dt_s, self.sigma_mps2(x, t_s))
+        Q9 = augmented_q(n, self.tau_s, dt_s, self.sigma_mps2(x))
         white = white_acceleration_q(n, dt_s, self.noise.psd_m2_s3)
         if white.any():
             Q9 = Q9.copy()

@@ -94,9 +94,7 @@ def test_time_constant_and_sigma_come_from_the_budget():
     filt.initialize(0.0, x0, np.eye(6))
     gm = filt.gauss_markov
     assert gm is not None
-    np.testing.assert_allclose(
-        np.diag(gm.P_aa), budget.sigma_mps2(x0, 0.0, budget.period_s) ** 2, rtol=1e-12
-    )
+    np.testing.assert_allclose(np.diag(gm.P_aa), budget.sigma_mps2(x0) ** 2, rtol=1e-12)
 
 
 def test_gauss_markov_needs_a_budget():
