@@ -5,7 +5,7 @@ Augmented state X = [r, v, a_u] (9,) in RIC, a_u in m/s^2:
 
     [r, v]' = A [r, v] + G a_u,   a_u' = -a_u / tau + w,   E[w(t) w(s)^T] = diag(q_w) delta(t - s)
 
-with A the filter's HCW matrix, G = [0; I3] (Tapley, Schutz & Born 2004, sec. 4.9.1). The
+with A the filter's HCW matrix, G = [0; I3] (Tapley, Schutz & Born 2004, sec. 4.9). The
 stationary variance of a first-order Gauss-Markov process is q_w tau / 2, so
 q_w = 2 sigma^2 / tau gives a_u the steady-state RMS sigma per axis. The discrete transition and
 process noise over a step dt are exact for the augmented linear system, by Van Loan's method
@@ -42,6 +42,7 @@ from functools import lru_cache
 import numpy as np
 
 from rvops.dynamics.cw import cw_matrix
+from rvops.errors import ConfigError
 from rvops.estimation.acceleration_budget import AccelerationBudget
 from rvops.estimation.process_noise import ProcessNoise, van_loan, white_acceleration_q
 
@@ -98,7 +99,7 @@ class GaussMarkovAcceleration:
 
     def __init__(self, noise: ProcessNoise) -> None:
         if noise.budget is None:  # ProcessNoise refuses it; kept for the type checker
-            raise ValueError("Gauss-Markov compensation needs an acceleration budget")
+            raise ConfigError("Gauss-Markov compensation needs an acceleration budget")
         self.noise = noise
         self.budget = noise.budget
         self.tau_s = time_constant_s(noise.budget)
