@@ -64,13 +64,17 @@ def van_loan(
     (0 position, 1 velocity, 2 acceleration); the states are then scaled by dt^order before
     the exponential, and W to unit size, so that position (~dt^5 W) and acceleration (~dt W)
     variances keep their relative precision (unscaled, expm loses ~1e-5 of the position
-    block of the Gauss-Markov system at dt = 3000 s)."""
+    block of the Gauss-Markov system at dt = 3000 s). Without ``orders`` nothing is scaled
+    (the white-noise Q_i below: 3e-12 relative at 600 s, 1.5e-9 at 3000 s against quadrature)."""
     n = A.shape[0]
-    d = np.ones(n) if orders is None else float(dt_s) ** np.asarray(orders, dtype=float)
+    d, w = np.ones(n), 1.0
+    Ws = W
+    if orders is not None:
+        d = float(dt_s) ** np.asarray(orders, dtype=float)
+        Ws = d[:, None] * W * d[None, :]
+        w = float(np.abs(Ws).max()) * dt_s or 1.0  # Q is linear in W: scale it to O(1) too
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -(d[:, None] * A / d[None, :])
-    Ws = d[:, None] * W * d[None, :]
-    w = float(np.abs(Ws).max()) * dt_s or 1.0  # Q is linear in W: scale it to O(1) too
     M[:n, n:] = Ws / w
     M[n:, n:] = -M[:n, :n].T
     E = expm(M * dt_s)
@@ -78,9 +82,6 @@ def van_loan(
     Q = (Phi @ E[:n, n:]) * (w / d[:, None] / d[None, :])
     Phi = Phi * d[None, :] / d[:, None]
     return Phi, 0.5 * (Q + Q.T)
-
-
-_CW_ORDERS = np.repeat([0.0, 1.0], 3)
 
 
 @lru_cache(maxsize=256)
@@ -91,7 +92,7 @@ def _unit_axis_q(mean_motion_rad_s: float, dt_s: float) -> np.ndarray:
     for i in range(3):
         W = np.zeros((6, 6))
         W[3 + i, 3 + i] = 1.0  # G e_i e_i^T G^T
-        out[i] = van_loan(A, W, dt_s, _CW_ORDERS)[1]
+        out[i] = van_loan(A, W, dt_s)[1]
     out.setflags(write=False)
     return out
 
