@@ -31,7 +31,7 @@ from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError, MeasurementError, TimeOrderError
 from rvops.estimation.gauss_markov import GaussMarkovAcceleration
 from rvops.estimation.measurements import Measurement, validate_vector
-from rvops.estimation.process_noise import ProcessNoise
+from rvops.estimation.process_noise import ProcessNoise, white_acceleration_q
 from rvops.linalg import check_covariance
 
 DEFAULT_GATE_PROBABILITY = 0.999  # chi2(3) threshold 16.27: 1 false rejection in 1000
@@ -113,6 +113,9 @@ class SequentialFilter:
             else None
         )
         self.mean_motion_rad_s = np.nan  # set by the subclass: the CW rate of the process noise
+        # white-acceleration PSD (m^2/s^3) a burn sequence adds on top of the process noise
+        # while it lasts (rvops.estimation.recovery); 0 otherwise
+        self.sequence_q_m2_s3 = 0.0
         self.fix_variance_m2 = np.full(3, np.nan)  # latest fix's position variance per RIC axis
         self.fix_interval_s = np.nan  # time between the two latest fixes
         self._last_fix_s = np.nan
@@ -167,8 +170,9 @@ class SequentialFilter:
 
     def process_q(self, dt_s: float) -> np.ndarray:
         """Process-noise covariance Q (6, 6) of a time update over ``dt_s`` from the current
-        state (rvops.estimation.process_noise.ProcessNoise.covariance)."""
-        return self.process_noise.covariance(
+        state (rvops.estimation.process_noise.ProcessNoise.covariance), plus the burn
+        sequence's (``sequence_q``)."""
+        Q = self.process_noise.covariance(
             self.mean_motion_rad_s,
             dt_s,
             self.x,
@@ -176,6 +180,19 @@ class SequentialFilter:
             self.fix_variance_m2,
             self.fix_interval_s,
         )
+        return Q + self.sequence_q(dt_s) if self.sequence_q_m2_s3 else Q
+
+    def sequence_q(self, dt_s: float) -> np.ndarray:
+        """(6, 6) white-acceleration covariance of ``sequence_q_m2_s3`` over ``dt_s``."""
+        return white_acceleration_q(self.mean_motion_rad_s, dt_s, self.sequence_q_m2_s3)
+
+    def with_sequence_q(self, Q9: np.ndarray, dt_s: float) -> np.ndarray:
+        """The Gauss-Markov filters' (9, 9) Q with the burn sequence's added to its [r, v] block."""
+        if not self.sequence_q_m2_s3:
+            return Q9
+        Q9 = Q9.copy()
+        Q9[:6, :6] += self.sequence_q(dt_s)
+        return Q9
 
     def _on_initialize(self) -> None:
         """Hook for subclasses (e.g. the UKF fetches the chief state)."""

@@ -97,6 +97,7 @@ class CWKalmanFilter(SequentialFilter):
         gm = self.gauss_markov
         if gm is not None:  # the augmented [r, v, a_u] system (rvops.estimation.gauss_markov)
             Phi9, Q9 = gm.step(self.mean_motion_rad_s, dt, self.x)
+            Q9 = self.with_sequence_q(Q9, dt)
             self.x, self.P = gm.split(*kf_predict(*gm.joint(self.x, self.P), Phi9, Q9))
             return
         self.x, self.P = kf_predict(

@@ -303,7 +303,6 @@ class Navigator:
         self.run = 0
         self.last_event = 0
         self.sequence_until = -1  # a burn sequence is being followed until this epoch
-        self.q_nominal = filt.q_m2_s3
         self.accepted = True  # the current fix was used
         self.code = 0  # the current fix's event (EVENT_NAMES)
         self.events: list[NavigationEvent] = []
@@ -328,7 +327,7 @@ class Navigator:
     def before_update(self, k: int) -> None:
         """The process noise returns to its nominal value when a burn sequence is over."""
         if k == self.sequence_until + 1:
-            self.filt.q_m2_s3 = self.q_nominal
+            self.filt.sequence_q_m2_s3 = 0.0
 
     def after_update(self, k: int, ok: bool, nis: float) -> None:
         if not ok and k <= self.sequence_until and self._absorb(k):
@@ -403,7 +402,7 @@ class Navigator:
         self.accepted = True
         self.sequence_until = k + self.cfg.maneuver_window_fixes
         # the sequence goes on: the next intervals get impulses of the size this one needed
-        f.q_m2_s3 = max(self.q_nominal, s2 / dt)
+        f.sequence_q_m2_s3 = max(f.sequence_q_m2_s3, s2 / dt)
         dv = f.x[3:] - x_prior[3:]
         self._event(k, MANEUVER_ABSORBED, (
             f"burn sequence: fix used with the process noise opened by {np.sqrt(s2):.4f} m/s "

@@ -115,7 +115,7 @@ class J2UnscentedFilter(SequentialFilter):
         gm = self.gauss_markov
         assert gm is not None
         dt = t_new_s - self.t_s
-        _, Q9 = gm.step(self.mean_motion_rad_s, dt, self.x)
+        Q9 = self.with_sequence_q(gm.step(self.mean_motion_rad_s, dt, self.x)[1], dt)
         X9, P9 = gm.joint(self.x, self.P)
         X = sigma_points(X9, P9, self.lam9, f"UKF at t={self.t_s} s")
         chief_new = chief_state_at(self.chief, t_new_s, self.j2)

@@ -128,3 +128,30 @@ def test_the_absorbing_impulse_gives_the_target_nis(target):
     assert nu @ np.linalg.solve(S + s2 * G_r @ G_r.T, nu) == pytest.approx(target, rel=1e-9)
     small = rng.normal(0.0, 0.01, 3)
     assert absorbing_impulse_variance(small, S, G_r) == 0.0
+
+
+@pytest.mark.parametrize("kind", ["kf", "ukf"])
+@pytest.mark.parametrize("compensation", ["white", "gauss_markov"])
+def test_an_open_burn_sequence_adds_its_noise_to_every_time_update(kind, compensation):
+    """The PSD a burn sequence opens (``sequence_q_m2_s3``) reaches the filter's Q: against
+    the integral of Phi(s) G q G^T Phi(s)^T over the step by adaptive quadrature."""
+    from rvops.bodies import MARS, ChiefOrbit
+    from rvops.estimation.acceleration_budget import Dynamics
+    from rvops.estimation.navigation import make_navigation_filter
+
+    chief = ChiefOrbit.circular(MARS, 479e3, 0.0)
+    q, dt = 1e-6, 10.0
+
+    def predicted(opened: float) -> np.ndarray:
+        f = make_navigation_filter(kind, chief, Dynamics(), model_compensation=compensation)
+        f.initialize(0.0, np.array([0.0, 50.0, 0.0, 0.0, 0.0, 0.0]), np.eye(6) * 1e-2)
+        f.fix_variance_m2, f.fix_interval_s = np.full(3, 0.01), dt  # as after a first fix
+        f.sequence_q_m2_s3 = opened
+        f.predict(dt)
+        return f.P
+
+    from scipy.integrate import quad_vec
+
+    n = chief.mean_motion_rad_s
+    expected, _ = quad_vec(lambda s: q * cw_stm(n, s)[:, 3:] @ cw_stm(n, s)[:, 3:].T, 0.0, dt)
+    np.testing.assert_allclose(predicted(q) - predicted(0.0), expected, rtol=1e-6, atol=1e-9 * q)
