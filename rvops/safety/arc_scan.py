@@ -13,13 +13,13 @@ the paper references are in those functions.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import erfc
+
+from rvops.safety.jit import compiled_on_first_call, helper
 
 _MAX_FLOAT = float(np.finfo(float).max)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
@@ -67,7 +67,7 @@ def scan_arc(
     )  # fmt: skip
 
 
-@numba.njit(inline="always")
+@helper
 def _nan_max(x: float, y: float) -> float:
     """np.maximum for scalars: NaN if either is NaN."""
     if x != x or y != y:
@@ -75,14 +75,14 @@ def _nan_max(x: float, y: float) -> float:
     return x if x >= y else y
 
 
-@numba.njit(inline="always")
+@helper
 def _nan_min(x: float, y: float) -> float:
     if x != x or y != y:
         return math.nan
     return x if x <= y else y
 
 
-@numba.njit(inline="always")
+@helper
 def _nan_to_num(x: float, nan: float) -> float:
     """np.nan_to_num for a scalar with the given NaN replacement."""
     if x != x:
@@ -94,19 +94,19 @@ def _nan_to_num(x: float, nan: float) -> float:
     return x
 
 
-@numba.njit(inline="always")
+@helper
 def _cbrt(x: float) -> float:
     return np.cbrt(x)
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _chord_bound(A_ii: float, v_i: float, det: float, slack: float) -> float:
     """-(chord from the origin along axis i to the ellipsoid surface), NaN -> -inf."""
     qq, bb = A_ii / det, abs(v_i / det)
     return _nan_to_num(-(np.sqrt(bb * bb + qq * slack) - bb) / qq, -math.inf)
 
 
-@numba.njit(inline="always")
+@helper
 def _point(means: np.ndarray, cov6: np.ndarray, i: int, j: int) -> tuple[float, ...]:
     """Mean (3) and the six distinct covariance entries of arc point (i, j)."""
     return (
@@ -115,7 +115,7 @@ def _point(means: np.ndarray, cov6: np.ndarray, i: int, j: int) -> tuple[float, 
     )  # fmt: skip
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _invariants(
     m0: float, m1: float, m2: float, a: float, b: float, c: float, d: float, e: float, f: float
 ) -> tuple[float, ...]:
@@ -134,26 +134,6 @@ def _invariants(
     rho2 = m0 * m0 + m1 * m1 + m2 * m2
     quad = m0 * u0 + m1 * u1 + m2 * u2
     return A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad
-
-
-def compiled_on_first_call(signature: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
-    """numba.njit(signature, cache=True, error_model="numpy"), compiled (or loaded from the
-    disk cache) when first called rather than at import: ONE specialisation whatever the
-    arrays' layouts (a strided view and a contiguous copy would otherwise compile twice), and
-    only the kernels a run uses are compiled."""
-
-    def wrap(py_func: Callable[..., None]) -> Callable[..., None]:
-        compiled: Callable[..., None] | None = None
-
-        def call(*args: object) -> None:
-            nonlocal compiled
-            if compiled is None:
-                compiled = numba.njit(signature, cache=True, error_model="numpy")(py_func)
-            compiled(*args)
-
-        return call
-
-    return wrap
 
 
 # Layout-free arrays (A): means are a strided view of (B, G, 6) means in the pipeline,
@@ -241,7 +221,7 @@ def supporting_planes_at(
     return out
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _plane(
     u0: float,
     u1: float,
@@ -308,7 +288,7 @@ def bound_cascade_at(
     return out
 
 
-@numba.njit(error_model="numpy")
+@helper
 def _ndtr(a: float) -> float:
     """scipy.special.ndtr for a scalar (Cephes: erf near 0, erfc in the tails)."""
     x = a * _INV_SQRT2
@@ -319,13 +299,13 @@ def _ndtr(a: float) -> float:
     return 1.0 - y if x > 0.0 else y
 
 
-@numba.njit(error_model="numpy")
+@helper
 def _clip0(x: float) -> float:
     """np.clip(x, 0, None) with +0.0 for x <= 0 (a -0.0 sigma would flip a slab), NaN kept."""
     return x if (x > 0.0 or x != x) else 0.0
 
 
-@numba.njit(error_model="numpy")
+@helper
 def _slab(center: float, sigma: float, R: float) -> float:
     """pc_bounds._slab_probability: P(|c + sigma z| <= R) on the far-tail side."""
     lo, hi = (-R - center) / sigma, (R - center) / sigma
@@ -333,7 +313,7 @@ def _slab(center: float, sigma: float, R: float) -> float:
     return s * (_ndtr(s * hi) - _ndtr(s * lo))
 
 
-@numba.njit(error_model="numpy")
+@helper
 def _conjugate(m: tuple, c: tuple, adj: tuple, det: float, v: tuple, R: float, i: int,
                j: int, l: int) -> float:  # fmt: skip
     """pc_bounds._conjugate_slab_product for the axis order (i, j, l); c and adj as 3x3
@@ -387,7 +367,7 @@ def _cascade(
         mv, cv = (m0, m1, m2), (a, b, c, b, d, e, c, e, f)
         adj = (A00, A01, A02, A01, A11, A12, A02, A12, A22)
         vv = (v0, v1, v2)
-        bound = _nan_min(bound, _conjugate(mv, cv, adj, det, vv, R, 0, 2, 1))
-        bound = _nan_min(bound, _conjugate(mv, cv, adj, det, vv, R, 1, 0, 2))
+        for p in range(2):  # axis orders (0, 2, 1), (1, 0, 2); a runtime int: one compile
+            bound = _nan_min(bound, _conjugate(mv, cv, adj, det, vv, R, p, 2 - 2 * p, 1 + p))
         bound = bound * infl + 1e-300
         out[n] = bound if bound != bound else min(max(bound, 0.0), 1.0)

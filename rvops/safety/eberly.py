@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rvops.safety.arc_scan import compiled_on_first_call
 from rvops.safety.ellipsoid import BISECTION_STEPS, NEWTON_STEPS, ZERO_FRACTION
+from rvops.safety.jit import compiled_on_first_call, helper
 
 _ARC = "float64[:, :, :], float64[:, :, :]"  # layout-free means and cov6, as in arc_scan
 
@@ -97,7 +96,7 @@ def _eberly(
         out[n] = -np.sqrt(dist2) if level < 1.0 else np.sqrt(dist2)
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _eigh3(A: np.ndarray, lam: np.ndarray, vec: np.ndarray) -> None:
     """Eigenvalues (ascending) into lam and eigenvectors (columns) into vec of the symmetric
     3x3 A (overwritten): cyclic Jacobi rotations to machine precision (Golub & Van Loan,
@@ -139,7 +138,7 @@ def _eigh3(A: np.ndarray, lam: np.ndarray, vec: np.ndarray) -> None:
             j -= 1
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _secular_root(ey: np.ndarray, d: np.ndarray, n_bisect: int, n_newton: int) -> float:
     """Root u > 0 of F(u) = sum (e_i y_i / (u + d_i))^2 - 1: geometric bisection, then Newton
     from the left (``ellipsoid._root``)."""

@@ -14,6 +14,8 @@ import math
 import numba
 import numpy as np
 
+from rvops.safety.jit import helper
+
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _KINK_SAMPLES = 12  # samples over the live theta range to bracket the roots of m(theta) = 0
@@ -25,7 +27,7 @@ _MAX_EDGES = 64
 Q_SKIP = 76.0
 
 
-@numba.njit(inline="always")
+@helper
 def inward_speed(mean: float, var: float) -> float:
     """E[(-X)^+] for X ~ N(mean, var): s [phi(k) - k Phi(-k)], k = mean / s (Coppola eq. 37)."""
     if not var > 0.0:
@@ -38,7 +40,7 @@ def inward_speed(mean: float, var: float) -> float:
     return s * (_INV_SQRT2PI * math.exp(-0.5 * k * k) - 0.5 * k * math.erfc(k * _INV_SQRT2))
 
 
-@numba.njit(inline="always")
+@helper
 def _radial(
     u0: float, u1: float, u2: float, d0: float, d1: float, d2: float,
     mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, c: int,
@@ -100,7 +102,7 @@ def hermite_rate(
     return out
 
 
-@numba.njit(inline="always")
+@helper
 def _surface(
     R: float, ct: float, st: float, cp: float, sp: float, lam: np.ndarray, m: np.ndarray,
     mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_z: np.ndarray, c: int,
@@ -119,7 +121,7 @@ def _surface(
     return R * R * st * dens * inward_speed(mean, var)
 
 
-@numba.njit(inline="always")
+@helper
 def _radial_at(
     R: float, th: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray,
     Q2: np.ndarray, m: np.ndarray, c: int,
@@ -130,7 +132,7 @@ def _radial_at(
                    R * st * sp - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
 
 
-@numba.njit(inline="always")
+@helper
 def _min_sq(lo: float, hi: float, target: float) -> float:
     """min over x in [lo, hi] of (x - target)^2."""
     if target < lo:
@@ -140,7 +142,7 @@ def _min_sq(lo: float, hi: float, target: float) -> float:
     return 0.0
 
 
-@numba.njit(inline="always")
+@helper
 def _piece_qmin(
     R: float, ta: float, tb: float, ca: float, cb: float, sa: float, sb: float,
     cp: float, sp: float, lam: np.ndarray, m: np.ndarray, c: int,
@@ -156,7 +158,7 @@ def _piece_qmin(
     return q
 
 
-@numba.njit(inline="always")
+@helper
 def _illinois(
     R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     m: np.ndarray, c: int, a: float, b: float, fa: float, fb: float,
@@ -183,7 +185,7 @@ def _illinois(
     return 0.5 * (a + b)
 
 
-@numba.njit(inline="always")
+@helper
 def _kink_edges(
     R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     m: np.ndarray, c: int, t_lo: float, t_hi: float, edges: np.ndarray, n: int,
@@ -207,7 +209,7 @@ def _kink_edges(
     return n
 
 
-@numba.njit(inline="always")
+@helper
 def _sort(edges: np.ndarray, n: int) -> None:
     for i in range(1, n):  # insertion sort (n <= _MAX_EDGES, mostly sorted)
         key = edges[i]
@@ -218,7 +220,7 @@ def _sort(edges: np.ndarray, n: int) -> None:
         edges[j + 1] = key
 
 
-@numba.njit(inline="always")
+@helper
 def _theta_integral(
     R: float, ps: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray,
     Q2: np.ndarray, log_z: np.ndarray, th: np.ndarray, cth: np.ndarray, sth: np.ndarray,

@@ -19,6 +19,8 @@ import math
 import numba
 import numpy as np
 
+from rvops.safety.jit import helper
+
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 
 
@@ -35,7 +37,7 @@ def hermite_expectation(
     return out
 
 
-@numba.njit(inline="always")
+@helper
 def interval_mass_at(m: float, s: float, h: float) -> float:
     """P(|X| <= h), X ~ N(m, s^2) (``pc.quadrature.interval_mass`` for scalars)."""
     if not s > 0.0:
@@ -50,7 +52,7 @@ def interval_mass_at(m: float, s: float, h: float) -> float:
     return qa - qb if a >= 0.0 else 1.0 - qa - qb
 
 
-@numba.njit(inline="always")
+@helper
 def _sort_in_place(a: np.ndarray, lo: int, hi: int) -> None:
     """Insertion sort of a[lo:hi] (a handful of cut points: lighter to compile than sort())."""
     for i in range(lo + 1, hi):
@@ -112,7 +114,7 @@ def needle_outer_hermite(
     return coarse, fine
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _needle_inner_at(
     u: float, r: float, s1: float, m1: float, mu_u: float, mv0: float, k: float, sv: float,
     g_tab: np.ndarray, w_tab: np.ndarray, clip: float, bulk: float, tail: np.ndarray,

@@ -1,0 +1,43 @@
+"""How rvops compiles its numba kernels: cheap to compile, one specialisation, on first use.
+
+Compile time on an empty cache is set by the size of the numba IR each kernel produces, so
+helpers are separate functions (LLVM inlines them; numba-level ``inline="always"`` copies and
+re-types the IR at every call site), without the Python and C-callable wrappers a helper
+never needs, and with numpy's error model (no division-by-zero branches).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def helper(py_func: F) -> F:
+    """A scalar helper called only from compiled kernels."""
+    return numba.njit(  # type: ignore[no-any-return]
+        error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+    )(py_func)
+
+
+def compiled_on_first_call(signature: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """numba.njit(signature, cache=True, error_model="numpy"), compiled (or loaded from the
+    disk cache) when first called rather than at import: ONE specialisation whatever the
+    arrays' layouts (a strided view and a contiguous copy would otherwise compile twice), and
+    only the kernels a run uses are compiled."""
+
+    def wrap(py_func: Callable[..., None]) -> Callable[..., None]:
+        compiled: Callable[..., None] | None = None
+
+        def call(*args: object) -> None:
+            nonlocal compiled
+            if compiled is None:
+                compiled = numba.njit(signature, cache=True, error_model="numpy")(py_func)
+            compiled(*args)
+
+        return call
+
+    return wrap
