@@ -95,11 +95,6 @@ def _nan_to_num(x: float, nan: float) -> float:
 
 
 @helper
-def _cbrt(x: float) -> float:
-    return np.cbrt(x)
-
-
-@helper
 def _chord_bound(A_ii: float, v_i: float, det: float, slack: float) -> float:
     """-(chord from the origin along axis i to the ellipsoid surface), NaN -> -inf."""
     qq, bb = A_ii / det, abs(v_i / det)
@@ -178,7 +173,7 @@ def _scan(
             mu3 = 8.0 * (tr3 + 3.0 * (u0 * u0 + u1 * u1 + u2 * u2))
             n_dof = 8.0 * mu2**3 / (mu3 * mu3)
             chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
-            t = (_cbrt(chi2 / n_dof) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
+            t = (np.cbrt(chi2 / n_dof) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
             out[2, bi, gi] = t if t == t else -math.inf
             # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
             sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))

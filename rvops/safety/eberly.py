@@ -75,22 +75,26 @@ def _eberly(
                 pole = True
             xp[a] = e[a] * e[a] * y[a] / d[a] if d[a] > 0.0 else 0.0
             if d[a] > 0.0:
-                g += (xp[a] / e[a]) ** 2
+                q = xp[a] / e[a]
+                g += q * q
         active = (pole and s > 0.0) or g > 1.0
         dist2 = 0.0
         if active:
             u = _secular_root(ey, d, n_bisect, n_newton)
             for a in range(3):
-                dist2 += (e[a] * e[a] * y[a] / (u + d[a]) - y[a]) ** 2
+                q = e[a] * e[a] * y[a] / (u + d[a]) - y[a]
+                dist2 += q * q
         else:
             for a in range(3):
-                dist2 += (xp[a] - y[a]) ** 2
+                q = xp[a] - y[a]
+                dist2 += q * q
             free = s * np.sqrt(max(1.0 - g, 0.0))
             dist2 += free * free
         level = 0.0
         for a in range(3):
             if e[a] > 0.0:
-                level += (y[a] / e[a]) ** 2
+                q = y[a] / e[a]
+                level += q * q
             elif y[a] > 0.0:
                 level = math.inf
         out[n] = -np.sqrt(dist2) if level < 1.0 else np.sqrt(dist2)
@@ -142,13 +146,14 @@ def _eigh3(A: np.ndarray, lam: np.ndarray, vec: np.ndarray) -> None:
 def _secular_root(ey: np.ndarray, d: np.ndarray, n_bisect: int, n_newton: int) -> float:
     """Root u > 0 of F(u) = sum (e_i y_i / (u + d_i))^2 - 1: geometric bisection, then Newton
     from the left (``ellipsoid._root``)."""
-    hi = max(np.sqrt(ey[0] ** 2 + ey[1] ** 2 + ey[2] ** 2), 1e-300)
+    hi = max(np.sqrt(ey[0] * ey[0] + ey[1] * ey[1] + ey[2] * ey[2]), 1e-300)
     lo = min(max(max(ey[0] - d[0], ey[1] - d[1], ey[2] - d[2]), hi * 1e-300), hi)
     for _ in range(n_bisect):
         mid = np.sqrt(lo * hi)
         f = -1.0
         for a in range(3):
-            f += (ey[a] / (mid + d[a])) ** 2
+            q = ey[a] / (mid + d[a])
+            f += q * q
         if f > 0.0:
             lo = mid
         else:

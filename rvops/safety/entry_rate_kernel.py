@@ -82,7 +82,8 @@ def _hermite(
                 g = 0.0
                 for sign in (1.0, -1.0):
                     x0 = sign * h
-                    p0 = norm0 * math.exp(-0.5 * (x0 - m[c, 0]) ** 2 / lam[c, 0])
+                    dx0 = x0 - m[c, 0]
+                    p0 = norm0 * math.exp(-0.5 * (dx0 * dx0) / lam[c, 0])
                     mean, var = _radial(x0 / R, x1 / R, x2 / R, x0 - m[c, 0], x1 - m[c, 1],
                                         x2 - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
                     g += p0 * inward_speed(mean, var)
@@ -97,7 +98,7 @@ def hermite_rate(
 ) -> np.ndarray:  # fmt: skip
     """E over (x1, x2) of [1_disc (R/h) sum_+- p0(+-h) nu] by the tensor rule (z, w), (N,)."""
     out = np.empty(r.size)
-    c = np.ascontiguousarray
+    c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731  (one specialisation)
     _hermite(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(z), c(w), out)
     return out
 
@@ -136,9 +137,9 @@ def _radial_at(
 def _min_sq(lo: float, hi: float, target: float) -> float:
     """min over x in [lo, hi] of (x - target)^2."""
     if target < lo:
-        return (lo - target) ** 2
+        return (lo - target) * (lo - target)
     if target > hi:
-        return (target - hi) ** 2
+        return (target - hi) * (target - hi)
     return 0.0
 
 
@@ -332,7 +333,8 @@ def split_rate(
     """(hi, lo) split product-rule rates (N,): the nested rule (x, w_hi, w_lo) on [0, 1] for
     every theta piece and psi piece, or n_periodic trapezoid nodes in psi."""
     hi, lo = np.empty(r.size), np.empty(r.size)
-    c = np.ascontiguousarray
+    c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731  (one specialisation)
+    periodic = np.ascontiguousarray(periodic, dtype=bool)
     _split(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(log_z), c(gap2), c(th_edges), c(ps_edges),
-           c(periodic), c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
+           periodic, c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
     return hi, lo

@@ -32,7 +32,8 @@ def hermite_expectation(
     if len(r):
         _expectation(
             np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(s, dtype=float),
-            np.ascontiguousarray(r, dtype=float), np.asarray(z, float), np.asarray(w, float), out,
+            np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(z, dtype=float),
+            np.ascontiguousarray(w, dtype=float), out,
         )  # fmt: skip
     return out
 
@@ -105,11 +106,12 @@ def needle_outer_hermite(
     n = len(r)
     coarse, fine = np.empty(n), np.empty(n)
     if n:
-        cols = np.ascontiguousarray(np.stack([np.asarray(f, float) for f in frame] + [r]))
+        cols = np.ascontiguousarray(np.stack([np.asarray(f, float) for f in frame] + [r]), float)
         g_tab, w_tab = inner_rules
+        c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731  (one specialisation)
         _needle_outer(
-            cols, z0, w0, z1, w1, np.ascontiguousarray(g_tab), np.ascontiguousarray(w_tab),
-            float(clip_sigmas), float(bulk_sigmas), np.asarray(tail_cuts, float), coarse, fine,
+            cols, c(z0), c(w0), c(z1), c(w1), c(g_tab), c(w_tab), float(clip_sigmas),
+            float(bulk_sigmas), c(tail_cuts), coarse, fine,
         )  # fmt: skip
     return coarse, fine
 
@@ -192,9 +194,9 @@ def polar_rule(
         g, w = gl_rule
         _polar(
             np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(lam, dtype=float),
-            np.ascontiguousarray(r, dtype=float), np.asarray(orders, np.int64),
-            np.asarray(pieces, np.int64), np.asarray(cut_sigmas, float),
-            np.asarray(g, float), np.asarray(w, float), out,
+            np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(orders, dtype=np.int64),
+            np.ascontiguousarray(pieces, dtype=np.int64), np.ascontiguousarray(cut_sigmas, dtype=float),
+            np.ascontiguousarray(g, dtype=float), np.ascontiguousarray(w, dtype=float), out,
         )  # fmt: skip
     return out
 
