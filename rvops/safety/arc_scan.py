@@ -309,19 +309,17 @@ def _slab(center: float, sigma: float, R: float) -> float:
 
 
 @helper
-def _conjugate(m: tuple, c: tuple, adj: tuple, det: float, v: tuple, R: float, i: int,
-               j: int, l: int) -> float:  # fmt: skip
-    """pc_bounds._conjugate_slab_product for the axis order (i, j, l); c and adj as 3x3
-    row-major tuples."""
-    Cii, Cij, Cjj = c[3 * i + i], c[3 * i + j], c[3 * j + j]
+def _conjugate(mi: float, mj: float, Cii: float, Cij: float, Cjj: float, a0: float,
+               a1: float, a2: float, a_ll: float, det: float, vl: float, R: float) -> float:  # fmt: skip
+    """pc_bounds._conjugate_slab_product for the axis order (i, j, l): the entries of m, C,
+    column l of adj(C) (a0, a1, a2; a_ll its diagonal entry) and v = adj(C) m it reads."""
     r = Cij / Cii
     n2 = math.sqrt(1.0 + r * r)
     s2 = math.sqrt(_clip0(Cjj - Cij * r)) / n2
-    a0, a1, a2 = adj[l], adj[3 + l], adj[6 + l]
     n3 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    s3 = math.sqrt(_clip0(det * adj[3 * l + l])) / n3
-    prod = (_slab(m[i], math.sqrt(Cii), R) * _slab((m[j] - r * m[i]) / n2, s2, R)
-            * _slab(v[l] / n3, s3, R))  # fmt: skip
+    s3 = math.sqrt(_clip0(det * a_ll)) / n3
+    prod = (_slab(mi, math.sqrt(Cii), R) * _slab((mj - r * mi) / n2, s2, R)
+            * _slab(vl / n3, s3, R))  # fmt: skip
     return prod if abs(prod) <= _MAX_FLOAT else 1.0
 
 
@@ -359,10 +357,8 @@ def _cascade(
         density = (4.0 / 3.0) * math.pi * R**3 * (2.0 * math.pi) ** -1.5 / math.sqrt(det)
         density = density * math.exp(-0.5 * mm * mm)
         bound = _nan_min(bound, density if det > 0.0 else 1.0)
-        mv, cv = (m0, m1, m2), (a, b, c, b, d, e, c, e, f)
-        adj = (A00, A01, A02, A01, A11, A12, A02, A12, A22)
-        vv = (v0, v1, v2)
-        for p in range(2):  # axis orders (0, 2, 1), (1, 0, 2); a runtime int: one compile
-            bound = _nan_min(bound, _conjugate(mv, cv, adj, det, vv, R, p, 2 - 2 * p, 1 + p))
+        # axis orders (0, 2, 1) and (1, 0, 2)
+        bound = _nan_min(bound, _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R))
+        bound = _nan_min(bound, _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R))
         bound = bound * infl + 1e-300
         out[n] = bound if bound != bound else min(max(bound, 0.0), 1.0)

@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from rvops.safety.jit import helper
+from rvops.safety.jit import helper, inlined_helper
 
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -103,7 +103,7 @@ def hermite_rate(
     return out
 
 
-@helper
+@inlined_helper
 def _surface(
     R: float, ct: float, st: float, cp: float, sp: float, lam: np.ndarray, m: np.ndarray,
     mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_z: np.ndarray, c: int,

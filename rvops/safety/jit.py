@@ -23,6 +23,13 @@ def helper(py_func: F) -> F:
     )(py_func)
 
 
+def inlined_helper(py_func: F) -> F:
+    """A helper copied into its caller's IR: only for a small one called from one or two
+    places in a hot loop, where a call would cost more than the copy (array arguments are
+    reference-counted across a call LLVM did not inline)."""
+    return numba.njit(inline="always", error_model="numpy")(py_func)  # type: ignore[no-any-return]
+
+
 def compiled_on_first_call(signature: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
     """numba.njit(signature, cache=True, error_model="numpy"), compiled (or loaded from the
     disk cache) when first called rather than at import: ONE specialisation whatever the
