@@ -309,8 +309,8 @@ def _slab(center: float, sigma: float, R: float) -> float:
 
 
 @helper
-def _conjugate(mi: float, mj: float, Cii: float, Cij: float, Cjj: float, a0: float,
-               a1: float, a2: float, a_ll: float, det: float, vl: float, R: float) -> float:  # fmt: skip
+def _conjugate(mi: float, mj: float, Cii: float, Cij: float, Cjj: float, a0: float, a1: float,
+               a2: float, a_ll: float, det: float, vl: float, R: float) -> float:  # fmt: skip
     """pc_bounds._conjugate_slab_product for the axis order (i, j, l): the entries of m, C,
     column l of adj(C) (a0, a1, a2; a_ll its diagonal entry) and v = adj(C) m it reads."""
     r = Cij / Cii

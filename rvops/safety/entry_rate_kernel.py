@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from rvops.safety.jit import helper, inlined_helper
+from rvops.safety.jit import contiguous, helper, inlined_helper
 
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -98,7 +98,7 @@ def hermite_rate(
 ) -> np.ndarray:  # fmt: skip
     """E over (x1, x2) of [1_disc (R/h) sum_+- p0(+-h) nu] by the tensor rule (z, w), (N,)."""
     out = np.empty(r.size)
-    c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731  (one specialisation)
+    c = contiguous
     _hermite(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(z), c(w), out)
     return out
 
@@ -333,8 +333,8 @@ def split_rate(
     """(hi, lo) split product-rule rates (N,): the nested rule (x, w_hi, w_lo) on [0, 1] for
     every theta piece and psi piece, or n_periodic trapezoid nodes in psi."""
     hi, lo = np.empty(r.size), np.empty(r.size)
-    c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731  (one specialisation)
-    periodic = np.ascontiguousarray(periodic, dtype=bool)
+    c = contiguous
+    periodic = contiguous(periodic, bool)
     _split(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(log_z), c(gap2), c(th_edges), c(ps_edges),
            periodic, c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
     return hi, lo

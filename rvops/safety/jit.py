@@ -1,33 +1,45 @@
 """How rvops compiles its numba kernels: cheap to compile, one specialisation, on first use.
 
 Compile time on an empty cache is set by the size of the numba IR each kernel produces, so
-helpers are separate functions (LLVM inlines them; numba-level ``inline="always"`` copies and
-re-types the IR at every call site), without the Python and C-callable wrappers a helper
-never needs, and with numpy's error model (no division-by-zero branches).
+helpers are separate functions (LLVM inlines the small ones; numba-level ``inline="always"``
+types the IR twice and copies it to every call site), without the Python and C-callable
+wrappers a helper never needs, and with numpy's error model (no division-by-zero branches).
+Kernels are compiled on first call and cached beside the source (``cache=True``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numba
+import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 
 F = TypeVar("F", bound=Callable[..., Any])
+_HELPER: dict[str, Any] = {
+    "error_model": "numpy",
+    "no_cpython_wrapper": True,
+    "no_cfunc_wrapper": True,
+}
+
+
+def contiguous(a: ArrayLike, dtype: DTypeLike = float) -> np.ndarray:
+    """A kernel argument as ONE array type (C-contiguous, float64 unless told): every call
+    then reuses the one compiled specialisation."""
+    return np.ascontiguousarray(a, dtype=dtype)
 
 
 def helper(py_func: F) -> F:
-    """A scalar helper called only from compiled kernels."""
-    return numba.njit(  # type: ignore[no-any-return]
-        error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
-    )(py_func)
+    """A function called only from compiled kernels."""
+    return cast(F, numba.njit(**_HELPER)(py_func))
 
 
 def inlined_helper(py_func: F) -> F:
     """A helper copied into its caller's IR: only for a small one called from one or two
     places in a hot loop, where a call would cost more than the copy (array arguments are
     reference-counted across a call LLVM did not inline)."""
-    return numba.njit(inline="always", error_model="numpy")(py_func)  # type: ignore[no-any-return]
+    return cast(F, numba.njit(inline="always", error_model="numpy")(py_func))
 
 
 def compiled_on_first_call(signature: str) -> Callable[[Callable[..., None]], Callable[..., None]]:

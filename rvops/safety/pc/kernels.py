@@ -19,7 +19,7 @@ import math
 import numba
 import numpy as np
 
-from rvops.safety.jit import helper
+from rvops.safety.jit import contiguous, helper
 
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 
@@ -31,9 +31,7 @@ def hermite_expectation(
     out = np.empty(len(r))
     if len(r):
         _expectation(
-            np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(s, dtype=float),
-            np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(z, dtype=float),
-            np.ascontiguousarray(w, dtype=float), out,
+            contiguous(m), contiguous(s), contiguous(r), contiguous(z), contiguous(w), out,
         )  # fmt: skip
     return out
 
@@ -106,9 +104,9 @@ def needle_outer_hermite(
     n = len(r)
     coarse, fine = np.empty(n), np.empty(n)
     if n:
-        cols = np.ascontiguousarray(np.stack([np.asarray(f, float) for f in frame] + [r]), float)
+        cols = contiguous(np.stack([np.asarray(f, float) for f in frame] + [r]))
         g_tab, w_tab = inner_rules
-        c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731  (one specialisation)
+        c = contiguous
         _needle_outer(
             cols, c(z0), c(w0), c(z1), c(w1), c(g_tab), c(w_tab), float(clip_sigmas),
             float(bulk_sigmas), c(tail_cuts), coarse, fine,
@@ -192,12 +190,8 @@ def polar_rule(
     out = np.empty(len(r))
     if len(r):
         g, w = gl_rule
-        _polar(
-            np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(lam, dtype=float),
-            np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(orders, dtype=np.int64),
-            np.ascontiguousarray(pieces, dtype=np.int64), np.ascontiguousarray(cut_sigmas, dtype=float),
-            np.ascontiguousarray(g, dtype=float), np.ascontiguousarray(w, dtype=float), out,
-        )  # fmt: skip
+        c, i = contiguous, np.int64
+        _polar(c(m), c(lam), c(r), c(orders, i), c(pieces, i), c(cut_sigmas), c(g), c(w), out)
     return out
 
 
