@@ -14,6 +14,8 @@ import math
 import numba
 import numpy as np
 
+from rvops.safety.jit import contiguous, helper, inlined_helper
+
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _KINK_SAMPLES = 12  # samples over the live theta range to bracket the roots of m(theta) = 0
@@ -25,7 +27,7 @@ _MAX_EDGES = 64
 Q_SKIP = 76.0
 
 
-@numba.njit(inline="always")
+@helper
 def inward_speed(mean: float, var: float) -> float:
     """E[(-X)^+] for X ~ N(mean, var): s [phi(k) - k Phi(-k)], k = mean / s (Coppola eq. 37)."""
     if not var > 0.0:
@@ -38,7 +40,7 @@ def inward_speed(mean: float, var: float) -> float:
     return s * (_INV_SQRT2PI * math.exp(-0.5 * k * k) - 0.5 * k * math.erfc(k * _INV_SQRT2))
 
 
-@numba.njit(inline="always")
+@helper
 def _radial(
     u0: float, u1: float, u2: float, d0: float, d1: float, d2: float,
     mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, c: int,
@@ -80,7 +82,8 @@ def _hermite(
                 g = 0.0
                 for sign in (1.0, -1.0):
                     x0 = sign * h
-                    p0 = norm0 * math.exp(-0.5 * (x0 - m[c, 0]) ** 2 / lam[c, 0])
+                    dx0 = x0 - m[c, 0]
+                    p0 = norm0 * math.exp(-0.5 * (dx0 * dx0) / lam[c, 0])
                     mean, var = _radial(x0 / R, x1 / R, x2 / R, x0 - m[c, 0], x1 - m[c, 1],
                                         x2 - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
                     g += p0 * inward_speed(mean, var)
@@ -95,12 +98,12 @@ def hermite_rate(
 ) -> np.ndarray:  # fmt: skip
     """E over (x1, x2) of [1_disc (R/h) sum_+- p0(+-h) nu] by the tensor rule (z, w), (N,)."""
     out = np.empty(r.size)
-    c = np.ascontiguousarray
+    c = contiguous
     _hermite(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(z), c(w), out)
     return out
 
 
-@numba.njit(inline="always")
+@inlined_helper
 def _surface(
     R: float, ct: float, st: float, cp: float, sp: float, lam: np.ndarray, m: np.ndarray,
     mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_z: np.ndarray, c: int,
@@ -119,7 +122,7 @@ def _surface(
     return R * R * st * dens * inward_speed(mean, var)
 
 
-@numba.njit(inline="always")
+@helper
 def _radial_at(
     R: float, th: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray,
     Q2: np.ndarray, m: np.ndarray, c: int,
@@ -130,17 +133,17 @@ def _radial_at(
                    R * st * sp - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
 
 
-@numba.njit(inline="always")
+@helper
 def _min_sq(lo: float, hi: float, target: float) -> float:
     """min over x in [lo, hi] of (x - target)^2."""
     if target < lo:
-        return (lo - target) ** 2
+        return (lo - target) * (lo - target)
     if target > hi:
-        return (target - hi) ** 2
+        return (target - hi) * (target - hi)
     return 0.0
 
 
-@numba.njit(inline="always")
+@helper
 def _piece_qmin(
     R: float, ta: float, tb: float, ca: float, cb: float, sa: float, sb: float,
     cp: float, sp: float, lam: np.ndarray, m: np.ndarray, c: int,
@@ -156,7 +159,7 @@ def _piece_qmin(
     return q
 
 
-@numba.njit(inline="always")
+@helper
 def _illinois(
     R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     m: np.ndarray, c: int, a: float, b: float, fa: float, fb: float,
@@ -183,7 +186,7 @@ def _illinois(
     return 0.5 * (a + b)
 
 
-@numba.njit(inline="always")
+@helper
 def _kink_edges(
     R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     m: np.ndarray, c: int, t_lo: float, t_hi: float, edges: np.ndarray, n: int,
@@ -207,7 +210,7 @@ def _kink_edges(
     return n
 
 
-@numba.njit(inline="always")
+@helper
 def _sort(edges: np.ndarray, n: int) -> None:
     for i in range(1, n):  # insertion sort (n <= _MAX_EDGES, mostly sorted)
         key = edges[i]
@@ -218,7 +221,7 @@ def _sort(edges: np.ndarray, n: int) -> None:
         edges[j + 1] = key
 
 
-@numba.njit(inline="always")
+@helper
 def _theta_integral(
     R: float, ps: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray,
     Q2: np.ndarray, log_z: np.ndarray, th: np.ndarray, cth: np.ndarray, sth: np.ndarray,
@@ -330,7 +333,8 @@ def split_rate(
     """(hi, lo) split product-rule rates (N,): the nested rule (x, w_hi, w_lo) on [0, 1] for
     every theta piece and psi piece, or n_periodic trapezoid nodes in psi."""
     hi, lo = np.empty(r.size), np.empty(r.size)
-    c = np.ascontiguousarray
+    c = contiguous
+    periodic = contiguous(periodic, bool)
     _split(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(log_z), c(gap2), c(th_edges), c(ps_edges),
-           c(periodic), c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
+           periodic, c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
     return hi, lo

@@ -19,6 +19,8 @@ import math
 import numba
 import numpy as np
 
+from rvops.safety.jit import contiguous, helper
+
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 
 
@@ -29,13 +31,12 @@ def hermite_expectation(
     out = np.empty(len(r))
     if len(r):
         _expectation(
-            np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(s, dtype=float),
-            np.ascontiguousarray(r, dtype=float), np.asarray(z, float), np.asarray(w, float), out,
+            contiguous(m), contiguous(s), contiguous(r), contiguous(z), contiguous(w), out,
         )  # fmt: skip
     return out
 
 
-@numba.njit(inline="always")
+@helper
 def interval_mass_at(m: float, s: float, h: float) -> float:
     """P(|X| <= h), X ~ N(m, s^2) (``pc.quadrature.interval_mass`` for scalars)."""
     if not s > 0.0:
@@ -50,7 +51,7 @@ def interval_mass_at(m: float, s: float, h: float) -> float:
     return qa - qb if a >= 0.0 else 1.0 - qa - qb
 
 
-@numba.njit(inline="always")
+@helper
 def _sort_in_place(a: np.ndarray, lo: int, hi: int) -> None:
     """Insertion sort of a[lo:hi] (a handful of cut points: lighter to compile than sort())."""
     for i in range(lo + 1, hi):
@@ -103,16 +104,17 @@ def needle_outer_hermite(
     n = len(r)
     coarse, fine = np.empty(n), np.empty(n)
     if n:
-        cols = np.ascontiguousarray(np.stack([np.asarray(f, float) for f in frame] + [r]))
+        cols = contiguous(np.stack([np.asarray(f, float) for f in frame] + [r]))
         g_tab, w_tab = inner_rules
+        c = contiguous
         _needle_outer(
-            cols, z0, w0, z1, w1, np.ascontiguousarray(g_tab), np.ascontiguousarray(w_tab),
-            float(clip_sigmas), float(bulk_sigmas), np.asarray(tail_cuts, float), coarse, fine,
+            cols, c(z0), c(w0), c(z1), c(w1), c(g_tab), c(w_tab), float(clip_sigmas),
+            float(bulk_sigmas), c(tail_cuts), coarse, fine,
         )  # fmt: skip
     return coarse, fine
 
 
-@numba.njit(inline="always", error_model="numpy")
+@helper
 def _needle_inner_at(
     u: float, r: float, s1: float, m1: float, mu_u: float, mv0: float, k: float, sv: float,
     g_tab: np.ndarray, w_tab: np.ndarray, clip: float, bulk: float, tail: np.ndarray,
@@ -188,12 +190,8 @@ def polar_rule(
     out = np.empty(len(r))
     if len(r):
         g, w = gl_rule
-        _polar(
-            np.ascontiguousarray(m, dtype=float), np.ascontiguousarray(lam, dtype=float),
-            np.ascontiguousarray(r, dtype=float), np.asarray(orders, np.int64),
-            np.asarray(pieces, np.int64), np.asarray(cut_sigmas, float),
-            np.asarray(g, float), np.asarray(w, float), out,
-        )  # fmt: skip
+        c, i = contiguous, np.int64
+        _polar(c(m), c(lam), c(r), c(orders, i), c(pieces, i), c(cut_sigmas), c(g), c(w), out)
     return out
 
 
