@@ -28,6 +28,7 @@ ANALYSIS_CONFIG = """
 [prediction]
 horizon_revs = 8          # Posch sec. 3: 8 predicted orbits
 grid_points = 500       # 8 revs / 500 = 89 s steps (1/60 of an orbit); fewer points than Posch for test time
+horizon_nc = false        # Posch's verdicts read the max Pc; the horizon Nc is tested in test_analyze_horizon.py
 [monitor]
 warning_threshold = 1e-5  # Posch sec. 4.3
 consecutive_warnings = 3
