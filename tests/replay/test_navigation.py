@@ -13,6 +13,8 @@ import pytest
 
 from rvops.config.toml_file import read_toml
 from rvops.replay.analyze import analyze_records
+from rvops.replay.config import AnalysisConfig
+from rvops.replay.options import AnalysisOptions
 from rvops.replay.tables import summary
 from rvops.safety.states import severity_rank
 from rvops.sim.scenario import load_scenario, scenario_from_dict
@@ -92,6 +94,8 @@ def test_a_sensor_bias_step_is_nav_degraded_within_three_fix_intervals():
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
 def test_no_scenario_is_nominal_with_more_than_a_tenth_of_its_fixes_rejected(path):
     sim = simulate(load_scenario(path))
-    s = summary(analyze_records(sim.metadata, sim.records))
+    # the states do not depend on the horizon Nc or the predictor comparison (costly here)
+    config = AnalysisConfig(horizon_nc=False, model_disagreement=False)
+    s = summary(analyze_records(sim.metadata, sim.records, AnalysisOptions(config=config)))
     if s["rejected_fix_fraction"] > MAX_REJECTED_IF_NOMINAL:
         assert s["worst_state"] != "NOMINAL", s["rejected_fix_fraction"]
