@@ -198,11 +198,17 @@ class AnalyzedFile:
         )
 
     def warning_lines(self) -> list[str]:
-        """The operator warnings of the pass, one line each: recovered damage, odd input,
-        navigation that never became healthy."""
+        """The operator warnings of the pass, one line each: recovered damage, odd input, a
+        pass that never armed the monitor, navigation that never became healthy."""
         r = self.result
         lines = [r.recovered] if r.recovered else []
         lines += r.input_warning_lines
+        if len(r.epochs) and not r.epochs.armed.any():
+            lines.append(
+                "the pass ended before the monitor armed (it arms arm_after_revs = "
+                f"{r.config['arm_after_revs']:g} revolutions after the first fix): its states "
+                "are the filter's start-up, not a collision verdict"
+            )
         navigation = self.navigation_warning()
         return [*lines, navigation] if navigation else lines
 

@@ -262,8 +262,11 @@ def navigation_summary(result: AnalysisResult) -> dict[str, Any]:
 def verdict(result: AnalysisResult) -> dict[str, Any]:
     """The pass's verdict fields of the summary: worst state, time per state, navigation."""
     navigation = navigation_summary(result)
+    armed = result.epochs.armed
     return {
         "worst_state": pass_worst_state(result.epochs),
+        # 0: the pass ended before the monitor armed; its states are the filter's start-up
+        "armed_time_s": float(epoch_durations_s(result.epochs)[armed].sum()),
         "time_in_state_s": time_in_states_s(result.epochs),
         "nav_degraded_time_s": navigation["degraded_time_s"],
         "rejected_fix_fraction": navigation["rejected_fix_fraction"],

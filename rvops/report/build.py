@@ -131,6 +131,7 @@ def run_numbers(run: RunEntry) -> dict:
         "captured_time_s": s.get("captured_time_s"),
         "final_state": s.get("final_state"),
         "worst_state": badge_state(s),
+        "armed_time_s": s.get("armed_time_s"),
         "nav_degraded_time_s": s.get("nav_degraded_time_s"),
         "rejected_fix_fraction": s.get("rejected_fix_fraction"),
         "nis_fraction_inside": run.nis.fraction_inside,

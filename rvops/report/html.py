@@ -72,6 +72,14 @@ def state_badge(state: str | None) -> str:
     return NONE if state is None else f'<span class="state {esc(state)}">{esc(state)}</span>'
 
 
+def verdict_badge(r: dict) -> str:
+    """The worst-state badge of a pass, marked when the monitor never armed (no verdict)."""
+    badge = state_badge(r["worst_state"])
+    if r.get("armed_time_s") == 0:
+        badge += ' <span class="note">never armed: no collision verdict</span>'
+    return badge
+
+
 def anchor(name: str) -> str:
     return "run-" + "".join(c if c.isalnum() else "-" for c in name)
 
@@ -144,7 +152,7 @@ def summary_row(r: dict, link: str) -> str:
         num_cell(r["first_warning_time_s"], fmt_met(r["first_warning_time_s"])),
         num_cell(r["abort_time_s"], fmt_met(r["abort_time_s"])),
         num_cell(r["captured_time_s"], fmt_met(r["captured_time_s"])),
-        f"<td>{state_badge(r['worst_state'])}</td>",
+        f"<td>{verdict_badge(r)}</td>",
         f"<td>{state_badge(r['final_state'])}</td>",
         num_cell(r["nav_degraded_time_s"], fmt_duration(r["nav_degraded_time_s"])),
         num_cell(r["nis_fraction_inside"], fmt_fraction(r["nis_fraction_inside"])),
@@ -211,7 +219,7 @@ def run_section(r: dict, fig, shot_uri: str | None, shot_note: str | None, link:
         shot = f'<p class="note">{esc(shot_note or "no viewer screenshot (rvops report --screenshots renders one)")}</p>'
     return (
         f'<section id="{anchor(r["name"])}"><h3>{esc(r["name"])} — {esc(r["scenario"])} '
-        f"({esc(r['model'])}) {state_badge(r['worst_state'])}</h3><dl>{dl}</dl>"
+        f"({esc(r['model'])}) {verdict_badge(r)}</h3><dl>{dl}</dl>"
         f"{_png(fig.risk_png, 'range and Pc versus time')}"
         f"{_png(fig.trajectory_png, 'trajectory in the RIC planes')}{shot}</section>"
     )

@@ -151,15 +151,31 @@ def test_a_pass_whose_navigation_never_became_healthy_says_so_on_stderr(tmp_path
     assert s["nav_degraded_time_s"] >= 0.9 * s["epochs"] * 10.0
 
 
+UNARMED_LINE = "the pass ended before the monitor armed"
+
+
 def test_a_clean_hold_shorter_than_the_arming_time_is_not_reported_degraded(tmp_path, capsys):
     # 100 s of fixes: the monitor arms 0.05 rev (366 s on Mars) after the first fix
     run = passes.write_pass(tmp_path / "run.mcap", n=10, sigma_m=0.1)
     code, err = cli([run, "--config", passes.fast_config(tmp_path)], capsys)
     assert code == 0
-    assert err == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err  # no verdict, but no navigation failure either
+    assert UNARMED_LINE in lines[0]
+    assert "not a collision verdict" in lines[0]
     s = json.loads((tmp_path / "run.summary.json").read_text())
     assert s["navigation"]["ever_healthy"] is True
     assert s["nav_degraded_time_s"] == 0.0
+    assert s["armed_time_s"] == 0.0
+
+
+def test_an_armed_pass_has_its_armed_time_and_no_unarmed_line(tmp_path, capsys):
+    run = passes.write_pass(tmp_path / "run.mcap", n=40, sigma_m=0.1)  # 400 s > 366 s
+    code, err = cli([run, "--config", passes.fast_config(tmp_path)], capsys)
+    assert code == 0
+    assert UNARMED_LINE not in err
+    s = json.loads((tmp_path / "run.summary.json").read_text())
+    assert 0.0 < s["armed_time_s"] <= sum(s["time_in_state_s"].values())
 
 
 def test_a_short_hold_locked_out_by_the_gate_is_still_reported(tmp_path, capsys):
@@ -169,9 +185,10 @@ def test_a_short_hold_locked_out_by_the_gate_is_still_reported(tmp_path, capsys)
     code, err = cli([run, "--config", cfg], capsys)
     assert code == 0
     lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert "navigation never became healthy (" in lines[0]
-    assert "fixes rejected" in lines[0]
+    assert len(lines) == 2, err
+    assert UNARMED_LINE in lines[0]
+    assert "navigation never became healthy (" in lines[1]
+    assert "fixes rejected" in lines[1]
     s = json.loads((tmp_path / "run.summary.json").read_text())
     assert s["navigation"]["ever_healthy"] is False
     assert s["worst_state"] == "NAV_DEGRADED"

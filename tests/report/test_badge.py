@@ -80,3 +80,23 @@ def test_an_old_summary_with_aborts_is_badged_abort_in_the_report(night, tmp_pat
     data = build_report(tmp_path, tmp_path / "r.html")
     assert data["runs"][0]["worst_state"] == "ABORT"
     assert np.isfinite(data["runs"][0]["total_collision_probability"])
+
+
+def test_a_pass_that_never_armed_is_marked_as_no_verdict(tmp_path):
+    folder = tmp_path / "2026-12-03"
+    folder.mkdir()
+    for kind in ("calm", "unarmed"):
+        r = _pass("calm")
+        r.run_id = kind
+        if kind == "unarmed":
+            r.epochs.armed[:] = False  # a pass shorter than the monitor's arming time
+        write_outputs(r, folder / f"{kind}.rrd")
+    data = build_report(folder, folder / "report.html")
+    rows = {r["name"]: r for r in data["runs"]}
+    assert rows["unarmed"]["armed_time_s"] == 0.0
+    assert rows["calm"]["armed_time_s"] > 0.0
+    html = (folder / "report.html").read_text()
+    marked = re.findall(
+        r'<tr data-run="(\w+)">(?:(?!</tr>).)*never armed: no collision verdict', html
+    )
+    assert marked == ["unarmed"]
