@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike
 
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
+from rvops.safety.sphere_bounds import max_eig_sym3, surface_dual
 
 # Eigenvalues of A clipped below (CLIP_FRACTION R)^2, as CARA clips at (Fclip HBR)^2 with
 # Fclip = 1e-4 (Pc3D_Hall.m, CovRemEigValClip): a rank-deficient position covariance is a
@@ -150,27 +151,9 @@ def principal_blocks(
 
 
 def surface_gap_squared(m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
-    """A lower bound on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m) (N,).
-
-    Weak duality for the equality constraint |x|^2 = R^2: for any t > -1/lam_max,
-    g(t) = t (sum_i m_i^2 / (1 + t lam_i) - R^2) bounds the minimum from below (minimiser
-    x_i = m_i / (1 + t lam_i)); the largest g over a fixed set of t is returned (>= 0).
-    """
-    return _dual(m, lam, radius_m)[0]
-
-
-def _dual(m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(gap^2 lower bound, its multiplier t) of ``surface_gap_squared``."""
-    frac = np.concatenate([-(1.0 - 2.0 ** -np.arange(1, 25)), np.logspace(-6, 14, 81)])
-    t = frac[None, :] / lam[:, :1]  # (N, T), all inside the domain
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        g = t * (np.sum(m[:, None, :] ** 2 / (1.0 + t[..., None] * lam[:, None, :]), -1)
-                 - radius_m[:, None] ** 2)  # fmt: skip
-    g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
-    best = g.argmax(axis=1)
-    return np.maximum(g.max(axis=1), 0.0) * (1.0 - 1e-12), np.take_along_axis(t, best[:, None], 1)[
-        :, 0
-    ]
+    """A lower bound on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m) (N,): the Lagrange
+    dual's maximum (``sphere_bounds.surface_dual``)."""
+    return surface_dual(m, lam, radius_m)[0]
 
 
 def surface_peak(
@@ -180,7 +163,7 @@ def surface_peak(
     lam_i) scaled onto the sphere (N, 3), and the curvature diag(1/lam_i + t) (N, 3) of the
     Lagrangian there (u^T diag u is 1 / sigma^2 of the patch along a tangent u; t < 0 when the
     mean is inside, which widens the patch)."""
-    _, t = _dual(m, lam, radius_m)
+    _, t = surface_dual(m, lam, radius_m)
     x = m / (1.0 + t[:, None] * lam)
     norm = np.linalg.norm(x, axis=1)
     fallback = np.where(np.linalg.norm(m, axis=1)[:, None] > 0, m, np.array([1.0, 0.0, 0.0]))
@@ -209,8 +192,9 @@ def _bound(
     r: np.ndarray, gap2: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(bound, log C): the rate bound C exp(-gap2 / 2) = area x peak surface density x max nu."""
-    q1 = np.linalg.norm(Q1, ord=2, axis=(1, 2))
-    s_max = np.sqrt(np.maximum(np.linalg.eigvalsh(Q2)[:, -1], 0.0))
+    # |Q1|_2^2 = lambda_max(Q1^T Q1); upper bounds keep the rate bound rigorous
+    q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
+    s_max = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
     nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + s_max
     with np.errstate(divide="ignore"):
         log_c = np.log(4.0 * np.pi * r**2 * nu_max) - 0.5 * np.log((2 * np.pi) ** 3 * lam.prod(1))

@@ -193,6 +193,10 @@ def expected_entries(
     nc, nc_err = np.zeros(B), np.zeros(B)
     estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
     for level in range(MAX_LEVELS + 1):
+        # intervals that see no rate at a, m, b and where no crossing can hide contribute 0
+        # without their quarter points (the test that stops refining them, one level early)
+        keep = ~(a["pruned"] & m["pruned"] & b["pruned"] & ~_may_hide(a, m, b))
+        a, m, b = _take(a, keep), _take(m, keep), _take(b, keep)
         if a["ep"].size == 0:
             break
         ni = a["ep"].size

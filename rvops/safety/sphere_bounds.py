@@ -1,0 +1,114 @@
+"""Cheap rigorous bounds for the sphere-entry rate's screen (``entry_rate``), vectorised over N.
+
+``surface_dual``: the Mahalanobis distance^2 from a Gaussian's mean m (principal frame, variances
+lam) to the sphere |x| = R is bounded below by the Lagrange dual of
+
+    min (x - m)^T diag(lam)^-1 (x - m)  subject to  |x|^2 = R^2,
+
+g(t) = t (sum_i m_i^2 / (1 + t lam_i) - R^2) for t > -1 / lam_max (weak duality: g(t) <= the
+minimum for every such t; minimiser x_i(t) = m_i / (1 + t lam_i)). g is concave on that domain,
+with g'(t) = |x(t)|^2 - R^2 strictly decreasing, so its maximum is the root of the secular
+equation |x(t)| = R (the trust-region subproblem's, More & Sorensen 1983). It is found by Newton
+on phi(t) = 1/|x(t)| - 1/R, safeguarded by bisection of a bracket on which g' changes sign;
+whatever t the iteration stops at, g(t) is a valid lower bound.
+
+``max_eig_sym3``: an upper bound on the largest eigenvalue of symmetric 3x3 matrices from the
+trigonometric closed form (Smith, "Eigenvalues of a symmetric 3x3 matrix", CACM 4(4) 1961):
+lambda_max = q + 2 p cos(arccos(r) / 3), q = tr/3, p^2 = |M - qI|_F^2 / 6, r = det((M - qI)/p)/2,
+plus a margin covering the rounding of r (see the function).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_DUAL_ITERATIONS = 60  # bisection alone halves the bracket 60 times; Newton ends in ~5-8
+_EDGE = 2.0**-40  # closest approach to the dual domain's edge t = -1 / lam_max, relative
+_DUAL_MARGIN = 1e-12  # relative, for the rounding of g
+_SLOPE_TOL = 1e-12  # |x(t)|^2 within this of R^2 (relative): g is then within ~1e-24 of its max
+
+
+def _g_and_slope(
+    t: np.ndarray, m2: np.ndarray, lam: np.ndarray, r2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """g(t), g'(t) = |x(t)|^2 - R^2, and d|x|^2/dt (N,)."""
+    inv = 1.0 / (1.0 + t[:, None] * lam)
+    x2 = m2 * inv * inv
+    norm2 = x2.sum(1)
+    return t * ((m2 * inv).sum(1) - r2), norm2 - r2, -2.0 * (x2 * lam * inv).sum(1)
+
+
+def surface_dual(
+    m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(a lower bound >= 0 on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m), the dual
+    multiplier t at which it is attained) for N cases: m (N, 3), lam (N, 3) > 0, R (N,)."""
+    m2 = m * m
+    r2 = np.broadcast_to(np.asarray(radius_m, dtype=float) ** 2, m.shape[:1])
+    norm2 = m2.sum(1)
+    # g'(0) = |m|^2 - R^2 fixes the root's side. Outside: g'(t) <= |m|^2 / (1 + t lam_min)^2
+    # - R^2, <= 0 at t = (|m|/R - 1) / lam_min. Inside: the root lies in (edge, 0), unless
+    # g' <= 0 already at the edge (the mean has ~no component on the long axis): g is then
+    # largest at the edge.
+    outside = norm2 > r2
+    edge = -(1.0 - _EDGE) / lam.max(1)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        far = (np.sqrt(norm2 / r2) - 1.0) / lam.min(1)
+        lo = np.where(outside, 0.0, edge)
+        hi = np.where(outside, np.where(np.isfinite(far), far, 0.0), 0.0)
+        t = np.where(outside, hi, edge)  # Newton from the right end (below)
+        slope = _g_and_slope(t, m2, lam, r2)[1]
+        active = np.nonzero(outside & (hi > 0) | ~outside & (slope > 0))[0]
+        for _ in range(_DUAL_ITERATIONS):
+            if active.size == 0:
+                break
+            t[active] = _newton_step(t[active], lo[active], hi[active], m2[active],
+                                     lam[active], r2[active])  # fmt: skip
+            ta, la, ha = t[active], lo[active], hi[active]
+            _, sl, _ = _g_and_slope(ta, m2[active], lam[active], r2[active])
+            lo[active] = np.where(sl > 0, ta, la)
+            hi[active] = np.where(sl > 0, ha, ta)
+            done = (np.abs(sl) <= _SLOPE_TOL * r2[active]) | (
+                hi[active] - lo[active] <= 1e-15 * np.maximum(np.abs(ta), 1e-300)
+            )
+            active = active[~done]
+        g = _g_and_slope(t, m2, lam, r2)[0]
+    g = np.where(np.isfinite(g), g, 0.0)
+    return np.maximum(g, 0.0) * (1.0 - _DUAL_MARGIN), t
+
+
+def _newton_step(
+    t: np.ndarray, lo: np.ndarray, hi: np.ndarray, m2: np.ndarray, lam: np.ndarray,
+    r2: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """One Newton step on phi(t) = 1/|x(t)| - 1/R (nearly linear in t, as for the
+    trust-region secular equation), bisecting (lo, hi) where it leaves the bracket."""
+    _, slope, d_norm2 = _g_and_slope(t, m2, lam, r2)
+    norm = np.sqrt(np.maximum(slope + r2, 1e-300))
+    new = t - (1.0 / norm - 1.0 / np.sqrt(r2)) * (-2.0 * norm**3 / d_norm2)
+    ok = np.isfinite(new) & (new > lo) & (new < hi)
+    return np.where(ok, new, 0.5 * (lo + hi))
+
+
+def max_eig_sym3(M: np.ndarray) -> np.ndarray:
+    """An upper bound on the largest eigenvalue of each symmetric M (N, 3, 3), within ~1e-6 of
+    the exact value relative to the spread of the eigenvalues.
+
+    With B = (M - qI) / p its eigenvalues b satisfy sum b = 0 and sum b^2 = 6, so r = det(B)/2
+    lies in [-1, 1] and b_max = 2 cos(arccos(r) / 3) (Smith 1961). r carries a rounding error
+    eps_r <~ 1e-14; d cos(arccos(r)/3) / dr is largest at r -> -1 (a double largest
+    eigenvalue), where the change is <= 0.41 sqrt(eps_r) < 1e-7: a margin of 1e-6 p covers it,
+    and 1e-12 (|q| + p) covers the rounding of q and p. b_max <= 2 always (sum b = 0, sum b^2 = 6).
+    """
+    q = np.trace(M, axis1=1, axis2=2) / 3.0
+    off2 = M[:, 0, 1] ** 2 + M[:, 0, 2] ** 2 + M[:, 1, 2] ** 2
+    diag2 = (M[:, 0, 0] - q) ** 2 + (M[:, 1, 1] - q) ** 2 + (M[:, 2, 2] - q) ** 2
+    p = np.sqrt((diag2 + 2.0 * off2) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    B = (M - q[:, None, None] * np.eye(3)) / safe[:, None, None]
+    det = (B[:, 0, 0] * (B[:, 1, 1] * B[:, 2, 2] - B[:, 1, 2] * B[:, 2, 1])
+           - B[:, 0, 1] * (B[:, 1, 0] * B[:, 2, 2] - B[:, 1, 2] * B[:, 2, 0])
+           + B[:, 0, 2] * (B[:, 1, 0] * B[:, 2, 1] - B[:, 1, 1] * B[:, 2, 0]))  # fmt: skip
+    r = np.clip(0.5 * det, -1.0, 1.0)
+    b_max = np.minimum(2.0 * np.cos(np.arccos(r) / 3.0) + 1e-6, 2.0)
+    return q + p * b_max + 1e-12 * (np.abs(q) + p)

@@ -1,0 +1,92 @@
+"""The entry-rate screen's bounds against independent computations: the surface gap (dual
+lower bound) against a direct minimisation over the sphere, the largest-eigenvalue bound
+against LAPACK's eigvalsh."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from rvops.safety.sphere_bounds import max_eig_sym3, surface_dual
+
+# The minimum of a quadratic over a sphere has no duality gap (S-lemma; the trust-region
+# subproblem), so the dual bound must also be tight; the polished primal minimum is good to
+# ~1e-10 relative (Nelder-Mead on the angles, xatol 1e-12).
+TIGHT_REL = 1e-7
+
+
+def _primal_min(m, lam, r):
+    """min over |x| = r of sum (x - m)^2 / lam: the best of 20,000 sphere samples, polished."""
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(20_000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+
+    def q(angles):
+        th, ps = angles
+        x = r * np.array([np.cos(th), np.sin(th) * np.cos(ps), np.sin(th) * np.sin(ps)])
+        return float(np.sum((x - m) ** 2 / lam))
+
+    vals = np.sum((r * u - m) ** 2 / lam, axis=1)
+    best = np.inf
+    for k in np.argsort(vals)[:4]:
+        start = [np.arccos(np.clip(u[k, 0], -1, 1)), np.arctan2(u[k, 2], u[k, 1])]
+        for _ in range(2):  # restart once: Nelder-Mead may stall on long valleys
+            res = minimize(q, start, method="Nelder-Mead",
+                           options={"xatol": 1e-12, "fatol": 1e-16, "maxiter": 4000})  # fmt: skip
+            start = res.x
+        best = min(best, res.fun, vals[k])
+    return best
+
+
+CASES = [
+    # (mean, variances, radius): inside, outside, on the surface, far, needle, pancake, and the
+    # hard case (no mean component on the long axis, inside: the maximum at the domain's edge)
+    ([0.3, -0.2, 0.1], [4.0, 1.0, 0.25], 1.0),
+    ([5.0, 3.0, -1.0], [4.0, 1.0, 0.25], 1.0),
+    ([0.6, 0.8, 0.0], [1.0, 0.5, 0.1], 1.0),
+    ([2e3, -50.0, 10.0], [1e4, 1e2, 1.0], 2.0),
+    ([0.0, 0.02, -0.01], [1e4, 1e-3, 1e-4], 1.0),
+    ([3.0, 1.0, 0.5], [1e2, 1e2, 1e-4], 0.5),
+    ([0.0, 0.3, 0.2], [9.0, 1.0, 0.5], 1.5),
+    ([0.0, 0.0, 0.0], [2.0, 1.0, 0.5], 1.0),
+]
+
+
+@pytest.mark.parametrize(("mean", "lam", "radius"), CASES)
+def test_surface_gap_is_a_tight_lower_bound_of_the_sphere_minimum(mean, lam, radius):
+    m, v = np.asarray(mean, float), np.asarray(lam, float)
+    gap2, t = surface_dual(m[None], v[None], np.array([radius]))
+    primal = _primal_min(m, v, radius)
+    assert gap2[0] <= primal * (1 + 1e-12) + 1e-300
+    assert gap2[0] >= primal * (1 - TIGHT_REL) - 1e-12
+    assert t[0] > -1.0 / v.max()  # a dual-feasible multiplier
+
+
+def test_surface_gap_over_random_cases_never_exceeds_sampled_sphere_values():
+    # any surface point bounds the minimum from above: 2,000 cases x 4,000 points each
+    rng = np.random.default_rng(7)
+    n = 2000
+    lam = 10.0 ** rng.uniform(-3, 3, (n, 3))
+    m = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-2, 2, (n, 1))
+    r = 10.0 ** rng.uniform(-1, 1, n)
+    gap2, _ = surface_dual(m, lam, r)
+    u = rng.normal(size=(4000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    sampled = np.min(np.sum((r[:, None, None] * u[None] - m[:, None]) ** 2 / lam[:, None], -1), 1)
+    assert np.all(gap2 <= sampled * (1 + 1e-12))
+    assert np.all(gap2 >= 0.0)
+
+
+def test_largest_eigenvalue_bound_against_eigvalsh():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(3000, 3, 3)) * 10.0 ** rng.uniform(-3, 3, (3000, 1, 1))
+    M = [X @ np.swapaxes(X, 1, 2), 0.5 * (X + np.swapaxes(X, 1, 2))]  # PSD and indefinite
+    Q, _ = np.linalg.qr(rng.normal(size=(4, 3, 3)))
+    special = [np.diag([2.0, 2.0, 1.0]), np.diag([3.0, 1.0, 1.0]), np.eye(3) * 5.0,
+               np.zeros((3, 3)), np.outer([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])]  # fmt: skip
+    M.append(np.stack([q @ s @ q.T for s in special for q in Q]))
+    for mats in M:
+        exact = np.linalg.eigvalsh(mats)
+        bound = max_eig_sym3(mats)
+        spread = exact[:, -1] - exact[:, 0] + np.abs(exact).max(1)
+        assert np.all(bound >= exact[:, -1])
+        assert np.all(bound <= exact[:, -1] + 2e-6 * spread + 1e-300)
