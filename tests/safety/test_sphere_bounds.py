@@ -27,7 +27,7 @@ def _primal_min(m, lam, r):
 
     vals = np.sum((r * u - m) ** 2 / lam, axis=1)
     best = np.inf
-    for k in np.argsort(vals)[:4]:
+    for k in np.argsort(vals)[:2]:
         start = [np.arccos(np.clip(u[k, 0], -1, 1)), np.arctan2(u[k, 2], u[k, 1])]
         for _ in range(2):  # restart once: Nelder-Mead may stall on long valleys
             res = minimize(q, start, method="Nelder-Mead",
