@@ -28,7 +28,9 @@ mean moves more than MAHALANOBIS_STEP position sigmas across an interval that is
 nodes see no rate
 but the mean moves close enough to
 the sphere between them for its rate bound to reach the floor (a crossing shorter than the
-grid step), the interval is halved, up to MAX_LEVELS times. Points whose rigorous rate bound
+grid step), the interval is halved, up to MAX_LEVELS times. An interval whose nodes a, m, b
+see no rate and where no crossing can hide between them is accepted (0) before its quarter
+points are evaluated, by the same test. Points whose rigorous rate bound
 (``entry_rate.rate_upper_bound``) is below the floor are not integrated (rate 0): the dropped
 mass is at most ``nc_floor``.
 """
