@@ -28,7 +28,9 @@ mean moves more than MAHALANOBIS_STEP position sigmas across an interval that is
 nodes see no rate
 but the mean moves close enough to
 the sphere between them for its rate bound to reach the floor (a crossing shorter than the
-grid step), the interval is halved, up to MAX_LEVELS times. Points whose rigorous rate bound
+grid step), the interval is halved, up to MAX_LEVELS times. An interval whose nodes a, m, b
+see no rate and where no crossing can hide between them is accepted (0) before its quarter
+points are evaluated, by the same test. Points whose rigorous rate bound
 (``entry_rate.rate_upper_bound``) is below the floor are not integrated (rate 0): the dropped
 mass is at most ``nc_floor``.
 """
@@ -193,6 +195,10 @@ def expected_entries(
     nc, nc_err = np.zeros(B), np.zeros(B)
     estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
     for level in range(MAX_LEVELS + 1):
+        # intervals that see no rate at a, m, b and where no crossing can hide contribute 0
+        # without their quarter points (the test that stops refining them, one level early)
+        keep = ~(a["pruned"] & m["pruned"] & b["pruned"] & ~_may_hide(a, m, b))
+        a, m, b = _take(a, keep), _take(m, keep), _take(b, keep)
         if a["ep"].size == 0:
             break
         ni = a["ep"].size
