@@ -57,8 +57,8 @@ _BATCH = 4096  # rate evaluations per call (memory of the (M, 6, 6) temporaries)
 
 @dataclass(frozen=True)
 class HorizonNc:
-    """Per epoch (B,): expected entries, the time integration's error estimate (the sphere
-    rule's own error, <= 2e-4 relative where tested, is not in it), start-inside mass, and
+    """Per epoch (B,): expected entries, the error estimate (the time integration's plus the
+    sphere rule's, integrated over the window), start-inside mass, and
     the peak rate with its time."""
 
     nc: np.ndarray
@@ -217,7 +217,9 @@ def expected_entries(
         split = _needs_split((a, q1, m, q3, b), h, time_err, tol) & (level < MAX_LEVELS)
         done = ~split
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
-        np.add.at(nc_err, a["ep"][done], time_err[done])
+        # the sphere rule's own error (its two embedded rules' difference), integrated alike
+        rule_err = h / 12.0 * (a["e"] + 4.0 * q1["e"] + 2.0 * m["e"] + 4.0 * q3["e"] + b["e"])
+        np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
         left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
         a, m, b = (_join(x, y) for x, y in zip(left, right))
         estimate = np.maximum(estimate, nc + nc_floor)
