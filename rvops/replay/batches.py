@@ -161,7 +161,7 @@ class PassBatches:
         )  # fmt: skip
         total_risk = risk(instantaneous_pc(assessment.pc_max), exposure, self.risk_carry)
         self.risk_carry, self.exposure, self.total_risk = total_risk.carry, exposure, total_risk
-        horizon_result = horizon(estimates, self.chief, cfg, options.config)
+        horizon_result = horizon(estimates, self.chief, cfg, options.config, self._bar)
         self._horizon_risk(horizon_result, exposure)
         disagreement = model_disagreement(
             estimates, self.chief, cfg, assessment, options.config, start
@@ -238,7 +238,10 @@ class PassBatches:
         """Every batch in order, each given to every sink's ``add``."""
         from rvops.progress import progress_bar
 
-        with progress_bar(self.n, "assess", self.quiet, unit="epoch") as bar:
+        # one step per epoch and stage: the assessment, then the horizon Nc when it is on
+        stages = 2 if self.options.config.horizon_nc else 1
+        desc = "assess + horizon Nc" if stages == 2 else "assess"
+        with progress_bar(stages * self.n, desc, self.quiet, unit="step") as bar:
             self._bar = bar
             for start, stop in self.ranges(batch_epochs):
                 result = self.batch(start, stop)

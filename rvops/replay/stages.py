@@ -306,9 +306,10 @@ def _concatenate(parts: list):
     return EpochAssessment(**values)
 
 
-def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig):
+def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig, bar=None):
     """Hall's expected entries over the horizon at every epoch (``safety.horizon_pass``), or
-    None when ``cfg.horizon_nc`` is off. HCW for cw/roe runs, two-body for kepler ones."""
+    None when ``cfg.horizon_nc`` is off. HCW for cw/roe runs, two-body for kepler ones;
+    ``bar`` (a progress bar) advances by the epochs done."""
     if not cfg.horizon_nc:
         return None
     from rvops.safety.horizon_pass import horizon_over_epochs
@@ -317,6 +318,7 @@ def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig)
         estimates.t_s, estimates.x, estimates.P, chief, assessment_config.horizon_revs,
         assessment_config.hardbody_radius_m,
         "kepler" if assessment_config.model == "kepler" else "cw",
+        progress=None if bar is None else bar.update,
     )  # fmt: skip
 
 

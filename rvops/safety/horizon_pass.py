@@ -10,6 +10,8 @@ the horizon Monte Carlo.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -41,8 +43,10 @@ def horizon_over_epochs(
     radius_m: float,
     model: str = "cw",
     rtol: float = 1e-3,
+    progress: Callable[[int], object] | None = None,
 ) -> HorizonNc:
-    """``HorizonNc`` (N,) for the epochs t_s (N,) with estimates x (N, 6), P (N, 6, 6)."""
+    """``HorizonNc`` (N,) for the epochs t_s (N,) with estimates x (N, 6), P (N, 6, 6);
+    ``progress(k)`` is called as each k epochs are done (a progress bar's ``update``)."""
     t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
     x = np.asarray(x, dtype=float).reshape(-1, 6)
     P = np.asarray(P, dtype=float).reshape(-1, 6, 6)
@@ -55,6 +59,8 @@ def horizon_over_epochs(
         r = expected_entries(x[sl], P[sl], pass_stm(chief, t_s[sl], model), tau, radius_m, rtol)
         parts.append(r)
         evals += r.n_rate_evals
+        if progress is not None:
+            progress(r.nc.size)
     if not parts:
         empty = np.zeros(0)
         return HorizonNc(empty, empty, empty, empty, empty, 0)

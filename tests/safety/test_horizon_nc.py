@@ -114,3 +114,15 @@ def test_bad_input():
         expected_entries(x, P, stm, [0.0, 1.0], 0.0)
     with pytest.raises(InputError, match=r"x0 \(B, 6\)"):
         expected_entries(np.zeros(5), P, stm, [0.0, 1.0], 2.0)
+
+
+def test_the_pass_stage_reports_its_progress_epoch_by_epoch():
+    from rvops.safety.horizon_pass import EPOCHS_PER_CALL, horizon_over_epochs
+
+    n = 2 * EPOCHS_PER_CALL + 40
+    x = np.tile([0.0, 500.0, 0.0, 0.0, 0.0, 0.0], (n, 1))  # a far hold: every node screened
+    P = np.tile(np.eye(6) * 1e-2, (n, 1, 1))
+    done: list[int] = []
+    r = horizon_over_epochs(np.arange(n) * 10.0, x, P, CHIEF, 0.5, 2.0, progress=done.append)
+    assert done == [EPOCHS_PER_CALL, EPOCHS_PER_CALL, 40]
+    assert r.nc.shape == (n,)
