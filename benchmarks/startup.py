@@ -4,7 +4,7 @@
   ``resource.getrusage``): the command modules are imported only when a command runs;
 - the numba cost of a cold cache: ``rvops analyze`` of the shipped sample pass with an empty
   ``NUMBA_CACHE_DIR`` minus the same with the cache it left (the compiled kernels are cached
-  on disk after their first use). Full runs only (``--quick`` skips it: ~15 s a run).
+  on disk after their first use). Full runs only (``--quick`` skips it: ~13 s a run).
 """
 
 from __future__ import annotations
@@ -70,4 +70,4 @@ def run(quick: bool) -> list[BenchRow]:
                  "fresh interpreter, CPU of the child"),
         BenchRow("startup", "rvops --help", help_[0], help_[1], repeat, note="lists every command"),
     ]  # fmt: skip
-    return rows if quick else rows + _cold_cache_rows(repeat)  # cold cache: ~15 s a run
+    return rows if quick else rows + _cold_cache_rows(repeat)  # cold cache: ~13 s a run
