@@ -114,12 +114,15 @@ def test_odd_but_possible_inputs_are_analysed_with_one_counted_line_each(tmp_pat
     run = analyze(tmp_path, fast_cfg, msgs)
     assert run.code == 0, run.err
     assert "Traceback" not in run.err
-    assert run.err_lines == [
+    assert run.err_lines[:2] == [
         f"rvops: warning: {tmp_path / 'in.mcap'}: 1 records before the run epoch (first: "
         f"{tmp_path / 'in.mcap'} {TOPIC} #0 at t = -2 s)",
         f"rvops: warning: {tmp_path / 'in.mcap'}: 1 fixes with a sigma over 10000 m (first: "
         f"{tmp_path / 'in.mcap'} {TOPIC} #7 with a sigma of 2e+04 m)",
     ]
+    # a 13-fix hold ends before the monitor arms: the third line says it has no verdict
+    assert len(run.err_lines) == 3, run.err
+    assert "the pass ended before the monitor armed" in run.err_lines[2]
     summary = json.loads((tmp_path / "in.summary.json").read_text())
     assert summary["input_warnings"] == {"before_epoch": 1, "large_sigma": 1}
     assert summary["measurements"] == 13

@@ -180,7 +180,9 @@ def test_the_documented_example_runs_and_reads(tmp_path, monkeypatch):
     np.testing.assert_array_equal(recs[-1].covariance_m2, np.diag(np.array([0.1, 0.1, 0.1]) ** 2))
     run = run_cli(["analyze", tmp_path / "run.mcap", "-q", "--config", fast_config(tmp_path)])
     assert run.code == 0, run.err
-    assert run.err_lines == []  # a clean 100-s hold, shorter than the arming time: no warning
+    # a clean 100-s hold, shorter than the arming time: the one line says it has no verdict
+    assert len(run.err_lines) == 1, run.err
+    assert "the pass ended before the monitor armed" in run.err_lines[0]
     summary = json.loads((tmp_path / "run.summary.json").read_text())
     assert summary["navigation"]["ever_healthy"] is True
     assert summary["input_warnings"] == {}  # nothing odd
