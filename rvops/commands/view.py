@@ -57,8 +57,8 @@ def main(
 
 def _serve(recording: Path, web_port: int | None) -> None:
     server = serve_web(recording, web_port)
-    typer.echo(f"serving {recording} in Rerun's web viewer: open {server.url} (Ctrl-C stops)")
-    try:
+    try:  # from before the URL is printed: a Ctrl-C right after it still stops cleanly
+        typer.echo(f"serving {recording} in Rerun's web viewer: open {server.url} (Ctrl-C stops)")
         server.process.wait()
     except KeyboardInterrupt:
         pass
