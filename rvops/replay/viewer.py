@@ -18,9 +18,11 @@ is reported as one line quoting the viewer's reason.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -187,6 +189,13 @@ def web_viewer_url(web_port: int, grpc_port: int) -> str:
     return f"http://127.0.0.1:{web_port}/?url={source}"
 
 
+def _end_with_parent() -> None:
+    """In the server's child before exec (Linux): SIGTERM when rvops ends, even by SIGKILL,
+    so that no server is left serving (prctl PR_SET_PDEATHSIG = 1)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
+
+
 def serve_web(path: Path, web_port: int | None = None, grpc_port: int | None = None) -> WebViewer:
     """Serve ``path`` in Rerun's web viewer on 127.0.0.1 (only this machine can connect).
 
@@ -202,8 +211,9 @@ def serve_web(path: Path, web_port: int | None = None, grpc_port: int | None = N
     ]  # fmt: skip
     env = {**os.environ, "BROWSER": "true", "RERUN_ANALYTICS": "off"}  # never open a browser
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=log_fd, env=env, start_new_session=True
-    )
+        cmd, stdout=subprocess.DEVNULL, stderr=log_fd, env=env, start_new_session=True,
+        preexec_fn=_end_with_parent if sys.platform.startswith("linux") else None,
+    )  # fmt: skip
     os.close(log_fd)
     web = WebViewer(proc, web_viewer_url(web_port, grpc_port), Path(log_name))
     deadline = time.monotonic() + WEB_START_TIMEOUT_S

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.parse
 import urllib.request
 
 import numpy as np
@@ -85,3 +86,32 @@ def test_view_web_prints_the_url_and_stops_on_ctrl_c(tmp_path, synth):
     assert proc.returncode == 0, err
     assert out.strip() == "web viewer stopped"
     assert err == ""
+
+
+@pytest.mark.slow
+def test_the_web_server_ends_when_rvops_is_killed(tmp_path, synth):
+    rrd = tmp_path / "synth.rrd"
+    rerun_log.write_recording(synth, rrd)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rvops.cli", "view", str(rrd), "--web"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        url = proc.stdout.readline().split("open ", 1)[1].split()[0]
+        port = urllib.parse.urlsplit(url).port
+        proc.kill()  # SIGKILL: no handler of rvops runs
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1).close()
+            except OSError:
+                break  # the server is gone
+            time.sleep(0.2)
+        else:
+            pytest.fail(f"the web server on port {port} outlived the killed rvops")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
