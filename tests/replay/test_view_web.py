@@ -62,8 +62,8 @@ def test_web_viewer_renders_the_recording_in_headless_chromium(tmp_path, synth):
     assert web.process.poll() is not None
 
 
-@pytest.mark.slow
-def test_view_web_prints_the_url_and_stops_on_ctrl_c(tmp_path, synth):
+def _view_web_process(tmp_path, synth) -> tuple:
+    """(the recording, ``rvops view REC --web`` running in a subprocess)."""
     rrd = tmp_path / "synth.rrd"
     rerun_log.write_recording(synth, rrd)
     proc = subprocess.Popen(
@@ -72,6 +72,12 @@ def test_view_web_prints_the_url_and_stops_on_ctrl_c(tmp_path, synth):
         stderr=subprocess.PIPE,
         text=True,
     )
+    return rrd, proc
+
+
+@pytest.mark.slow
+def test_view_web_prints_the_url_and_stops_on_ctrl_c(tmp_path, synth):
+    rrd, proc = _view_web_process(tmp_path, synth)
     try:
         line = proc.stdout.readline()
         assert line.startswith(f"serving {rrd} in Rerun's web viewer: open http://127.0.0.1:")
@@ -90,14 +96,7 @@ def test_view_web_prints_the_url_and_stops_on_ctrl_c(tmp_path, synth):
 
 @pytest.mark.slow
 def test_the_web_server_ends_when_rvops_is_killed(tmp_path, synth):
-    rrd = tmp_path / "synth.rrd"
-    rerun_log.write_recording(synth, rrd)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rvops.cli", "view", str(rrd), "--web"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    _, proc = _view_web_process(tmp_path, synth)
     try:
         url = proc.stdout.readline().split("open ", 1)[1].split()[0]
         port = urllib.parse.urlsplit(url).port
