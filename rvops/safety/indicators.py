@@ -31,7 +31,7 @@ from scipy.special import erfc
 from rvops.safety.arc_scan import ArcScan, bound_cascade_at, mad_pc_from_t, scan_arc
 from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.invariants import ArcInvariants, cov_to_pairs, pairs_to_cov
-from rvops.safety.pc_bounds import BOUND_INFLATION, fisher_from, pc_upper_bound
+from rvops.safety.pc_bounds import BOUND_INFLATION, cell_bound, fisher_from, pc_upper_bound
 from rvops.safety.probability import pc_sphere
 
 INDICATOR_NAMES = ("projection", "mahalanobis", "mad", "grid_check")
@@ -258,7 +258,8 @@ def evaluate_arc(
 def grid_bounds(arc: Arc, radius_m: float, above: np.ndarray) -> np.ndarray:
     """Rigorous Pc upper bounds (B, G) in a cascade: a one-exp tail bound of the Fisher slab
     everywhere, the slab itself where that exceeds ``above`` (B,), the full
-    ``pc_upper_bound`` where the slab still does."""
+    ``pc_upper_bound`` where the slab still does, the cell bound (``pc_bounds.cell_bound``,
+    ~1 % from Pc) where that still does."""
     # stage 0: Phi(-z) <= exp(-z^2 / 2) / 2 (z >= 0) for the Fisher slab's near edge
     # z = M - R |C^-1 rho| / M: one exp instead of two ndtr where the point is far
     bound = cast(np.ndarray, arc.scan(radius_m, with_bound=True).pc_bound).copy()  # with_bound: set
@@ -267,6 +268,15 @@ def grid_bounds(arc: Arc, radius_m: float, above: np.ndarray) -> np.ndarray:
         bound[bi, gi] = bound_cascade_at(
             arc.means, arc.cov6, bi, gi, radius_m, bound[bi, gi], above[bi], BOUND_INFLATION
         )
+    return _cell_stage(arc, radius_m, above, bound)
+
+
+def _cell_stage(arc: Arc, radius_m: float, above: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """The cascade's last stage, in place: the cell bound where ``bound`` still exceeds ``above``."""
+    bi, gi = np.nonzero(bound > above[:, None])
+    if bi.size:
+        cells = cell_bound(arc.mean_at(bi, gi), arc.cov_at(bi, gi), radius_m, above[bi])
+        bound[bi, gi] = np.minimum(bound[bi, gi], cells)
     return bound
 
 
@@ -281,7 +291,7 @@ def grid_bounds_reference(arc: Arc, radius_m: float, above: np.ndarray) -> np.nd
     bi, gi = np.nonzero(bound > above[:, None])
     if bi.size:
         bound[bi, gi] = pc_upper_bound(arc.mean_at(bi, gi), arc.cov_at(bi, gi), radius_m)
-    return bound
+    return _cell_stage(arc, radius_m, above, bound)
 
 
 def grid_max_pc(

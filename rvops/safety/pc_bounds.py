@@ -1,6 +1,7 @@
 """Rigorous upper bounds on the instantaneous Pc from cheap closed forms: the sphere lies in
 every slab |u . r| <= R, so slab probabilities (and products of them along C-orthogonal
-directions) bound P(|r| <= R); they screen the whole-grid check and the abort search."""
+directions) bound P(|r| <= R); where those are not tight enough, the cell bound
+(``cell_bound``) is. They screen the whole-grid check and the abort search."""
 
 from __future__ import annotations
 
@@ -8,11 +9,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rvops.safety.invariants import COV_PAIRS, ArcInvariants
-from rvops.safety.pc.quadrature import standard_normal_mass
+from rvops.safety.pc.kernels import cell_sum
+from rvops.safety.pc.quadrature import principal, standard_normal_mass
 
 BOUND_INFLATION = 1.0 + 1e-9  # guards the bounds against rounding in ndtr/exp
 # Position in COV_PAIRS of the entry (i, j), either order.
 _PAIR_INDEX = {(i, j): p for p, (i, j) in enumerate(COV_PAIRS)}
+# Cell bound: cells per axis over +-CELL_WINDOW_SIGMAS (one sigma wide; the mass beyond the
+# window, < 1.3e-15 per axis, is counted whole). 16 cells keep the bound within ~1-3 % of
+# Pc on the risky grid points that the slab bounds leave (benchmarks/assessment.py epochs).
+CELLS_PER_AXIS = 16
+CELL_WINDOW_SIGMAS = 8.0
+# Cells lighter than CELL_SLACK x level / CELLS_PER_AXIS^2 are counted whole (D <= 1): the
+# bound grows by at most CELL_SLACK x level, and only the ~8 x 8 cells of the bulk cost a D.
+CELL_SLACK = 1e-3
 _PAIR_INDEX.update({(j, i): p for (i, j), p in list(_PAIR_INDEX.items())})
 
 
@@ -103,3 +113,25 @@ def _conjugate_slab_product(
             * _slab_probability(invariants.v[l] / n3, s3, R)
         )
     return np.where(np.isfinite(prod), prod, 1.0)
+
+
+def cell_bound(
+    mean: ArrayLike, cov: ArrayLike, radius_m: float, level: ArrayLike = 0.0
+) -> np.ndarray:
+    """A rigorous upper bound on P(|r| <= R) tight to ~1 % where the slab bounds are not.
+
+    In the principal frame (``quadrature.principal``, the frame ``pc_sphere`` integrates in)
+    the axes are independent: with the longest axis x2 in closed form, P = E[D(h(x0, x1))],
+    h = sqrt(R^2 - x0^2 - x1^2), D(h) = P(|x2| <= h) increasing in h. Cut [-R, R] on x0 and x1
+    into cells (``CELLS_PER_AXIS`` over +-``CELL_WINDOW_SIGMAS``); on a cell h is at most its
+    value at the cell's least |x0|, |x1|, so P <= sum P(cell) D(h_max(cell)) + the mass of
+    [-R, R] outside the window on either axis (D <= 1 there). ``level`` (broadcast to the
+    points): the value the bound is compared with; cells too light to matter against it
+    (``CELL_SLACK``) are counted with D <= 1. 1 where a cell axis is degenerate (sigma 0).
+    Compiled (``kernels.cell_sum``)."""
+    m, lam = principal(np.asarray(mean, dtype=float), np.asarray(cov, dtype=float))
+    r = np.full(m.shape[:-1], float(radius_m))
+    slack = np.broadcast_to(CELL_SLACK / CELLS_PER_AXIS**2 * np.asarray(level, float), r.shape)
+    b = cell_sum(m.reshape(-1, 3), np.sqrt(lam).reshape(-1, 3), r.reshape(-1),
+                 slack.reshape(-1), CELLS_PER_AXIS, CELL_WINDOW_SIGMAS).reshape(r.shape)  # fmt: skip
+    return np.clip(np.nan_to_num(b, nan=1.0) * BOUND_INFLATION + 1e-300, 0.0, 1.0)

@@ -4,7 +4,9 @@
   x1^2))] over independent x0 ~ N(m0, s0^2), x1 ~ N(m1, s1^2), D1(h) = P(|x2| <= h);
 - ``needle_outer_hermite``: the needle branch's outer Gauss-Hermite level over its split
   inner rule (``needle.needle_hermite``);
-- ``polar_rule``: the polar branch (``polar.polar_pc``).
+- ``polar_rule``: the polar branch (``polar.polar_pc``);
+- ``cell_sum``: not a quadrature but the rigorous cell upper bound of
+  ``pc_bounds.cell_bound`` (the same closed form D, summed cell by cell).
 
 Each uses the same nodes, cuts and closed forms (D from erfc, tail-accurate) as the numpy
 form it replaces and is tested equal to it (tests/safety/test_arc_scan.py): each node costs
@@ -235,4 +237,88 @@ def _polar(
                     angular += math.exp(rho * rho * quad[t] + rho * lin[t] + c0)
                 a = angular / order / (s1 * s2)
                 total += length * 0.5 * wg[i] * interval_mass_at(m3, s3, h) * h * rho * a
+        out[c] = total
+
+
+def cell_sum(
+    m: np.ndarray, s: np.ndarray, r: np.ndarray, slack: np.ndarray, cells: int, window: float
+) -> np.ndarray:
+    """sum over cells of P(cell) D(h_max(cell)) (``pc_bounds.cell_bound``): principal-frame
+    means m and sigmas s (n, 3) (ascending), r (n,), ``cells`` per axis over +-``window``
+    sigmas; a cell of mass <= ``slack`` (n,) is counted whole (D <= 1) instead; 1 where a
+    cell axis has sigma 0 (no bound)."""
+    out = np.empty(len(r))
+    if len(r):
+        c = contiguous
+        _cell_sum(c(m), c(s), c(r), c(slack), int(cells), float(window), out)
+    return out
+
+
+@helper
+def _tail_at(z: float) -> float:
+    """Q(|z|) = P(Z > |z|), tail-accurate."""
+    return 0.5 * math.erfc(abs(z) * _INV_SQRT2)
+
+
+@helper
+def _mass_between(za: float, zb: float, qa: float, qb: float) -> float:
+    """P(za <= Z <= zb) from the tails qa = Q(|za|), qb = Q(|zb|), on the far-tail side."""
+    if za >= 0.0:
+        return max(qa - qb, 0.0)
+    if zb <= 0.0:
+        return max(qb - qa, 0.0)
+    return max(1.0 - qa - qb, 0.0)
+
+
+@helper
+def _axis_cells(
+    mu: float, sigma: float, R: float, window: float, mass: np.ndarray, low: np.ndarray
+) -> float:
+    """Cells of x ~ N(mu, sigma^2) on [lo, hi] = [-R, R] cut to mu +- window sigma: their
+    masses and the least |x| in each (filled in place); returns the mass of [-R, R] outside
+    [lo, hi] (counted with D <= 1 by the caller)."""
+    n = mass.size
+    lo = min(max(-R, mu - window * sigma), R)
+    hi = max(min(R, mu + window * sigma), lo)
+    e0, z0 = lo, (lo - mu) / sigma
+    q0 = _tail_at(z0)
+    for k in range(n):
+        e1 = hi if k == n - 1 else lo + (hi - lo) * (k + 1) / n
+        z1 = (e1 - mu) / sigma
+        q1 = _tail_at(z1)
+        mass[k] = _mass_between(z0, z1, q0, q1)
+        low[k] = 0.0 if (e0 <= 0.0 <= e1) else min(abs(e0), abs(e1))
+        e0, z0, q0 = e1, z1, q1
+    za, zb = (-R - mu) / sigma, (R - mu) / sigma
+    zl, zh = (lo - mu) / sigma, (hi - mu) / sigma
+    left = _mass_between(za, zl, _tail_at(za), _tail_at(zl))
+    return left + _mass_between(zh, zb, _tail_at(zh), _tail_at(zb))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _cell_sum(
+    m: np.ndarray, s: np.ndarray, r: np.ndarray, slack: np.ndarray, cells: int, window: float,
+    out: np.ndarray,
+) -> None:  # fmt: skip
+    mass0, low0, mass1, low1 = np.empty(cells), np.empty(cells), np.empty(cells), np.empty(cells)
+    for c in range(r.size):
+        R = r[c]
+        if not (s[c, 0] > 0.0 and s[c, 1] > 0.0 and R > 0.0):
+            out[c] = 1.0
+            continue
+        total = _axis_cells(m[c, 0], s[c, 0], R, window, mass0, low0)
+        total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
+        for k in range(cells):
+            if not mass0[k] > 0.0:
+                continue
+            row = 0.0
+            for j in range(cells):
+                h2 = R * R - low0[k] * low0[k] - low1[j] * low1[j]
+                if not (h2 > 0.0 and mass1[j] > 0.0):
+                    continue
+                if mass0[k] * mass1[j] <= slack[c]:
+                    row += mass1[j]
+                else:
+                    row += mass1[j] * interval_mass_at(m[c, 2], s[c, 2], np.sqrt(h2))
+            total += mass0[k] * row
         out[c] = total
