@@ -25,7 +25,7 @@ from rvops.safety.pc.polar import (
     POLAR_NODES_PER_PIECE,
     _polar_modes,
     _polar_pieces,
-    polar_pc,
+    polar_plane_pc,
 )
 from rvops.safety.pc.quadrature import interval_mass, nonempty_pieces, piece_rules
 
@@ -99,7 +99,7 @@ def _polar_cases(rng, n):
 
 def test_compiled_polar_rule_matches_numpy_form():
     m, lam, r = _polar_cases(np.random.default_rng(8), 240)
-    got = polar_pc(m, lam, r)
+    got = polar_plane_pc(m, lam, r)
     orders = np.array(POLAR_ANGULAR_ORDERS)
     pick = np.minimum(np.searchsorted(orders, _polar_modes(m, lam, r)), len(orders) - 1)
     pieces = _polar_pieces(m, lam, r)

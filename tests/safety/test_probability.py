@@ -451,6 +451,35 @@ def test_random_polar_regime_against_polar_oracle():
     _check(p, [polar_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)])
 
 
+def test_polar_with_the_long_axis_in_closed_form_against_polar_oracle():
+    """Needles whose two thin axes are both >= POLAR_MIN_SIGMA R (the sample pass's risky
+    grid points): polar_pc puts the long axis in closed form (a nearly round plane, about
+    half the nodes); both planes agree with the adaptive oracle."""
+    from rvops.safety.pc.polar import polar_pc, polar_plane_pc
+    from rvops.safety.pc.quadrature import principal
+
+    rng = np.random.default_rng(41)
+    means, covs = [], []
+    for _ in range(30):
+        thin = 10 ** rng.uniform(-1, -0.3)
+        sig = np.array([thin, thin * 10 ** rng.uniform(0, 0.3), 10 ** rng.uniform(0.5, 2.5)])
+        u = rng.normal(size=3)
+        mean = u / np.linalg.norm(u) * rng.uniform(0, 1.5)
+        m, c = _rotated(sig, mean, rng)
+        means.append(m)
+        covs.append(c)
+    means, covs = np.array(means), np.array(covs)
+    ref = [polar_quad_pc(m, c, 1.0) for m, c in zip(means, covs, strict=True)]
+    _check(pc_sphere(means, covs, 1.0), ref)
+    m, lam = principal(means, covs)
+    r = np.ones(len(m))
+    _check(polar_plane_pc(m, lam, r), ref)  # the thinnest axis in closed form
+    _check(polar_plane_pc(m[:, [2, 0, 1]], lam[:, [2, 0, 1]], r), ref)  # the longest
+    np.testing.assert_allclose(
+        polar_pc(m, lam, r), polar_plane_pc(m[:, [2, 0, 1]], lam[:, [2, 0, 1]], r), rtol=1e-13
+    )  # the cheaper plane was chosen
+
+
 # --- Fast exits: rigorous bounds, and agreement with the full quadrature across thresholds ---
 
 

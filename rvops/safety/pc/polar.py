@@ -1,7 +1,8 @@
-"""The polar branch of ``pc_sphere`` (middle principal sigma >= ``sphere.POLAR_MIN_SIGMA`` R).
+"""The polar branch of ``pc_sphere`` (middle principal sigma >= ``POLAR_MIN_SIGMA`` R).
 
-The thinnest principal axis x3 is in closed form, D(h) = P(|x3| <= h) from erfc; the
-(x1, x2) plane is integrated in polar coordinates: P = int D(sqrt(R^2 - rho^2)) rho A(rho)
+One principal axis x3 is in closed form, D(h) = P(|x3| <= h) from erfc, the thinnest or,
+where that costs fewer nodes (needles whose two thin axes are both >= POLAR_MIN_SIGMA R:
+their plane is nearly round), the longest; the other two axes' (x1, x2) plane is integrated in polar coordinates: P = int D(sqrt(R^2 - rho^2)) rho A(rho)
 drho with A the angular integral of the plane density (periodic: trapezoid rule, order from a
 Fourier-mode bound), in phi (h = R sin phi, rho = R cos phi), Gauss-Legendre on pieces split
 where D switches on and on uniform pieces sized by the log-integrand's slope. The sphere is
@@ -13,6 +14,12 @@ from __future__ import annotations
 import numpy as np
 
 from rvops.safety.pc.kernels import polar_rule
+
+# Cases whose polar plane's smaller sigma is >= POLAR_MIN_SIGMA R (the angular integrand at
+# fixed rho is then a smooth periodic function with few Fourier modes).
+POLAR_MIN_SIGMA = 0.1
+# Principal-frame axis order (ascending lam) that puts the longest axis in the closed-form slot.
+_LONG_AXIS_CLOSED = [2, 0, 1]
 
 # Gauss-Legendre order per piece of the h = sqrt(R^2 - rho^2) integral (pieces split at
 # |m3| + k s3, where D changes; D is an erf, analytic on each piece). 12 agrees with 16 to
@@ -51,11 +58,33 @@ def _polar_pieces(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.maximum(np.ceil(0.5 * np.pi * kappa / POLAR_PIECE_SLOPE), 4).astype(int)
 
 
-def polar_pc(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Polar branch over a batch: each case with its own angular order (``_polar_modes``) and
-    number of uniform phi pieces (``_polar_pieces``), by the compiled ``kernels.polar_rule``
-    (the integral of ``_polar_group``, case by case)."""
+def _plan(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(angular order, uniform phi pieces) of every case: ``_polar_modes``, ``_polar_pieces``."""
     orders = np.array(POLAR_ANGULAR_ORDERS)
     pick = np.minimum(np.searchsorted(orders, _polar_modes(m, lam, r)), len(orders) - 1)
-    pieces = _polar_pieces(m, lam, r)
-    return polar_rule(m, lam, r, orders[pick], pieces, POLAR_CUTS_SIGMAS, _POLAR_GL)
+    return orders[pick], _polar_pieces(m, lam, r)
+
+
+def polar_plane_pc(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The polar rule with axis 0 of (m, lam) in closed form and the plane of axes 2, 1
+    (lam[..., 2] >= lam[..., 1]): each case with its own angular order and number of uniform
+    phi pieces (``_plan``), by the compiled ``kernels.polar_rule``."""
+    orders, pieces = _plan(m, lam, r)
+    return polar_rule(m, lam, r, orders, pieces, POLAR_CUTS_SIGMAS, _POLAR_GL)
+
+
+def polar_pc(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Polar branch over a batch (principal frame, lam ascending): the thinnest axis in closed
+    form, or the longest where the two others are both >= POLAR_MIN_SIGMA R and that plane
+    needs fewer nodes (angular order x phi pieces; the same integral, the same rule)."""
+    order, pieces = _plan(m, lam, r)
+    m_alt, lam_alt = m[:, _LONG_AXIS_CLOSED], lam[:, _LONG_AXIS_CLOSED]
+    alt = np.nonzero(np.sqrt(lam[:, 0]) >= POLAR_MIN_SIGMA * r)[0]
+    order_alt, pieces_alt = _plan(m_alt[alt], lam_alt[alt], r[alt])
+    n_cuts = len(POLAR_CUTS_SIGMAS)
+    cheaper = order_alt * (pieces_alt + n_cuts) < order[alt] * (pieces[alt] + n_cuts)
+    swap = alt[cheaper]
+    m, lam = m.copy(), lam.copy()
+    m[swap], lam[swap] = m_alt[swap], lam_alt[swap]
+    order[swap], pieces[swap] = order_alt[cheaper], pieces_alt[cheaper]
+    return polar_rule(m, lam, r, order, pieces, POLAR_CUTS_SIGMAS, _POLAR_GL)

@@ -17,12 +17,10 @@ from rvops.safety.pc.exits import fast_exits, mahalanobis_gap_squared
 from rvops.safety.pc.hermite import transverse_hermite
 from rvops.safety.pc.inputs import check_inputs
 from rvops.safety.pc.needle import needle_pc
-from rvops.safety.pc.polar import polar_pc
+from rvops.safety.pc.polar import POLAR_MIN_SIGMA, polar_pc
 from rvops.safety.pc.quadrature import chunked, principal
 
-# Polar branch: cases whose middle principal sigma is >= POLAR_MIN_SIGMA R (the angular
-# integrand at fixed rho is then a smooth periodic function with few Fourier modes).
-POLAR_MIN_SIGMA = 0.1
+# Polar branch: cases whose middle principal sigma is >= POLAR_MIN_SIGMA R (``polar``).
 # Needle branch: every other case with sigma_3 > 0, except small blobs (largest sigma below
 # SMALL_BLOB_SIGMA R) whose Mahalanobis distance to the ball exceeds SMALL_BLOB_GAP: those
 # far-tail cases stay with the Cartesian rule...
