@@ -125,7 +125,9 @@ def cell_bound(
     h = sqrt(R^2 - x0^2 - x1^2), D(h) = P(|x2| <= h) increasing in h. Cut [-R, R] on x0 and x1
     into cells (``CELLS_PER_AXIS`` over +-``CELL_WINDOW_SIGMAS``); on a cell h is at most its
     value at the cell's least |x0|, |x1|, so P <= sum P(cell) D(h_max(cell)) + the mass of
-    [-R, R] outside the window on either axis (D <= 1 there). ``level`` (broadcast to the
+    [-R, R] outside the window on either axis (D <= 1 there); D is evaluated at the next of
+    ``kernels.CELL_D_LEVELS`` levels of h^2 above h_max^2 (D increasing: still a bound, one
+    D per level used). ``level`` (broadcast to the
     points): the value the bound is compared with; cells too light to matter against it
     (``CELL_SLACK``) are counted with D <= 1. 1 where a cell axis is degenerate (sigma 0).
     Compiled (``kernels.cell_sum``)."""

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import erfc
 
+from rvops.safety.pc.kernels import CELL_D_LEVELS
 from rvops.safety.pc_bounds import (
     CELL_SLACK,
     CELL_WINDOW_SIGMAS,
@@ -97,8 +98,9 @@ def test_cell_bound_is_tighter_than_the_slab_bounds_where_the_check_needs_it():
     assert np.mean(cells < slabs) > 0.7
 
 
-def _numpy_cell_sum(m, s, R, n=CELLS_PER_AXIS, K=CELL_WINDOW_SIGMAS):
-    """The cell sum of one principal-frame case, whole arrays (no slack)."""
+def _numpy_cell_sum(m, s, R, levels=None, n=CELLS_PER_AXIS, K=CELL_WINDOW_SIGMAS):
+    """The cell sum of one principal-frame case, whole arrays (no slack); D at the cell's
+    h_max, or at the next of ``levels`` levels of h^2 above it (as the compiled sum)."""
 
     def q(z):
         return 0.5 * erfc(np.abs(z) / np.sqrt(2.0))
@@ -118,6 +120,9 @@ def _numpy_cell_sum(m, s, R, n=CELLS_PER_AXIS, K=CELL_WINDOW_SIGMAS):
         )
         total += mass((-R - m[ax]) / s[ax], z[0]) + mass(z[-1], (R - m[ax]) / s[ax])
     h2 = R * R - lows[0][:, None] ** 2 - lows[1][None, :] ** 2
+    if levels is not None:
+        step = R * R / levels
+        h2 = np.where(h2 > 0, np.minimum(np.ceil(h2 / step), levels) * step, h2)
     h = np.sqrt(np.maximum(h2, 0.0))
     a, b = (abs(m[2]) - h) / s[2], (abs(m[2]) + h) / s[2]
     d = np.where(h2 > 0, np.where(a >= 0, q(a) - q(b), 1 - q(a) - q(b)), 0.0)
@@ -125,13 +130,17 @@ def _numpy_cell_sum(m, s, R, n=CELLS_PER_AXIS, K=CELL_WINDOW_SIGMAS):
 
 
 def test_compiled_cell_sum_equals_numpy():
+    """Equal to the numpy sum with D on the same h^2 levels, and above the sum with D at
+    each cell's own h_max (rounding h^2 up to a level only loosens the bound)."""
     rng = np.random.default_rng(13)
     mean, cov, R = _random_cases(rng, 60)
     for i in range(len(R)):
         lam, vec = np.linalg.eigh(cov[i])
-        ref = _numpy_cell_sum(vec.T @ mean[i], np.sqrt(lam), R[i])
+        m, s = vec.T @ mean[i], np.sqrt(lam)
+        ref = _numpy_cell_sum(m, s, R[i], levels=CELL_D_LEVELS)
         got = float(cell_bound(mean[i], cov[i], R[i]))
         assert got == pytest.approx(min(ref * (1 + 1e-9) + 1e-300, 1.0), rel=1e-11, abs=1e-300)
+        assert ref >= _numpy_cell_sum(m, s, R[i]) * (1 - 1e-13)
 
 
 def test_slack_loosens_the_bound_by_at_most_its_share_of_the_level():

@@ -85,6 +85,8 @@ def _expectation(
 
 
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
+# Levels of h^2 on (0, R^2] at which ``cell_sum`` evaluates D (see ``_cell_sum``).
+CELL_D_LEVELS = 256
 _MAX_PIECES = 8  # the needle's inner window: 7 cuts, 8 pieces
 
 
@@ -301,6 +303,9 @@ def _cell_sum(
     out: np.ndarray,
 ) -> None:  # fmt: skip
     mass0, low0, mass1, low1 = np.empty(cells), np.empty(cells), np.empty(cells), np.empty(cells)
+    # D is increasing in h: D(h) <= D at the next of CELL_D_LEVELS levels of h^2 above it,
+    # each computed once per case, when first needed (-1: not yet)
+    d_at = np.empty(CELL_D_LEVELS + 1)
     for c in range(r.size):
         R = r[c]
         if not (s[c, 0] > 0.0 and s[c, 1] > 0.0 and R > 0.0):
@@ -308,6 +313,8 @@ def _cell_sum(
             continue
         total = _axis_cells(m[c, 0], s[c, 0], R, window, mass0, low0)
         total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
+        d_at[:] = -1.0
+        step = R * R / CELL_D_LEVELS
         for k in range(cells):
             if not mass0[k] > 0.0:
                 continue
@@ -318,7 +325,10 @@ def _cell_sum(
                     continue
                 if mass0[k] * mass1[j] <= slack[c]:
                     row += mass1[j]
-                else:
-                    row += mass1[j] * interval_mass_at(m[c, 2], s[c, 2], np.sqrt(h2))
+                    continue
+                t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS)
+                if d_at[t] < 0.0:
+                    d_at[t] = interval_mass_at(m[c, 2], s[c, 2], np.sqrt(t * step))
+                row += mass1[j] * d_at[t]
             total += mass0[k] * row
         out[c] = total
