@@ -85,6 +85,7 @@ def _expectation(
 
 
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
+_NEGLIGIBLE_EXP_ARG = 19.0  # exp(-2 x) < 4e-17 beyond: below half an ulp of 1
 # Levels of h^2 on (0, R^2] at which ``cell_sum`` evaluates D (see ``_cell_sum``).
 CELL_D_LEVELS = 256
 _MAX_PIECES = 8  # the needle's inner window: 7 cuts, 8 pieces
@@ -218,13 +219,19 @@ def _polar(
             edges[cut_sigmas.size + j] = half_pi * j / n_pieces
         edges[-1] = half_pi
         _sort_in_place(edges, 1, edges.size - 1)
-        # angular terms of the plane exponent rho^2 q(t) + rho l(t) + c0
-        quad, lin = np.empty(order), np.empty(order)
-        for t in range(order):
+        # angular terms of the plane exponent rho^2 q(t) + rho l(t) + c0 on one quadrant: the
+        # nodes theta, -theta, pi - theta, pi + theta share q, and l = +-x +-y there (x = ct
+        # m1 / l1, y = st m2 / l2), so their four terms are exp(rho^2 q + c0 + rho (|x| + |y|))
+        # (1 + exp(-2 rho |x|)) (1 + exp(-2 rho |y|)) (orders are multiples of 4; theta = 0
+        # and pi / 2 stand for two nodes each: weight 1/2)
+        nq = order // 4
+        quad, lx, ly, wt = np.empty(nq + 1), np.empty(nq + 1), np.empty(nq + 1), np.ones(nq + 1)
+        for t in range(nq + 1):
             theta = 2.0 * math.pi * t / order
             ct, st = math.cos(theta), math.sin(theta)
             quad[t] = -0.5 * (ct * ct / l1 + st * st / l2)
-            lin[t] = ct * (m1 / l1) + st * (m2 / l2)
+            lx[t], ly[t] = abs(ct * (m1 / l1)), abs(st * (m2 / l2))
+        wt[0] = wt[nq] = 0.5
         c0 = -0.5 * (m1 * m1 / l1 + m2 * m2 / l2)
         total = 0.0
         for q in range(edges.size - 1):
@@ -235,8 +242,14 @@ def _polar(
                 phi = edges[q] + length * 0.5 * (g[i] + 1.0)
                 h, rho = rc * math.sin(phi), rc * math.cos(phi)
                 angular = 0.0
-                for t in range(order):
-                    angular += math.exp(rho * rho * quad[t] + rho * lin[t] + c0)
+                for t in range(nq + 1):
+                    x, y = rho * lx[t], rho * ly[t]
+                    term = math.exp(rho * rho * quad[t] + c0 + x + y)
+                    if x < _NEGLIGIBLE_EXP_ARG:  # else 1 + exp(-2 x) rounds to 1
+                        term *= 1.0 + math.exp(-2.0 * x)
+                    if y < _NEGLIGIBLE_EXP_ARG:
+                        term *= 1.0 + math.exp(-2.0 * y)
+                    angular += wt[t] * term
                 a = angular / order / (s1 * s2)
                 total += length * 0.5 * wg[i] * interval_mass_at(m3, s3, h) * h * rho * a
         out[c] = total
