@@ -326,7 +326,8 @@ def _cell_sum(
             continue
         total = _axis_cells(m[c, 0], s[c, 0], R, window, mass0, low0)
         total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
-        d_at[:] = -1.0
+        for t in range(CELL_D_LEVELS + 1):
+            d_at[t] = -1.0
         step = R * R / CELL_D_LEVELS
         for k in range(cells):
             if not mass0[k] > 0.0:
@@ -341,7 +342,7 @@ def _cell_sum(
                     continue
                 t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS)
                 if d_at[t] < 0.0:
-                    d_at[t] = interval_mass_at(m[c, 2], s[c, 2], np.sqrt(t * step))
+                    d_at[t] = interval_mass_at(m[c, 2], s[c, 2], math.sqrt(t * step))
                 row += mass1[j] * d_at[t]
             total += mass0[k] * row
         out[c] = total
