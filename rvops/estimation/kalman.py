@@ -24,6 +24,7 @@ from rvops.estimation.base import (
 )
 from rvops.estimation.measurements import Measurement, PositionMeasurement
 from rvops.estimation.process_noise import ProcessNoise, cw_transition
+from rvops.estimation.world_dynamics import WorldPropagation
 
 _I6 = np.eye(6)
 _POSITION_H = PositionMeasurement.H
@@ -68,7 +69,9 @@ class CWKalmanFilter(SequentialFilter):
 
     ``q_m2_s3``: white-acceleration power spectral density per axis (tuning knob for
     unmodelled accelerations); ``gate_probability``: chi2(3) gate (None = no gate);
-    ``initial_velocity_mps`` / ``initial_velocity_sigma_mps``: velocity prior at the first fix.
+    ``initial_velocity_mps`` / ``initial_velocity_sigma_mps``: velocity prior at the first fix;
+    ``world``: propagate the mean through the pass's world dynamics and the covariance through
+    their Jacobian (an extended KF, rvops.estimation.world_dynamics) instead of through CW.
     """
 
     def __init__(
@@ -79,6 +82,7 @@ class CWKalmanFilter(SequentialFilter):
         initial_velocity_mps: ArrayLike = (0.0, 0.0, 0.0),
         initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
         process_noise: ProcessNoise | None = None,
+        world: WorldPropagation | None = None,
     ) -> None:
         super().__init__(
             q_m2_s3,
@@ -90,10 +94,28 @@ class CWKalmanFilter(SequentialFilter):
         if not (np.isfinite(mean_motion_rad_s) and mean_motion_rad_s > 0.0):
             raise ConfigError(f"CW filter: mean_motion_rad_s must be > 0, got {mean_motion_rad_s}")
         self.mean_motion_rad_s = float(mean_motion_rad_s)
+        if world is not None and self.gauss_markov is not None:
+            raise ConfigError(
+                "CW filter: the world time update cannot be combined with Gauss-Markov "
+                "model compensation"
+            )
+        self.world = world
+        self.chief_state = np.full(6, np.nan)  # in the world's frame, with ``world``
         self._H = _POSITION_H  # H of the last innovation, used by its correction
+
+    def _on_initialize(self) -> None:
+        if self.world is not None:
+            self.chief_state = self.world.chief_state(self.t_s)
 
     def _propagate(self, t_new_s: float) -> None:
         dt = t_new_s - self.t_s
+        if self.world is not None:
+            Q = self.process_q(dt)  # from the state at the start of the step
+            chief_new = self.world.chief_state(t_new_s)
+            x, Phi = self.world.transition(self.x, dt, self.chief_state, chief_new)
+            P = Phi @ self.P @ Phi.T + Q
+            self.x, self.P, self.chief_state = x, 0.5 * (P + P.T), chief_new
+            return
         gm = self.gauss_markov
         if gm is not None:  # the augmented [r, v, a_u] system (rvops.estimation.gauss_markov)
             Phi9, Q9 = gm.step(self.mean_motion_rad_s, dt, self.x)

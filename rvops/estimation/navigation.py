@@ -22,8 +22,13 @@ from rvops.estimation.base import (
     SequentialFilter,
 )
 from rvops.estimation.process_noise import ModelCompensation, ProcessNoise
+from rvops.estimation.world_dynamics import WorldPropagation
 
 FilterKind = Literal["kf", "ukf"]
+# "model": the filter propagates with its own dynamics (CW, two-body + J2); "world": with the
+# pass's world dynamics (rvops.estimation.world_dynamics; docs/filters.md)
+TimeUpdate = Literal["model", "world"]
+TIME_UPDATES: tuple[TimeUpdate, ...] = ("model", "world")
 UKF_DYNAMICS = Dynamics("nonlinear", j2=True)  # J2UnscentedFilter's model (no drag)
 
 
@@ -41,10 +46,19 @@ def process_noise_for(
     q_m2_s3: float | None = None,
     unmodelled_accel_mps2: ArrayLike = (0.0, 0.0, 0.0),
     model_compensation: ModelCompensation = "white",
+    time_update: TimeUpdate = "model",
 ) -> ProcessNoise:
     """A fixed PSD ``q_m2_s3`` on every axis, or (None) the budget of ``kind`` in ``world``
     plus the configured ``unmodelled_accel_mps2`` (3,) RMS per RIC axis, as white noise or
-    as Gauss-Markov acceleration states (``model_compensation``, docs/filters.md)."""
+    as Gauss-Markov acceleration states (``model_compensation``, docs/filters.md). With the
+    ``world`` time update the filter's model is the world itself: its budget is zero and only
+    ``unmodelled_accel_mps2`` remains."""
+    _check_time_update(time_update)
+    if time_update == "world" and model_compensation != "white":
+        raise ConfigError(
+            f"navigation filter: model_compensation {model_compensation!r} cannot be combined "
+            "with the world time update (its budget is zero)"
+        )
     if q_m2_s3 is not None:
         if model_compensation != "white":
             raise ConfigError(
@@ -52,7 +66,7 @@ def process_noise_for(
                 "acceleration budget; it cannot be used with a fixed q_m2_s3"
             )
         return ProcessNoise(q_m2_s3)
-    model = filter_dynamics(kind)
+    model = filter_dynamics(kind) if time_update == "model" else world
     budget = acceleration_budget(chief, world, model, unmodelled_accel_mps2)
     return ProcessNoise(budget=budget, compensation=model_compensation)
 
@@ -67,12 +81,15 @@ def make_navigation_filter(
     gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
     initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
     model_compensation: ModelCompensation = "white",
+    time_update: TimeUpdate = "model",
 ) -> SequentialFilter:
     """CWKalmanFilter (``kf``) or J2UnscentedFilter (``ukf``) about ``chief`` with the process
-    noise of ``process_noise_for``."""
+    noise of ``process_noise_for``; ``time_update = "world"``: the filter propagates through
+    ``world`` (an extended KF, or the UKF's sigma points in the world's dynamics)."""
     noise = process_noise_for(
-        kind, chief, world, q_m2_s3, unmodelled_accel_mps2, model_compensation
+        kind, chief, world, q_m2_s3, unmodelled_accel_mps2, model_compensation, time_update
     )
+    propagation = WorldPropagation(chief, world) if time_update == "world" else None
     if kind == "kf":
         from rvops.estimation.kalman import CWKalmanFilter
 
@@ -81,6 +98,7 @@ def make_navigation_filter(
             gate_probability=gate_probability,
             initial_velocity_sigma_mps=initial_velocity_sigma_mps,
             process_noise=noise,
+            world=propagation,
         )
     from rvops.estimation.ukf import J2UnscentedFilter
 
@@ -89,4 +107,12 @@ def make_navigation_filter(
         gate_probability=gate_probability,
         initial_velocity_sigma_mps=initial_velocity_sigma_mps,
         process_noise=noise,
+        world=propagation,
     )
+
+
+def _check_time_update(time_update: str) -> None:
+    if time_update not in TIME_UPDATES:
+        raise ConfigError(
+            f"navigation filter: time_update must be one of {TIME_UPDATES}, got {time_update!r}"
+        )

@@ -193,6 +193,8 @@ class ProcessNoise:
             return white_acceleration_q(mean_motion_rad_s, dt_s, self.psd_m2_s3)
         interval = fix_interval_s if np.isfinite(fix_interval_s) else dt_s
         sigma = self.budget_sigma(x, t_s, fix_variance_m2, interval)
+        if not sigma.any():  # nothing unmodelled (e.g. the world's budget against itself)
+            return white_acceleration_q(mean_motion_rad_s, dt_s, self.psd_m2_s3)
         q = self.psd_m2_s3 + equivalent_psd(sigma, fix_variance_m2, interval)
         return white_acceleration_q(mean_motion_rad_s, dt_s, q) + constant_acceleration_q(
             mean_motion_rad_s, dt_s, sigma

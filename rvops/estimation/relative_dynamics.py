@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rvops.bodies import Body
-from rvops.dynamics.orbit import acceleration
+from rvops.dynamics.orbit import DragModel, acceleration
 
 DEFAULT_MAX_STEP_S = 20.0
 
@@ -46,11 +46,19 @@ def _derivative(
     j2: bool,
     extra: DecayingAcceleration | None = None,
     t_s: float = 0.0,
+    drag: DragModel | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Time derivative of the chief state c (6,) and the differences d (K, 6) (``extra``:
-    the deputies' additional acceleration, at ``t_s`` since its start)."""
+    the deputies' additional acceleration, at ``t_s`` since its start; ``drag``: the
+    exponential-atmosphere drag of the chief and the deputies, rvops.dynamics.orbit)."""
     r = np.concatenate([c[None, :3], c[None, :3] + d[:, :3]])
-    acc = acceleration(body, r, None, j2)
+    if drag is None:
+        acc = acceleration(body, r, None, j2)
+    else:
+        v = np.concatenate([c[None, 3:], c[None, 3:] + d[:, 3:]])
+        bc = np.full(len(r), drag.ballistic_coeff_deputy_m2_kg)
+        bc[0] = drag.ballistic_coeff_chief_m2_kg
+        acc = acceleration(body, r, v, j2, drag, bc)
     dc = np.concatenate([c[3:], acc[0]])
     diff = acc[1:] - acc[0]
     if extra is not None:
@@ -67,24 +75,35 @@ def rk4_encke(
     j2: bool,
     max_step_s: float = DEFAULT_MAX_STEP_S,
     extra: DecayingAcceleration | None = None,
+    drag: DragModel | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Chief state (6,) and inertial differences (K, 6) after ``dt_s`` seconds (RK4, module doc);
-    ``extra``: an additional acceleration of the deputies."""
+    ``extra``: an additional acceleration of the deputies; ``drag``: with atmospheric drag."""
     n_steps = max(1, int(np.ceil(abs(dt_s) / max_step_s)))
     h = dt_s / n_steps
     for k in range(n_steps):
         t = k * h
-        k1c, k1d = _derivative(body, c, d, j2, extra, t)
-        k2c, k2d = _derivative(body, c + 0.5 * h * k1c, d + 0.5 * h * k1d, j2, extra, t + 0.5 * h)
-        k3c, k3d = _derivative(body, c + 0.5 * h * k2c, d + 0.5 * h * k2d, j2, extra, t + 0.5 * h)
-        k4c, k4d = _derivative(body, c + h * k3c, d + h * k3d, j2, extra, t + h)
+        k1c, k1d = _derivative(body, c, d, j2, extra, t, drag)
+        k2c, k2d = _derivative(
+            body, c + 0.5 * h * k1c, d + 0.5 * h * k1d, j2, extra, t + 0.5 * h, drag
+        )
+        k3c, k3d = _derivative(
+            body, c + 0.5 * h * k2c, d + 0.5 * h * k2d, j2, extra, t + 0.5 * h, drag
+        )
+        k4c, k4d = _derivative(body, c + h * k3c, d + h * k3d, j2, extra, t + h, drag)
         c = c + (h / 6.0) * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
         d = d + (h / 6.0) * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
     return c, d
 
 
-def chief_frame_accel(body: Body, chief_state: np.ndarray, j2: bool) -> np.ndarray | None:
-    """The chief's acceleration for the RIC frame rate (None without J2: Keplerian frame)."""
+def chief_frame_accel(
+    body: Body, chief_state: np.ndarray, j2: bool, drag: DragModel | None = None
+) -> np.ndarray | None:
+    """The chief's acceleration for the RIC frame rate (None without J2 or drag: Keplerian
+    frame)."""
+    if drag is not None:
+        r, v = chief_state[..., :3], chief_state[..., 3:]
+        return acceleration(body, r, v, j2, drag, drag.ballistic_coeff_chief_m2_kg)
     if not j2:
         return None
     return acceleration(body, chief_state[..., :3], None, True)
@@ -99,18 +118,20 @@ def propagate_relative_states(
     j2: bool = True,
     max_step_s: float = DEFAULT_MAX_STEP_S,
     extra: DecayingAcceleration | None = None,
+    drag: DragModel | None = None,
 ) -> np.ndarray:
     """Relative RIC states (K, 6) after ``dt_s`` s of RIC states ``rel_ric`` (K, 6) at t0.
 
     ``chief_t0`` / ``chief_t1`` (6,) are the chief's inertial states at t0 and t0 + dt (from an
-    accurate reference, e.g. ``orbit.chief_state_at``) defining the RIC frames at both ends;
-    ``extra``: an additional acceleration of each deputy (unmodelled-acceleration states).
+    accurate reference, e.g. ``orbit.chief_state_at``, with the same ``j2`` and ``drag``)
+    defining the RIC frames at both ends; ``extra``: an additional acceleration of each deputy
+    (unmodelled-acceleration states); ``drag``: the chief and the deputies feel drag.
     """
     rel_ric = np.asarray(rel_ric, dtype=float)
     chief_t0, chief_t1 = np.asarray(chief_t0, float), np.asarray(chief_t1, float)
-    d0 = ric_to_delta(rel_ric, *chief_frame(body, chief_t0, j2))
-    _, d1 = rk4_encke(body, chief_t0, d0, dt_s, j2, max_step_s, extra)
-    return delta_to_ric(d1, *chief_frame(body, chief_t1, j2))
+    d0 = ric_to_delta(rel_ric, *chief_frame(body, chief_t0, j2, drag))
+    _, d1 = rk4_encke(body, chief_t0, d0, dt_s, j2, max_step_s, extra, drag)
+    return delta_to_ric(d1, *chief_frame(body, chief_t1, j2, drag))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -127,7 +148,9 @@ def ric_rotation(chief_state: np.ndarray) -> np.ndarray:
     return np.stack([x_hat, _cross(z_hat, x_hat), z_hat])
 
 
-def chief_frame(body: Body, chief_state: np.ndarray, j2: bool) -> tuple[np.ndarray, np.ndarray]:
+def chief_frame(
+    body: Body, chief_state: np.ndarray, j2: bool, drag: DragModel | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """RIC rotation C (3, 3) (rows = axes) and the transpose of the skew matrix of the frame
     rate w = [r a_h / h, 0, h / r^2], so that cross(w, rho) = rho @ Wt.
 
@@ -139,7 +162,7 @@ def chief_frame(body: Body, chief_state: np.ndarray, j2: bool) -> tuple[np.ndarr
     rn, hn = np.sqrt(r @ r), np.sqrt(h @ h)
     z_hat = h / hn
     C = ric_rotation(chief_state)
-    acc = chief_frame_accel(body, chief_state, j2)
+    acc = chief_frame_accel(body, chief_state, j2, drag)
     w = np.array([0.0 if acc is None else rn * (z_hat @ acc) / hn, 0.0, hn / rn**2])
     Wt = np.array([[0.0, w[2], -w[1]], [-w[2], 0.0, w[0]], [w[1], -w[0], 0.0]])
     return C, Wt

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike
 
 from rvops.bodies import ChiefOrbit
 from rvops.dynamics.orbit import chief_state_at
+from rvops.errors import ConfigError
 from rvops.estimation.base import (
     DEFAULT_GATE_PROBABILITY,
     DEFAULT_Q_M2_S3,
@@ -45,6 +46,7 @@ from rvops.estimation.relative_dynamics import (
     DecayingAcceleration,
     propagate_relative_states,
 )
+from rvops.estimation.world_dynamics import WorldPropagation
 from rvops.linalg import sigma_points, sigma_weights, unscented_moments
 
 DEFAULT_ALPHA = 1.0
@@ -56,7 +58,9 @@ class J2UnscentedFilter(SequentialFilter):
     """UKF on the nonlinear relative motion about ``chief`` (two-body + J2 if ``j2``).
 
     Same interface as CWKalmanFilter (rvops.estimation.base). ``alpha``, ``beta``, ``kappa``:
-    sigma-point scaling (module doc); ``max_step_s``: RK4 step bound of the time update.
+    sigma-point scaling (module doc); ``max_step_s``: RK4 step bound of the time update;
+    ``world``: propagate the sigma points through the pass's world dynamics
+    (rvops.estimation.world_dynamics) instead of the filter's own two-body [+ J2].
     """
 
     def __init__(
@@ -72,6 +76,7 @@ class J2UnscentedFilter(SequentialFilter):
         j2: bool = True,
         max_step_s: float = DEFAULT_MAX_STEP_S,
         process_noise: ProcessNoise | None = None,
+        world: WorldPropagation | None = None,
     ) -> None:
         super().__init__(
             q_m2_s3,
@@ -87,10 +92,20 @@ class J2UnscentedFilter(SequentialFilter):
         self.lam, self.Wm, self.Wc = sigma_weights(6, alpha, beta, kappa)
         # the time update of the augmented [r, v, a_u] state (model compensation) has 19 points
         self.lam9, self.Wm9, self.Wc9 = sigma_weights(9, alpha, beta, kappa)
+        if world is not None and self.gauss_markov is not None:
+            raise ConfigError(
+                "UKF: the world time update cannot be combined with Gauss-Markov model compensation"
+            )
+        self.world = world
         self.chief_state = np.full(6, np.nan)
 
+    def _chief_state_at(self, t_s: float) -> np.ndarray:
+        if self.world is not None:
+            return self.world.chief_state(t_s)
+        return chief_state_at(self.chief, t_s, self.j2)
+
     def _on_initialize(self) -> None:
-        self.chief_state = chief_state_at(self.chief, self.t_s, self.j2)
+        self.chief_state = self._chief_state_at(self.t_s)
 
     def _propagate(self, t_new_s: float) -> None:
         if self.gauss_markov is not None:
@@ -99,10 +114,13 @@ class J2UnscentedFilter(SequentialFilter):
         dt = t_new_s - self.t_s
         Q = self.process_q(dt)  # from the state at the start of the step
         X = sigma_points(self.x, self.P, self.lam, f"UKF at t={self.t_s} s")
-        chief_new = chief_state_at(self.chief, t_new_s, self.j2)
-        Y = propagate_relative_states(
-            self.chief.body, self.chief_state, chief_new, X, dt, self.j2, self.max_step_s
-        )
+        chief_new = self._chief_state_at(t_new_s)
+        if self.world is not None:
+            Y = self.world.propagate(X, dt, self.chief_state, chief_new)
+        else:
+            Y = propagate_relative_states(
+                self.chief.body, self.chief_state, chief_new, X, dt, self.j2, self.max_step_s
+            )
         x, P = unscented_moments(Y, self.Wm, self.Wc)
         P = P + Q  # additive process noise
         self.x, self.P = x, 0.5 * (P + P.T)

@@ -45,6 +45,8 @@ from rvops.safety.ellipsoid import K_3SIGMA_3D
 DETECT_MANEUVERS = ("auto", "on", "off")
 # rvops.estimation.process_noise.MODEL_COMPENSATIONS (written out: see the navigation defaults)
 MODEL_COMPENSATIONS = ("white", "gauss_markov")
+# rvops.estimation.navigation.TIME_UPDATES (written out, as above)
+TIME_UPDATES = ("model", "world")
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,9 @@ class AnalysisConfig:
     # how the filter carries that budget: white acceleration noise, or gauss_markov: three
     # estimated first-order Gauss-Markov acceleration states (docs/filters.md, "Process noise")
     model_compensation: str = "white"
+    # the filter's time update: "model" (its own dynamics: CW, two-body + J2) or "world" (the
+    # pass's world dynamics; docs/filters.md, "World time update")
+    time_update: str = "model"
     # filter's velocity prior (1 sigma per axis) at the first fix: diffuse by default, so the
     # velocity comes from the first fixes (docs/filters.md, "Initialisation")
     initial_velocity_sigma_mps: float = 1.0
@@ -132,6 +137,11 @@ class AnalysisConfig:
             raise ConfigError(
                 f"model_compensation: {self.model_compensation!r} estimates the acceleration "
                 "budget's accelerations; it cannot be used with a fixed q_m2_s3"
+            )
+        if self.model_compensation != "white" and self.time_update == "world":
+            raise ConfigError(
+                f"model_compensation: {self.model_compensation!r} cannot be combined with "
+                "time_update = 'world' (the world's budget against itself is zero)"
             )
 
     def as_dict(self) -> dict[str, Any]:
@@ -229,6 +239,7 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
     "q_m2_s3": ("filter", _optional(partial(expect_number, low=0.0))),
     "unmodelled_accel_mps2": ("filter", _nonnegative_triple),
     "model_compensation": ("filter", partial(expect_string, choices=MODEL_COMPENSATIONS)),
+    "time_update": ("filter", partial(expect_string, choices=TIME_UPDATES)),
     "initial_velocity_sigma_mps": ("filter", _POSITIVE),
     "topic": ("ros2", _optional(partial(expect_string, nonempty=True))),
     "frame": ("ros2", _optional(partial(expect_string, choices=("RIC", "LVLH")))),

@@ -64,6 +64,7 @@ def make_filter(model: str, chief, cfg: AnalysisConfig, world=None):
         gate_probability=cfg.gate_probability,
         initial_velocity_sigma_mps=cfg.initial_velocity_sigma_mps,
         model_compensation=cfg.model_compensation,
+        time_update=cfg.time_update,
     )
 
 

@@ -126,6 +126,14 @@ central_body = "mars"
             '[filter]\nmodel_compensation = "gauss_markov"\nq_m2_s3 = 1e-12',
             r"model_compensation: 'gauss_markov' .* cannot be used with a fixed q_m2_s3",
         ),
+        (
+            '[filter]\ntime_update = "sideways"',
+            r'\[filter\] time_update: expected one of "model", "world", got "sideways"',
+        ),
+        (
+            '[filter]\ntime_update = "world"\nmodel_compensation = "gauss_markov"',
+            r"model_compensation: 'gauss_markov' cannot be combined with time_update = 'world'",
+        ),
     ],
 )
 def test_bad_config_is_one_line_config_error(tmp_path, text, match):
@@ -204,3 +212,22 @@ def test_model_compensation_round_trips_and_reaches_the_filter(tmp_path):
     assert make_filter("simplified", chief, cfg).gauss_markov is not None
     assert make_filter("hifi", chief, cfg).gauss_markov is not None
     assert make_filter("hifi", chief, AnalysisConfig()).gauss_markov is None
+
+
+def test_time_update_round_trips_and_reaches_the_filter(tmp_path):
+    from rvops.bodies import MARS, ChiefOrbit
+    from rvops.estimation.acceleration_budget import CW
+    from rvops.estimation.navigation import TIME_UPDATES
+    from rvops.replay.config import TIME_UPDATES as CONFIG_CHOICES
+    from rvops.replay.stages import make_filter
+
+    assert CONFIG_CHOICES == TIME_UPDATES
+    cfg = load_config(write(tmp_path, '[filter]\ntime_update = "world"'))
+    assert cfg.time_update == "world"
+    assert AnalysisConfig(**cfg.as_dict()) == cfg
+    chief = ChiefOrbit.circular(MARS, 479e3)
+    for model in ("simplified", "hifi"):
+        f = make_filter(model, chief, cfg, CW)
+        assert f.world is not None
+        assert f.world.world == CW
+        assert make_filter(model, chief, AnalysisConfig(time_update="model"), CW).world is None
