@@ -44,3 +44,16 @@ def test_a_fixed_q_of_1e_12_is_not_consistent(scenario):
     s = nees_study(scenario, SEEDS, models=("simplified",), config=fixed)["simplified"]
     assert s.overall.fraction_inside < FIXED_Q_MAX_FRACTION, s.overall
     assert s.phases[0].mean_nees > MEAN_NEES[1], s.phases[0]  # the hold: 14 measured
+
+
+@pytest.mark.slow
+def test_world_time_update_makes_the_ukf_consistent_in_an_hcw_world():
+    # safety_circle_hold: an HCW world, so the UKF's own J2 dynamics are the wrong model; seeds
+    # 0-7 measured: own model 76 % in band, world time update 98 % (mean NEES 5.5 / 6.1)
+    circle = load_scenario(SCENARIOS / "safety_circle_hold.toml")
+    world = AnalysisConfig(time_update="world")
+    s = nees_study(circle, SEEDS, models=("hifi",), config=world)["hifi"]
+    assert s.worst_fraction >= MIN_FRACTION, s.overall
+    assert MEAN_NEES[0] < s.overall.mean_nees < MEAN_NEES[1], s.overall
+    own = nees_study(circle, SEEDS, models=("hifi",))["hifi"]
+    assert own.worst_fraction < MIN_FRACTION, own.overall
