@@ -193,3 +193,17 @@ def test_bad_time_update_is_a_config_error():
         AnalysisConfig(time_update="sideways")
     with pytest.raises(ConfigError, match="cannot be combined with time_update = 'world'"):
         AnalysisConfig(time_update="world", model_compensation="gauss_markov")
+
+
+@pytest.mark.parametrize(("kind", "world"), [("ukf", MARS_WORLD), ("kf", CW)])
+def test_in_the_world_of_its_own_model_the_world_update_is_the_filters_own(kind, world):
+    # the UKF in a two-body + J2 world without drag, the CW KF in an HCW world: same predictions
+    P0 = np.diag([1.0, 2.0, 3.0, 1e-4, 2e-4, 3e-4])
+    out = []
+    for time_update in ("model", "world"):
+        f = make_navigation_filter(kind, MARS_CHIEF, world, time_update=time_update)
+        f.initialize(300.0, STATES[1], P0)
+        f.predict(900.0)
+        out.append((f.x, f.P))
+    np.testing.assert_allclose(out[1][0], out[0][0], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(out[1][1], out[0][1], rtol=1e-9, atol=1e-15)
