@@ -47,7 +47,7 @@ from numpy.typing import ArrayLike
 
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
-from rvops.safety.sphere_bounds import max_eig_sym3, surface_dual
+from rvops.safety.sphere_bounds import inward_speed_bound, max_eig_sym3, slab_area, surface_dual
 
 # Eigenvalues of A clipped below (CLIP_FRACTION R)^2, as CARA clips at (Fclip HBR)^2 with
 # Fclip = 1e-4 (Pc3D_Hall.m, CovRemEigValClip): a rank-deficient position covariance is a
@@ -62,6 +62,8 @@ PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
 _THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
 _PSI_WIDTHS = (-6.0, -2.5, -1.0, 0.0, 1.0, 2.5, 6.0)
 _PERIODIC_BELOW = 3.0  # blob radius / tangential sigma below which psi is periodic
+# Mahalanobis^2 above the surface gap at which ``_local_bound`` splits the sphere into shells
+_SHELLS = 0.5 * np.arange(1.0, 15.0) ** 2
 
 
 def _clenshaw_curtis(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -201,29 +203,87 @@ def _bound(
     return np.exp(log_c - 0.5 * gap2), log_c
 
 
+def _local_bound(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, gap2: np.ndarray, t: np.ndarray, loose: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """A rate bound <= ``loose`` (``_bound``'s) from shells of the density around its peak.
+
+    With the dual multiplier t of the surface gap (``sphere_bounds.surface_dual``), on the
+    sphere q(x) = (x - m)^T Lambda^-1 (x - m) equals the Lagrangian q(x) + t (|x|^2 - R^2) =
+    g(t) + (x - x_t)^T D (x - x_t), D = Lambda^-1 + t I, x_t = m / (1 + t lambda) (exact).
+    So the shell gap2 + K_(k-1) < q <= gap2 + K_k lies in the ellipsoid (x - x_t)^T D
+    (x - x_t) <= K_k + (gap2 - g), where the density is <= exp(-K_(k-1) / 2) of its bound in
+    ``_bound``, the conditional mean of u.v (u = x / R), (x^T (mv - Q1 m) + x^T Q1 x) / R, is
+    at least its value at x_t minus the linear and quadratic terms' largest change over the
+    ellipsoid, nu is at most ``inward_speed_bound`` of that and lambda_max(Q2) (nu decreases in
+    the mean and grows with the variance), and the area is at most that of the ellipsoid's
+    slab along each axis (``slab_area``). Beyond the last shell: loose exp(-K_last / 2).
+    """
+    D = 1.0 / lam + t[:, None]
+    ok = np.all(D > 0, axis=1)
+    D = np.where(ok[:, None], D, 1.0)
+    dh = 1.0 / np.sqrt(D)
+    x_t = m / (1.0 + t[:, None] * lam)
+    g = t * (np.sum(m * m / (1.0 + t[:, None] * lam), 1) - r**2)
+    extra = np.maximum(gap2 - g, 0.0) + 1e-9 * (np.abs(g) + gap2 + 1.0)
+    b = mv - np.einsum("nij,nj->ni", Q1, m)
+    q1x = np.einsum("nij,nj->ni", Q1, x_t)
+    grad = b + q1x + np.einsum("nji,nj->ni", Q1, x_t)  # of x^T b + x^T Q1 x at x_t
+    mu0 = (np.sum(x_t * b, 1) + np.sum(x_t * q1x, 1)) / r
+    S = 0.5 * (Q1 + np.swapaxes(Q1, -1, -2)) * dh[:, :, None] * dh[:, None, :]
+    c_quad = np.maximum(np.maximum(max_eig_sym3(S), max_eig_sym3(-S)), 0.0) / r
+    c_lin = np.linalg.norm(dh * grad, axis=1) / r
+    s2_max = np.maximum(max_eig_sym3(Q2), 0.0)
+    q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
+    nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + np.sqrt(s2_max)
+    k_eff = _SHELLS[None, :] + extra[:, None]  # (N, K)
+    z = np.sqrt(k_eff)
+    mu_lo = mu0[:, None] - z * c_lin[:, None] - k_eff * c_quad[:, None]
+    nu = np.minimum(inward_speed_bound(mu_lo, s2_max[:, None]), nu_max[:, None])
+    half = z[:, :, None] * dh[:, None, :]  # (N, K, 3)
+    area = np.min(slab_area(x_t[:, None, :] - half, x_t[:, None, :] + half, r[:, None, None]), 2)
+    sphere = 4.0 * np.pi * r**2
+    inner_k = np.exp(-0.5 * np.r_[0.0, _SHELLS[:-1]]) * np.minimum(area, sphere[:, None]) * nu
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = inner_k.sum(1) / (sphere * nu_max) + np.exp(-0.5 * _SHELLS[-1])
+    factor = np.where(ok & np.isfinite(factor), factor * (1.0 + 1e-9), 1.0)
+    return loose * np.minimum(factor, 1.0)
+
+
 def rate_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike) -> np.ndarray:
-    """A rigorous upper bound on the entry rate (...): area x peak surface density x max nu."""
+    """A rigorous upper bound on the entry rate (...): area x peak surface density x max nu,
+    localised (``_local_bound``)."""
     mean, cov, r, shape = _check(mean, cov, radius_m)
     blocks, _ = principal_blocks(mean, cov, r)
-    return _bound(*blocks, r, surface_gap_squared(blocks.m, blocks.lam, r))[0].reshape(shape)
+    gap2, t = surface_dual(blocks.m, blocks.lam, r)
+    loose = _bound(*blocks, r, gap2)[0]
+    return _local_bound(*blocks, r, gap2, t, loose).reshape(shape)
 
 
 def screened_rate(
     mean: ArrayLike, cov: ArrayLike, radius_m: float, floor_rate: float
 ) -> dict[str, np.ndarray]:
-    """The entry rate where its bound reaches ``floor_rate`` (0 elsewhere), for N flat cases,
-    with what an adaptive time integration needs: ``rate``, ``err``, ``pruned`` (bound below
-    the floor), ``gap2`` (surface gap), ``log_c`` (bound = exp(log_c - gap2 / 2)), and the
-    position covariance's ``lam`` (N, 3) and axes ``V`` (N, 3, 3)."""
+    """The entry rate where its bounds reach ``floor_rate`` (0 elsewhere), for N flat cases,
+    with what an adaptive time integration needs: ``rate``, ``err``, ``pruned`` (the closed-
+    form bound of ``_bound`` below the floor), ``gap2`` (surface gap), ``log_c`` (that bound
+    = exp(log_c - gap2 / 2)), and the position covariance's ``lam`` (N, 3) and axes ``V``
+    (N, 3, 3). Where only the localised bound (``_local_bound``) is below the floor the rate
+    is 0 too, but the point is not ``pruned``: its closed-form bound is what the
+    integration's test for crossings between points extrapolates."""
     mean, cov, r, _ = _check(mean, cov, radius_m)
     (lam, m, mv, Q1, Q2), V = principal_blocks(mean, cov, r)
-    gap2 = surface_gap_squared(m, lam, r)
+    gap2, t = surface_dual(m, lam, r)
     bound, log_c = _bound(lam, m, mv, Q1, Q2, r, gap2)
     live = (bound >= floor_rate) & (r > 0)
+    idx = np.nonzero(live)[0]
+    if idx.size:
+        sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx], gap2[idx], t[idx])
+        idx = idx[_local_bound(*sub, bound[idx]) >= floor_rate]
     rate, err = np.zeros(r.size), np.zeros(r.size)
-    if np.any(live):
-        blocks = Blocks(lam[live], m[live], mv[live], Q1[live], Q2[live])
-        rate[live], err[live] = _rate(blocks, r[live], gap2[live])
+    if idx.size:
+        blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
+        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx])
     return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
             "lam": lam, "V": V}  # fmt: skip
 

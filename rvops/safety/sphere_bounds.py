@@ -16,11 +16,18 @@ whatever t the iteration stops at, g(t) is a valid lower bound.
 trigonometric closed form (Smith, "Eigenvalues of a symmetric 3x3 matrix", CACM 4(4) 1961):
 lambda_max = q + 2 p cos(arccos(r) / 3), q = tr/3, p^2 = |M - qI|_F^2 / 6, r = det((M - qI)/p)/2,
 plus a margin covering the rounding of r (see the function).
+
+``inward_speed_bound``: an upper bound on E[(-X)^+] for X ~ N(mean, var) (Coppola 2012a eq. 37),
+through Gordon's inequality on the Mills ratio where the closed form cancels.
+
+``slab_area``: the area of the sphere |x| = R inside a slab lo <= x_i <= hi, 2 pi R (hi - lo)
+clipped to [-R, R] (Archimedes' hat-box theorem).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import erfc
 
 _DUAL_ITERATIONS = 60  # bisection alone halves the bracket 60 times; Newton ends in ~5-8
 _EDGE = 2.0**-40  # closest approach to the dual domain's edge t = -1 / lam_max, relative
@@ -112,3 +119,26 @@ def max_eig_sym3(M: np.ndarray) -> np.ndarray:
     r = np.clip(0.5 * det, -1.0, 1.0)
     b_max = np.minimum(2.0 * np.cos(np.arccos(r) / 3.0) + 1e-6, 2.0)
     return q + p * b_max + 1e-12 * (np.abs(q) + p)
+
+
+def inward_speed_bound(mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """An upper bound on E[(-X)^+] = s [phi(k) - k Phi(-k)], k = mean / s, X ~ N(mean, s^2).
+
+    For k > 0 the bracket cancels; Gordon's inequality Phi(-k) / phi(k) >= k / (k^2 + 1)
+    (Gordon, Ann. Math. Stat. 12, 1941) bounds it by phi(k) / (k^2 + 1), tight as k grows; the
+    closed form with a rounding margin of 1e-12 phi(k) is used where it is smaller. s = 0 gives
+    max(-mean, 0) (Coppola eq. 39).
+    """
+    s = np.sqrt(np.maximum(var, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        k = np.where(s > 0, mean / np.where(s > 0, s, 1.0), 0.0)
+        phi = np.exp(-0.5 * k * k) / np.sqrt(2.0 * np.pi)
+        closed = phi - 0.5 * k * erfc(k / np.sqrt(2.0)) + 1e-12 * phi
+        bracket = np.where(k > 0, np.minimum(closed, phi / (k * k + 1.0)), closed)
+    return np.where(s > 0, s * bracket * (1.0 + 1e-12), np.maximum(-mean, 0.0))
+
+
+def slab_area(lo: np.ndarray, hi: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """The area of the sphere |x| = R between the planes x_i = lo and x_i = hi (any axis i)."""
+    width = np.clip(hi, -radius_m, radius_m) - np.clip(lo, -radius_m, radius_m)
+    return 2.0 * np.pi * radius_m * np.maximum(width, 0.0)

@@ -156,9 +156,51 @@ def test_bound_is_above_the_rate_and_screening_prunes_only_below_the_floor():
     assert np.all(bound >= rate)
     floor = np.quantile(bound, 0.5)
     sr = screened_rate(mean, cov, 2.0, floor)
-    assert np.array_equal(sr["pruned"], bound < floor)
-    np.testing.assert_array_equal(sr["rate"][~sr["pruned"]], rate[~sr["pruned"]])
-    assert np.all(rate[sr["pruned"]] < floor)
+    integrated = bound >= floor
+    assert not np.any(sr["pruned"] & integrated)  # pruned: the closed-form bound, >= ours
+    np.testing.assert_array_equal(sr["rate"][integrated], rate[integrated])
+    assert np.all(sr["rate"][~integrated] == 0.0)
+    assert np.all(rate[~integrated] < floor)
+
+
+# The localised bound against the brute-force quadrature: the reference is good to ~1e-13
+# relative on these cases (see BRUTE_REL), so the bound must not fall below it by more than
+# 1e-6. Cases: receding and approaching drifts, flat and needle covariances, means inside.
+BOUND_CASES = [
+    # (sig_lo, sig_hi, offset, speed_sigma)
+    (0.005, 0.3, 2.5, 0.01),
+    (0.01, 2.0, 3.0, 0.001),
+    (0.05, 50.0, 3.0, 0.01),
+    (0.2, 3.0, 1.0, 0.02),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sig_lo", "sig_hi", "offset", "speed_sigma"), BOUND_CASES)
+def test_localised_bound_is_above_the_brute_force_rate(sig_lo, sig_hi, offset, speed_sigma):
+    rng = np.random.default_rng(int(1e3 * sig_lo) + 7)
+    for _ in range(3):
+        mean, cov = _random_case(rng, sig_lo, sig_hi, offset, speed_sigma)
+        reference = _brute_force(mean, cov, 2.0, n_theta=1000, n_psi=2000)
+        bound = rate_upper_bound(mean, cov, 2.0)
+        assert bound >= reference * (1 - 1e-6)
+
+
+def test_localised_bound_sees_a_receding_drift():
+    # 8 sigma outside the 2 m sphere, moving radially at 0.05 m/s outward or inward with 1 mm/s
+    # of velocity spread: the approaching state's rate is a real one, the receding state's is
+    # ~exp(-k^2 / 2) of it (k = 50). The closed-form bound (area x peak density x max speed)
+    # is the same for both; the localised one must separate them by many decades and still
+    # bound both rates.
+    cov = np.diag([0.25**2, 0.5**2, 0.5**2, 1e-3**2, 1e-3**2, 1e-3**2])
+    out = np.array([4.0, 0.0, 0.0, 0.05, 0.0, 0.0])
+    towards = out * np.array([1, 1, 1, -1, -1, -1])
+    rate_in = _brute_force(towards, cov, 2.0, n_theta=1000, n_psi=2000)
+    rate_out = _brute_force(out, cov, 2.0, n_theta=1000, n_psi=2000)
+    b_in, b_out = rate_upper_bound(np.stack([towards, out]), cov, 2.0)
+    assert b_in >= rate_in > 0
+    assert b_out >= rate_out
+    assert b_out < 1e-10 * rate_in
 
 
 def test_zero_radius_and_bad_input():

@@ -1,12 +1,14 @@
 """The entry-rate screen's bounds against independent computations: the surface gap (dual
 lower bound) against a direct minimisation over the sphere, the largest-eigenvalue bound
-against LAPACK's eigvalsh."""
+against LAPACK's eigvalsh, the inward-speed bound against numerical integration, the slab
+area against Monte Carlo on the sphere."""
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
 from scipy.optimize import minimize
 
-from rvops.safety.sphere_bounds import max_eig_sym3, surface_dual
+from rvops.safety.sphere_bounds import inward_speed_bound, max_eig_sym3, slab_area, surface_dual
 
 # The minimum of a quadratic over a sphere has no duality gap (S-lemma; the trust-region
 # subproblem), so the dual bound must also be tight; the polished primal minimum is good to
@@ -90,3 +92,38 @@ def test_largest_eigenvalue_bound_against_eigvalsh():
         spread = exact[:, -1] - exact[:, 0] + np.abs(exact).max(1)
         assert np.all(bound >= exact[:, -1])
         assert np.all(bound <= exact[:, -1] + 2e-6 * spread + 1e-300)
+
+
+def test_inward_speed_bound_against_numerical_integration():
+    # E[(-X)^+] = int_0^inf y N(y; -mean, s^2) dy by adaptive quadrature (relative error
+    # ~1e-12 here), over k = mean / s from -6 to 30 (where the closed form cancels)
+    for s in (1e-3, 0.7, 40.0):
+        for k in (-6.0, -1.0, 0.0, 0.5, 2.0, 7.9, 8.1, 15.0, 30.0):
+            mean = k * s
+
+            def f(y, mean=mean, s=s):
+                return y * np.exp(-0.5 * ((y + mean) / s) ** 2) / (s * np.sqrt(2 * np.pi))
+
+            lo = max(0.0, -mean - 12 * s)
+            exact = quad(f, lo, -mean + 12 * s if -mean > 0 else 40 * s / max(k, 1.0),
+                         epsabs=0, epsrel=1e-13, limit=200)[0]  # fmt: skip
+            bound = inward_speed_bound(np.array(mean), np.array(s * s))
+            assert bound >= exact * (1 - 1e-9)
+            assert bound <= exact * (1 + 1.0 / max(k, 1.0) ** 2) + 1e-300
+    assert inward_speed_bound(np.array(-0.3), np.array(0.0)) == pytest.approx(0.3)
+    assert inward_speed_bound(np.array(0.3), np.array(0.0)) == 0.0
+
+
+def test_slab_area_against_monte_carlo_on_the_sphere():
+    # the fraction of 10^6 uniform points on the sphere inside the slab: standard error
+    # sqrt(p (1 - p) / n) <= 5e-4; 5 standard errors allowed
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(1_000_000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    r = 1.7
+    for lo, hi in ((-0.3, 0.4), (1.2, 3.0), (-5.0, -1.0), (-2.0, 2.0), (0.5, 0.5001)):
+        p = np.mean((r * u[:, 1] >= lo) & (r * u[:, 1] <= hi))
+        area = slab_area(np.array(lo), np.array(hi), np.array(r))
+        assert area / (4 * np.pi * r**2) == pytest.approx(
+            p, abs=5 * np.sqrt(p * (1 - p) / 1e6) + 1e-6
+        )
