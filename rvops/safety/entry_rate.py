@@ -47,7 +47,12 @@ from numpy.typing import ArrayLike
 
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
-from rvops.safety.sphere_bounds import inward_speed_bound, max_eig_sym3, slab_area, surface_dual
+from rvops.safety.sphere_bounds import (
+    box_area_bound,
+    inward_speed_bound,
+    max_eig_sym3,
+    surface_dual,
+)
 
 # Eigenvalues of A clipped below (CLIP_FRACTION R)^2, as CARA clips at (Fclip HBR)^2 with
 # Fclip = 1e-4 (Pc3D_Hall.m, CovRemEigValClip): a rank-deficient position covariance is a
@@ -217,8 +222,8 @@ def _local_bound(
     ``_bound``, the conditional mean of u.v (u = x / R), (x^T (mv - Q1 m) + x^T Q1 x) / R, is
     at least its value at x_t minus the linear and quadratic terms' largest change over the
     ellipsoid, nu is at most ``inward_speed_bound`` of that and lambda_max(Q2) (nu decreases in
-    the mean and grows with the variance), and the area is at most that of the ellipsoid's
-    slab along each axis (``slab_area``). Beyond the last shell: loose exp(-K_last / 2).
+    the mean and grows with the variance), and the area is at most that of the sphere inside
+    the ellipsoid's bounding box (``box_area_bound``). Beyond the last shell: loose exp(-K_last / 2).
     """
     D = 1.0 / lam + t[:, None]
     ok = np.all(D > 0, axis=1)
@@ -242,7 +247,7 @@ def _local_bound(
     mu_lo = mu0[:, None] - z * c_lin[:, None] - k_eff * c_quad[:, None]
     nu = np.minimum(inward_speed_bound(mu_lo, s2_max[:, None]), nu_max[:, None])
     half = z[:, :, None] * dh[:, None, :]  # (N, K, 3)
-    area = np.min(slab_area(x_t[:, None, :] - half, x_t[:, None, :] + half, r[:, None, None]), 2)
+    area = box_area_bound(x_t[:, None, :] - half, x_t[:, None, :] + half, r[:, None])
     sphere = 4.0 * np.pi * r**2
     inner_k = np.exp(-0.5 * np.r_[0.0, _SHELLS[:-1]]) * np.minimum(area, sphere[:, None]) * nu
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -21,7 +21,9 @@ plus a margin covering the rounding of r (see the function).
 through Gordon's inequality on the Mills ratio where the closed form cancels.
 
 ``slab_area``: the area of the sphere |x| = R inside a slab lo <= x_i <= hi, 2 pi R (hi - lo)
-clipped to [-R, R] (Archimedes' hat-box theorem).
+clipped to [-R, R] (Archimedes' hat-box theorem). ``box_area_bound``: an upper bound on the
+sphere's area inside a box, the least of its three slabs' areas and of its projections onto
+the three coordinate planes.
 """
 
 from __future__ import annotations
@@ -142,3 +144,22 @@ def slab_area(lo: np.ndarray, hi: np.ndarray, radius_m: np.ndarray) -> np.ndarra
     """The area of the sphere |x| = R between the planes x_i = lo and x_i = hi (any axis i)."""
     width = np.clip(hi, -radius_m, radius_m) - np.clip(lo, -radius_m, radius_m)
     return 2.0 * np.pi * radius_m * np.maximum(width, 0.0)
+
+
+def box_area_bound(lo: np.ndarray, hi: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """An upper bound on the area of |x| = R inside the box lo <= x <= hi (..., 3).
+
+    Per axis i: the slab's area (``slab_area``), and, where the box's range along i excludes
+    0 (|x_i| >= h > 0 on it, so the part of the sphere inside lies on one hemisphere), its
+    projection onto the other two axes' plane: the hemisphere's area element is
+    R / |x_i| dx_j dx_l <= (R / h) dx_j dx_l over the box's (clipped) rectangle.
+    """
+    r = np.asarray(radius_m, dtype=float)[..., None]
+    slabs = slab_area(lo, hi, r)  # (..., 3)
+    width = slabs / (2.0 * np.pi * np.where(r > 0, r, 1.0))
+    h = np.where(lo > 0, lo, np.where(hi < 0, -hi, 0.0))
+    rect = np.stack([width[..., 1] * width[..., 2], width[..., 0] * width[..., 2],
+                     width[..., 0] * width[..., 1]], -1)  # fmt: skip
+    with np.errstate(divide="ignore", invalid="ignore"):
+        proj = np.where(h > 0, r * rect / np.where(h > 0, h, 1.0), np.inf)
+    return np.min(np.minimum(slabs, proj), -1)

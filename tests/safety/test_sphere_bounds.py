@@ -1,14 +1,20 @@
 """The entry-rate screen's bounds against independent computations: the surface gap (dual
 lower bound) against a direct minimisation over the sphere, the largest-eigenvalue bound
 against LAPACK's eigvalsh, the inward-speed bound against numerical integration, the slab
-area against Monte Carlo on the sphere."""
+and box areas against Monte Carlo on the sphere."""
 
 import numpy as np
 import pytest
 from scipy.integrate import quad
 from scipy.optimize import minimize
 
-from rvops.safety.sphere_bounds import inward_speed_bound, max_eig_sym3, slab_area, surface_dual
+from rvops.safety.sphere_bounds import (
+    box_area_bound,
+    inward_speed_bound,
+    max_eig_sym3,
+    slab_area,
+    surface_dual,
+)
 
 # The minimum of a quadratic over a sphere has no duality gap (S-lemma; the trust-region
 # subproblem), so the dual bound must also be tight; the polished primal minimum is good to
@@ -127,3 +133,28 @@ def test_slab_area_against_monte_carlo_on_the_sphere():
         assert area / (4 * np.pi * r**2) == pytest.approx(
             p, abs=5 * np.sqrt(p * (1 - p) / 1e6) + 1e-6
         )
+
+
+def test_box_area_bound_against_monte_carlo_on_the_sphere():
+    # as above (10^6 uniform points, 5 standard errors): the bound is never below the sampled
+    # area, and near the value where the box is a small patch facing one axis (the projection
+    # is then nearly exact) or a band (the slab is exact)
+    rng = np.random.default_rng(4)
+    u = rng.normal(size=(1_000_000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    r = 2.0
+    boxes = [  # (lo, hi, the largest bound / area allowed)
+        ([1.8, -0.2, -0.1], [2.5, 0.2, 0.1], 1.15),  # a patch around the x pole
+        ([-0.3, -3.0, -3.0], [0.3, 3.0, 3.0], 1.02),  # a band around the equator: the slab
+        ([-1.0, 0.5, -2.0], [1.0, 1.9, 2.0], 1e9),
+        ([0.2, 0.2, 0.2], [1.5, 1.5, 1.5], 1e9),
+        ([-2.0, -2.0, -2.0], [2.0, 2.0, 2.0], 1.02),  # the whole sphere
+    ]
+    for lo, hi, ratio in boxes:
+        lo, hi = np.array(lo), np.array(hi)
+        p = np.mean(np.all((r * u >= lo) & (r * u <= hi), axis=1))
+        area = 4 * np.pi * r**2 * p
+        se = 4 * np.pi * r**2 * np.sqrt(p * (1 - p) / 1e6)
+        bound = box_area_bound(lo, hi, np.array(r))
+        assert bound >= area - 5 * se
+        assert bound <= ratio * (area + 5 * se)
