@@ -66,33 +66,35 @@ def surface_dual(
         lo = np.where(outside, 0.0, edge)
         hi = np.where(outside, np.where(np.isfinite(far), far, 0.0), 0.0)
         t = np.where(outside, hi, edge)  # Newton from the right end (below)
-        slope = _g_and_slope(t, m2, lam, r2)[1]
-        active = np.nonzero(outside & (hi > 0) | ~outside & (slope > 0))[0]
+        _, slope, d_norm2 = _g_and_slope(t, m2, lam, r2)
+        idx = np.nonzero(outside & (hi > 0) | ~outside & (slope > 0))[0]
+        # the active cases' arrays, compressed as cases converge; the slope at each iterate
+        # serves both the bracket update and the next Newton step
+        act = [t[idx], lo[idx], hi[idx], m2[idx], lam[idx], r2[idx], slope[idx], d_norm2[idx]]
         for _ in range(_DUAL_ITERATIONS):
-            if active.size == 0:
+            if idx.size == 0:
                 break
-            t[active] = _newton_step(t[active], lo[active], hi[active], m2[active],
-                                     lam[active], r2[active])  # fmt: skip
-            ta, la, ha = t[active], lo[active], hi[active]
-            _, sl, _ = _g_and_slope(ta, m2[active], lam[active], r2[active])
-            lo[active] = np.where(sl > 0, ta, la)
-            hi[active] = np.where(sl > 0, ha, ta)
-            done = (np.abs(sl) <= _SLOPE_TOL * r2[active]) | (
-                hi[active] - lo[active] <= 1e-15 * np.maximum(np.abs(ta), 1e-300)
-            )
-            active = active[~done]
+            ta, la, ha, m2a, lama, r2a, sl, dn = act
+            ta = _newton_step(ta, la, ha, sl, dn, r2a)
+            _, sl, dn = _g_and_slope(ta, m2a, lama, r2a)
+            la, ha = np.where(sl > 0, ta, la), np.where(sl > 0, ha, ta)
+            t[idx] = ta
+            keep = ~((np.abs(sl) <= _SLOPE_TOL * r2a)
+                     | (ha - la <= 1e-15 * np.maximum(np.abs(ta), 1e-300)))  # fmt: skip
+            idx = idx[keep]
+            act = [x[keep] for x in (ta, la, ha, m2a, lama, r2a, sl, dn)]
         g = _g_and_slope(t, m2, lam, r2)[0]
     g = np.where(np.isfinite(g), g, 0.0)
     return np.maximum(g, 0.0) * (1.0 - _DUAL_MARGIN), t
 
 
 def _newton_step(
-    t: np.ndarray, lo: np.ndarray, hi: np.ndarray, m2: np.ndarray, lam: np.ndarray,
+    t: np.ndarray, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, d_norm2: np.ndarray,
     r2: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
     """One Newton step on phi(t) = 1/|x(t)| - 1/R (nearly linear in t, as for the
-    trust-region secular equation), bisecting (lo, hi) where it leaves the bracket."""
-    _, slope, d_norm2 = _g_and_slope(t, m2, lam, r2)
+    trust-region secular equation) from g'(t) and d|x|^2/dt at t (``_g_and_slope``),
+    bisecting (lo, hi) where it leaves the bracket."""
     norm = np.sqrt(np.maximum(slope + r2, 1e-300))
     new = t - (1.0 / norm - 1.0 / np.sqrt(r2)) * (-2.0 * norm**3 / d_norm2)
     ok = np.isfinite(new) & (new > lo) & (new < hi)
