@@ -47,7 +47,6 @@ from numpy.typing import ArrayLike
 
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
-from rvops.safety.invariants import ArcInvariants, pairs_to_cov
 from rvops.safety.sphere_bounds import (
     box_area_bound,
     inward_speed_bound,
@@ -68,9 +67,6 @@ PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
 _THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
 _PSI_WIDTHS = (-6.0, -2.5, -1.0, 0.0, 1.0, 2.5, 6.0)
 _PERIODIC_BELOW = 3.0  # blob radius / tangential sigma below which psi is periodic
-# the screen without the principal frame prunes where its gap >= QUICK_MARGIN x the gap at
-# which the rate bound reaches the floor + QUICK_OFFSET (``_quick_screen``)
-QUICK_MARGIN, QUICK_OFFSET = 2.0, 12.0
 # Mahalanobis^2 above the surface gap at which ``_local_bound`` splits the sphere into shells
 _SHELLS = 0.5 * np.arange(1.0, 15.0) ** 2
 
@@ -198,21 +194,6 @@ def _patch_sigmas(
     return sig[0], sig[1]
 
 
-def _max_speed(
-    mv_norm: np.ndarray, m_norm: np.ndarray, q1_norm: np.ndarray, s2_max: np.ndarray,
-    r: np.ndarray,
-) -> np.ndarray:  # fmt: skip
-    """An upper bound on nu over the sphere: |mv| + |Q1|_2 (|m| + R) + sqrt(lambda_max(Q2))
-    (nu <= E|u.v| <= |conditional mean| + its sigma)."""
-    return mv_norm + q1_norm * (m_norm + r) + np.sqrt(np.maximum(s2_max, 0.0))
-
-
-def _log_c(nu_max: np.ndarray, r: np.ndarray, det_a: np.ndarray) -> np.ndarray:
-    """log of area x peak density x max nu, the factor of exp(-gap2 / 2) in the rate bound."""
-    with np.errstate(divide="ignore"):
-        return np.log(4.0 * np.pi * r**2 * nu_max) - 0.5 * np.log((2 * np.pi) ** 3 * det_a)
-
-
 def _bound(
     lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     r: np.ndarray, gap2: np.ndarray,
@@ -220,45 +201,11 @@ def _bound(
     """(bound, log C): the rate bound C exp(-gap2 / 2) = area x peak surface density x max nu."""
     # |Q1|_2^2 = lambda_max(Q1^T Q1); upper bounds keep the rate bound rigorous
     q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
-    nu_max = _max_speed(np.linalg.norm(mv, axis=1), np.linalg.norm(m, axis=1), q1,
-                        max_eig_sym3(Q2), r)  # fmt: skip
-    log_c = _log_c(nu_max, r, lam.prod(1))
+    s_max = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
+    nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + s_max
+    with np.errstate(divide="ignore"):
+        log_c = np.log(4.0 * np.pi * r**2 * nu_max) - 0.5 * np.log((2 * np.pi) ** 3 * lam.prod(1))
     return np.exp(log_c - 0.5 * gap2), log_c
-
-
-def _quick_screen(
-    mean: np.ndarray, cov: np.ndarray, r: np.ndarray, floor_rate: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(below, gap2, log_c, A^-1): the closed-form bound of ``_bound`` without the principal
-    frame, for means outside the sphere: gap2 >= (|m| - R)^2 / lambda_max(A) (|x - m| >=
-    |m| - R on the sphere), the norms of Q1 = B A^-1 and Q2 = C - B A^-1 B^T are frame-
-    invariant, A^-1 and det A from the adjugate. ``below``: positive definite (Sylvester)
-    with lambda_min >= det / (sum of the principal 2x2 minors) above the clip (so the
-    Gaussian is the one ``principal_blocks`` would integrate), outside, and bound < floor."""
-    A = 0.5 * (cov[:, :3, :3] + np.swapaxes(cov[:, :3, :3], -1, -2))
-    inv = ArcInvariants.of(mean[:, :3], A)
-    clip2 = (CLIP_FRACTION * r) ** 2
-    m_norm = np.sqrt(inv.rho2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        pd = (inv.c[0] > 0) & (inv.adj[5] > 0) & (inv.det > 0)
-        ok = pd & (inv.det > clip2 * inv.tr_adj) & (m_norm > r) & (r > 0)
-        a_inv = pairs_to_cov(np.stack(inv.adj, -1)) / np.where(ok, inv.det, 1.0)[:, None, None]
-    Bv = cov[:, 3:, :3]
-    Q1 = Bv @ a_inv
-    Q2 = cov[:, 3:, 3:] - Q1 @ np.swapaxes(Bv, -1, -2)
-    Q2 = 0.5 * (Q2 + np.swapaxes(Q2, -1, -2))
-    q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
-    nu_max = _max_speed(np.linalg.norm(mean[:, 3:], axis=1), m_norm, q1, max_eig_sym3(Q2), r)
-    log_c = _log_c(nu_max, r, np.where(ok, inv.det, 1.0))
-    lam_max = np.maximum(max_eig_sym3(A), 1e-300)
-    gap2 = np.maximum(m_norm - r, 0.0) ** 2 / lam_max * (1.0 - 1e-12)
-    # only where the gap exceeds the one at which the bound reaches the floor by a wide
-    # margin: a smaller gap than the dual's makes the integration's test for crossings
-    # between points (``horizon_nc._may_hide``) refine where the dual's would not
-    with np.errstate(divide="ignore", invalid="ignore"):
-        live_gap = np.sqrt(np.maximum(2.0 * (log_c - np.log(floor_rate)), 0.0))
-        below = ok & (np.sqrt(gap2) >= QUICK_MARGIN * live_gap + QUICK_OFFSET)
-    return below, gap2, log_c, a_inv
 
 
 def _local_bound(
@@ -294,7 +241,7 @@ def _local_bound(
     c_lin = np.linalg.norm(dh * grad, axis=1) / r
     s2_max = np.maximum(max_eig_sym3(Q2), 0.0)
     q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
-    nu_max = _max_speed(np.linalg.norm(mv, axis=1), np.linalg.norm(m, axis=1), q1, s2_max, r)
+    nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + np.sqrt(s2_max)
     k_eff = _SHELLS[None, :] + extra[:, None]  # (N, K)
     z = np.sqrt(k_eff)
     mu_lo = mu0[:, None] - z * c_lin[:, None] - k_eff * c_quad[:, None]
@@ -324,36 +271,26 @@ def screened_rate(
 ) -> dict[str, np.ndarray]:
     """The entry rate where its bounds reach ``floor_rate`` (0 elsewhere), for N flat cases,
     with what an adaptive time integration needs: ``rate``, ``err``, ``pruned`` (the closed-
-    form bound of ``_bound`` below the floor), ``gap2`` (a lower bound on the surface gap),
-    ``log_c`` (that bound = exp(log_c - gap2 / 2)) and ``a_inv`` (N, 3, 3), the inverse
-    position covariance. Means far outside the sphere are screened without the principal
-    frame (``_quick_screen``: a smaller gap2, the same bound otherwise). Where only the
-    localised bound (``_local_bound``) is below the floor the rate is 0 too, but the point is
-    not ``pruned``: its closed-form bound is what the integration's test for crossings
-    between points extrapolates."""
+    form bound of ``_bound`` below the floor), ``gap2`` (surface gap), ``log_c`` (that bound
+    = exp(log_c - gap2 / 2)), and the position covariance's ``lam`` (N, 3) and axes ``V``
+    (N, 3, 3). Where only the localised bound (``_local_bound``) is below the floor the rate
+    is 0 too, but the point is not ``pruned``: its closed-form bound is what the
+    integration's test for crossings between points extrapolates."""
     mean, cov, r, _ = _check(mean, cov, radius_m)
-    n = r.size
-    pruned, gap2, log_c, a_inv = _quick_screen(mean, cov, r, floor_rate)
-    rate, err = np.zeros(n), np.zeros(n)
-    rest = np.nonzero(~pruned)[0]
-    if rest.size:
-        (lam, m, mv, Q1, Q2), V = principal_blocks(mean[rest], cov[rest], r[rest])
-        rr = r[rest]
-        g2, t = surface_dual(m, lam, rr)
-        bound, lc = _bound(lam, m, mv, Q1, Q2, rr, g2)
-        gap2[rest], log_c[rest] = g2, lc
-        a_inv[rest] = np.einsum("nij,nj,nkj->nik", V, 1.0 / lam, V)
-        live = (bound >= floor_rate) & (rr > 0)
-        pruned[rest] = ~live
-        idx = np.nonzero(live)[0]
-        if idx.size:
-            sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], rr[idx], g2[idx], t[idx])
-            idx = idx[_local_bound(*sub, bound[idx]) >= floor_rate]
-        if idx.size:
-            blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
-            rate[rest[idx]], err[rest[idx]] = _rate(blocks, rr[idx], g2[idx])
-    return {"rate": rate, "err": err, "pruned": pruned, "gap2": gap2, "log_c": log_c,
-            "a_inv": a_inv}  # fmt: skip
+    (lam, m, mv, Q1, Q2), V = principal_blocks(mean, cov, r)
+    gap2, t = surface_dual(m, lam, r)
+    bound, log_c = _bound(lam, m, mv, Q1, Q2, r, gap2)
+    live = (bound >= floor_rate) & (r > 0)
+    idx = np.nonzero(live)[0]
+    if idx.size:
+        sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx], gap2[idx], t[idx])
+        idx = idx[_local_bound(*sub, bound[idx]) >= floor_rate]
+    rate, err = np.zeros(r.size), np.zeros(r.size)
+    if idx.size:
+        blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
+        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx])
+    return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
+            "lam": lam, "V": V}  # fmt: skip
 
 
 def _hermite(

@@ -99,7 +99,7 @@ def _nodes(
         sl = slice(s, s + _BATCH)
         mean, cov = _moments(x0, P0, stm(idx[sl], tau[sl]), idx[sl])
         sr = screened_rate(mean, cov, radius_m, floor_rate)
-        a_inv = sr["a_inv"]
+        a_inv = np.einsum("nij,nj,nkj->nik", sr["V"], 1.0 / sr["lam"], sr["V"])
         v = mean[:, 3:]
         parts.append({
             "f": sr["rate"], "e": sr["err"], "pruned": sr["pruned"], "pos": mean[:, :3],

@@ -163,26 +163,6 @@ def test_bound_is_above_the_rate_and_screening_prunes_only_below_the_floor():
     assert np.all(rate[~integrated] < floor)
 
 
-def test_screen_without_the_principal_frame_is_a_weaker_form_of_the_same_bound():
-    # means far outside the sphere are screened from the adjugate (no eigendecomposition):
-    # the gap it returns must still be a lower bound of the surface gap (the dual's, itself
-    # tight: tests/safety/test_sphere_bounds.py) and its inverse covariance the inverse
-    rng = np.random.default_rng(9)
-    cases = [_random_case(rng, 0.05, 5.0, 30.0) for _ in range(60)]
-    mean = np.stack([c[0] for c in cases])
-    cov = np.stack([c[1] for c in cases])
-    floor = 1e-12
-    sr = screened_rate(mean, cov, 2.0, floor)
-    full = screened_rate(mean, cov, 2.0, 0.0)  # a floor of 0: every point takes the full path
-    assert np.all(sr["gap2"] <= full["gap2"] * (1 + 1e-9) + 1e-12)
-    quick = sr["gap2"] < 0.99 * full["gap2"]
-    assert quick.sum() >= 10  # the quick screen is exercised
-    assert np.all(sr["pruned"][quick])
-    assert np.all(rate_upper_bound(mean[quick], cov[quick], 2.0) < floor)
-    np.testing.assert_allclose(sr["a_inv"], np.linalg.inv(cov[:, :3, :3]), rtol=1e-9)
-    np.testing.assert_allclose(sr["log_c"], full["log_c"], rtol=1e-6, atol=1e-9)
-
-
 # The localised bound against the brute-force quadrature: the reference is good to ~1e-13
 # relative on these cases (see BRUTE_REL), so the bound must not fall below it by more than
 # 1e-6. Cases: receding and approaching drifts, flat and needle covariances, means inside.
