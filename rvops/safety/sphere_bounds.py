@@ -16,11 +16,20 @@ whatever t the iteration stops at, g(t) is a valid lower bound.
 trigonometric closed form (Smith, "Eigenvalues of a symmetric 3x3 matrix", CACM 4(4) 1961):
 lambda_max = q + 2 p cos(arccos(r) / 3), q = tr/3, p^2 = |M - qI|_F^2 / 6, r = det((M - qI)/p)/2,
 plus a margin covering the rounding of r (see the function).
+
+``inward_speed_bound``: an upper bound on E[(-X)^+] for X ~ N(mean, var) (Coppola 2012a eq. 37),
+through Gordon's inequality on the Mills ratio where the closed form cancels.
+
+``slab_area``: the area of the sphere |x| = R inside a slab lo <= x_i <= hi, 2 pi R (hi - lo)
+clipped to [-R, R] (Archimedes' hat-box theorem). ``box_area_bound``: an upper bound on the
+sphere's area inside a box, the least of its three slabs' areas and of its projections onto
+the three coordinate planes.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import erfc
 
 _DUAL_ITERATIONS = 60  # bisection alone halves the bracket 60 times; Newton ends in ~5-8
 _EDGE = 2.0**-40  # closest approach to the dual domain's edge t = -1 / lam_max, relative
@@ -57,33 +66,35 @@ def surface_dual(
         lo = np.where(outside, 0.0, edge)
         hi = np.where(outside, np.where(np.isfinite(far), far, 0.0), 0.0)
         t = np.where(outside, hi, edge)  # Newton from the right end (below)
-        slope = _g_and_slope(t, m2, lam, r2)[1]
-        active = np.nonzero(outside & (hi > 0) | ~outside & (slope > 0))[0]
+        _, slope, d_norm2 = _g_and_slope(t, m2, lam, r2)
+        idx = np.nonzero(outside & (hi > 0) | ~outside & (slope > 0))[0]
+        # the active cases' arrays, compressed as cases converge; the slope at each iterate
+        # serves both the bracket update and the next Newton step
+        act = [t[idx], lo[idx], hi[idx], m2[idx], lam[idx], r2[idx], slope[idx], d_norm2[idx]]
         for _ in range(_DUAL_ITERATIONS):
-            if active.size == 0:
+            if idx.size == 0:
                 break
-            t[active] = _newton_step(t[active], lo[active], hi[active], m2[active],
-                                     lam[active], r2[active])  # fmt: skip
-            ta, la, ha = t[active], lo[active], hi[active]
-            _, sl, _ = _g_and_slope(ta, m2[active], lam[active], r2[active])
-            lo[active] = np.where(sl > 0, ta, la)
-            hi[active] = np.where(sl > 0, ha, ta)
-            done = (np.abs(sl) <= _SLOPE_TOL * r2[active]) | (
-                hi[active] - lo[active] <= 1e-15 * np.maximum(np.abs(ta), 1e-300)
-            )
-            active = active[~done]
+            ta, la, ha, m2a, lama, r2a, sl, dn = act
+            ta = _newton_step(ta, la, ha, sl, dn, r2a)
+            _, sl, dn = _g_and_slope(ta, m2a, lama, r2a)
+            la, ha = np.where(sl > 0, ta, la), np.where(sl > 0, ha, ta)
+            t[idx] = ta
+            keep = ~((np.abs(sl) <= _SLOPE_TOL * r2a)
+                     | (ha - la <= 1e-15 * np.maximum(np.abs(ta), 1e-300)))  # fmt: skip
+            idx = idx[keep]
+            act = [x[keep] for x in (ta, la, ha, m2a, lama, r2a, sl, dn)]
         g = _g_and_slope(t, m2, lam, r2)[0]
     g = np.where(np.isfinite(g), g, 0.0)
     return np.maximum(g, 0.0) * (1.0 - _DUAL_MARGIN), t
 
 
 def _newton_step(
-    t: np.ndarray, lo: np.ndarray, hi: np.ndarray, m2: np.ndarray, lam: np.ndarray,
+    t: np.ndarray, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, d_norm2: np.ndarray,
     r2: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
     """One Newton step on phi(t) = 1/|x(t)| - 1/R (nearly linear in t, as for the
-    trust-region secular equation), bisecting (lo, hi) where it leaves the bracket."""
-    _, slope, d_norm2 = _g_and_slope(t, m2, lam, r2)
+    trust-region secular equation) from g'(t) and d|x|^2/dt at t (``_g_and_slope``),
+    bisecting (lo, hi) where it leaves the bracket."""
     norm = np.sqrt(np.maximum(slope + r2, 1e-300))
     new = t - (1.0 / norm - 1.0 / np.sqrt(r2)) * (-2.0 * norm**3 / d_norm2)
     ok = np.isfinite(new) & (new > lo) & (new < hi)
@@ -112,3 +123,45 @@ def max_eig_sym3(M: np.ndarray) -> np.ndarray:
     r = np.clip(0.5 * det, -1.0, 1.0)
     b_max = np.minimum(2.0 * np.cos(np.arccos(r) / 3.0) + 1e-6, 2.0)
     return q + p * b_max + 1e-12 * (np.abs(q) + p)
+
+
+def inward_speed_bound(mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """An upper bound on E[(-X)^+] = s [phi(k) - k Phi(-k)], k = mean / s, X ~ N(mean, s^2).
+
+    For k > 0 the bracket cancels; Gordon's inequality Phi(-k) / phi(k) >= k / (k^2 + 1)
+    (Gordon, Ann. Math. Stat. 12, 1941) bounds it by phi(k) / (k^2 + 1), tight as k grows; the
+    closed form with a rounding margin of 1e-12 phi(k) is used where it is smaller. s = 0 gives
+    max(-mean, 0) (Coppola eq. 39).
+    """
+    s = np.sqrt(np.maximum(var, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        k = np.where(s > 0, mean / np.where(s > 0, s, 1.0), 0.0)
+        phi = np.exp(-0.5 * k * k) / np.sqrt(2.0 * np.pi)
+        closed = phi - 0.5 * k * erfc(k / np.sqrt(2.0)) + 1e-12 * phi
+        bracket = np.where(k > 0, np.minimum(closed, phi / (k * k + 1.0)), closed)
+    return np.where(s > 0, s * bracket * (1.0 + 1e-12), np.maximum(-mean, 0.0))
+
+
+def slab_area(lo: np.ndarray, hi: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """The area of the sphere |x| = R between the planes x_i = lo and x_i = hi (any axis i)."""
+    width = np.clip(hi, -radius_m, radius_m) - np.clip(lo, -radius_m, radius_m)
+    return 2.0 * np.pi * radius_m * np.maximum(width, 0.0)
+
+
+def box_area_bound(lo: np.ndarray, hi: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """An upper bound on the area of |x| = R inside the box lo <= x <= hi (..., 3).
+
+    Per axis i: the slab's area (``slab_area``), and, where the box's range along i excludes
+    0 (|x_i| >= h > 0 on it, so the part of the sphere inside lies on one hemisphere), its
+    projection onto the other two axes' plane: the hemisphere's area element is
+    R / |x_i| dx_j dx_l <= (R / h) dx_j dx_l over the box's (clipped) rectangle.
+    """
+    r = np.asarray(radius_m, dtype=float)[..., None]
+    slabs = slab_area(lo, hi, r)  # (..., 3)
+    width = slabs / (2.0 * np.pi * np.where(r > 0, r, 1.0))
+    h = np.where(lo > 0, lo, np.where(hi < 0, -hi, 0.0))
+    rect = np.stack([width[..., 1] * width[..., 2], width[..., 0] * width[..., 2],
+                     width[..., 0] * width[..., 1]], -1)  # fmt: skip
+    with np.errstate(divide="ignore", invalid="ignore"):
+        proj = np.where(h > 0, r * rect / np.where(h > 0, h, 1.0), np.inf)
+    return np.min(np.minimum(slabs, proj), -1)
