@@ -10,6 +10,7 @@ import numpy as np
 from rvops import __version__
 from rvops.replay.config import AnalysisConfig
 from rvops.replay.events import batch_events, navigation_notes, pass_events, state_reasons
+from rvops.replay.horizon_outputs import horizon_summary, nc_err_events
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.read import Origin, PassInput, Telemetry, truth_at
 from rvops.replay.result import (
@@ -143,6 +144,7 @@ def pass_result(
     notes = telemetry_notes(pass_input.telemetry, skipped, pass_input.origin)
     notes += model_notes(models)
     notes += disagreement_events(epochs.t_s, epochs.pc_max, disagreement)
+    notes += nc_err_events(epochs, assessment_config.check_floor)
     return AnalysisResult(
         **_run_fields(pass_input, options, assessment_config, exposure),
         epochs=epochs,
@@ -160,7 +162,9 @@ def pass_result(
         skipped=skipped,
         maneuvers=maneuver_series(pass_input.telemetry),
         model_validity=model_validity(models.model, models.warnings),
-        horizon=horizon_summary(epochs, models.horizon_risk, assessment_config.model),
+        horizon=horizon_summary(
+            epochs, models.horizon_risk, assessment_config.model, assessment_config.check_floor
+        ),
         model_disagreement=disagreement_summary(epochs.t_s, epochs.pc_max, disagreement),
     )
 
@@ -264,24 +268,6 @@ def disagreement_summary(t_s: np.ndarray, pc: np.ndarray, d) -> dict | None:
     }
 
 
-def horizon_summary(epochs: EpochArrays, horizon_risk, model: str) -> dict | None:
-    """Pass-level figures of the horizon probability: Goggin eq. 11-12 with Pc = pc_horizon_nc
-    beside the instantaneous form, its peak, and the model it was integrated with."""
-    if horizon_risk is None or epochs.pc_horizon_nc is None:
-        return None
-    pc = epochs.pc_horizon_nc
-    peak = int(np.argmax(pc)) if pc.size else None
-    return {
-        "method": "Hall 2021 3D-Nc: expected entries over the horizon + inside at the epoch",
-        "model": "kepler" if model == "kepler" else "cw",
-        "total_collision_probability": horizon_risk.goggin_total,
-        "total_collision_probability_breger_eq21": horizon_risk.breger_exact,
-        "peak_pc": None if peak is None else float(pc[peak]),
-        "peak_pc_time_s": None if peak is None else float(epochs.t_s[peak]),
-        "peak_nc": None if peak is None else float(np.max(epochs.nc_entries)),
-    }
-
-
 def maneuver_series(telemetry: Telemetry) -> ManeuverSeries:
     """The executed burns, in RIC, as arrays."""
     burns = telemetry.maneuvers
@@ -306,6 +292,7 @@ def epoch_arrays(
     h = horizon_result
     return EpochArrays(
         nc_entries=None if h is None else h.nc,
+        nc_entries_err=None if h is None else h.nc_err,
         pc_inside_now=None if h is None else h.p_inside_start,
         pc_horizon_nc=None if h is None else np.clip(h.pc_horizon, 0.0, 1.0),
         t_s=estimates.t_s,

@@ -299,7 +299,9 @@ def _join_epochs(parts: list[EpochArrays]) -> EpochArrays:
 # pass result of ``PassScalars`` are placeholders that take no memory.
 SUMMARY_EPOCH_FIELDS = ("t_s", "x", "range_m", "pc_max", "state", "armed", "in_risk_window")
 # kept when the stage ran (None otherwise): the horizon figures and the model comparison
-OPTIONAL_SUMMARY_FIELDS = ("nc_entries", "pc_horizon_nc", "pc_other_model", "model_disagreement")
+OPTIONAL_SUMMARY_FIELDS = (
+    "nc_entries", "nc_entries_err", "pc_horizon_nc", "pc_other_model", "model_disagreement",
+)  # fmt: skip
 
 
 class PassScalars:

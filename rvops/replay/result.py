@@ -97,6 +97,7 @@ class EpochArrays:
     navigation: NavigationSeries | None = None  # integrity statistics and navigation events
     # Hall's horizon probability (None when [prediction] horizon_nc = false), docs/safety.md §4:
     nc_entries: np.ndarray | None = None  # (N,) expected entries into the sphere over the horizon
+    nc_entries_err: np.ndarray | None = None  # (N,) its absolute error estimate (HorizonNc.nc_err)
     pc_inside_now: np.ndarray | None = None  # (N,) P(inside the sphere at the epoch itself)
     pc_horizon_nc: np.ndarray | None = None  # (N,) min(1, pc_inside_now + nc_entries)
     # the other predictor's peak Pc (NaN where not compared; None when the comparison is off)

@@ -65,6 +65,7 @@ EPOCH_TABLE_UNITS: dict[str, str] = {
     "pc_box": "1",
     "horizon_pc": "1",
     "nc_entries": "1",
+    "nc_entries_err": "1",
     "pc_inside_now": "1",
     "pc_horizon_nc": "1",
     "pc_other_model": "1",
@@ -150,7 +151,7 @@ def horizon_nc_columns(epochs: EpochArrays) -> dict[str, np.ndarray]:
     nan = np.full(len(epochs), np.nan)
     return {
         name: nan if getattr(epochs, name) is None else getattr(epochs, name)
-        for name in ("nc_entries", "pc_inside_now", "pc_horizon_nc")
+        for name in ("nc_entries", "nc_entries_err", "pc_inside_now", "pc_horizon_nc")
     }
 
 

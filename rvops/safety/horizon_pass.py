@@ -6,6 +6,10 @@ with the relative-motion model of the assessment: HCW on a circular chief (one S
 epochs), or the two-body STM about an eccentric chief (one chief state per epoch). ROE runs
 use HCW or two-body here (``circular_enough``): J2 is not in the horizon Nc, as it is not in
 the horizon Monte Carlo.
+
+Where the Nc's own error estimate (``HorizonNc.nc_err``) exceeds NC_ERR_LIMIT of the horizon
+Pc it bounds, and that Pc is one a decision could read (at or above a floor), the epoch's
+horizon Pc is not trustworthy to its stated accuracy (``nc_err_too_large``).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from rvops.safety.horizon_nc import HorizonNc, Stm, expected_entries, shared_stm
 
 GRID_PER_REV = 32  # initial integration intervals per revolution (refined where needed)
 EPOCHS_PER_CALL = 256  # epochs integrated together (bounds the refinement's memory)
+NC_ERR_LIMIT = 0.1  # relative error estimate of the horizon Pc above which the outputs say so
 
 
 def pass_stm(chief: ChiefOrbit, t_s: np.ndarray, model: str) -> Stm:
@@ -72,3 +77,20 @@ def horizon_over_epochs(
         cat("nc"), cat("nc_err"), cat("p_inside_start"), cat("peak_rate_per_s"),
         cat("peak_rate_tau_s"), evals,
     )  # fmt: skip
+
+
+def nc_err_relative(nc_err: ArrayLike, pc_horizon: ArrayLike, pc_floor: float) -> np.ndarray:
+    """(N,) nc_err / pc_horizon where the horizon Pc is at or above ``pc_floor`` (> 0), NaN
+    elsewhere: the Nc's error estimate relative to the Pc it bounds (the clip of the Pc at 1
+    can only make the Pc's own error smaller)."""
+    err, pc = np.asarray(nc_err, dtype=float), np.asarray(pc_horizon, dtype=float)
+    read = pc >= pc_floor
+    return np.where(read, err / np.where(read, pc, 1.0), np.nan)
+
+
+def nc_err_too_large(
+    nc_err: ArrayLike, pc_horizon: ArrayLike, pc_floor: float, limit: float = NC_ERR_LIMIT
+) -> np.ndarray:
+    """(N,) bool: the horizon Pc is at or above ``pc_floor`` and its Nc error estimate exceeds
+    ``limit`` of it (False where not computed)."""
+    return nc_err_relative(nc_err, pc_horizon, pc_floor) > limit

@@ -10,6 +10,7 @@ the two-body model and says that the CW filter is outside its validity.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from rvops.dynamics.cw import cw_stm
 from rvops.replay.analyze import analyze_records
 from rvops.replay.config import AnalysisConfig
 from rvops.replay.options import AnalysisOptions
-from rvops.replay.tables import epoch_table, summary
+from rvops.replay.tables import covariance_column, epoch_table, summary
 from rvops.safety.horizon import entries_monte_carlo
 from rvops.safety.risk import total_collision_probability
 from rvops.sim.scenario import scenario_from_dict
@@ -135,7 +136,9 @@ def test_off_switch_leaves_nan_columns_and_a_null_summary_field():
     result = analyze_records(sim.metadata, sim.records, AnalysisOptions(config=cfg))
     df = epoch_table(result)
     assert df["nc_entries"].is_nan().all()
+    assert df["nc_entries_err"].is_nan().all()
     assert summary(result)["horizon_probability"] is None
+    assert not any("horizon Pc (Hall Nc) uncertain" in ev.text for ev in result.events)
 
 
 @pytest.mark.parametrize(
@@ -167,3 +170,53 @@ def test_eccentric_chief_gets_the_two_body_model_and_warnings(model, request_, e
     assert (
         sum(ev.text.startswith("model: ") for ev in result.events if ev.level == "INFO") == switched
     )
+
+
+def test_nc_error_column_is_the_integrations_estimate_read_back(hop, tmp_path):
+    import polars as pl
+    import pyarrow.parquet as pq
+
+    from rvops.replay.analyze import write_outputs
+    from rvops.safety.horizon_nc import expected_entries, shared_stm
+
+    sim, result = hop
+    _, table, _ = write_outputs(result, tmp_path / "hop.rrd")
+    df = pl.read_parquet(table)
+    units = json.loads(pq.read_metadata(table).metadata[b"rvops.units"])
+    assert units["nc_entries_err"] == "1"
+    # the same estimates, integrated here in one call on the stage's grid (32 intervals/rev)
+    chief = sim.metadata.chief_orbit()
+    revs = result.config["horizon_revs"]
+    tau = np.linspace(0.0, revs * chief.period_s, int(np.ceil(32 * revs)) + 1)
+    rows = np.flatnonzero(df["pc_horizon_nc"].to_numpy() > 1e-6)[::7]
+    assert rows.size > 5
+    P = np.empty((rows.size, 6, 6))
+    for i in range(6):
+        for j in range(6):
+            P[:, i, j] = df[covariance_column(min(i, j), max(i, j))].to_numpy()[rows]
+    x = np.stack([df[f"{a}_hat"].to_numpy()[rows] for a in ("x", "y", "z", "vx", "vy", "vz")], -1)
+    n = chief.mean_motion_rad_s
+    h = expected_entries(x, P, shared_stm(lambda t: cw_stm(n, t)), tau, result.hardbody_radius_m)
+    np.testing.assert_allclose(df["nc_entries"].to_numpy()[rows], h.nc, rtol=1e-9)
+    np.testing.assert_allclose(df["nc_entries_err"].to_numpy()[rows], h.nc_err, rtol=1e-9)
+    assert np.all(h.nc_err > 0)
+
+
+def test_a_hop_whose_nc_is_accurate_flags_nothing(hop):
+    # the Goggin-like hop's horizon Pc is within 1e-3 of the Monte Carlo (above): no flag
+    result = hop[1]
+    df = epoch_table(result)
+    h = summary(result)["horizon_probability"]
+    pc, err = df["pc_horizon_nc"].to_numpy(), df["nc_entries_err"].to_numpy()
+    floor = 1e-3 * result.config["warning_threshold"]
+    read = pc >= floor
+    assert h["nc_err_limit"] == 0.1
+    assert h["nc_err_pc_floor"] == pytest.approx(floor)
+    assert h["epochs_nc_err_over_limit"] == 0 == np.count_nonzero(read & (err > 0.1 * pc))
+    assert h["fraction_nc_err_over_limit"] == 0.0
+    armed = read & df["armed"].to_numpy()
+    k = int(np.argmax(np.where(armed, err / np.where(read, pc, 1.0), -1.0)))
+    assert h["max_nc_err_relative"] == pytest.approx(err[k] / pc[k], rel=1e-12)
+    assert 0.0 < h["max_nc_err_relative"] < 0.1
+    assert h["max_nc_err_relative_time_s"] == df["t_s"][k]
+    assert not any("horizon Pc (Hall Nc) uncertain" in ev.text for ev in result.events)
