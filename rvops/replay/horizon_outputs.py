@@ -8,6 +8,9 @@ import numpy as np
 
 from rvops.replay.result import EpochArrays, Event
 
+# flagged stretches closer than this are one event (a review sees one stretch, not dozens)
+EVENT_GAP_S = 60.0
+
 
 def nc_err_flags(epochs: EpochArrays, pc_floor: float) -> tuple[np.ndarray, np.ndarray]:
     """(relative error estimate (N,), NaN below ``pc_floor``; too large (N,) bool)."""
@@ -51,20 +54,35 @@ def horizon_summary(epochs: EpochArrays, horizon_risk, model: str, pc_floor: flo
 
 def nc_err_events(epochs: EpochArrays, pc_floor: float) -> list[Event]:
     """One WARN event per stretch of epochs whose horizon Pc's error estimate is too large
-    (``nc_err_flags``), at its start, with the stretch's largest relative error."""
+    (``nc_err_flags``; stretches less than EVENT_GAP_S apart are one), at its start, with
+    how many of its epochs are flagged and its largest relative error."""
     from rvops.safety.horizon_pass import NC_ERR_LIMIT
-    from rvops.safety.model_disagreement import disagreement_stretches as stretches
 
     if epochs.nc_entries_err is None or epochs.pc_horizon_nc is None:
         return []
     rel, large = nc_err_flags(epochs, pc_floor)
     t_s, pc, err = epochs.t_s, epochs.pc_horizon_nc, epochs.nc_entries_err
     out = []
-    for first, last in stretches(large):
-        k = first + int(np.argmax(rel[first : last + 1]))
+    for first, last in flagged_stretches(t_s, large, EVENT_GAP_S):
+        k = first + int(np.nanargmax(np.where(large, rel, np.nan)[first : last + 1]))
         out.append(Event(float(t_s[first]), "WARN", (
-            f"horizon Pc (Hall Nc) uncertain until t = {t_s[last]:.1f} s ({last - first + 1} "
-            f"epochs): error estimate {err[k]:.2e} on {pc[k]:.2e} ({100 * rel[k]:.0f} %) at "
-            f"t = {t_s[k]:.1f} s, over {100 * NC_ERR_LIMIT:g} %"
+            f"horizon Pc (Hall Nc) uncertain until t = {t_s[last]:.1f} s "
+            f"({np.count_nonzero(large[first : last + 1])} of {last - first + 1} epochs over "
+            f"{100 * NC_ERR_LIMIT:g} %): error estimate {err[k]:.2e} on {pc[k]:.2e} "
+            f"({100 * rel[k]:.0f} %) at t = {t_s[k]:.1f} s"
         )))  # fmt: skip
+    return out
+
+
+def flagged_stretches(t_s: np.ndarray, flags: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
+    """(first, last) epoch indices of the runs of flagged epochs, runs whose flagged ends are
+    less than ``gap_s`` apart joined."""
+    from rvops.safety.model_disagreement import disagreement_stretches as runs
+
+    out: list[tuple[int, int]] = []
+    for first, last in runs(flags):
+        if out and t_s[first] - t_s[out[-1][1]] < gap_s:
+            out[-1] = (out[-1][0], last)
+        else:
+            out.append((first, last))
     return out

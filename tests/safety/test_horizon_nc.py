@@ -126,3 +126,16 @@ def test_the_pass_stage_reports_its_progress_epoch_by_epoch():
     r = horizon_over_epochs(np.arange(n) * 10.0, x, P, CHIEF, 0.5, 2.0, progress=done.append)
     assert done == [EPOCHS_PER_CALL, EPOCHS_PER_CALL, 40]
     assert r.nc.shape == (n,)
+
+
+def test_the_flag_reads_the_error_relative_to_the_horizon_pc_above_the_floor():
+    from rvops.safety.horizon_pass import NC_ERR_LIMIT, nc_err_relative, nc_err_too_large
+
+    pc = np.array([0.5, 0.5, 1e-9, 1e-8, 1e-8, 0.0, np.nan])
+    err = np.array([0.06, 0.04, 1e-9, 2e-9, 1e-9, 1e-12, np.nan])
+    rel = nc_err_relative(err, pc, 1e-8)
+    np.testing.assert_allclose(rel[[0, 1, 3, 4]], [0.12, 0.08, 0.2, 0.1], rtol=1e-12)
+    assert np.isnan(rel[[2, 5, 6]]).all()  # below the floor, 0 or not computed: not read
+    assert NC_ERR_LIMIT == 0.1
+    # above the limit only (0.1 itself is not), at or above the floor only
+    assert nc_err_too_large(err, pc, 1e-8).tolist() == [True, False, False, True] + [False] * 3
