@@ -64,9 +64,12 @@ def choose_prediction_model(
     return ModelChoice(request, request, chief.e, notes)
 
 
-def filter_warnings(chief: ChiefOrbit, analysis_model: str) -> tuple[str, ...]:
-    """The navigation filter's validity: the simplified model's Kalman filter is HCW."""
-    if analysis_model == "simplified" and not circular_enough(chief):
+def filter_warnings(
+    chief: ChiefOrbit, analysis_model: str, time_update: str = "model"
+) -> tuple[str, ...]:
+    """The navigation filter's validity: the simplified model's Kalman filter is HCW, unless
+    its time update runs in the pass's world (nonlinear about the propagated chief, any e)."""
+    if analysis_model == "simplified" and time_update == "model" and not circular_enough(chief):
         return (
             f"the simplified model's CW Kalman filter assumes a circular chief; this one has "
             f"e = {chief.e:.3g} > {CIRCULAR_E_MAX:g}: its time update is off by ~{3.5 * chief.e:.1%} "

@@ -198,7 +198,9 @@ def model_warnings(meta: RunMetadata, options: AnalysisOptions) -> tuple[str, ..
     from rvops.dynamics.relative_models import filter_warnings
 
     filt = (
-        () if options.estimates == "onboard" else filter_warnings(meta.chief_orbit(), options.model)
+        ()
+        if options.estimates == "onboard"
+        else filter_warnings(meta.chief_orbit(), options.model, options.config.time_update)
     )
     return filt + model_choice(meta, options).warnings
 

@@ -18,6 +18,7 @@ from rvops.replay.config import AnalysisConfig
 
 LEO = ChiefOrbit.circular(EARTH, 400e3, np.radians(85.0), np.radians(30.0))
 MARS_CHIEF = ChiefOrbit.circular(MARS, 479e3)
+ECCENTRIC = ChiefOrbit(EARTH, 8.0e6, 0.05)  # beyond the CW filter's circular limit
 DRAG = DragModel(3.7e-12, 400e3, 58e3, 0.005, 0.010)  # leo_far_range_ei_spiral's
 LEO_WORLD = Dynamics("nonlinear", j2=True, drag=DRAG)
 MARS_WORLD = Dynamics("nonlinear", j2=True)  # no drag
@@ -100,7 +101,12 @@ def _propagate(chief, world, rel0, t0, dt):
 
 @pytest.mark.parametrize(
     ("chief", "world", "dt"),
-    [(LEO, LEO_WORLD, 600.0), (LEO, LEO_WORLD, 3000.0), (MARS_CHIEF, MARS_WORLD, 3000.0)],
+    [
+        (LEO, LEO_WORLD, 600.0),
+        (LEO, LEO_WORLD, 3000.0),
+        (MARS_CHIEF, MARS_WORLD, 3000.0),
+        (ECCENTRIC, J2_WORLD, 3000.0),
+    ],
 )
 def test_world_propagation_matches_dop853(chief, world, dt):
     got = _propagate(chief, world, STATES, 1234.0, dt)
