@@ -234,10 +234,10 @@ def disagreement_events(t_s: np.ndarray, pc: np.ndarray, d) -> list[Event]:
     with the stretch's largest ratio."""
     if d is None:
         return []
-    from rvops.safety.model_disagreement import disagreement_stretches
+    from rvops.series import true_runs
 
     out = []
-    for first, last in disagreement_stretches(d.disagree):
+    for first, last in true_runs(d.disagree):
         k = first + int(np.argmax(d.ratio[first : last + 1]))
         out.append(Event(float(t_s[first]), "WARN", (
             f"prediction models disagree until t = {t_s[last]:.1f} s ({last - first + 1} "

@@ -88,10 +88,9 @@ def load_analysed(path: Path, options=None) -> AnalysedRun:
 
 def episodes(states: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) epoch index of every maximal run of WARNING/ABORT epochs."""
-    inside = np.isin(np.asarray(states, dtype=str), EPISODE_STATES)
-    edges = np.diff(np.r_[0, inside.astype(np.int8), 0])
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+    from rvops.series import true_runs
+
+    return true_runs(np.isin(np.asarray(states, dtype=str), EPISODE_STATES))
 
 
 def covariances(table: pl.DataFrame) -> np.ndarray:

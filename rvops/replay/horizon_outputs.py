@@ -77,10 +77,10 @@ def nc_err_events(epochs: EpochArrays, pc_floor: float) -> list[Event]:
 def flagged_stretches(t_s: np.ndarray, flags: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
     """(first, last) epoch indices of the runs of flagged epochs, runs whose flagged ends are
     less than ``gap_s`` apart joined."""
-    from rvops.safety.model_disagreement import disagreement_stretches as runs
+    from rvops.series import true_runs
 
     out: list[tuple[int, int]] = []
-    for first, last in runs(flags):
+    for first, last in true_runs(flags):
         if out and t_s[first] - t_s[out[-1][1]] < gap_s:
             out[-1] = (out[-1][0], last)
         else:

@@ -81,12 +81,3 @@ def disagreement_of(
     ratio = np.where(np.isfinite(pc_other), hi / lo, np.nan)
     disagree = np.nan_to_num(ratio, nan=0.0) > factor
     return ModelDisagreement(model, other, factor, floor, pc_other, ratio, disagree)
-
-
-def disagreement_stretches(disagree: np.ndarray) -> list[tuple[int, int]]:
-    """(first, last) epoch indices of each run of consecutive disagreeing epochs."""
-    d = np.asarray(disagree, bool).astype(np.int8)
-    edges = np.diff(np.r_[0, d, 0])
-    return list(
-        zip(np.flatnonzero(edges == 1).tolist(), (np.flatnonzero(edges == -1) - 1).tolist())
-    )

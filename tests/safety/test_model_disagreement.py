@@ -12,7 +12,7 @@ from rvops.bodies import EARTH, ChiefOrbit
 from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.orbit import propagate_relative
 from rvops.safety.assess import AssessmentConfig, assess_epochs
-from rvops.safety.model_disagreement import compare_models, disagreement_stretches
+from rvops.safety.model_disagreement import compare_models
 
 CHIEF = ChiefOrbit.circular(EARTH, 400e3, i_rad=np.radians(85.0))
 N = CHIEF.mean_motion_rad_s
@@ -78,9 +78,3 @@ def test_hifi_in_use_compares_against_cw_and_kepler_has_no_counterpart(compared)
     assert d.disagree[0]
     kepler = AssessmentConfig(model="kepler", hardbody_radius_m=2.0)
     assert compare_models([0.0], x, P, CHIEF, kepler, pc) is None
-
-
-def test_disagreement_stretches_are_the_runs_of_flagged_epochs():
-    flags = np.array([0, 1, 1, 0, 0, 1, 0, 1, 1, 1], bool)
-    assert disagreement_stretches(flags) == [(1, 2), (5, 5), (7, 9)]
-    assert disagreement_stretches(np.zeros(4, bool)) == []
