@@ -34,13 +34,15 @@ PLOT_SCENARIO = "msr_four_hops_straight_line"
 def _note(s: NeesStudy) -> str:
     o = s.overall
     phases = ", ".join(
-        f"{p.name} {p.mean_nees:.2f}/{100 * p.fraction_inside:.0f} %" for p in s.phases if p.epochs
+        f"{p.name} {p.mean_nees:.2f}±{p.mean_nees_se:.2f}/{100 * p.fraction_inside:.0f} %"
+        for p in s.phases
+        if p.epochs
     )
     left_out = s.t_s.size - o.epochs
     tail = f"; {left_out} epochs with < half the runs left out" if left_out else ""
     return (
         f"mean NEES {o.mean_nees:.2f}, {100 * o.fraction_inside:.0f} % in band over {o.epochs} "
-        f"epochs (phase mean/in band: {phases}); {s.rejected} of {s.fixes} fixes rejected{tail}"
+        f"epochs (phase mean ± its standard error over the runs / in band: {phases}); {s.rejected} of {s.fixes} fixes rejected{tail}"
     )
 
 

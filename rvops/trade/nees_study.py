@@ -6,6 +6,10 @@ filter and its acceleration-budget process noise); the estimation error against 
 at every fix gives the NEES e^T P^-1 e (6 dof). Averaged over the seeds present at an epoch,
 a consistent filter's NEES lies inside the 95 % chi2 band of that average on ~95 % of the
 epochs (Bar-Shalom, Li & Kirubarajan 2001, sec. 5.4.2; ``estimation.consistency.epoch_band``).
+A run's errors are correlated over many fixes (a filter with little process noise has a long
+memory), so the epochs of a phase are far from independent samples; the phase's mean NEES
+gets its standard error from the runs alone: the spread of each run's own mean over the phase
+divided by sqrt(runs). A consistent filter's phase mean is 6 within a few of those errors.
 Epochs where fewer than ``min_run_fraction`` of the seeds are still running (after the
 captures of a capture-ending scenario) are left out of the fractions and counted.
 """
@@ -45,6 +49,9 @@ class PhaseStat:
     epochs: int  # counted epochs (enough runs present)
     mean_nees: float  # time average of the run-averaged NEES over those epochs
     fraction_inside: float  # of those epochs with the average inside its band
+    # standard error of mean_nees from the spread of the runs' own means over the phase: the
+    # runs are independent, a run's epochs are not (module doc)
+    mean_nees_se: float = float("nan")
 
 
 @dataclass
@@ -125,10 +132,10 @@ def summarize_runs(name, model, seeds, runs, phases, probability, min_run_fracti
     inside = band.inside
     starts = [s for _, s in phases] + [np.inf]
     stats = [
-        _stat(phase, start, band.average, inside, counted & (t >= start) & (t < end))
+        _stat(phase, start, band.average, inside, series, counted & (t >= start) & (t < end))
         for (phase, start), end in zip(phases, starts[1:], strict=True)
     ]
-    overall = _stat("all", float(t[0]), band.average, inside, counted)
+    overall = _stat("all", float(t[0]), band.average, inside, series, counted)
     return NeesStudy(
         name,
         model,
@@ -143,10 +150,20 @@ def summarize_runs(name, model, seeds, runs, phases, probability, min_run_fracti
     )
 
 
-def _stat(name, start, average, inside, mask) -> PhaseStat:
+def _stat(name, start, average, inside, series, mask) -> PhaseStat:
     n = int(np.count_nonzero(mask))
     if n == 0:
         return PhaseStat(name, float(start), 0, float("nan"), float("nan"))
-    return PhaseStat(
-        name, float(start), n, float(np.mean(average[mask])), float(np.mean(inside[mask]))
-    )
+    mean, fraction = float(np.mean(average[mask])), float(np.mean(inside[mask]))
+    return PhaseStat(name, float(start), n, mean, fraction, run_mean_se(series[:, mask]))
+
+
+def run_mean_se(series: np.ndarray) -> float:
+    """Standard error of the mean NEES of ``series`` (runs, epochs; NaN where a run is absent)
+    from the runs' own means: independent across runs, whatever the correlation in time."""
+    present = ~np.isnan(series)
+    has = present.any(axis=1)
+    if np.count_nonzero(has) < 2:
+        return float("nan")
+    per_run = np.where(present, series, 0.0)[has].sum(axis=1) / present[has].sum(axis=1)
+    return float(np.std(per_run, ddof=1) / np.sqrt(per_run.size))

@@ -7,9 +7,11 @@ because the estimation error of a run is correlated over many fixes: measured, 1
 have fewer than 90 % of the epochs in band and 2.5 % fewer than 76 %."""
 
 import numpy as np
+import pytest
 
 from rvops.dynamics.cw import cw_stm
 from rvops.estimation.consistency import epoch_band
+from rvops.trade.nees_study import run_mean_se
 
 MARS_MU_M3_S2 = 4.282837e13
 A_M = 3389.5e3 + 479e3
@@ -44,3 +46,30 @@ def test_a_consistent_filter_misses_90_percent_in_band_on_a_tenth_of_the_20_run_
     assert 0.93 < fraction.mean() < 0.97  # the criterion's expectation: ~95 %
     assert 0.05 < np.mean(fraction < 0.90) < 0.2  # measured 0.10
     assert np.mean(fraction < 0.76) > 0.01  # measured 0.025
+
+
+def test_the_phase_mean_with_its_run_standard_error_is_calibrated_where_the_fraction_is_not():
+    """The same 200 sets: (mean - 6) / standard error from the runs' own means is close to a
+    Student t with 19 dof (|t| > 2.09 on 5 % of the sets, > 2.86 on 1 %), although a run's
+    epochs are strongly correlated."""
+    nees = consistent_kf_nees(np.random.default_rng(1), SETS * RUNS).reshape(SETS, RUNS, FIXES)
+    z = np.array([(s[:, 1:].mean() - 6.0) / run_mean_se(s[:, 1:]) for s in nees])
+    assert 0.02 < np.mean(np.abs(z) > 2.09) < 0.10  # binomial 5 % of 200: 0.02-0.08 at 2 sigma
+    assert np.mean(np.abs(z) > 3.5) < 0.02
+    # the naive error that takes every epoch as independent is far too small
+    naive = np.array([np.sqrt(12.0 / s[:, 1:].size) for s in nees])
+    assert np.median(np.array([run_mean_se(s[:, 1:]) for s in nees]) / naive) > 6.0  # measured 13
+
+
+def test_run_mean_se_closed_forms():
+    rng = np.random.default_rng(7)
+    runs, epochs = 400, 50
+    independent = rng.chisquare(6, (runs, epochs))  # var 12 per sample
+    assert run_mean_se(independent) == pytest.approx(np.sqrt(12.0 / (runs * epochs)), rel=0.15)
+    frozen = np.repeat(rng.chisquare(6, (runs, 1)), epochs, axis=1)  # one draw per run
+    assert run_mean_se(frozen) == pytest.approx(np.sqrt(12.0 / runs), rel=0.15)
+    gaps = independent.copy()
+    gaps[::2, 25:] = np.nan  # runs that end early count with the epochs they have
+    expected = np.nanmean(gaps, axis=1).std(ddof=1) / np.sqrt(runs)
+    assert run_mean_se(gaps) == pytest.approx(expected, rel=1e-12)
+    assert np.isnan(run_mean_se(independent[:1]))
