@@ -15,6 +15,7 @@ over 3 LEO revolutions at 1 km; tests/estimation/test_relative_dynamics.py check
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -119,6 +120,7 @@ def propagate_relative_states(
     max_step_s: float = DEFAULT_MAX_STEP_S,
     extra: DecayingAcceleration | None = None,
     drag: DragModel | None = None,
+    compiled: bool = True,
 ) -> np.ndarray:
     """Relative RIC states (K, 6) after ``dt_s`` s of RIC states ``rel_ric`` (K, 6) at t0.
 
@@ -126,12 +128,32 @@ def propagate_relative_states(
     accurate reference, e.g. ``orbit.chief_state_at``, with the same ``j2`` and ``drag``)
     defining the RIC frames at both ends; ``extra``: an additional acceleration of each deputy
     (unmodelled-acceleration states); ``drag``: the chief and the deputies feel drag.
+    ``compiled``: through rvops.estimation.encke_kernel (the same equations; not with
+    ``extra``), else in numpy (``rk4_encke``, the kernel's reference in the tests).
     """
     rel_ric = np.asarray(rel_ric, dtype=float)
     chief_t0, chief_t1 = np.asarray(chief_t0, float), np.asarray(chief_t1, float)
+    if compiled and extra is None:
+        from rvops.estimation.encke_kernel import propagate_encke
+
+        n_steps = max(1, int(np.ceil(abs(dt_s) / max_step_s)))
+        p = _parameters(body, j2, drag)
+        return propagate_encke(p, chief_t0, chief_t1, rel_ric, dt_s, n_steps)
     d0 = ric_to_delta(rel_ric, *chief_frame(body, chief_t0, j2, drag))
     _, d1 = rk4_encke(body, chief_t0, d0, dt_s, j2, max_step_s, extra, drag)
     return delta_to_ric(d1, *chief_frame(body, chief_t1, j2, drag))
+
+
+@lru_cache(maxsize=64)
+def _cached_parameters(body: Body, j2: bool, drag: DragModel | None) -> np.ndarray:
+    from rvops.estimation.encke_kernel import encke_parameters
+
+    return encke_parameters(body, j2, drag)  # not read-only: numba's signature is mutable
+
+
+def _parameters(body: Body, j2: bool, drag: DragModel | None) -> np.ndarray:
+    """The kernel's parameters of a body and its forces, built once per combination."""
+    return _cached_parameters(body, bool(j2), drag)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
