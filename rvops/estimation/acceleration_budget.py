@@ -90,12 +90,17 @@ class AccelerationBudget:
     bias_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) b_i of (2)
     rate_gram: np.ndarray = field(init=False)  # (3, 6, 6) S_i = <D_i^T D_i> over the orbit
     _past: dict = field(init=False, default_factory=dict, repr=False)  # phase -> (3K, 6)
+    # eq. (2) is b alone (no linear or second-order mismatch: a model in its own world), the
+    # same sigma at every state and phase
+    state_independent: bool = field(init=False)
 
     def __post_init__(self) -> None:
         D = self.operator
         gram = np.einsum("kij,kil->ijl", D, D) / D.shape[0]
         gram.setflags(write=False)
         object.__setattr__(self, "rate_gram", gram)
+        constant = not self.second_order_m_inv_s2 and not D.any()
+        object.__setattr__(self, "state_independent", constant)
 
     @property
     def samples(self) -> int:
@@ -135,6 +140,8 @@ class AccelerationBudget:
         """sigma_i(x) (3,) m/s^2 at the relative RIC state x (6,) (module doc, eq. 2): the
         linear term over the whole orbit at x, or over the window of orbit phase ending at
         ``t_s`` along x's past (``linear_rms``)."""
+        if self.state_independent:
+            return self.bias_mps2.copy()  # sqrt(b^2) = b exactly in IEEE arithmetic
         x = np.asarray(x, dtype=float)
         if t_s is None or window_s is None:
             var = (self.rate_gram @ x) @ x

@@ -197,6 +197,10 @@ class SequentialFilter:
     def _on_initialize(self) -> None:
         """Hook for subclasses (e.g. the UKF fetches the chief state)."""
 
+    def expect_epochs(self, t_s: np.ndarray) -> None:
+        """The epochs (N,) s the next time updates will reach (a batch of fixes): a filter
+        that propagates about the chief's trajectory computes its states there at once."""
+
     # ---- time update and manoeuvres ---------------------------------------------------
 
     def _require_initialized(self, what: str) -> None:

@@ -122,6 +122,7 @@ class FilterLoop:
             len(self.nav.events), len(self.nav.detected)
         )  # fmt: skip
         filt, burns, nav = self.filt, self.burns, self.nav
+        filt.expect_epochs(np.array([m.t_s for m in measurements]))
         for i, m in enumerate(measurements):
             k = self.epochs + i
             _check_time_order(m.t_s, self.previous_s, m, k)

@@ -103,6 +103,10 @@ class CWKalmanFilter(SequentialFilter):
         self.chief_state = np.full(6, np.nan)  # in the world's frame, with ``world``
         self._H = _POSITION_H  # H of the last innovation, used by its correction
 
+    def expect_epochs(self, t_s: np.ndarray) -> None:
+        if self.world is not None:
+            self.world.expect(t_s)
+
     def _on_initialize(self) -> None:
         if self.world is not None:
             self.chief_state = self.world.chief_state(self.t_s)

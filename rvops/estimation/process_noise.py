@@ -210,6 +210,8 @@ class ProcessNoise:
         budget = self.budget
         if budget is None:
             return np.zeros(3)
+        if budget.state_independent:  # no memory window to find
+            return budget.sigma_mps2(x)
         sigma_orbit = budget.sigma_mps2(x)
         r = np.asarray(fix_variance_m2, dtype=float) * float(fix_interval_s)
         q = equivalent_psd(sigma_orbit, fix_variance_m2, fix_interval_s)

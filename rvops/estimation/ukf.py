@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rvops.bodies import ChiefOrbit
-from rvops.dynamics.orbit import chief_state_at
 from rvops.errors import ConfigError
+from rvops.estimation.acceleration_budget import Dynamics
 from rvops.estimation.base import (
     DEFAULT_GATE_PROBABILITY,
     DEFAULT_Q_M2_S3,
@@ -97,15 +97,17 @@ class J2UnscentedFilter(SequentialFilter):
                 "UKF: the world time update cannot be combined with Gauss-Markov model compensation"
             )
         self.world = world
+        # the dynamics the sigma points are propagated with: the world's, or the filter's own
+        self.propagation = world or WorldPropagation(
+            chief, Dynamics("nonlinear", self.j2), max_step_s
+        )
         self.chief_state = np.full(6, np.nan)
 
-    def _chief_state_at(self, t_s: float) -> np.ndarray:
-        if self.world is not None:
-            return self.world.chief_state(t_s)
-        return chief_state_at(self.chief, t_s, self.j2)
+    def expect_epochs(self, t_s: np.ndarray) -> None:
+        self.propagation.expect(t_s)
 
     def _on_initialize(self) -> None:
-        self.chief_state = self._chief_state_at(self.t_s)
+        self.chief_state = self.propagation.chief_state(self.t_s)
 
     def _propagate(self, t_new_s: float) -> None:
         if self.gauss_markov is not None:
@@ -114,13 +116,8 @@ class J2UnscentedFilter(SequentialFilter):
         dt = t_new_s - self.t_s
         Q = self.process_q(dt)  # from the state at the start of the step
         X = sigma_points(self.x, self.P, self.lam, f"UKF at t={self.t_s} s")
-        chief_new = self._chief_state_at(t_new_s)
-        if self.world is not None:
-            Y = self.world.propagate(X, dt, self.chief_state, chief_new)
-        else:
-            Y = propagate_relative_states(
-                self.chief.body, self.chief_state, chief_new, X, dt, self.j2, self.max_step_s
-            )
+        chief_new = self.propagation.chief_state(t_new_s)
+        Y = self.propagation.propagate(X, dt, self.chief_state, chief_new)
         x, P = unscented_moments(Y, self.Wm, self.Wc)
         P = P + Q  # additive process noise
         self.x, self.P = x, 0.5 * (P + P.T)
@@ -136,7 +133,7 @@ class J2UnscentedFilter(SequentialFilter):
         Q9 = self.with_sequence_q(gm.step(self.mean_motion_rad_s, dt, self.x)[1], dt)
         X9, P9 = gm.joint(self.x, self.P)
         X = sigma_points(X9, P9, self.lam9, f"UKF at t={self.t_s} s")
-        chief_new = chief_state_at(self.chief, t_new_s, self.j2)
+        chief_new = self.propagation.chief_state(t_new_s)  # the filter's own (no world here)
         extra = DecayingAcceleration(X[:, 6:], gm.tau_s)
         Y = np.empty_like(X)
         Y[:, :6] = propagate_relative_states(

@@ -22,7 +22,7 @@ entries; tests/estimation/test_world_dynamics.py checks both against DOP853 inte
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,9 +43,23 @@ class WorldPropagation:
     chief: ChiefOrbit
     world: Dynamics
     max_step_s: float = DEFAULT_MAX_STEP_S
+    # chief states of the epochs announced by ``expect``: time s -> (6,)
+    _expected: dict = field(default_factory=dict, init=False, repr=False)
+
+    def expect(self, t_s: np.ndarray) -> None:
+        """Compute the chief's states at the epochs ``t_s`` (N,) the next time updates will
+        reach, in one vectorised call (replacing the previous ones)."""
+        t = np.unique(np.asarray(t_s, dtype=float))
+        self._expected.clear()
+        if self.world.kind != "cw" and t.size:
+            states = chief_state_at(self.chief, t, self.world.j2, self.world.drag)
+            self._expected.update(zip(t.tolist(), states, strict=True))
 
     def chief_state(self, t_s: float) -> np.ndarray:
         """The chief's inertial state (6,) at ``t_s`` under the world's forces."""
+        state = self._expected.get(float(t_s))
+        if state is not None:
+            return state
         return chief_state_at(self.chief, float(t_s), self.world.j2, self.world.drag)
 
     def propagate(

@@ -213,3 +213,33 @@ def test_in_the_world_of_its_own_model_the_world_update_is_the_filters_own(kind,
         out.append((f.x, f.P))
     np.testing.assert_allclose(out[1][0], out[0][0], rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(out[1][1], out[0][1], rtol=1e-9, atol=1e-15)
+
+
+def test_world_budget_gives_the_closed_form_q_at_any_state():
+    # sigma = extra everywhere, so Q is the process_noise module's eq. PSD for it (white part)
+    # plus its constant-acceleration part, whatever the state and phase
+    from rvops.estimation.process_noise import (
+        constant_acceleration_q,
+        equivalent_psd,
+        white_acceleration_q,
+    )
+
+    extra = np.array([1e-8, 2e-8, 3e-8])
+    noise = process_noise_for("kf", LEO, LEO_WORLD, None, extra, time_update="world")
+    assert noise.budget.state_independent
+    assert not process_noise_for("kf", LEO, LEO_WORLD).budget.state_independent
+    n, var, dt = LEO.mean_motion_rad_s, np.array([0.01, 0.02, 0.04]), 10.0
+    expected = white_acceleration_q(n, dt, equivalent_psd(extra, var, dt))
+    expected = expected + constant_acceleration_q(n, dt, extra)
+    for x, t in ((STATES[0], 0.0), (STATES[1], 2345.0)):
+        np.testing.assert_allclose(noise.covariance(n, dt, x, t, var, dt), expected, rtol=1e-14)
+
+
+def test_expected_chief_states_equal_the_ones_asked_for_one_by_one():
+    t = np.array([0.0, 10.0, 10.0, 2500.0, 9000.5])
+    batch, single = WorldPropagation(LEO, LEO_WORLD), WorldPropagation(LEO, LEO_WORLD)
+    batch.expect(t)
+    for tk in t:
+        np.testing.assert_allclose(batch.chief_state(tk), single.chief_state(tk), rtol=1e-14)
+    # an epoch not announced (a burn time) is computed when asked
+    np.testing.assert_array_equal(batch.chief_state(33.0), single.chief_state(33.0))
