@@ -65,7 +65,7 @@ def choose_prediction_model(
 
 
 def filter_warnings(
-    chief: ChiefOrbit, analysis_model: str, time_update: str = "model"
+    chief: ChiefOrbit, analysis_model: str, time_update: str = "world"
 ) -> tuple[str, ...]:
     """The navigation filter's validity: the simplified model's Kalman filter is HCW, unless
     its time update runs in the pass's world (nonlinear about the propagated chief, any e)."""

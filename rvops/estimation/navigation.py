@@ -32,6 +32,12 @@ TIME_UPDATES: tuple[TimeUpdate, ...] = ("model", "world")
 UKF_DYNAMICS = Dynamics("nonlinear", j2=True)  # J2UnscentedFilter's model (no drag)
 
 
+def default_time_update(model_compensation: ModelCompensation) -> TimeUpdate:
+    """The time update a filter gets unless told: its world's, except with Gauss-Markov model
+    compensation, which estimates the accelerations of the filter's own model's budget."""
+    return "model" if model_compensation == "gauss_markov" else "world"
+
+
 def filter_dynamics(kind: FilterKind) -> Dynamics:
     """The dynamics model a filter kind propagates with."""
     if kind not in ("kf", "ukf"):
@@ -46,13 +52,15 @@ def process_noise_for(
     q_m2_s3: float | None = None,
     unmodelled_accel_mps2: ArrayLike = (0.0, 0.0, 0.0),
     model_compensation: ModelCompensation = "white",
-    time_update: TimeUpdate = "model",
+    time_update: TimeUpdate | None = None,
 ) -> ProcessNoise:
     """A fixed PSD ``q_m2_s3`` on every axis, or (None) the budget of ``kind`` in ``world``
     plus the configured ``unmodelled_accel_mps2`` (3,) RMS per RIC axis, as white noise or
     as Gauss-Markov acceleration states (``model_compensation``, docs/filters.md). With the
     ``world`` time update the filter's model is the world itself: its budget is zero and only
-    ``unmodelled_accel_mps2`` remains."""
+    ``unmodelled_accel_mps2`` remains (None: ``default_time_update``)."""
+    if time_update is None:
+        time_update = default_time_update(model_compensation)
     _check_time_update(time_update)
     if time_update == "world" and model_compensation != "white":
         raise ConfigError(
@@ -81,11 +89,14 @@ def make_navigation_filter(
     gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
     initial_velocity_sigma_mps: float = DEFAULT_VELOCITY_SIGMA_MPS,
     model_compensation: ModelCompensation = "white",
-    time_update: TimeUpdate = "model",
+    time_update: TimeUpdate | None = None,
 ) -> SequentialFilter:
     """CWKalmanFilter (``kf``) or J2UnscentedFilter (``ukf``) about ``chief`` with the process
-    noise of ``process_noise_for``; ``time_update = "world"``: the filter propagates through
-    ``world`` (an extended KF, or the UKF's sigma points in the world's dynamics)."""
+    noise of ``process_noise_for``; ``time_update = "world"`` (None: ``default_time_update``):
+    the filter propagates through ``world`` (an extended KF, or the UKF's sigma points in the
+    world's dynamics); ``"model"``: through its own dynamics (CW, two-body + J2)."""
+    if time_update is None:
+        time_update = default_time_update(model_compensation)
     noise = process_noise_for(
         kind, chief, world, q_m2_s3, unmodelled_accel_mps2, model_compensation, time_update
     )

@@ -79,9 +79,10 @@ class AnalysisConfig:
     # how the filter carries that budget: white acceleration noise, or gauss_markov: three
     # estimated first-order Gauss-Markov acceleration states (docs/filters.md, "Process noise")
     model_compensation: str = "white"
-    # the filter's time update: "model" (its own dynamics: CW, two-body + J2) or "world" (the
-    # pass's world dynamics; docs/filters.md, "World time update")
-    time_update: str = "model"
+    # the filter's time update: "world" (the pass's world dynamics; docs/filters.md, "World
+    # time update") or "model" (its own dynamics: CW, two-body + J2); None: "world", or "model"
+    # with gauss_markov compensation (navigation.default_time_update, written out as above)
+    time_update: str | None = None
     # filter's velocity prior (1 sigma per axis) at the first fix: diffuse by default, so the
     # velocity comes from the first fixes (docs/filters.md, "Initialisation")
     initial_velocity_sigma_mps: float = 1.0
@@ -128,6 +129,9 @@ class AnalysisConfig:
     run: dict[str, Any] = field(default_factory=dict)  # rvops.run keys for files without it
 
     def __post_init__(self) -> None:
+        if self.time_update is None:
+            default = "model" if self.model_compensation == "gauss_markov" else "world"
+            object.__setattr__(self, "time_update", default)
         for name, (_, check) in _KEYS.items():
             try:
                 object.__setattr__(self, name, check(getattr(self, name)))

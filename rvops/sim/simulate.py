@@ -183,7 +183,8 @@ def scenario_world(scenario: Scenario) -> Dynamics:
 
 def make_filter(scenario: Scenario):
     """The onboard filter named by [onboard], with the process noise of its acceleration
-    budget in the scenario's world unless [onboard] fixes q_m2_s3."""
+    budget in the scenario's world unless [onboard] fixes q_m2_s3. It propagates with its own
+    model: flight software does not know the simulated truth's forces."""
     o = scenario.onboard
     return make_navigation_filter(
         o.filter,
@@ -193,6 +194,7 @@ def make_filter(scenario: Scenario):
         unmodelled_accel_mps2=o.unmodelled_accel_mps2,
         gate_probability=o.gate_probability,
         initial_velocity_sigma_mps=o.initial_velocity_sigma_mps,
+        time_update="model",
     )
 
 

@@ -55,7 +55,7 @@ def test_choice_of_model():
 
 def test_filter_warning_only_for_the_cw_filter_on_an_eccentric_chief():
     eccentric = ChiefOrbit(EARTH, 8.0e6, 0.05)
-    assert "CW Kalman filter" in filter_warnings(eccentric, "simplified")[0]
+    assert "CW Kalman filter" in filter_warnings(eccentric, "simplified", "model")[0]
     assert filter_warnings(eccentric, "hifi") == ()
     # the world time update propagates about the eccentric chief itself
     assert filter_warnings(eccentric, "simplified", "world") == ()

@@ -32,7 +32,8 @@ def scenario():
 
 @pytest.mark.slow
 def test_both_filters_are_consistent_with_the_budget_process_noise(scenario):
-    for model, s in nees_study(scenario, SEEDS).items():
+    own = AnalysisConfig(time_update="model")  # each filter's own dynamics: the budget's Q
+    for model, s in nees_study(scenario, SEEDS, config=own).items():
         stats = [s.overall, *s.phases]
         assert all(p.fraction_inside >= MIN_FRACTION for p in stats if p.epochs), (model, stats)
         assert MEAN_NEES[0] < s.overall.mean_nees < MEAN_NEES[1], (model, s.overall)
@@ -40,7 +41,7 @@ def test_both_filters_are_consistent_with_the_budget_process_noise(scenario):
 
 @pytest.mark.slow
 def test_a_fixed_q_of_1e_12_is_not_consistent(scenario):
-    fixed = AnalysisConfig(q_m2_s3=1e-12)
+    fixed = AnalysisConfig(q_m2_s3=1e-12, time_update="model")
     s = nees_study(scenario, SEEDS, models=("simplified",), config=fixed)["simplified"]
     assert s.overall.fraction_inside < FIXED_Q_MAX_FRACTION, s.overall
     assert s.phases[0].mean_nees > MEAN_NEES[1], s.phases[0]  # the hold: 14 measured
@@ -55,5 +56,6 @@ def test_world_time_update_makes_the_ukf_consistent_in_an_hcw_world():
     s = nees_study(circle, SEEDS, models=("hifi",), config=world)["hifi"]
     assert s.worst_fraction >= MIN_FRACTION, s.overall
     assert MEAN_NEES[0] < s.overall.mean_nees < MEAN_NEES[1], s.overall
-    own = nees_study(circle, SEEDS, models=("hifi",))["hifi"]
+    own_model = AnalysisConfig(time_update="model")
+    own = nees_study(circle, SEEDS, models=("hifi",), config=own_model)["hifi"]
     assert own.worst_fraction < MIN_FRACTION, own.overall

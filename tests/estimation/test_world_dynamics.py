@@ -3,6 +3,8 @@ against an independent DOP853 integration (its own two-body + J2 + drag forces a
 frame), the HCW world against the closed form, both filters' time updates, the zero budget
 and the configuration errors."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -184,7 +186,7 @@ def test_world_budget_against_itself_is_the_configured_term_only():
             noise = process_noise_for(kind, LEO, world, None, extra, time_update="world")
             np.testing.assert_allclose(noise.budget.sigma_mps2(STATES[0]), extra, rtol=1e-12)
     # against the filter's own model the LEO CW budget is large
-    own = process_noise_for("kf", LEO, LEO_WORLD)
+    own = process_noise_for("kf", LEO, LEO_WORLD, time_update="model")
     assert own.budget.sigma_mps2(STATES[0])[0] > 1e-6
 
 
@@ -227,7 +229,7 @@ def test_world_budget_gives_the_closed_form_q_at_any_state():
     extra = np.array([1e-8, 2e-8, 3e-8])
     noise = process_noise_for("kf", LEO, LEO_WORLD, None, extra, time_update="world")
     assert noise.budget.state_independent
-    assert not process_noise_for("kf", LEO, LEO_WORLD).budget.state_independent
+    assert not process_noise_for("kf", LEO, LEO_WORLD, time_update="model").budget.state_independent
     n, var, dt = LEO.mean_motion_rad_s, np.array([0.01, 0.02, 0.04]), 10.0
     expected = white_acceleration_q(n, dt, equivalent_psd(extra, var, dt))
     expected = expected + constant_acceleration_q(n, dt, extra)
@@ -243,3 +245,24 @@ def test_expected_chief_states_equal_the_ones_asked_for_one_by_one():
         np.testing.assert_allclose(batch.chief_state(tk), single.chief_state(tk), rtol=1e-14)
     # an epoch not announced (a burn time) is computed when asked
     np.testing.assert_array_equal(batch.chief_state(33.0), single.chief_state(33.0))
+
+
+def test_the_world_time_update_is_the_default_except_with_gauss_markov():
+    assert AnalysisConfig().time_update == "world"
+    assert AnalysisConfig(model_compensation="gauss_markov").time_update == "model"
+    with pytest.raises(ConfigError, match="cannot be combined with time_update = 'world'"):
+        AnalysisConfig(model_compensation="gauss_markov", time_update="world")
+    for kind in ("kf", "ukf"):
+        assert make_navigation_filter(kind, LEO, LEO_WORLD).world is not None
+        assert make_navigation_filter(kind, LEO, LEO_WORLD, time_update="model").world is None
+        gm = make_navigation_filter(kind, LEO, LEO_WORLD, model_compensation="gauss_markov")
+        assert gm.world is None
+        assert gm.gauss_markov is not None
+
+
+def test_the_simulated_onboard_filter_keeps_its_own_model():
+    from rvops.sim.scenario import load_scenario
+    from rvops.sim.simulate import make_filter
+
+    scenarios = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios"
+    assert make_filter(load_scenario(scenarios / "msr_four_hops_straight_line.toml")).world is None

@@ -142,17 +142,23 @@ def test_off_switch_leaves_nan_columns_and_a_null_summary_field():
 
 
 @pytest.mark.parametrize(
-    "model, request_, expected, warned",
+    "model, time_update, request_, expected, warned",
     [
-        ("simplified", "auto", "kepler", ("CW Kalman filter",)),
-        ("hifi", "auto", "kepler", ()),
-        ("simplified", "cw", "cw", ("CW Kalman filter", "used outside its validity")),
+        ("simplified", "model", "auto", "kepler", ("CW Kalman filter",)),
+        # the world time update propagates about the eccentric chief itself: no filter warning
+        ("simplified", "world", "auto", "kepler", ()),
+        ("hifi", "world", "auto", "kepler", ()),
+        ("simplified", "model", "cw", "cw", ("CW Kalman filter", "used outside its validity")),
     ],
 )
-def test_eccentric_chief_gets_the_two_body_model_and_warnings(model, request_, expected, warned):
+def test_eccentric_chief_gets_the_two_body_model_and_warnings(
+    model, time_update, request_, expected, warned
+):
     # e = 0.05: HCW is ~18 % off over a rev; perigee 7600 km clears the Earth
     sim = simulate(_scenario(body="earth", a_m=8.0e6, e=0.05), seed=1)
-    cfg = AnalysisConfig(grid_points=60, prediction_model=request_, horizon_revs=0.5)
+    cfg = AnalysisConfig(
+        grid_points=60, prediction_model=request_, horizon_revs=0.5, time_update=time_update
+    )
     result = analyze_records(sim.metadata, sim.records, AnalysisOptions(model=model, config=cfg))
     validity = summary(result)["model_validity"]
     assert validity["prediction_model"] == expected
