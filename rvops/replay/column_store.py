@@ -45,12 +45,15 @@ class ColumnStore:
                 self._files[name].write(a.tobytes())
         self.rows += n or 0
 
-    def read(self, start: int, stop: int) -> dict[str, np.ndarray]:
-        """Rows start..stop-1 of every column."""
+    def read(
+        self, start: int, stop: int, names: tuple[str, ...] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Rows start..stop-1 of every column (or of the columns ``names``)."""
         stop = min(stop, self.rows)
         count = max(stop - start, 0)
         out = {}
-        for name, (dtype, shape) in self.columns.items():
+        for name in names or tuple(self.columns):
+            dtype, shape = self.columns[name]
             if self._files is None:
                 whole = self._joined(name)
                 out[name] = whole[start:stop]

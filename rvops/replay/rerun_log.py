@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from rvops.replay import recording_layout as layout
 from rvops.replay.blueprint import review_blueprint
+from rvops.replay.column_store import ColumnStore
 from rvops.replay.file_pipe import piped_to
 from rvops.replay.rerun_review import COLOR_COV_DISPLAY, E_COV_DISPLAY, log_review_aids
 from rvops.replay.result import AnalysisResult
@@ -26,6 +27,13 @@ from rvops.replay.state_style import state_colors_rgba, state_label
 from rvops.replay.tables import summary
 from rvops.replay.versions import RECORDING_LAYOUT_VERSION
 from rvops.safety.states import STATE_NAMES
+
+# What the recording keeps per epoch for the parts logged at the end (float32 as logged), and
+# the epochs per call when those are logged.
+KEPT_COLUMNS = {"t_s": ("f8", ()), "pos": ("f4", (3,)), "half": ("f8", (3,)), "quat": ("f4", (4,)),
+                "trace": ("f8", ())}  # fmt: skip
+TRUTH_COLUMNS = {"pos": ("f4", (3,))}
+WHOLE_PASS_SLICE_ROWS = 4000
 
 
 def ellipsoid_axes(cov: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +96,8 @@ class RecordingWriter:
     Each batch's series go out as columns at once (Rerun's file sink writes them as they
     come); what needs the whole pass (the trajectories, the display-scaled ellipsoid, the
     events, the review aids, the blueprint) is logged by ``finish`` from a few values per
-    epoch kept here. Rerun's file sink writes through a pipe that Python copies into ``path``
+    epoch spilled to anonymous temporaries (``ColumnStore``), in slices: a pass's length
+    costs no memory. Rerun's file sink writes through a pipe that Python copies into ``path``
     (``file_pipe.piped_to``): a full disk or a file-size limit is an OSError here, where
     Rerun would only log it (or hang), and the file is byte for byte what Rerun writes.
     """
@@ -97,10 +106,9 @@ class RecordingWriter:
         self.path = path
         self.rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=first.run_id or None)
         self.previous_state: str | None = None
-        self.kept: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("t_s", "pos", "half", "quat", "trace", "truth", "rejected")
-        }
-        self.has_truth = False
+        self.kept = ColumnStore(KEPT_COLUMNS, spill=True)
+        self.truth = ColumnStore(TRUTH_COLUMNS, spill=True)
+        self.rejected: list[np.ndarray] = []
         self.arcs_logged = self.along_logged = False
         self._pipe = None
 
@@ -120,6 +128,8 @@ class RecordingWriter:
     def close(self, *exc) -> None:
         """End the recording (once): the file is complete, or its write error (an OSError
         naming the file) is raised."""
+        self.kept.close()
+        self.truth.close()
         pipe, self._pipe = self._pipe, None
         if pipe is None:
             return
@@ -134,20 +144,18 @@ class RecordingWriter:
 
     def add(self, batch: AnalysisResult) -> None:
         """Log one batch of epochs (and of measurements)."""
-        rec, k = self.rec, self.kept
+        rec = self.rec
         _log_series(rec, batch)
         half, quat = _log_geometry(rec, batch)
         e = batch.epochs
-        k["t_s"].append(e.t_s)
-        k["pos"].append(e.x[:, :3].astype(np.float32))
-        k["half"].append(half)
-        k["quat"].append(quat)
-        k["trace"].append(np.trace(e.P[:, :3, :3], axis1=1, axis2=2))
+        self.kept.append(
+            t_s=e.t_s, pos=e.x[:, :3], half=half, quat=quat,
+            trace=np.trace(e.P[:, :3, :3], axis1=1, axis2=2),
+        )  # fmt: skip
         if e.truth_x is not None:
-            self.has_truth = True
-            k["truth"].append(e.truth_x[:, :3].astype(np.float32))
+            self.truth.append(pos=e.truth_x[:, :3])
         m = batch.measurements
-        k["rejected"].append(m.position_m[~m.accepted].astype(np.float32))
+        self.rejected.append(m.position_m[~m.accepted].astype(np.float32))
         _log_measurements(rec, batch)
         _log_arcs(rec, batch)
         n_arcs = int(batch.arcs.epoch_index.shape[0])
@@ -158,22 +166,18 @@ class RecordingWriter:
     def finish(self, result: AnalysisResult) -> None:
         """The parts of the recording that need the whole pass; then flush."""
         rec = self.rec
-        kept = {name: _joined(parts) for name, parts in self.kept.items()}
         pass_summary = summary(result)
-        frame = review_frame(result, pass_summary, kept["trace"])
+        trace = self.kept.read(0, self.kept.rows, ("trace",))["trace"]
+        frame = review_frame(result, pass_summary, trace)
         _log_properties(rec, result)
         _log_statics(rec, result)
-        _log_whole_pass_geometry(rec, result, kept, frame.ellipsoid_scale, self.has_truth)
-        _log_rejected(rec, kept["rejected"])
+        _log_whole_pass_geometry(rec, result, self.kept, self.truth, frame.ellipsoid_scale)
+        _log_rejected(rec, np.concatenate(self.rejected) if self.rejected else None)
         _log_arc_styles(rec, self.arcs_logged, self.along_logged)
         _log_events(rec, result)
         log_review_aids(rec, result, frame, pass_description(result, pass_summary, frame))
         rec.send_blueprint(review_blueprint(frame), make_active=False, make_default=True)
         rec.flush()
-
-
-def _joined(parts: list[np.ndarray]) -> np.ndarray | None:
-    return np.concatenate(parts) if parts else None
 
 
 def _log_properties(rec: rr.RecordingStream, result: AnalysisResult) -> None:
@@ -331,26 +335,30 @@ def _log_geometry(rec: rr.RecordingStream, result: AnalysisResult) -> tuple:
 
 
 def _log_whole_pass_geometry(
-    rec: rr.RecordingStream, result: AnalysisResult, kept: dict, ellipsoid_scale: float, truth
+    rec: rr.RecordingStream,
+    result: AnalysisResult,
+    kept: ColumnStore,
+    truth: ColumnStore,
+    ellipsoid_scale: float,
 ) -> None:
-    """Styles, the display-scaled ellipsoid (its scale comes from the whole pass) and the
-    trajectories, from the values ``RecordingWriter`` kept per epoch."""
-    if kept["t_s"] is None or kept["t_s"].size == 0:
+    """Styles, the display-scaled ellipsoid (its scale comes from the whole pass; sent
+    ``WHOLE_PASS_SLICE_ROWS`` epochs at a time) and the trajectories, from ``kept``."""
+    n = kept.rows
+    if n == 0:
         return
-    n = int(kept["t_s"].size)
-    times = _times(result, kept["t_s"])
-    pos = kept["pos"]
     rec.log(layout.E_COV, rr.Ellipsoids3D.from_fields(colors=[layout.COLOR_ELLIPSOID]), static=True)
     # The same ellipsoid enlarged so that it can be seen at the scale of the scene.
-    rec.send_columns(
-        E_COV_DISPLAY,
-        indexes=times,
-        columns=rr.Ellipsoids3D.columns(
-            centers=pos,
-            half_sizes=(ellipsoid_scale * kept["half"]).astype(np.float32),
-            quaternions=kept["quat"],
-        ).partition(_ones(n)),
-    )
+    for start in range(0, n, WHOLE_PASS_SLICE_ROWS):
+        part = kept.read(start, start + WHOLE_PASS_SLICE_ROWS, ("t_s", "pos", "half", "quat"))
+        rec.send_columns(
+            E_COV_DISPLAY,
+            indexes=_times(result, part["t_s"]),
+            columns=rr.Ellipsoids3D.columns(
+                centers=part["pos"],
+                half_sizes=(ellipsoid_scale * part["half"]).astype(np.float32),
+                quaternions=part["quat"],
+            ).partition(_ones(part["t_s"].size)),
+        )
     rec.log(
         E_COV_DISPLAY,
         rr.Ellipsoids3D.from_fields(
@@ -360,12 +368,13 @@ def _log_whole_pass_geometry(
         ),
         static=True,
     )
+    pos = kept.read(0, n, ("pos",))["pos"]
     rec.log(layout.E_EST_TRAJ, rr.LineStrips3D([pos], colors=[layout.COLOR_ESTIMATE]), static=True)
-    if truth:
+    if truth.rows:
         rec.log(layout.E_TRUTH, rr.Points3D.from_fields(colors=[layout.COLOR_TRUTH]), static=True)
         rec.log(
             layout.E_TRUE_TRAJ,
-            rr.LineStrips3D([kept["truth"]], colors=[layout.COLOR_TRUTH]),
+            rr.LineStrips3D([truth.read(0, truth.rows)["pos"]], colors=[layout.COLOR_TRUTH]),
             static=True,
         )
 
