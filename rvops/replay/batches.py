@@ -13,6 +13,7 @@ the whole pass at once (tests/replay/test_streaming.py).
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
@@ -311,25 +312,27 @@ class PassScalars:
 
     def __init__(self) -> None:
         self.kept: dict[str, list] = {name: [] for name in SUMMARY_EPOCH_FIELDS}
-        self.navigation: list[NavigationSeries] = []
+        self.navigation: dict[str, list] = {name: [] for name in _NAVIGATION_KEPT}
         self.accepted: list[np.ndarray] = []
 
     def add(self, batch: AnalysisResult) -> None:
         e = batch.epochs
         for name in SUMMARY_EPOCH_FIELDS:
-            self.kept[name].append(getattr(e, name))
+            values = getattr(e, name)
+            # one shared str object per state name, not one per epoch
+            self.kept[name].append(_shared_strings(values) if name == "state" else values)
         for name in OPTIONAL_SUMMARY_FIELDS:
             if getattr(e, name) is not None:
                 self.kept.setdefault(name, []).append(getattr(e, name))
-        self.navigation.append(e.navigation)
+        for name in _NAVIGATION_KEPT:
+            self.navigation[name].append(getattr(e.navigation, name))
         self.accepted.append(batch.measurements.accepted)
 
     def result(self, batches: PassBatches) -> AnalysisResult:
         kept = {k: np.concatenate(v) for k, v in self.kept.items()}
         n = kept["t_s"].size
-        nav_fields = [f for f in NavigationSeries.__dataclass_fields__ if f != "event"]
         navigation = NavigationSeries(
-            *(np.concatenate([getattr(s, f) for s in self.navigation]) for f in nav_fields),
+            **{name: np.concatenate(parts) for name, parts in self.navigation.items()},
             event=_absent(n, (), ""),
         )
         epochs = EpochArrays(
@@ -349,6 +352,17 @@ class PassScalars:
         m = accepted.size
         measurements = MeasurementSeries(_absent(m), _absent(m, (3,)), accepted, _absent(m))
         return batches.pass_result(epochs, measurements, PredictedArcs.empty())
+
+
+# the navigation series but its per-epoch event names (the summary lists the events themselves)
+_NAVIGATION_KEPT = tuple(f for f in NavigationSeries.__dataclass_fields__ if f != "event")
+
+
+def _shared_strings(values: np.ndarray) -> np.ndarray:
+    """``values`` (str objects) as an object array whose equal strings are one object."""
+    names, codes = np.unique(np.asarray(values, dtype=str), return_inverse=True)
+    shared = np.array([sys.intern(str(name)) for name in names], dtype=object)
+    return shared[codes.reshape(-1)]
 
 
 def _absent(n: int, shape: tuple = (), value=np.nan) -> np.ndarray:
