@@ -201,4 +201,29 @@ def test_a_column_store_gives_back_what_it_was_given(spill):
         np.testing.assert_array_equal(got["t"], t[lo:hi])
         np.testing.assert_array_equal(got["P"], P[lo:hi])
         np.testing.assert_array_equal(got["ok"], ok[lo:hi])
+    assert list(store.read(2, 9, ("P",))) == ["P"]
+    np.testing.assert_array_equal(store.read(2, 9, ("P",))["P"], P[2:9])
     store.close()
+
+
+def test_whole_pass_ellipsoids_sent_in_slices_equal_one_slice(in_memory, tmp_path, monkeypatch):
+    from rvops.replay import rerun_log
+    from rvops.replay.rerun_review import E_COV_DISPLAY
+    from tests._support.output_compare import recording_content
+
+    result, whole = in_memory
+    n = len(result.epochs)
+    assert n > 2 * 7
+    monkeypatch.setattr(rerun_log, "WHOLE_PASS_SLICE_ROWS", 7)
+    sliced = tmp_path / "s.rrd"
+    write_outputs(result, sliced)
+    assert_same_outputs(whole, sliced)
+    assert recording_content(sliced)[("/" + E_COV_DISPLAY, False)].height == n
+
+
+def test_a_streamed_result_keeps_one_string_per_state(sample, in_memory, tmp_path):
+    result, _ = stream_outputs(sample, tmp_path / "s.rrd", AnalysisOptions(), 500)
+    state = result.epochs.state
+    assert state.dtype == object
+    assert list(state) == list(in_memory[0].epochs.state)
+    assert len({id(s) for s in state}) == len(set(state)) >= 3
