@@ -57,7 +57,7 @@ from rvops.replay.stages import (
 
 # Epochs per batch of a streamed pass: a multiple of the assessment's block, so that every
 # block (and its Monte Carlo seed) is the whole pass's.
-STREAM_BATCH_EPOCHS = 8 * ASSESS_BATCH_EPOCHS
+STREAM_BATCH_EPOCHS = 2 * ASSESS_BATCH_EPOCHS
 
 EPOCH_COLUMNS = {
     "t_s": ("f8", ()),

@@ -4,7 +4,7 @@ assess, monitor and write batch by batch) gives the outputs of the analysis held
 entity by entity read back with RrdReader, the summary field by field.
 
 Batches that start at multiples of the assessment block (500 epochs; the default batch is
-4,000) give the same bits; other cuts regroup the vectorised assessment kernels, which
+1,000) give the same bits; other cuts regroup the vectorised assessment kernels, which
 changes the last bits only (within 1e-9 relative; the other predictor's Pc of the model
 comparison, integrated for the epochs compared together, within 1e-6: ``output_compare``). Batch size 1 and batches that start at a
 manoeuvre, a rejected fix and a change of state check the carried state of every stage.
