@@ -22,7 +22,19 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    Ndot = E over (x2, x3) ~ N of [1_{rho < R} (R/h) sum_+- p1(+-h) nu(+-h, x2, x3)],
    a smooth expectation when the (x2, x3) blob lies inside the disc by HERMITE_MARGIN sigmas:
    tensor Gauss-Hermite of orders 8 and 12, accepted when they agree (embedded check).
-2. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
+2. Band rule (thin covariances, sqrt(l3) <= BAND_THIN R, the band clear of the poles by
+   BAND_MARGIN thin sigmas). With the thin axis x3 as the pole, z = x3 and psi the angle
+   about it, the area element is R dz dpsi (Archimedes) and the density factorises, so
+   Ndot = E over z ~ N(m3, l3) of [R int p12 nu dpsi]: Gauss-Hermite of orders 3 and 5 in z
+   (the psi integral varies on the scale of the other axes, not of sigma_3), and per z node
+   Clenshaw-Curtis pieces in psi split about each local minimum of the transverse
+   Mahalanobis distance on the band's circle (at most two) at multiples of its angular
+   sigma, every 40 degrees, and at nu's kinks +-3 boundary-layer widths. The psi error
+   estimate extrapolates the nested rules' (n = 6, 3, 2 intervals) differences assuming
+   geometric convergence, with one factor of the ratio as a margin; the z estimate is the
+   two orders' difference. Accepted when the estimate is <= BAND_AGREEMENT of the rate
+   (``entry_rate_band``).
+3. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
    axis (pancakes, big blobs: the sharp factor is then p3 along the pole). theta is split at
    the images of the pole Gaussian's mean +-(2, 5) sigma and of the transverse blob's radius
@@ -32,9 +44,9 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    +-(1, 2.5, 6) of the patch's angular sigma, or (blob around the pole, broad blobs) a periodic
    trapezoid rule. Pieces whose density bound is negligible are skipped. Clenshaw-Curtis
    (7 nodes) on each piece, with the nested 4-node rule as the check: the difference is the
-   error estimate.
+   error estimate (that of the 4-node rule: pessimistic for the 7-node one).
 
-Both are compiled (numba, ``entry_rate_kernel``). The small-HBR limit pi R^2 N3(0) E|...|
+All three are compiled (numba, ``entry_rate_kernel``, ``entry_rate_band``). The small-HBR limit pi R^2 N3(0) E|...|
 (CARA's ``Ncdot_SmallHBR``) is NOT used: rendezvous has R comparable to sigma.
 """
 
@@ -47,6 +59,7 @@ from numpy.typing import ArrayLike
 
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
+from rvops.safety.entry_rate_band import band_rate
 from rvops.safety.sphere_bounds import (
     box_area_bound,
     inward_speed_bound,
@@ -63,6 +76,12 @@ HERMITE_MARGIN = 5.0  # transverse sigmas between the blob's edge and the chord 
 HERMITE_AGREEMENT = 1e-7  # relative agreement of the two Gauss-Hermite orders to accept
 POLE_SWITCH = 0.5  # sigma_2 / R above which the pole is the thin axis
 CC_ORDER = 6  # Clenshaw-Curtis intervals per piece (7 nodes), checked by the nested 4-node rule
+BAND_THIN = 0.05  # sqrt(lam_3) / R at or below which the band rule is tried
+BAND_MARGIN = 6.0  # thin-axis sigmas between the band's edge and the pole
+BAND_ORDERS = (3, 5)  # Gauss-Hermite orders across the band
+BAND_AGREEMENT = 1e-4  # relative agreement of the band rule's lower rules to accept it
+_BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
+_CIRCLE_SAMPLES = 64
 PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
 _THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
 _PSI_WIDTHS = (-6.0, -2.5, -1.0, 0.0, 1.0, 2.5, 6.0)
@@ -72,10 +91,11 @@ _SHELLS = 0.5 * np.arange(1.0, 15.0) ** 2
 
 
 def _clenshaw_curtis(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights of the (n + 1)-point Clenshaw-Curtis rule on [0, 1] (n even)."""
+    """Nodes and weights of the (n + 1)-point Clenshaw-Curtis rule on [0, 1] (Waldvogel 2006,
+    BIT 46, eq. 2.1: exact for polynomials of degree n, n + 1 for n even)."""
     k = np.arange(n + 1)
     j = np.arange(1, n // 2 + 1)
-    b = np.where(j == n // 2, 1.0, 2.0)
+    b = np.where(2 * j == n, 1.0, 2.0)
     w = 1.0 - np.sum(b / (4.0 * j**2 - 1.0) * np.cos(2.0 * np.outer(k, j) * np.pi / n), axis=1)
     w *= np.where((k == 0) | (k == n), 1.0, 2.0) / n
     return 0.5 * (1.0 - np.cos(k * np.pi / n)), 0.5 * w
@@ -96,7 +116,13 @@ def _gauss_hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 _GH = tuple(_gauss_hermite(n) for n in HERMITE_ORDERS)
+_BAND_Z = np.concatenate([_gauss_hermite(n)[0] for n in BAND_ORDERS])
+_BAND_W_LO = np.concatenate([_gauss_hermite(BAND_ORDERS[0])[1], np.zeros(BAND_ORDERS[1])])
+_BAND_W_HI = np.concatenate([np.zeros(BAND_ORDERS[0]), _gauss_hermite(BAND_ORDERS[1])[1]])
 _CC = _nested_rule(CC_ORDER)
+# the band rule's three nested Clenshaw-Curtis rules on the 7 nodes: n = 6, 3, 2 intervals
+_BAND_CC = (_CC[0], np.stack([_CC[1], _CC[2], np.zeros(CC_ORDER + 1)]))
+_BAND_CC[1][2, ::3] = _clenshaw_curtis(2)[1]
 
 
 def _check(
@@ -375,9 +401,63 @@ def _split_rule(
     return hi, np.abs(hi - lo)
 
 
+def _circle_edges(lam_p: np.ndarray, m_p: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """psi split points (N, E) sorted over [0, 2 pi] for the band rule (pole axis 0): about
+    each local minimum of the transverse Mahalanobis q(psi) on the band's middle circle (at
+    most two: q is a trigonometric polynomial of degree 2), found on _CIRCLE_SAMPLES samples
+    and refined by a parabola, at multiples _BAND_PSI_WIDTHS of its angular sigma
+    sqrt(2 / q''); and every 40 degrees."""
+    rho = np.sqrt(np.maximum(r**2 - m_p[:, 0] ** 2, 0.0))[:, None]
+    h = 2.0 * np.pi / _CIRCLE_SAMPLES
+    psi = h * np.arange(_CIRCLE_SAMPLES)
+    q = ((rho * np.cos(psi) - m_p[:, 1:2]) ** 2 / lam_p[:, 1:2]
+         + (rho * np.sin(psi) - m_p[:, 2:3]) ** 2 / lam_p[:, 2:3])  # fmt: skip
+    prev, nxt = np.roll(q, 1, axis=1), np.roll(q, -1, axis=1)
+    curv = prev - 2.0 * q + nxt
+    is_min = (q <= prev) & (q < nxt) & (curv > 0)
+    # the two lowest local minima (a degree-2 trigonometric polynomial has at most two)
+    order = np.argsort(np.where(is_min, q, np.inf), axis=1)[:, :2]
+    ok = np.take_along_axis(is_min, order, 1)
+    c2 = np.take_along_axis(curv, order, 1)
+    dq = np.take_along_axis(prev - nxt, order, 1)
+    safe = np.where(ok, c2, 1.0)
+    centre = psi[order] + h * np.clip(0.5 * dq / safe, -1.0, 1.0)
+    sigma = np.minimum(h * np.sqrt(2.0 / safe), np.pi / 9.0)
+    around = centre[:, :, None] + sigma[:, :, None] * np.asarray(_BAND_PSI_WIDTHS)
+    around = np.where(ok[:, :, None], np.mod(around, 2.0 * np.pi), 0.0).reshape(r.size, -1)
+    fixed = np.broadcast_to(np.linspace(0.0, 2.0 * np.pi, 10), (r.size, 10))
+    return np.sort(np.concatenate([around, fixed], 1), axis=1)
+
+
+def _band_rule(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, gap2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(rate, err) of the band rule (``entry_rate_band``) for thin cases: the thinnest axis
+    as the pole, psi split about the density's peak on the sphere; err is the sum of the
+    difference to the lower z rule plus the psi rule's extrapolated error estimate."""
+    perm = np.array([2, 0, 1])
+    lam_p, m_p, mv_p = lam[:, perm], m[:, perm], mv[:, perm]
+    Q1_p, Q2_p = Q1[:, perm][:, :, perm], Q2[:, perm][:, :, perm]
+    ps = _circle_edges(lam_p, m_p, r)
+    out = band_rate(lam_p, m_p, mv_p, Q1_p, Q2_p, r, gap2, ps, _BAND_Z, _BAND_W_HI,
+                    _BAND_W_LO, *_BAND_CC)  # fmt: skip
+    return out[:, 0], np.abs(out[:, 0] - out[:, 1]) + out[:, 2]
+
+
 def _rate(blocks: Blocks, r: np.ndarray, gap2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else split."""
+    """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else the
+    band rule where the covariance is thin and the rule accepted, else split."""
     rate, err, ok = _hermite(*blocks, r)
+    s3 = np.sqrt(blocks.lam[:, 2])
+    thin = ~ok & (s3 <= BAND_THIN * r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
+    idx = np.nonzero(thin)[0]
+    if idx.size:
+        sub = Blocks(*(b[idx] for b in blocks))
+        b_rate, b_err = _band_rule(*sub, r[idx], gap2[idx])
+        good = b_err <= BAND_AGREEMENT * b_rate + 1e-300
+        rate[idx[good]], err[idx[good]] = b_rate[good], b_err[good]
+        ok[idx[good]] = True
     rest = ~ok
     if np.any(rest):
         sub = Blocks(*(b[rest] for b in blocks))
@@ -392,8 +472,8 @@ def entry_rate(
 
     mean (..., 6) [m, m/s], cov (..., 6, 6): the Gaussian relative state at one instant (a
     predicted one: x = Phi x0, P = Phi P0 Phi^T). radius_m (...) m. Returns (rate, err), each
-    (...), 1/s; err is the difference of the two embedded rules (a pessimistic bound on the
-    reported rule's error). ``exits`` gives the outward rate instead.
+    (...), 1/s; err is the rule's error estimate (module docstring: embedded rules' differences,
+    extrapolated for the band rule's psi integral). ``exits`` gives the outward rate instead.
     """
     mean, cov, r, shape = _check(mean, cov, radius_m)
     rate, err = np.zeros(r.size), np.zeros(r.size)

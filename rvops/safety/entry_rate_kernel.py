@@ -21,7 +21,7 @@ _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _KINK_SAMPLES = 12  # samples over the live theta range to bracket the roots of m(theta) = 0
 _KINK_ITERATIONS = 12  # Illinois steps: superlinear, to ~1e-12 of the bracket in ~6-8
 _KINK_LAYER = 3.0  # extra theta splits at the kink +- this many boundary-layer widths
-_MAX_EDGES = 64
+MAX_EDGES = 64
 # Pieces whose Mahalanobis lower bound exceeds the case's surface gap^2 by more than this are
 # skipped: their density is < exp(-Q_SKIP / 2) ~ 3e-17 of the peak on the sphere.
 Q_SKIP = 76.0
@@ -41,7 +41,7 @@ def inward_speed(mean: float, var: float) -> float:
 
 
 @helper
-def _radial(
+def radial_moments(
     u0: float, u1: float, u2: float, d0: float, d1: float, d2: float,
     mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, c: int,
 ) -> tuple[float, float]:  # fmt: skip
@@ -84,7 +84,7 @@ def _hermite(
                     x0 = sign * h
                     dx0 = x0 - m[c, 0]
                     p0 = norm0 * math.exp(-0.5 * (dx0 * dx0) / lam[c, 0])
-                    mean, var = _radial(x0 / R, x1 / R, x2 / R, x0 - m[c, 0], x1 - m[c, 1],
+                    mean, var = radial_moments(x0 / R, x1 / R, x2 / R, x0 - m[c, 0], x1 - m[c, 1],
                                         x2 - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
                     g += p0 * inward_speed(mean, var)
                 row += w[j] * g * R / h
@@ -118,23 +118,28 @@ def _surface(
     dens = math.exp(-0.5 * q - log_z[c])
     if dens == 0.0:
         return 0.0
-    mean, var = _radial(ct, u1, u2, d0, d1, d2, mv, Q1, Q2, c)
+    mean, var = radial_moments(ct, u1, u2, d0, d1, d2, mv, Q1, Q2, c)
     return R * R * st * dens * inward_speed(mean, var)
 
 
 @helper
-def _radial_at(
-    R: float, th: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray,
-    Q2: np.ndarray, m: np.ndarray, c: int,
+def radial_on_circle(
+    R: float, t: float, o: tuple[float, float, float], p: tuple[float, float, float],
+    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int,
 ) -> tuple[float, float]:  # fmt: skip
-    st = math.sin(th)
-    ct = math.cos(th)
-    return _radial(ct, st * cp, st * sp, R * ct - m[c, 0], R * st * cp - m[c, 1],
-                   R * st * sp - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
+    """``radial_moments`` at u = o + p cos t + q sin t on the sphere (a circle of it)."""
+    ct = math.cos(t)
+    st = math.sin(t)
+    u0 = o[0] + p[0] * ct + q[0] * st
+    u1 = o[1] + p[1] * ct + q[1] * st
+    u2 = o[2] + p[2] * ct + q[2] * st
+    return radial_moments(u0, u1, u2, R * u0 - m[c, 0], R * u1 - m[c, 1], R * u2 - m[c, 2],
+                          mv, Q1, Q2, c)  # fmt: skip
 
 
 @helper
-def _min_sq(lo: float, hi: float, target: float) -> float:
+def min_sq(lo: float, hi: float, target: float) -> float:
     """min over x in [lo, hi] of (x - target)^2."""
     if target < lo:
         return (lo - target) * (lo - target)
@@ -151,26 +156,27 @@ def _piece_qmin(
     """A lower bound on the Mahalanobis q over theta in [ta, tb] (cos, sin at the ends given)."""
     s_lo = min(sa, sb)
     s_hi = 1.0 if ta <= 0.5 * math.pi <= tb else max(sa, sb)
-    q = _min_sq(R * cb, R * ca, m[c, 0]) / lam[c, 0]
+    q = min_sq(R * cb, R * ca, m[c, 0]) / lam[c, 0]
     a1, b1 = R * s_lo * cp, R * s_hi * cp
-    q += _min_sq(min(a1, b1), max(a1, b1), m[c, 1]) / lam[c, 1]
+    q += min_sq(min(a1, b1), max(a1, b1), m[c, 1]) / lam[c, 1]
     a2, b2 = R * s_lo * sp, R * s_hi * sp
-    q += _min_sq(min(a2, b2), max(a2, b2), m[c, 2]) / lam[c, 2]
+    q += min_sq(min(a2, b2), max(a2, b2), m[c, 2]) / lam[c, 2]
     return q
 
 
 @helper
 def _illinois(
-    R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    R: float, o: tuple[float, float, float], p: tuple[float, float, float],
+    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     m: np.ndarray, c: int, a: float, b: float, fa: float, fb: float,
 ) -> float:  # fmt: skip
-    """The root of m(theta) in [a, b] (fa, fb of opposite signs): regula falsi with the
+    """The root of m(t) (``radial_on_circle``) in [a, b] (fa, fb of opposite signs): regula falsi with the
     Illinois modification (Dowell & Jarratt 1971), stopped at 1e-12 of the bracket."""
     tol = 1e-12 * (b - a)
     side = 0
     for _ in range(_KINK_ITERATIONS):
         x = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
-        fx, _ = _radial_at(R, x, cp, sp, mv, Q1, Q2, m, c)
+        fx, _ = radial_on_circle(R, x, o, p, q, mv, Q1, Q2, m, c)
         if (fx < 0.0) == (fb < 0.0):
             b, fb = x, fx
             if side == -1:
@@ -187,19 +193,21 @@ def _illinois(
 
 
 @helper
-def _kink_edges(
-    R: float, cp: float, sp: float, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
-    m: np.ndarray, c: int, t_lo: float, t_hi: float, edges: np.ndarray, n: int,
+def kink_edges(
+    R: float, o: tuple[float, float, float], p: tuple[float, float, float],
+    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int, t_lo: float, t_hi: float, samples: int, edges: np.ndarray, n: int,
 ) -> int:  # fmt: skip
-    """Append to edges[:n] the theta roots of m(theta) in [t_lo, t_hi] and their layer bounds."""
-    step = (t_hi - t_lo) / _KINK_SAMPLES
-    prev, _ = _radial_at(R, t_lo, cp, sp, mv, Q1, Q2, m, c)
-    for k in range(1, _KINK_SAMPLES + 1):
+    """Append to edges[:n] the roots of m(t) (``radial_on_circle``) in [t_lo, t_hi], bracketed
+    by ``samples`` steps, and their boundary layers' bounds; returns the new count."""
+    step = (t_hi - t_lo) / samples
+    prev, _ = radial_on_circle(R, t_lo, o, p, q, mv, Q1, Q2, m, c)
+    for k in range(1, samples + 1):
         th = t_lo + k * step
-        cur, _ = _radial_at(R, th, cp, sp, mv, Q1, Q2, m, c)
-        if (prev < 0.0) != (cur < 0.0) and n + 3 <= _MAX_EDGES:
-            root = _illinois(R, cp, sp, mv, Q1, Q2, m, c, th - step, th, prev, cur)
-            _, var = _radial_at(R, root, cp, sp, mv, Q1, Q2, m, c)
+        cur, _ = radial_on_circle(R, th, o, p, q, mv, Q1, Q2, m, c)
+        if (prev < 0.0) != (cur < 0.0) and n + 3 <= MAX_EDGES:
+            root = _illinois(R, o, p, q, mv, Q1, Q2, m, c, th - step, th, prev, cur)
+            _, var = radial_on_circle(R, root, o, p, q, mv, Q1, Q2, m, c)
             slope = abs(cur - prev) / step
             layer = _KINK_LAYER * math.sqrt(max(var, 0.0)) / slope if slope > 0.0 else 0.0
             edges[n] = root
@@ -211,8 +219,8 @@ def _kink_edges(
 
 
 @helper
-def _sort(edges: np.ndarray, n: int) -> None:
-    for i in range(1, n):  # insertion sort (n <= _MAX_EDGES, mostly sorted)
+def sort_edges(edges: np.ndarray, n: int) -> None:
+    for i in range(1, n):  # insertion sort (n <= MAX_EDGES, mostly sorted)
         key = edges[i]
         j = i - 1
         while j >= 0 and edges[j] > key:
@@ -244,8 +252,9 @@ def _theta_integral(
         return 0.0, 0.0
     for k in range(n):
         edges[k] = th[k]
-    n = _kink_edges(R, cp, sp, mv, Q1, Q2, m, c, t_lo, t_hi, edges, n)
-    _sort(edges, n)
+    o, pole = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)  # u(theta) = pole cos theta + (0, cp, sp) sin theta
+    n = kink_edges(R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, _KINK_SAMPLES, edges, n)
+    sort_edges(edges, n)
     hi = 0.0
     lo = 0.0
     ca, sa = math.cos(edges[0]), math.sin(edges[0])
@@ -281,7 +290,7 @@ def _split(
     ps_edges: np.ndarray, periodic: np.ndarray, x: np.ndarray, w_hi: np.ndarray,
     w_lo: np.ndarray, n_periodic: int, hi: np.ndarray, lo: np.ndarray,
 ) -> None:  # fmt: skip
-    edges = np.empty(_MAX_EDGES)
+    edges = np.empty(MAX_EDGES)
     n_th = th_edges.shape[1]
     cth = np.empty(n_th)
     sth = np.empty(n_th)

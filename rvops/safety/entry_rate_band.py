@@ -1,0 +1,173 @@
+"""Compiled band rule of ``entry_rate``: the sphere integral for a thin position covariance.
+
+Parameters in the principal frame permuted so that the thinnest axis is axis 0 (the pole).
+With z = x0 and psi the angle about the pole, x = (z, rho cos psi, rho sin psi), rho =
+sqrt(R^2 - z^2), the sphere's area element is exactly R dz dpsi (Archimedes' hat-box theorem)
+and the density factorises, N3(x) = p0(z) p12(x1, x2), so
+
+    Ndot = E over z ~ N(m0, lam0) of [ R int_0^2pi p12(x1, x2) nu(x / R) dpsi ],
+
+an expectation over the thin axis of a function that varies on the scale of the other axes
+(and of R), not of sqrt(lam0): a Gauss-Hermite rule in z converges fast. Per z node the psi
+integral is split at the caller's edges (the density's patch on the circle) and where the
+mean radial velocity changes sign (nu's kink, ``entry_rate_kernel.kink_edges``), with the
+nested Clenshaw-Curtis pair on every piece; pieces whose density bound is negligible are
+skipped. The psi integral is smooth in z even where nu has a kink in psi (nu vanishes at
+the kink), which is what the z rule needs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from rvops.safety.entry_rate_kernel import (
+    MAX_EDGES,
+    Q_SKIP,
+    inward_speed,
+    kink_edges,
+    min_sq,
+    radial_moments,
+    sort_edges,
+)
+from rvops.safety.jit import contiguous, helper
+
+_KINK_SAMPLES = 4  # samples per live base piece of psi to bracket the roots of m(psi) = 0
+_TWO_PI = 2.0 * math.pi
+
+
+@helper
+def _cos_range(a: float, b: float) -> tuple[float, float]:
+    """(min, max) of cos over [a, b] (b - a <= 2 pi)."""
+    ca, cb = math.cos(a), math.cos(b)
+    lo, hi = min(ca, cb), max(ca, cb)
+    if _TWO_PI * math.ceil(a / _TWO_PI) <= b:
+        hi = 1.0
+    if math.pi + _TWO_PI * math.ceil((a - math.pi) / _TWO_PI) <= b:
+        lo = -1.0
+    return lo, hi
+
+
+@helper
+def _arc_qmin(rho: float, a: float, b: float, lam: np.ndarray, m: np.ndarray, c: int) -> float:
+    """A lower bound on the transverse Mahalanobis q12 over psi in [a, b] on the circle rho."""
+    c_lo, c_hi = _cos_range(a, b)
+    s_lo, s_hi = _cos_range(a - 0.5 * math.pi, b - 0.5 * math.pi)
+    return (min_sq(rho * c_lo, rho * c_hi, m[c, 1]) / lam[c, 1]
+            + min_sq(rho * s_lo, rho * s_hi, m[c, 2]) / lam[c, 2])  # fmt: skip
+
+
+@helper
+def _circle_integral(
+    R: float, z: float, rho: float, qz: float, q_floor: float, lam: np.ndarray,
+    m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
+    ps: np.ndarray, x: np.ndarray, w: np.ndarray, c: int, edges: np.ndarray,
+) -> tuple[float, float]:  # fmt: skip
+    """(value, error estimate) of R int p12 nu dpsi on the circle at height z (qz: its
+    Mahalanobis^2) by the nested rules (x, w (3, K): n = 6, 3, 2) on every piece."""
+    o = (z / R, 0.0, 0.0)
+    p = (0.0, rho / R, 0.0)
+    q = (0.0, 0.0, rho / R)
+    n = 0
+    for k in range(ps.size):
+        edges[n] = ps[k]
+        n += 1
+    for k in range(ps.size - 1):
+        if ps[k + 1] > ps[k] and qz + _arc_qmin(rho, ps[k], ps[k + 1], lam, m, c) <= q_floor:
+            n = kink_edges(R, o, p, q, mv, Q1, Q2, m, c, ps[k], ps[k + 1], _KINK_SAMPLES,
+                           edges, n)  # fmt: skip
+    sort_edges(edges, n)
+    total = 0.0
+    err = 0.0
+    last_t, last_f = -1e300, 0.0  # the previous piece's end node (Clenshaw-Curtis has both ends)
+    for j in range(n - 1):
+        a = edges[j]
+        width = edges[j + 1] - a
+        if width <= 1e-15 or qz + _arc_qmin(rho, a, a + width, lam, m, c) > q_floor:
+            continue
+        hi = 0.0
+        mid = 0.0
+        lo = 0.0
+        f = 0.0
+        for k in range(x.size):
+            t = a + width * x[k]
+            if k == 0 and t == last_t:
+                f = last_f
+            else:
+                cp, sp = math.cos(t), math.sin(t)
+                d1 = rho * cp - m[c, 1]
+                d2 = rho * sp - m[c, 2]
+                dens = math.exp(-0.5 * (d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]) - log_n12)
+                f = 0.0
+                if dens > 0.0:
+                    mean, var = radial_moments(z / R, rho * cp / R, rho * sp / R, z - m[c, 0],
+                                               d1, d2, mv, Q1, Q2, c)  # fmt: skip
+                    f = R * dens * inward_speed(mean, var)
+            hi += w[0, k] * f
+            mid += w[1, k] * f
+            lo += w[2, k] * f
+        last_t, last_f = a + width, f
+        total += width * hi
+        err += width * _extrapolated_error(hi, mid, lo)
+    return total, err
+
+
+@helper
+def _extrapolated_error(hi: float, mid: float, lo: float) -> float:
+    """The error of the highest of three nested Clenshaw-Curtis rules (n = 6, 3, 2
+    intervals) for a piece where they converge geometrically, E(n) ~ C rho^-n: E(3) ~ |hi -
+    mid|, E(2) ~ |hi - lo|, so E(6) ~ E(3) (E(3) / E(2))^3; one factor of the ratio is
+    dropped as a margin, and the ratio is at most 1 (no convergence seen: E(3) itself)."""
+    e_mid = abs(hi - mid)
+    e_lo = abs(hi - lo)
+    if e_lo <= e_mid:
+        return e_mid
+    ratio = e_mid / e_lo
+    return e_mid * ratio * ratio
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _band(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, gap2: np.ndarray, ps_edges: np.ndarray, z: np.ndarray, wz_hi: np.ndarray,
+    wz_lo: np.ndarray, x: np.ndarray, w: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    edges = np.empty(MAX_EDGES)
+    for c in range(r.size):
+        R = r[c]
+        s0 = math.sqrt(lam[c, 0])
+        q_floor = gap2[c] + Q_SKIP
+        log_n12 = math.log(2.0 * math.pi * math.sqrt(lam[c, 1] * lam[c, 2]))
+        hi, lo_z, err_psi = 0.0, 0.0, 0.0
+        for k in range(z.size):
+            zk = m[c, 0] + s0 * z[k]
+            if abs(zk) >= R:
+                continue
+            rho = math.sqrt(R * R - zk * zk)
+            g, g_err = _circle_integral(R, zk, rho, z[k] * z[k], q_floor, lam, m, mv, Q1, Q2,
+                                        log_n12, ps_edges[c], x, w, c, edges)  # fmt: skip
+            hi += wz_hi[k] * g
+            lo_z += wz_lo[k] * g
+            err_psi += wz_hi[k] * g_err
+        out[c, 0] = hi
+        out[c, 1] = lo_z
+        out[c, 2] = err_psi
+
+
+def band_rate(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, gap2: np.ndarray, ps_edges: np.ndarray, z: np.ndarray, wz_hi: np.ndarray,
+    wz_lo: np.ndarray, x: np.ndarray, w: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """(N, 3): the band rule's rate (the z rule wz_hi), the same with the lower z rule wz_lo
+    (nodes z: both rules' standard-normal nodes, each weight 0 on the other's), and the psi
+    rule's error estimate (``_extrapolated_error``) summed alike; ps_edges (N, E) psi split
+    points over one turn, x (K,) and w (3, K) the nested Clenshaw-Curtis rules on [0, 1]
+    (n = 6, 3, 2 intervals)."""
+    out = np.empty((r.size, 3))
+    c = contiguous
+    _band(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(gap2), c(ps_edges), c(z), c(wz_hi),
+          c(wz_lo), c(x), c(w), out)  # fmt: skip
+    return out
