@@ -89,8 +89,9 @@ def nc_err_relative(nc_err: ArrayLike, pc_horizon: ArrayLike, pc_floor: float) -
 
 
 def nc_err_too_large(
-    nc_err: ArrayLike, pc_horizon: ArrayLike, pc_floor: float, limit: float = NC_ERR_LIMIT
+    nc_err: ArrayLike, pc_horizon: ArrayLike, pc_floor: float, limit: float | None = None
 ) -> np.ndarray:
     """(N,) bool: the horizon Pc is at or above ``pc_floor`` and its Nc error estimate exceeds
-    ``limit`` of it (False where not computed)."""
+    ``limit`` of it (NC_ERR_LIMIT unless given; False where not computed)."""
+    limit = NC_ERR_LIMIT if limit is None else limit
     return nc_err_relative(nc_err, pc_horizon, pc_floor) > limit

@@ -11,6 +11,8 @@
 - ``needle_quad_pc``: adaptive quadrature over the small (x2, x3) blob with the longest axis in
   closed form; the oracle for needles (nested_quad_pc loses ~1e-5 on thin needles).
 - ``brute_force_ellipsoid_distance``: dense surface parametrisation + local refinement.
+- ``inward_speed_reference``: E[(-X)^+] for X ~ N(m, var) by its closed form (Coppola 2012a
+  eq. 37, eq. 39 at var = 0), vectorised, for the brute-force rate quadratures.
 """
 
 from __future__ import annotations
@@ -197,3 +199,11 @@ def brute_force_ellipsoid_distance(point, center, half_sizes, rotation, n_grid: 
         dist = min(dist, np.sqrt(res.fun))
     inside = np.sum((y / a) ** 2) < 1.0
     return float(-dist if inside else dist)
+
+
+def inward_speed_reference(m, var):
+    """E[(-X)^+] for X ~ N(m, var): s [phi(k) - k Phi(-k)], k = m / s; max(-m, 0) at s = 0."""
+    s = np.sqrt(np.maximum(var, 0))
+    k = np.where(s > 0, m / np.where(s > 0, s, 1), 0)
+    val = s * (np.exp(-0.5 * k * k) / np.sqrt(2 * np.pi) - 0.5 * k * erfc(k / np.sqrt(2)))
+    return np.where(s > 0, np.maximum(val, 0), np.maximum(-m, 0))

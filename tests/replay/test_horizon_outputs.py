@@ -34,6 +34,9 @@ def test_flagged_runs_closer_than_the_gap_are_one_stretch():
 
 
 FLOOR = 1e-8  # the check floor: 1e-3 x the default warning threshold
+# the limit for these tests: the pass's estimates are below the default 10 %, so the mechanism
+# is exercised at a limit the band rule's tight estimates still reach after the hop
+LIMIT = 1e-3
 EVENT = "horizon Pc (Hall Nc) uncertain"
 
 
@@ -41,9 +44,14 @@ EVENT = "horizon Pc (Hall Nc) uncertain"
 def hop_onto_one_metre(tmp_path_factory):
     """The 1 Hz hold-then-hop onto a 1 m sphere (``benchmarks.analyze.write_long_pass``, 1,200
     epochs, the hop at 444 s): near the encounter the predicted position covariance is very
-    flat (docs/safety.md §4), where the split sphere rule's error estimate is a few % of the
-    rate at single nodes and over 10 % of the horizon Pc at some epochs. Analysed in memory and
-    streamed in batches of 450 (one boundary inside the flagged epochs)."""
+    flat (docs/safety.md §4). Analysed in memory and streamed in batches of 450, with the
+    flag's limit at LIMIT."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("rvops.safety.horizon_pass.NC_ERR_LIMIT", LIMIT)
+        yield _analysed(tmp_path_factory)
+
+
+def _analysed(tmp_path_factory):
     from benchmarks.analyze import write_long_pass
 
     folder = tmp_path_factory.mktemp("hop1m")
@@ -69,7 +77,7 @@ def test_large_nc_errors_are_counted_in_the_summary_and_said_in_the_recording(ho
     h = summary["horizon_probability"]
     pc, err, t = (df[c].to_numpy() for c in ("pc_horizon_nc", "nc_entries_err", "t_s"))
     read = pc >= FLOOR
-    flagged = np.flatnonzero(read & (err > 0.1 * pc))
+    flagged = np.flatnonzero(read & (err > LIMIT * pc))
     assert flagged.size > 5
     assert h["nc_err_pc_floor"] == FLOOR
     assert h["epochs_nc_err_over_limit"] == flagged.size
@@ -77,7 +85,8 @@ def test_large_nc_errors_are_counted_in_the_summary_and_said_in_the_recording(ho
     armed = read & df["armed"].to_numpy()
     rel = np.where(armed, err / np.where(read, pc, 1.0), -1.0)
     assert h["max_nc_err_relative"] == pytest.approx(rel.max(), rel=1e-12)
-    assert h["max_nc_err_relative"] > 0.1
+    assert h["max_nc_err_relative"] > LIMIT
+    assert h["nc_err_limit"] == LIMIT
     assert h["max_nc_err_relative_time_s"] == t[int(np.argmax(rel))]
     # one WARN line per stretch: flagged epochs 60 s or more apart start a new one
     starts = [flagged[0]] + [j for i, j in zip(flagged, flagged[1:]) if t[j] - t[i] >= 60.0]
@@ -98,7 +107,7 @@ def test_the_column_is_the_integrations_error_estimate_where_it_is_large(hop_ont
     src, result, whole, _ = hop_onto_one_metre
     df = pl.read_parquet(output_paths(whole)[1])
     pc, err = df["pc_horizon_nc"].to_numpy(), df["nc_entries_err"].to_numpy()
-    rows = np.flatnonzero((pc >= FLOOR) & (err > 0.1 * pc))
+    rows = np.flatnonzero((pc >= FLOOR) & (err > LIMIT * pc))
     e = result.epochs
     chief = read_file(src, AnalysisOptions()).metadata.chief_orbit()
     n_rad_s = chief.mean_motion_rad_s

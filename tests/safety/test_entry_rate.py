@@ -4,12 +4,13 @@ entries - exits = d/dt P(|r| <= R) checked with ``pc_sphere`` along an HCW propa
 
 import numpy as np
 import pytest
-from scipy.special import erf, erfc
+from scipy.special import erf
 
 from rvops.dynamics.cw import cw_stm
 from rvops.errors import InputError
 from rvops.safety.entry_rate import entry_rate, rate_upper_bound, screened_rate
 from rvops.safety.probability import pc_sphere
+from tests._support.oracles import inward_speed_reference
 
 CLOSED_FORM_REL = 1e-6
 BRUTE_REL = 2e-4  # the brute-force rule agrees with its own 2x refinement to ~1e-13 here
@@ -49,13 +50,6 @@ def test_centred_isotropic_with_velocity_uncertainty():
     assert rate == pytest.approx(expected, rel=CLOSED_FORM_REL)
 
 
-def _nu(m, var):
-    s = np.sqrt(np.maximum(var, 0))
-    k = np.where(s > 0, m / np.where(s > 0, s, 1), 0)
-    val = s * (np.exp(-0.5 * k * k) / np.sqrt(2 * np.pi) - 0.5 * k * erfc(k / np.sqrt(2)))
-    return np.where(s > 0, np.maximum(val, 0), np.maximum(-m, 0))
-
-
 def _brute_force(mean, cov, radius, n_theta=1500, n_psi=3000):
     """Gauss-Legendre x trapezoid over the whole sphere in the INPUT frame (pole on z): no
     principal frame, no split points, no Hermite rule, no kink handling, just many nodes."""
@@ -74,7 +68,7 @@ def _brute_force(mean, cov, radius, n_theta=1500, n_psi=3000):
         q = np.einsum("...i,ij,...j->...", d, a_inv, d)
         m = np.einsum("...i,...i->...", u, mean[3:] + d @ q1.T)
         var = np.einsum("...i,ij,...j->...", u, q2, u)
-        f = radius**2 * np.sin(t) * np.exp(-0.5 * q - log_z) * _nu(m, var)
+        f = radius**2 * np.sin(t) * np.exp(-0.5 * q - log_z) * inward_speed_reference(m, var)
         total += np.sum(f.sum(1) * (2 * np.pi / n_psi) * w_theta[i : i + 200])
     return total
 

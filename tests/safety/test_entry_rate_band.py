@@ -3,24 +3,17 @@ brute-force quadrature, on real cases of the hold-then-hop long pass and on rand
 
 import numpy as np
 import pytest
-from scipy.special import erfc
 
 from benchmarks.analyze import write_long_pass
 from rvops.bodies import MARS, ChiefOrbit
 from rvops.dynamics.cw import cw_stm
 from rvops.safety.entry_rate import entry_rate, screened_rate
+from tests._support.oracles import inward_speed_reference
 
 # the brute-force reference: 800 Gauss-Legendre nodes over +-14 thin-axis sigmas x a
 # 16,384-node trapezoid in psi (nu's kink costs it O(h^2) ~ 1e-8 relative here)
 REF_REL = 1e-6
 TIGHT = 1e-3  # the band rule's error estimate, relative, where it is accepted
-
-
-def _nu(m, var):
-    s = np.sqrt(np.maximum(var, 0))
-    k = np.where(s > 0, m / np.where(s > 0, s, 1), 0)
-    val = s * (np.exp(-0.5 * k * k) / np.sqrt(2 * np.pi) - 0.5 * k * erfc(k / np.sqrt(2)))
-    return np.where(s > 0, np.maximum(val, 0), np.maximum(-m, 0))
 
 
 def _brute_force_band(mean, cov, radius, n_z=800, n_psi=16384):
@@ -48,7 +41,7 @@ def _brute_force_band(mean, cov, radius, n_z=800, n_psi=16384):
         u = X / radius
         m = np.einsum("...i,...i->...", u, mean[3:] + d @ q1.T)
         var = np.einsum("...i,ij,...j->...", u, q2, u)
-        f = radius * np.exp(-0.5 * q - log_z) * _nu(m, var)
+        f = radius * np.exp(-0.5 * q - log_z) * inward_speed_reference(m, var)
         total += np.sum(f.sum(1) * (2 * np.pi / n_psi) * wz[i : i + 50])
     return total
 
