@@ -86,21 +86,35 @@ def run(quick: bool) -> list[BenchRow]:
 
 USAGE = (
     "usage: python -m benchmarks.consistency --plot OUT.png\n"
-    "       python -m benchmarks.consistency --rows SCENARIO [white|gauss_markov]"
+    "       python -m benchmarks.consistency --rows SCENARIO [white|gauss_markov] [FIRST LAST]"
 )
 
 
+def rows_arguments(args: list[str]) -> tuple[str, str, tuple[int, ...]] | None:
+    """SCENARIO [COMPENSATION] [FIRST LAST] -> (scenario, compensation, seeds), else None."""
+    if not args:
+        return None
+    name, rest = args[0], args[1:]
+    compensation = rest.pop(0) if rest and not rest[0].isdigit() else "white"
+    if not rest:
+        return name, compensation, SEEDS
+    if len(rest) == 2 and all(a.isdigit() for a in rest) and int(rest[0]) < int(rest[1]):
+        return name, compensation, tuple(range(int(rest[0]), int(rest[1])))
+    return None
+
+
 def main(argv: list[str]) -> None:
-    """``--plot OUT.png``: the figure of docs/filters.md; ``--rows SCENARIO [COMPENSATION]``:
-    one scenario's two rows over seeds 0-19 with the given ``[filter] model_compensation``."""
+    """``--plot OUT.png``: the figure of docs/filters.md; ``--rows SCENARIO [COMPENSATION]
+    [FIRST LAST]``: one scenario's two rows over seeds FIRST..LAST-1 (0-19) with the given
+    ``[filter] model_compensation`` (white)."""
     if len(argv) == 2 and argv[0] == "--plot":
         from rvops.report.nees_plot import write_nees_figure
 
         result = studies(PLOT_SCENARIO, SEEDS)
         write_nees_figure(list(result.values()), argv[1])
-    elif argv[:1] == ["--rows"] and len(argv) in (2, 3):
-        compensation = argv[2] if len(argv) == 3 else "white"
-        result = studies(argv[1], SEEDS, AnalysisConfig(model_compensation=compensation))
+    elif argv[:1] == ["--rows"] and (rows := rows_arguments(argv[1:])) is not None:
+        name, compensation, seeds = rows
+        result = studies(name, seeds, AnalysisConfig(model_compensation=compensation))
     else:
         raise SystemExit(USAGE)
     for s in result.values():

@@ -30,3 +30,16 @@ def test_unknown_suite_is_a_usage_error_listing_the_suites(capsys):
     err = capsys.readouterr().err
     assert "unknown benchmark suite nope (suites: startup, probability," in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_consistency_rows_take_a_compensation_and_a_seed_range():
+    load_benchmarks()
+    consistency = importlib.import_module("benchmarks.consistency")
+    parse = consistency.rows_arguments
+    assert parse(["s"]) == ("s", "white", tuple(range(20)))
+    assert parse(["s", "gauss_markov", "40", "43"]) == ("s", "gauss_markov", (40, 41, 42))
+    assert parse(["s", "5", "7"]) == ("s", "white", (5, 6))
+    for bad in ([], ["s", "7", "5"], ["s", "1"], ["s", "white", "1", "x"]):
+        assert parse(bad) is None, bad
+    with pytest.raises(SystemExit, match="usage: python -m benchmarks.consistency"):
+        consistency.main(["--rows", "s", "9", "3"])
