@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
 from rvops.safety.entry_rate_band import band_rate
+from rvops.safety.entry_rate_patch import Q_PATCH, patch_gate, patch_rate
 from rvops.safety.sphere_bounds import (
     box_area_bound,
     inward_speed_bound,
@@ -181,12 +182,6 @@ def principal_blocks(
     if exits:
         mv, Q1 = -mv, -Q1
     return Blocks(lam, m, mv, Q1, Q2), V
-
-
-def surface_gap_squared(m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
-    """A lower bound on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m) (N,): the Lagrange
-    dual's maximum (``sphere_bounds.surface_dual``)."""
-    return surface_dual(m, lam, radius_m)[0]
 
 
 def surface_peak(
@@ -314,7 +309,7 @@ def screened_rate(
     rate, err = np.zeros(r.size), np.zeros(r.size)
     if idx.size:
         blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
-        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx])
+        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx], t[idx])
     return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
             "lam": lam, "V": V}  # fmt: skip
 
@@ -445,10 +440,34 @@ def _band_rule(
     return out[:, 0], np.abs(out[:, 0] - out[:, 1]) + out[:, 2]
 
 
-def _rate(blocks: Blocks, r: np.ndarray, gap2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _patch(
+    blocks: Blocks, r: np.ndarray, gap2: np.ndarray, t: np.ndarray, ok: np.ndarray,
+    rate: np.ndarray, err: np.ndarray,
+) -> None:  # fmt: skip
+    """The patch rule (``entry_rate_patch``) where the transverse rule declined and the patch
+    is small against R: accepted (``ok``, ``rate``, ``err`` updated in place) when its two
+    orders agree; its estimate adds the sphere beyond the patch (closed-form bound x
+    exp(-Q_PATCH / 2))."""
+    idx = np.nonzero(~ok & patch_gate(blocks.lam, t, r))[0]
+    if idx.size == 0:
+        return
+    sub = Blocks(*(b[idx] for b in blocks))
+    coarse, fine = patch_rate(*sub, r[idx], t[idx], _GH).T
+    beyond = _bound(*sub, r[idx], gap2[idx])[0] * np.exp(-0.5 * Q_PATCH)
+    p_err = np.abs(fine - coarse) + beyond
+    good = p_err <= HERMITE_AGREEMENT * fine + 1e-300
+    rate[idx[good]], err[idx[good]] = fine[good], p_err[good]
+    ok[idx[good]] = True
+
+
+def _rate(
+    blocks: Blocks, r: np.ndarray, gap2: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else the
-    band rule where the covariance is thin and the rule accepted, else split."""
+    patch rule where the patch is small and the rule accepted, else the band rule where the
+    covariance is thin and the rule accepted, else split."""
     rate, err, ok = _hermite(*blocks, r)
+    _patch(blocks, r, gap2, t, ok, rate, err)
     s3 = np.sqrt(blocks.lam[:, 2])
     thin = ~ok & (s3 <= BAND_THIN * r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
     idx = np.nonzero(thin)[0]
@@ -480,6 +499,6 @@ def entry_rate(
     live = r > 0
     if np.any(live):
         blocks, _ = principal_blocks(mean[live], cov[live], r[live], exits)
-        gap2 = surface_gap_squared(blocks.m, blocks.lam, r[live])
-        rate[live], err[live] = _rate(blocks, r[live], gap2)
+        gap2, t = surface_dual(blocks.m, blocks.lam, r[live])
+        rate[live], err[live] = _rate(blocks, r[live], gap2, t)
     return rate.reshape(shape), err.reshape(shape)
