@@ -22,7 +22,13 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    Ndot = E over (x2, x3) ~ N of [1_{rho < R} (R/h) sum_+- p1(+-h) nu(+-h, x2, x3)],
    a smooth expectation when the (x2, x3) blob lies inside the disc by HERMITE_MARGIN sigmas:
    tensor Gauss-Hermite of orders 8 and 12, accepted when they agree (embedded check).
-2. Band rule (thin covariances, sqrt(l3) <= BAND_THIN R, the band clear of the poles by
+2. Patch rule (small blobs on the surface: the patch of the density on the sphere, out to
+   Mahalanobis^2 76 above the gap, within R / 2 of its peak). Gauss-Hermite of orders 8 and
+   12 in the tangent plane at the Mahalanobis-nearest surface point, weighted by the
+   Lagrangian's Gaussian there; the sphere beyond the patch is bounded (closed-form bound x
+   exp(-38)) and added to the estimate; accepted when the orders agree to 1e-7
+   (``entry_rate_patch``).
+3. Band rule (thin covariances, sqrt(l3) <= BAND_THIN R, the band clear of the poles by
    BAND_MARGIN thin sigmas). With the thin axis x3 as the pole, z = x3 and psi the angle
    about it, the area element is R dz dpsi (Archimedes) and the density factorises, so
    Ndot = E over z ~ N(m3, l3) of [R int p12 nu dpsi]: Gauss-Hermite of orders 3 and 5 in z
@@ -34,7 +40,7 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    geometric convergence, with one factor of the ratio as a margin; the z estimate is the
    two orders' difference. Accepted when the estimate is <= BAND_AGREEMENT of the rate
    (``entry_rate_band``).
-3. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
+4. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
    axis (pancakes, big blobs: the sharp factor is then p3 along the pole). theta is split at
    the images of the pole Gaussian's mean +-(2, 5) sigma and of the transverse blob's radius
@@ -46,7 +52,7 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    (7 nodes) on each piece, with the nested 4-node rule as the check: the difference is the
    error estimate (that of the 4-node rule: pessimistic for the 7-node one).
 
-All three are compiled (numba, ``entry_rate_kernel``, ``entry_rate_band``). The small-HBR limit pi R^2 N3(0) E|...|
+All four are compiled (numba, ``entry_rate_kernel``, ``entry_rate_patch``, ``entry_rate_band``). The small-HBR limit pi R^2 N3(0) E|...|
 (CARA's ``Ncdot_SmallHBR``) is NOT used: rendezvous has R comparable to sigma.
 """
 
