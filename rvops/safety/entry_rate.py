@@ -22,7 +22,13 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    Ndot = E over (x2, x3) ~ N of [1_{rho < R} (R/h) sum_+- p1(+-h) nu(+-h, x2, x3)],
    a smooth expectation when the (x2, x3) blob lies inside the disc by HERMITE_MARGIN sigmas:
    tensor Gauss-Hermite of orders 8 and 12, accepted when they agree (embedded check).
-2. Band rule (thin covariances, sqrt(l3) <= BAND_THIN R, the band clear of the poles by
+2. Patch rule (small blobs on the surface: the patch of the density on the sphere, out to
+   Mahalanobis^2 76 above the gap, within R / 2 of its peak). Gauss-Hermite of orders 8 and
+   12 in the tangent plane at the Mahalanobis-nearest surface point, weighted by the
+   Lagrangian's Gaussian there; the sphere beyond the patch is bounded (closed-form bound x
+   exp(-38)) and added to the estimate; accepted when the orders agree to 1e-7
+   (``entry_rate_patch``).
+3. Band rule (thin covariances, sqrt(l3) <= BAND_THIN R, the band clear of the poles by
    BAND_MARGIN thin sigmas). With the thin axis x3 as the pole, z = x3 and psi the angle
    about it, the area element is R dz dpsi (Archimedes) and the density factorises, so
    Ndot = E over z ~ N(m3, l3) of [R int p12 nu dpsi]: Gauss-Hermite of orders 3 and 5 in z
@@ -34,7 +40,7 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    geometric convergence, with one factor of the ratio as a margin; the z estimate is the
    two orders' difference. Accepted when the estimate is <= BAND_AGREEMENT of the rate
    (``entry_rate_band``).
-3. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
+4. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
    axis (pancakes, big blobs: the sharp factor is then p3 along the pole). theta is split at
    the images of the pole Gaussian's mean +-(2, 5) sigma and of the transverse blob's radius
@@ -46,7 +52,7 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    (7 nodes) on each piece, with the nested 4-node rule as the check: the difference is the
    error estimate (that of the 4-node rule: pessimistic for the 7-node one).
 
-All three are compiled (numba, ``entry_rate_kernel``, ``entry_rate_band``). The small-HBR limit pi R^2 N3(0) E|...|
+All four are compiled (numba, ``entry_rate_kernel``, ``entry_rate_patch``, ``entry_rate_band``). The small-HBR limit pi R^2 N3(0) E|...|
 (CARA's ``Ncdot_SmallHBR``) is NOT used: rendezvous has R comparable to sigma.
 """
 
@@ -60,6 +66,7 @@ from numpy.typing import ArrayLike
 from rvops.errors import CovarianceError, InputError
 from rvops.safety import entry_rate_kernel as kernel
 from rvops.safety.entry_rate_band import band_rate
+from rvops.safety.entry_rate_patch import Q_PATCH, patch_gate, patch_rate
 from rvops.safety.sphere_bounds import (
     box_area_bound,
     inward_speed_bound,
@@ -181,12 +188,6 @@ def principal_blocks(
     if exits:
         mv, Q1 = -mv, -Q1
     return Blocks(lam, m, mv, Q1, Q2), V
-
-
-def surface_gap_squared(m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
-    """A lower bound on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m) (N,): the Lagrange
-    dual's maximum (``sphere_bounds.surface_dual``)."""
-    return surface_dual(m, lam, radius_m)[0]
 
 
 def surface_peak(
@@ -314,7 +315,7 @@ def screened_rate(
     rate, err = np.zeros(r.size), np.zeros(r.size)
     if idx.size:
         blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
-        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx])
+        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx], t[idx])
     return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
             "lam": lam, "V": V}  # fmt: skip
 
@@ -445,10 +446,34 @@ def _band_rule(
     return out[:, 0], np.abs(out[:, 0] - out[:, 1]) + out[:, 2]
 
 
-def _rate(blocks: Blocks, r: np.ndarray, gap2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _patch(
+    blocks: Blocks, r: np.ndarray, gap2: np.ndarray, t: np.ndarray, ok: np.ndarray,
+    rate: np.ndarray, err: np.ndarray,
+) -> None:  # fmt: skip
+    """The patch rule (``entry_rate_patch``) where the transverse rule declined and the patch
+    is small against R: accepted (``ok``, ``rate``, ``err`` updated in place) when its two
+    orders agree; its estimate adds the sphere beyond the patch (closed-form bound x
+    exp(-Q_PATCH / 2))."""
+    idx = np.nonzero(~ok & patch_gate(blocks.lam, t, r))[0]
+    if idx.size == 0:
+        return
+    sub = Blocks(*(b[idx] for b in blocks))
+    coarse, fine = patch_rate(*sub, r[idx], t[idx], _GH).T
+    beyond = _bound(*sub, r[idx], gap2[idx])[0] * np.exp(-0.5 * Q_PATCH)
+    p_err = np.abs(fine - coarse) + beyond
+    good = p_err <= HERMITE_AGREEMENT * fine + 1e-300
+    rate[idx[good]], err[idx[good]] = fine[good], p_err[good]
+    ok[idx[good]] = True
+
+
+def _rate(
+    blocks: Blocks, r: np.ndarray, gap2: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else the
-    band rule where the covariance is thin and the rule accepted, else split."""
+    patch rule where the patch is small and the rule accepted, else the band rule where the
+    covariance is thin and the rule accepted, else split."""
     rate, err, ok = _hermite(*blocks, r)
+    _patch(blocks, r, gap2, t, ok, rate, err)
     s3 = np.sqrt(blocks.lam[:, 2])
     thin = ~ok & (s3 <= BAND_THIN * r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
     idx = np.nonzero(thin)[0]
@@ -480,6 +505,6 @@ def entry_rate(
     live = r > 0
     if np.any(live):
         blocks, _ = principal_blocks(mean[live], cov[live], r[live], exits)
-        gap2 = surface_gap_squared(blocks.m, blocks.lam, r[live])
-        rate[live], err[live] = _rate(blocks, r[live], gap2)
+        gap2, t = surface_dual(blocks.m, blocks.lam, r[live])
+        rate[live], err[live] = _rate(blocks, r[live], gap2, t)
     return rate.reshape(shape), err.reshape(shape)
