@@ -131,8 +131,8 @@ def _invariants(
     return A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad
 
 
-# Layout-free arrays (A): means are a strided view of (B, G, 6) means in the pipeline,
-# contiguous copies elsewhere.
+# Layout-free arrays (A): means may be a strided view (the positions of (B, G, 6) means from
+# the roe and kepler models) or contiguous (cw).
 _ARC = "float64[:, :, :], float64[:, :, :]"
 
 

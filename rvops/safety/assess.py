@@ -268,8 +268,8 @@ def _assess_batch(
     rng: np.random.Generator,
 ) -> None:
     R = cfg.hardbody_radius_m
-    means6, cov6 = predict(t0, x, P, chief, grid, cfg.model, arc_layout=True)
-    arc = Arc(means6[..., :3], cov6)
+    means, cov6 = predict(t0, x, P, chief, grid, cfg.model, arc_layout=True)
+    arc = Arc(means, cov6)
     arc.scan(R, cfg.ellipsoid_k, with_bound=cfg.grid_check)  # one pass: indicators, ellipsoid
     ind = evaluate_arc(arc, R, cfg.neighbours, cfg.grid_check, cfg.check_floor)
     tau = grid.tau_s

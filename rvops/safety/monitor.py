@@ -295,8 +295,8 @@ def _recommend_chunk(
     R, thr = cfg.hardbody_radius_m, cfg.warning_threshold
     grid = prediction_grid(chief, cfg.horizon_revs, cfg.grid_points)
     xs, Ps = _candidate_rows(x, P, dv)
-    means6, cov6 = predict(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model, arc_layout=True)
-    arc = Arc(means6[..., :3], cov6)
+    means, cov6 = predict(np.repeat(t_s, K), xs, Ps, chief, grid, cfg.model, arc_layout=True)
+    arc = Arc(means, cov6)
     # running maxima from the three indicator instants (one pc_sphere call for all rows)
     ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)
     best_pc, best_idx = ind.pc_max.copy(), ind.pc_max_idx.copy()

@@ -74,11 +74,15 @@ class PredictionGrid:
     phi: np.ndarray
     phi_pos: np.ndarray  # position rows of Phi (G, 3, 6), contiguous: r(tau) = Phi_r x0
     phi_pos_t: np.ndarray  # their transposes (G, 6, 3), contiguous
-    # cov_weights[p * G + g, (k, l)] = Phi[g, i, k] Phi[g, j, l] (+ the (l, k) term for k < l)
-    # for the p-th pair (i, j) of invariants.COV_PAIRS and the 21 upper-triangle entries (k, l)
-    # of the symmetric P: C_ij(tau_g) = sum_kl Phi_ik P_kl Phi_jl becomes ONE matrix product
-    # (B, 21) @ (21, 6 G) for a whole batch (no small-matrix loops, no (B, G, 3, 6) temporary)
-    cov_weights_t: np.ndarray  # (21, 6 G)
+    phi_pos_flat_t: np.ndarray  # (6, 3 G): positions of B epochs as ONE product x @ it
+    # weights[(k, l), g] = Phi[g, i, k] Phi[g, j, l] (+ the (l, k) term for k < l) for the
+    # p-th pair (i, j) of invariants.COV_PAIRS and the 21 upper-triangle entries (k, l) of
+    # the symmetric P: C_ij(tau_g) = sum_kl Phi_ik P_kl Phi_jl becomes one matrix product
+    # (B, n_p) @ (n_p, G) per pair for a whole batch (no small-matrix loops, no (B, G, 3, 6)
+    # temporary). Only the n_p entries (k, l) whose weight is nonzero somewhere on the grid
+    # are kept: HCW decouples the cross-track motion, so 42 of the 126 (pair, entry) weights
+    # are nonzero; the dropped ones are exact zeros, the sums are unchanged.
+    cov_blocks: tuple[tuple[np.ndarray, np.ndarray], ...]  # per pair: (entries (n_p,), (n_p, G))
 
 
 _UPPER = np.triu_indices(6)  # the 21 distinct entries of a symmetric 6x6 matrix
@@ -92,12 +96,18 @@ def _cached_grid(mean_motion_rad_s: float, horizon_s: float, grid_points: int) -
     phi_pos_t = np.ascontiguousarray(np.swapaxes(phi_pos, 1, 2))
     w = np.stack([np.einsum("gk,gl->gkl", phi_pos[:, i], phi_pos[:, j]) for i, j in COV_PAIRS])
     w = w + np.where(np.eye(6, dtype=bool), 0.0, np.swapaxes(w, -1, -2))  # P_kl = P_lk folded
-    cov_weights_t = np.ascontiguousarray(
-        w[..., _UPPER[0], _UPPER[1]].reshape(6 * grid_points, 21).T
-    )
-    for a in (tau, phi, phi_pos, phi_pos_t, cov_weights_t):
+    weights = np.swapaxes(w[..., _UPPER[0], _UPPER[1]], 1, 2)  # (6 pairs, 21, G)
+    blocks = []
+    for pair_weights in weights:
+        entries = np.nonzero(np.any(pair_weights != 0.0, axis=1))[0]
+        blocks.append((entries, np.ascontiguousarray(pair_weights[entries])))
+    phi_pos_flat_t = np.ascontiguousarray(phi_pos.reshape(3 * grid_points, 6).T)
+    arrays = (tau, phi, phi_pos, phi_pos_t, phi_pos_flat_t, *(a for b in blocks for a in b))
+    for a in arrays:
         a.setflags(write=False)
-    return PredictionGrid(mean_motion_rad_s, tau, phi, phi_pos, phi_pos_t, cov_weights_t)
+    return PredictionGrid(
+        mean_motion_rad_s, tau, phi, phi_pos, phi_pos_t, phi_pos_flat_t, tuple(blocks)
+    )
 
 
 def prediction_grid(
@@ -130,17 +140,22 @@ def predict_cw(x: ArrayLike, P: ArrayLike, grid: PredictionGrid) -> tuple[np.nda
 def predict_cw_arc(
     x: ArrayLike, P: ArrayLike, grid: PredictionGrid
 ) -> tuple[np.ndarray, np.ndarray]:
-    """HCW free drift as means (B, G, 6) and distinct position-covariance entries (B, 6, G).
+    """HCW free drift as mean positions (B, G, 3) and distinct position-covariance entries
+    (B, 6, G).
 
-    Same C_r(tau) = Phi_r P Phi_r^T as ``predict_cw``, as two BLAS products for the batch;
-    the (B, 6, G) layout (invariants.COV_PAIRS order) feeds ``indicators.Arc`` directly.
+    Same r(tau) = Phi_r x and C_r(tau) = Phi_r P Phi_r^T as ``predict_cw``, as BLAS products
+    for the batch (one for the positions, one per covariance entry); the (B, 6, G) layout
+    (invariants.COV_PAIRS order) feeds ``indicators.Arc`` directly.
     """
     x = np.asarray(x, dtype=float)
     P = np.asarray(P, dtype=float)
     B, G = x.shape[0], grid.tau_s.size
-    means = (x @ grid.phi.reshape(G * 6, 6).T).reshape(B, G, 6)
+    means = (x @ grid.phi_pos_flat_t).reshape(B, G, 3)
     P_sym = 0.5 * (P + np.swapaxes(P, -1, -2))  # symmetric input -> exactly symmetric output
-    cov6 = (P_sym[:, _UPPER[0], _UPPER[1]] @ grid.cov_weights_t).reshape(B, 6, G)
+    upper = P_sym[:, _UPPER[0], _UPPER[1]]  # (B, 21)
+    cov6 = np.empty((B, 6, G))
+    for p, (entries, weights) in enumerate(grid.cov_blocks):
+        np.matmul(upper[:, entries], weights, out=cov6[:, p])
     return means, cov6
 
 
@@ -204,8 +219,8 @@ def predict(
     arc_layout: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Dispatch on ``model`` (``PREDICTION_MODELS``); returns means (B, G, 6) and C_r
-    (B, G, 3, 3), or with ``arc_layout`` C_r's distinct entries cov6 (B, 6, G) for
-    ``indicators.Arc``."""
+    (B, G, 3, 3), or with ``arc_layout`` the mean positions (B, G, 3) and C_r's distinct
+    entries cov6 (B, 6, G) for ``indicators.Arc``."""
     if model == "cw":
         return predict_cw_arc(x, P, grid) if arc_layout else predict_cw(x, P, grid)
     if model == "roe":
@@ -216,7 +231,7 @@ def predict(
         raise ConfigError(
             f"assessment: unknown prediction model {model!r}; known: {', '.join(PREDICTION_MODELS)}"
         )
-    return (means, np.moveaxis(cov_to_pairs(cov), -1, 1)) if arc_layout else (means, cov)
+    return (means[..., :3], np.moveaxis(cov_to_pairs(cov), -1, 1)) if arc_layout else (means, cov)
 
 
 def unscented_states(

@@ -146,7 +146,27 @@ def test_arc_layout_equals_full_covariances_from_matrix_exponential():
             got = [cov6[b, p, g] for p in range(6)]
             want = [ref[i, j] for i, j in COV_PAIRS]
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
-            np.testing.assert_allclose(means[b, g], phi @ x[b], rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(means[b, g], phi[:3] @ x[b], rtol=1e-9, atol=1e-9)
+
+
+def test_arc_layout_equals_predict_cw_for_random_covariances():
+    """The per-entry products (only the nonzero weights kept) vs predict_cw's dense
+    Phi_r P Phi_r^T on random full covariances: every dropped weight was an exact zero."""
+    from rvops.safety.invariants import COV_PAIRS
+    from rvops.safety.predictor import predict_cw, predict_cw_arc
+
+    rng = np.random.default_rng(5)
+    grid = prediction_grid(CHIEF, 1.3, 257)
+    L = rng.normal(size=(7, 6, 6))
+    P = L @ np.swapaxes(L, 1, 2) + 0.1 * np.eye(6)
+    x = rng.normal(size=(7, 6)) * 30.0
+    means, cov6 = predict_cw_arc(x, P, grid)
+    ref_means, ref_cov = predict_cw(x, P, grid)
+    assert sum(entries.size for entries, _ in grid.cov_blocks) == 42  # HCW: z decoupled
+    np.testing.assert_allclose(means, ref_means[..., :3], rtol=1e-13, atol=1e-10)
+    for p, (i, j) in enumerate(COV_PAIRS):
+        scale = np.sqrt(ref_cov[..., i, i] * ref_cov[..., j, j])
+        np.testing.assert_allclose(cov6[:, p], ref_cov[..., i, j], rtol=0, atol=1e-13 * scale.max())
 
 
 # Several epochs in one stacked integration vs one integration per epoch: the same DOP853 at
