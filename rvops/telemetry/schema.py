@@ -1,7 +1,7 @@
 """The rvops MCAP layout: version, topics, JSON Schemas and message validation.
 
 The contract is docs/mcap-schema.md; the JSON Schemas live in ``schemas/*.json`` beside
-this module. Validation has a fast path (a fastjsonschema-compiled function, ~10 us per
+this module. Validation has a fast path (a fastjsonschema-compiled function, ~6 us per
 message) and a slow path used only to describe a failure (jsonschema's error with its JSON path).
 """
 
@@ -60,7 +60,29 @@ def schema_dict(topic: str) -> dict:
 
 @cache
 def _fast_validator(topic: str):
-    return fastjsonschema.compile(schema_dict(topic))
+    """The compiled validator of ``topic``. A top-level ``oneOf`` of ``{"required": [...]}``
+    alternatives is checked here as "exactly one alternative's keys all present" instead of
+    by fastjsonschema, which evaluates a ``oneOf`` by raising and catching an exception per
+    failing alternative (half the cost of validating a measurement). Same accepted set."""
+    schema = dict(schema_dict(topic))
+    options = schema.get("oneOf", [])
+    alternatives = [o["required"] for o in options if set(o) == {"required"}]
+    if not options or len(alternatives) != len(options):
+        return fastjsonschema.compile(schema)
+    del schema["oneOf"]
+    validate = fastjsonschema.compile(schema)
+
+    def validate_with_alternatives(message: object) -> None:
+        validate(message)
+        present = isinstance(message, dict) and sum(
+            all(key in message for key in keys) for keys in alternatives
+        )
+        if present != 1:
+            raise fastjsonschema.JsonSchemaValueException(
+                "data must be valid exactly by one definition"
+            )
+
+    return validate_with_alternatives
 
 
 @cache

@@ -52,6 +52,30 @@ def test_sigma_form_validates_and_both_forms_together_do_not():
         sch.validate_message(sch.TOPIC_RELATIVE_POSITION, both, "test")
 
 
+@pytest.mark.parametrize(
+    "forms",
+    [{"covariance_m2"}, {"sigma_m"}, set(), {"covariance_m2", "sigma_m"}],
+    ids=["covariance", "sigma", "neither", "both"],
+)
+@pytest.mark.parametrize("sensor_id", ["", 3])
+def test_fast_validator_accepts_exactly_what_jsonschema_accepts(forms, sensor_id):
+    """The fast path checks the covariance-form ``oneOf`` itself: same verdict as jsonschema
+    on the full schema for every combination of forms, valid or not otherwise."""
+    values = {"covariance_m2": [1, 0, 0, 0, 1, 0, 0, 0, 1], "sigma_m": [0.1, 0.1, 0.1]}
+    msg = {
+        "schema_version": "1.0", "t_s": 0.0, "position_m": [1, 2, 3], "frame": "RIC",
+        "sensor_id": sensor_id, **{k: values[k] for k in forms},
+    }  # fmt: skip
+    topic = sch.TOPIC_RELATIVE_POSITION
+    valid = jsonschema.Draft7Validator(sch.schema_dict(topic)).is_valid(msg)
+    assert valid == (len(forms) == 1 and sensor_id == "")
+    if valid:
+        sch.validate_message(topic, msg, "test")
+    else:
+        with pytest.raises(SchemaError, match="test: message violates the rvops.RelativePosition"):
+            sch.validate_message(topic, msg, "test")
+
+
 BAD = [  # (topic, mutation, expected JSON path fragment)
     (sch.TOPIC_RELATIVE_POSITION, lambda m: m.update(position_m=[1, 2]), r"\$\.position_m"),
     (sch.TOPIC_RELATIVE_POSITION, lambda m: m.update(frame="ECI"), r"\$\.frame"),
