@@ -115,6 +115,26 @@ def _within(lower: np.ndarray, cutoff: np.ndarray) -> np.ndarray:
     return lower <= cutoff + 1e-12 * (np.abs(cutoff) + 1.0)
 
 
+def order_by_epoch(epoch: np.ndarray, values: np.ndarray, epochs: int) -> np.ndarray:
+    """``np.lexsort((values, epoch))`` (stable: by epoch, then value, then position) as two
+    stable sorts, the epoch's a radix sort on 16-bit keys where ``epochs`` fits (~2x faster
+    than lexsort on the ~10^4 screened points of a batch)."""
+    by_value = np.argsort(values, kind="stable")
+    keys = epoch[by_value]
+    if epochs <= np.iinfo(np.int16).max:
+        keys = keys.astype(np.int16)
+    return by_value[np.argsort(keys, kind="stable")]
+
+
+def rank_in_epoch(epoch: np.ndarray) -> np.ndarray:
+    """Position of every entry within its run of equal values of the sorted ``epoch``."""
+    if epoch.size == 0:
+        return np.zeros(0, np.int64)
+    starts = np.flatnonzero(np.r_[True, epoch[1:] != epoch[:-1]])
+    counts = np.diff(np.r_[starts, epoch.size])
+    return np.arange(epoch.size) - np.repeat(starts, counts)
+
+
 def min_ellipsoid_distance(
     arc: Arc, k: float, radius_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -136,9 +156,10 @@ def min_ellipsoid_distance(
         scan.ellipsoid_lower[bi, gi], supporting_planes_at(arc.means, arc.cov6, bi, gi, k)
     )
     keep = _within(lower, cutoff[bi])
-    order = np.lexsort((lower[keep], bi[keep]))  # by epoch, then by lower bound
-    bi, gi, lower = bi[keep][order], gi[keep][order], lower[keep][order]
-    rank = np.arange(bi.size) - np.searchsorted(bi, bi)  # position within its epoch
+    bi, gi, lower = bi[keep], gi[keep], lower[keep]
+    order = order_by_epoch(bi, lower, B)  # by epoch, then by lower bound
+    bi, gi, lower = bi[order], gi[order], lower[order]
+    rank = rank_in_epoch(bi)  # position within its epoch
     best = np.full(B, np.inf)  # smallest Eberly value so far
     idx = np.zeros(B, np.int64)
     start, per_round = 0, 2

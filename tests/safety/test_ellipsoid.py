@@ -109,3 +109,20 @@ def test_bad_inputs_raise():
         error_ellipsoid(np.eye(3), k=0.0)
     with pytest.raises(InputError, match="point and center"):
         ellipsoid_distance([0.0, 0.0], [0.0, 0.0, 0.0], np.eye(3))
+
+
+@pytest.mark.parametrize("epochs", [7, 40_000])  # 16-bit radix keys, and 64-bit ones
+def test_order_by_epoch_equals_lexsort_with_ties_infinities_and_nan(epochs):
+    """The branch and bound's sort (two stable sorts) vs np.lexsort, the order it replaces:
+    the same permutation, ties kept in input order."""
+    from rvops.safety.ellipsoid_bounds import order_by_epoch, rank_in_epoch
+
+    rng = np.random.default_rng(3)
+    epoch = np.sort(rng.integers(0, epochs, 5000))
+    values = rng.normal(size=epoch.size).round(1)  # many ties
+    values[::37], values[::53], values[::91] = -np.inf, np.nan, -0.0
+    order = order_by_epoch(epoch, values, epochs)
+    np.testing.assert_array_equal(order, np.lexsort((values, epoch)))
+    ranks = rank_in_epoch(epoch)
+    np.testing.assert_array_equal(ranks, np.arange(epoch.size) - np.searchsorted(epoch, epoch))
+    assert rank_in_epoch(np.zeros(0, np.int64)).size == 0
