@@ -47,14 +47,7 @@ def check_covariance(
     flat = P.reshape(-1, dim, dim)
 
     def fail(bad: np.ndarray, problem: str) -> NoReturn:
-        i = int(np.argmax(bad))
-        if element is not None:
-            where = f" {element(i)}"
-        elif P.ndim > 2:
-            where = f" at index {tuple(int(j) for j in np.unravel_index(i, P.shape[:-2]))}"
-        else:
-            where = ""
-        raise CovarianceError(f"{label}: {what}{where} {problem}")
+        _fail_at(P.shape, bad, f"{label}: {what}", problem, element)
 
     if not np.isfinite(P).all():
         fail(~np.isfinite(flat).all(axis=(1, 2)), "has non-finite entries")
@@ -67,6 +60,59 @@ def check_covariance(
     if problem is not None:
         fail(*problem)
     return sym
+
+
+def _fail_at(
+    shape: tuple[int, ...],
+    bad: np.ndarray,
+    subject: str,
+    problem: str,
+    element: Callable[[int], str] | None = None,
+) -> NoReturn:
+    """CovarianceError "<subject> <where> <problem>" naming the first offender of ``bad``
+    (flat over the batch dimensions of ``shape``)."""
+    i = int(np.argmax(bad))
+    if element is not None:
+        where = f" {element(i)}"
+    elif len(shape) > 2:
+        where = f" at index {tuple(int(j) for j in np.unravel_index(i, shape[:-2]))}"
+    else:
+        where = ""
+    raise CovarianceError(f"{subject}{where} {problem}")
+
+
+def semidefinite_eigh(
+    cov: ArrayLike, label: str, what: str = "covariance", *, dim: int = 3
+) -> tuple[np.ndarray, np.ndarray]:
+    """``check_covariance(cov, label, what, dim=dim, batched=True, require="semidefinite")``
+    that keeps the eigendecomposition its test computes, for callers that work in the
+    principal frame (one decomposition per covariance, not one to check and one to use):
+    ascending eigenvalues (..., dim) and eigenvectors (..., dim, dim) of ``cov`` as given
+    (``np.linalg.eigh``, which reads the lower triangle). The test is on the symmetrised
+    matrix's eigenvalues, which are those same ones wherever ``cov`` is exactly symmetric;
+    only the others (asymmetric by rounding) are decomposed again for it."""
+    sym = check_covariance(cov, label, what, dim=dim, batched=True, require="symmetric")
+    P = np.asarray(cov, dtype=float)
+    lam, vec = np.linalg.eigh(P)
+    tested = lam.reshape(-1, dim)
+    asymmetric = np.any(sym != P, axis=(-2, -1)).reshape(-1)
+    if asymmetric.any():
+        tested = tested.copy()
+        tested[asymmetric] = np.linalg.eigvalsh(sym.reshape(-1, dim, dim)[asymmetric])
+    problem = _semidefinite_problem(tested)
+    if problem is not None:
+        bad, text = problem
+        _fail_at(sym.shape, bad, f"{label}: {what}", text)
+    return lam, vec
+
+
+def _semidefinite_problem(eig: np.ndarray) -> tuple[np.ndarray, str] | None:
+    """(offending matrices (n,) bool, problem text) of ascending eigenvalues (n, d), or None."""
+    bad = eig[:, 0] < -PSD_RTOL * np.maximum(eig[:, -1], 1e-300)
+    if bad.any():
+        i = int(np.argmax(bad))
+        return bad, f"is not positive semi-definite (eigenvalue {eig[i, 0]:.3g})"
+    return None
 
 
 def _definiteness_problem(
@@ -84,11 +130,7 @@ def _definiteness_problem(
                 f"is not positive definite (smallest eigenvalue {lam_min[i]:.3g})",
             )
     elif require == "semidefinite":
-        eig = np.linalg.eigvalsh(flat)
-        bad = eig[:, 0] < -PSD_RTOL * np.maximum(eig[:, -1], 1e-300)
-        if bad.any():
-            i = int(np.argmax(bad))
-            return bad, f"is not positive semi-definite (eigenvalue {eig[i, 0]:.3g})"
+        return _semidefinite_problem(np.linalg.eigvalsh(flat))
     return None
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rvops.errors import CovarianceError
-from rvops.linalg import check_covariance, psd_sqrt
+from rvops.linalg import check_covariance, psd_sqrt, semidefinite_eigh
 
 # L L^T reproduces P to rounding of O(1) entries.
 ROOT_RTOL = 1e-12
@@ -68,3 +68,26 @@ def test_check_covariance_in_a_batch_names_the_offending_matrix():
     np.testing.assert_array_equal(check_covariance(singular, "r", require="semidefinite"), singular)
     with pytest.raises(CovarianceError, match=r"\(\.\.\., 3, 3\)"):
         check_covariance(np.eye(2), "r", batched=True)
+
+
+def test_semidefinite_eigh_decomposes_and_rejects_as_check_covariance_does():
+    """The eigendecomposition kept by the check: V diag(lam) V^T reproduces the covariance
+    (rounding asymmetry aside), a singular one passes, and an indefinite one in a batch
+    raises the same error as check_covariance(require="semidefinite")."""
+    rng = np.random.default_rng(2)
+    A = rng.standard_normal((4, 3, 3))
+    P = A @ np.swapaxes(A, 1, 2)
+    P[1] = np.outer([1.0, 2.0, -1.0], [1.0, 2.0, -1.0])  # rank 1
+    P[3, 0, 1] += 1e-12 * np.abs(P[3]).max()  # asymmetric by rounding: accepted
+    lam, vec = semidefinite_eigh(P, "pc")
+    check_covariance(P, "pc", batched=True, require="semidefinite")
+    np.testing.assert_allclose(lam, np.linalg.eigvalsh(P), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(vec * lam[:, None, :] @ np.swapaxes(vec, 1, 2), P, atol=1e-12)
+    P[2] = np.diag([1.0, -0.5, 2.0])
+    with pytest.raises(CovarianceError) as expected:
+        check_covariance(P, "pc", batched=True, require="semidefinite")
+    with pytest.raises(
+        CovarianceError, match=r"pc: covariance at index \(2,\) is not positive semi"
+    ) as got:
+        semidefinite_eigh(P, "pc")
+    assert str(got.value) == str(expected.value)

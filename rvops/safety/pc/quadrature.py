@@ -87,6 +87,13 @@ def quadratic_roots(
 def principal(mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Principal-frame mean and eigenvalues (clipped at 0)."""
     lam, vec = np.linalg.eigh(cov)
+    return principal_from(mean, lam, vec)
+
+
+def principal_from(
+    mean: np.ndarray, lam: np.ndarray, vec: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``principal`` from the covariance's eigendecomposition (lam, vec = np.linalg.eigh)."""
     m = np.einsum("...ji,...j->...i", vec, mean)
     return m, np.maximum(lam, 0.0)
 

@@ -15,10 +15,10 @@ from numpy.typing import ArrayLike
 from rvops.safety.pc.cartesian import cartesian_pc
 from rvops.safety.pc.exits import fast_exits, mahalanobis_gap_squared
 from rvops.safety.pc.hermite import transverse_hermite
-from rvops.safety.pc.inputs import check_inputs
+from rvops.safety.pc.inputs import check_principal_inputs
 from rvops.safety.pc.needle import needle_pc
 from rvops.safety.pc.polar import POLAR_MIN_SIGMA, polar_pc
-from rvops.safety.pc.quadrature import chunked, principal
+from rvops.safety.pc.quadrature import chunked, principal_from
 
 # Polar branch: cases whose middle principal sigma is >= POLAR_MIN_SIGMA R (``polar``).
 # Needle branch: every other case with sigma_3 > 0, except small blobs (largest sigma below
@@ -39,14 +39,15 @@ def pc_sphere(mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike) -> np.ndarra
     <= 1e-15 below (P < 1e-16 may be returned as 0). Method, routing and measured accuracy:
     docs/safety.md.
     """
-    mean, cov, r = check_inputs(mean, cov, radius_m, "pc_sphere")
-    shape = np.broadcast_shapes(mean.shape[:-1], cov.shape[:-2], r.shape)
+    mean, lam, vec, r = check_principal_inputs(mean, cov, radius_m, "pc_sphere")
+    shape = np.broadcast_shapes(mean.shape[:-1], lam.shape[:-1], r.shape)
     mean = np.broadcast_to(mean, shape + (3,))
-    cov = np.broadcast_to(cov, shape + (3, 3))
+    lam = np.broadcast_to(lam, shape + (3,))
+    vec = np.broadcast_to(vec, shape + (3, 3))
     r = np.broadcast_to(r, shape)
     finite_r = np.where(np.isfinite(r), r, 0.0)
-    flat_m, flat_c, flat_r = mean.reshape(-1, 3), cov.reshape(-1, 3, 3), finite_r.reshape(-1)
-    m, lam = principal(flat_m, flat_c)
+    m, lam = principal_from(mean.reshape(-1, 3), lam.reshape(-1, 3), vec.reshape(-1, 3, 3))
+    flat_r = finite_r.reshape(-1)
     negligible, certain, certain_value = fast_exits(m, lam, flat_r)
     p = np.where(certain, certain_value, 0.0)
     rest = ~negligible & ~certain
