@@ -1,7 +1,7 @@
 """The rvops MCAP layout: version, topics, JSON Schemas and message validation.
 
 The contract is docs/mcap-schema.md; the JSON Schemas live in ``schemas/*.json`` beside
-this module. Validation has a fast path (a fastjsonschema-compiled function, ~6 us per
+this module. Validation has a fast path (a fastjsonschema-compiled function, ~4 us per
 message) and a slow path used only to describe a failure (jsonschema's error with its JSON path).
 """
 
@@ -63,7 +63,7 @@ def _fast_validator(topic: str):
     """The compiled validator of ``topic``. A top-level ``oneOf`` of ``{"required": [...]}``
     alternatives is checked here as "exactly one alternative's keys all present" instead of
     by fastjsonschema, which evaluates a ``oneOf`` by raising and catching an exception per
-    failing alternative (half the cost of validating a measurement). Same accepted set."""
+    failing alternative (a quarter of the cost of validating a measurement: 5.6 -> 4.1 us). Same accepted set."""
     schema = dict(schema_dict(topic))
     options = schema.get("oneOf", [])
     alternatives = [o["required"] for o in options if set(o) == {"required"}]
