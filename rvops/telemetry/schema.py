@@ -63,7 +63,8 @@ def _fast_validator(topic: str):
     """The compiled validator of ``topic``. A top-level ``oneOf`` of ``{"required": [...]}``
     alternatives is checked here as "exactly one alternative's keys all present" instead of
     by fastjsonschema, which evaluates a ``oneOf`` by raising and catching an exception per
-    failing alternative (a quarter of the cost of validating a measurement: 5.6 -> 4.1 us). Same accepted set."""
+    failing alternative (a measurement then validates in ~4.1 us instead of ~5.6 us). Same
+    accepted set."""
     schema = dict(schema_dict(topic))
     options = schema.get("oneOf", [])
     alternatives = [o["required"] for o in options if set(o) == {"required"}]
