@@ -6,7 +6,8 @@ section CRCs.
 file raises ``LengthBeyondFile`` (a damage, reported with the byte offset) instead of asking
 for 2^40 bytes. ``read_indexed_chunk`` reads the chunk a chunk index points to and checks the
 chunk against its index; ``chunk_records`` decompresses a chunk into at most its declared
-size (``MAX_CHUNK_BYTES`` at most) and splits it into records. ``section_crc_problems``
+size (``MAX_CHUNK_BYTES`` at most) and splits it into records (``split_records``, the mcap
+library's parser where a record is not well formed). ``section_crc_problems``
 checks the summary and data section CRCs (a damaged metadata value, channel or index record
 is found by them, not by the chunk CRCs); ``write_data_section_crc`` fills in the data section
 CRC the mcap library's writer leaves at 0.
@@ -23,7 +24,8 @@ import lz4.frame
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Chunk, ChunkIndex, McapRecord
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, ChunkIndex, McapRecord, Message, Schema
 from mcap.stream_reader import breakup_chunk
 
 OPCODE_CHUNK = 0x06
@@ -139,7 +141,49 @@ def chunk_records(chunk: Chunk) -> list[McapRecord]:
         raise ChunkMismatch(
             f"CRC {zlib.crc32(data):#010x} of its records, not {chunk.uncompressed_crc:#010x}"
         )
-    return breakup_chunk(dataclasses.replace(chunk, compression="", data=data))
+    records = split_records(data)
+    if records is None:  # not well formed: the mcap library's parse says what is wrong
+        return breakup_chunk(dataclasses.replace(chunk, compression="", data=data))
+    return records
+
+
+_RECORD_HEADER = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+_READ_BY_STREAM = {Opcode.CHANNEL: Channel, Opcode.SCHEMA: Schema}
+
+
+def split_records(data: bytes) -> list[McapRecord] | None:
+    """``breakup_chunk``'s records of a chunk's uncompressed records ``data``, each message
+    unpacked by one struct call (the library reads a message field by field through a
+    stream, ~3 us each); None unless every record is well formed (inside ``data``, a message
+    at least its 22-byte header, a schema or channel ending where its length says), for the
+    library to parse and report."""
+    records: list[McapRecord] = []
+    pos, end = 0, len(data)
+    while pos < end:
+        if pos + _RECORD_HEADER.size > end:
+            return None
+        opcode, length = _RECORD_HEADER.unpack_from(data, pos)
+        body, pos = pos + _RECORD_HEADER.size, pos + _RECORD_HEADER.size + length
+        if pos > end:
+            return None
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_HEADER.size:
+                return None
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEADER.unpack_from(data, body)
+            records.append(
+                Message(channel_id=channel_id, log_time=log_time, publish_time=publish_time,
+                        sequence=sequence, data=data[body + _MESSAGE_HEADER.size : pos])
+            )  # fmt: skip
+        elif opcode in _READ_BY_STREAM:
+            stream = ReadDataStream(io.BytesIO(data[body:pos]))
+            try:
+                records.append(_READ_BY_STREAM[opcode].read(stream))
+            except (McapError, struct.error, ValueError):
+                return None
+            if stream.count != length:
+                return None
+    return records
 
 
 def _decompress(chunk: Chunk, size: int) -> bytes:
