@@ -248,6 +248,7 @@ class PassBatches:
                 result = self.batch(start, stop)
                 for sink in sinks:
                     sink.add(result)
+                del result  # released before the next batch is assessed, not after it
         self._bar = None
 
 
@@ -329,12 +330,11 @@ class PassScalars:
         self.accepted.append(batch.measurements.accepted)
 
     def result(self, batches: PassBatches) -> AnalysisResult:
-        kept = {k: np.concatenate(v) for k, v in self.kept.items()}
+        """The pass's result; the batches' parts are released column by column as they are
+        joined (the sink is spent), so the pass's columns are held once, not twice."""
+        kept = _joined(self.kept)
         n = kept["t_s"].size
-        navigation = NavigationSeries(
-            **{name: np.concatenate(parts) for name, parts in self.navigation.items()},
-            event=_absent(n, (), ""),
-        )
+        navigation = NavigationSeries(**_joined(self.navigation), event=_absent(n, (), ""))
         epochs = EpochArrays(
             t_s=kept["t_s"], x=kept["x"], P=_absent(n, (6, 6)), range_m=kept["range_m"],
             pc_max=kept["pc_max"], pc_max_time_s=_absent(n), pc_indicator=_absent(n, (), ""),
@@ -349,9 +349,15 @@ class PassScalars:
             **{name: kept.get(name) for name in OPTIONAL_SUMMARY_FIELDS},
         )  # fmt: skip
         accepted = np.concatenate(self.accepted)
+        self.accepted = []
         m = accepted.size
         measurements = MeasurementSeries(_absent(m), _absent(m, (3,)), accepted, _absent(m))
         return batches.pass_result(epochs, measurements, PredictedArcs.empty())
+
+
+def _joined(parts: dict[str, list[np.ndarray]]) -> dict[str, np.ndarray]:
+    """Each column's parts joined, the parts dropped from ``parts`` as each column is done."""
+    return {name: np.concatenate(parts.pop(name)) for name in list(parts)}
 
 
 # the navigation series but its per-epoch event names (the summary lists the events themselves)
