@@ -107,7 +107,10 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, pass_and_cfg, outp
     before = {"out.rrd": [], "out.epochs.parquet": ["out.rrd"]}.get(
         fills_at, ["out.rrd", "out.epochs.parquet"]
     )
-    size_kib = max(4, sum(pages_kib(output_sizes[name]) for name in before))
+    # one page of slack: the .rrd's size varies by ~100 bytes between runs (rerun batches its
+    # chunks by time), less than a page, and every later output needs more than a page
+    assert output_sizes[fills_at] > 4096
+    size_kib = 4 + sum(pages_kib(output_sizes[name]) for name in before)
     mount = tmp_path / "small"
     code, err, left = on_tmpfs(
         mount,
