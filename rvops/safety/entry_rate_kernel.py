@@ -25,18 +25,30 @@ MAX_EDGES = 64
 # Pieces whose Mahalanobis lower bound exceeds the case's surface gap^2 by more than this are
 # skipped: their density is < exp(-Q_SKIP / 2) ~ 3e-17 of the peak on the sphere.
 Q_SKIP = 76.0
+_CF_FROM = 4.0  # k above which inward_speed uses the continued fraction (the direct form
+# loses ~log10(k^2) digits and more where exp(-k^2 / 2) is subnormal)
+_CF_TERMS = 32
 
 
 @helper
 def inward_speed(mean: float, var: float) -> float:
-    """E[(-X)^+] for X ~ N(mean, var): s [phi(k) - k Phi(-k)], k = mean / s (Coppola eq. 37)."""
+    """E[(-X)^+] for X ~ N(mean, var): s [phi(k) - k Phi(-k)], k = mean / s (Coppola eq. 37).
+
+    For k > _CF_FROM the bracket cancels; with the Mills ratio's continued fraction Phi(-k) /
+    phi(k) = 1 / (k + c), c = 1 / (k + 2 / (k + 3 / (k + ...))) (Laplace; Abramowitz & Stegun
+    26.2.14), it is phi(k) c / (k + c) without cancellation: _CF_TERMS terms are exact to
+    rounding (< 1e-14 relative) from k = 4 on."""
     if not var > 0.0:
         return max(-mean, 0.0)  # Coppola eq. 39, the s -> 0 limit
     s = math.sqrt(var)
     k = mean / s
-    if k > 8.0:  # phi(k) - k Q(k) cancels: asymptotic series of the Mills ratio
-        k2 = 1.0 / (k * k)
-        return s * _INV_SQRT2PI * math.exp(-0.5 * k * k) * k2 * (1.0 - 3.0 * k2 + 15.0 * k2 * k2)
+    if k > _CF_FROM:
+        c = 0.0
+        for n in range(_CF_TERMS, 0, -1):
+            c = n / (k + c)
+        return s * _INV_SQRT2PI * math.exp(-0.5 * k * k) * c / (k + c)
+    if k < -40.0:  # phi(k) underflows and Phi(-k) = 1 in double (k may be -inf)
+        return -mean
     return s * (_INV_SQRT2PI * math.exp(-0.5 * k * k) - 0.5 * k * math.erfc(k * _INV_SQRT2))
 
 
