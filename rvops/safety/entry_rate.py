@@ -75,9 +75,14 @@ from rvops.safety.sphere_bounds import (
 )
 
 # Eigenvalues of A clipped below (CLIP_FRACTION R)^2, as CARA clips at (Fclip HBR)^2 with
-# Fclip = 1e-4 (Pc3D_Hall.m, CovRemEigValClip): a rank-deficient position covariance is a
-# limit of these, and the rate changes by O(Fclip) relative.
+# Fclip = 1e-4 (Pc3D_Hall.m, CovRemEigValClip), so that the rules resolve the density. The
+# clipped covariance's rate can differ from the true one by O(1) (measured against a
+# brute-force quadrature: 4.9 against 0.53 for a blob 3e-5 R thin along the surface normal,
+# its mean two thin sigmas outside), so where the clip acts the error estimate carries a
+# rigorous bound on the difference (``_clip_err``).
 CLIP_FRACTION = 1e-4
+# The eigenvalue floor of the true covariance's rate bound in ``_clip_err`` (A may be singular)
+BOUND_CLIP_FRACTION = 1e-12
 HERMITE_ORDERS = (8, 12)
 HERMITE_MARGIN = 5.0  # transverse sigmas between the blob's edge and the chord disc's rim
 HERMITE_AGREEMENT = 1e-7  # relative agreement of the two Gauss-Hermite orders to accept
@@ -168,15 +173,17 @@ class Blocks(NamedTuple):
 
 
 def principal_blocks(
-    mean: np.ndarray, cov: np.ndarray, radius_m: np.ndarray, exits: bool = False
-) -> tuple[Blocks, np.ndarray]:
-    """``Blocks`` for N flat cases and the frame's axes V (N, 3, 3) as columns."""
+    mean: np.ndarray, cov: np.ndarray, radius_m: np.ndarray, exits: bool = False,
+    clip_fraction: float = CLIP_FRACTION,
+) -> tuple[Blocks, np.ndarray]:  # fmt: skip
+    """``Blocks`` for N flat cases and the frame's axes V (N, 3, 3) as columns, the
+    eigenvalues clipped below (clip_fraction R)^2."""
     A = 0.5 * (cov[:, :3, :3] + np.swapaxes(cov[:, :3, :3], -1, -2))
     lam, V = np.linalg.eigh(A)
     if np.any(lam[:, 0] < -1e-9 * np.maximum(lam[:, -1], 1e-300)):
         raise CovarianceError("entry_rate: position covariance is not positive semi-definite")
     lam, V = lam[:, ::-1], V[:, :, ::-1]
-    lam = np.maximum(lam, (CLIP_FRACTION * np.maximum(radius_m, 1e-300))[:, None] ** 2)
+    lam = np.maximum(lam, (clip_fraction * np.maximum(radius_m, 1e-300))[:, None] ** 2)
     Vt = np.swapaxes(V, -1, -2)
     m = np.einsum("nij,nj->ni", Vt, mean[:, :3])
     mv = np.einsum("nij,nj->ni", Vt, mean[:, 3:])
@@ -293,12 +300,32 @@ def rate_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike) -> np
     return _local_bound(*blocks, r, gap2, t, loose).reshape(shape)
 
 
+def _clip_err(
+    mean: np.ndarray, cov: np.ndarray, r: np.ndarray, lam: np.ndarray, rate: np.ndarray,
+    err: np.ndarray, exits: bool = False,
+) -> np.ndarray:  # fmt: skip
+    """(N,) a bound on |true rate - clipped rate| where an eigenvalue of A was clipped (lam:
+    the clipped ones), 0 elsewhere. The true rate lies in [0, its rigorous bound] (``_bound``,
+    ``_local_bound`` with the eigenvalues floored at (BOUND_CLIP_FRACTION R)^2 only), the
+    clipped one in [0, rate + err]: the difference is at most the larger of the two."""
+    out = np.zeros(r.size)
+    idx = np.nonzero((lam[:, 2] <= (CLIP_FRACTION * r) ** 2) & (r > 0))[0]
+    if idx.size:
+        blocks, _ = principal_blocks(mean[idx], cov[idx], r[idx], exits, BOUND_CLIP_FRACTION)
+        gap2, t = surface_dual(blocks.m, blocks.lam, r[idx])
+        loose = _bound(*blocks, r[idx], gap2)[0]
+        true_bound = _local_bound(*blocks, r[idx], gap2, t, loose)
+        out[idx] = np.maximum(np.nan_to_num(true_bound, nan=np.inf), rate[idx] + err[idx])
+    return out
+
+
 def screened_rate(
     mean: ArrayLike, cov: ArrayLike, radius_m: float, floor_rate: float
 ) -> dict[str, np.ndarray]:
     """The entry rate where its bounds reach ``floor_rate`` (0 elsewhere), for N flat cases,
     with what an adaptive time integration needs: ``rate``, ``err``, ``pruned`` (the closed-
-    form bound of ``_bound`` below the floor), ``gap2`` (surface gap), ``log_c`` (that bound
+    form bound of ``_bound`` below the floor and no clip error (``_clip_err``) reaching it;
+    ``err`` includes that error), ``gap2`` (surface gap), ``log_c`` (that bound
     = exp(log_c - gap2 / 2)), and the position covariance's ``lam`` (N, 3) and axes ``V``
     (N, 3, 3). Where only the localised bound (``_local_bound``) is below the floor the rate
     is 0 too, but the point is not ``pruned``: its closed-form bound is what the
@@ -316,6 +343,9 @@ def screened_rate(
     if idx.size:
         blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
         rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx], t[idx])
+    clip_err = _clip_err(mean, cov, r, lam, rate, err)
+    err = np.maximum(err, clip_err)
+    live |= clip_err >= floor_rate  # the error is integrated even where the rate is 0
     return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
             "lam": lam, "V": V}  # fmt: skip
 
@@ -498,7 +528,9 @@ def entry_rate(
     mean (..., 6) [m, m/s], cov (..., 6, 6): the Gaussian relative state at one instant (a
     predicted one: x = Phi x0, P = Phi P0 Phi^T). radius_m (...) m. Returns (rate, err), each
     (...), 1/s; err is the rule's error estimate (module docstring: embedded rules' differences,
-    extrapolated for the band rule's psi integral). ``exits`` gives the outward rate instead.
+    extrapolated for the band rule's psi integral), and where an eigenvalue of A is below
+    (CLIP_FRACTION R)^2 at least a rigorous bound on the clip's effect (``_clip_err``).
+    ``exits`` gives the outward rate instead.
     """
     mean, cov, r, shape = _check(mean, cov, radius_m)
     rate, err = np.zeros(r.size), np.zeros(r.size)
@@ -507,4 +539,6 @@ def entry_rate(
         blocks, _ = principal_blocks(mean[live], cov[live], r[live], exits)
         gap2, t = surface_dual(blocks.m, blocks.lam, r[live])
         rate[live], err[live] = _rate(blocks, r[live], gap2, t)
+        err[live] = np.maximum(err[live], _clip_err(mean[live], cov[live], r[live], blocks.lam,
+                                                    rate[live], err[live], exits))  # fmt: skip
     return rate.reshape(shape), err.reshape(shape)

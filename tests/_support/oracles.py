@@ -11,6 +11,9 @@
 - ``needle_quad_pc``: adaptive quadrature over the small (x2, x3) blob with the longest axis in
   closed form; the oracle for needles (nested_quad_pc loses ~1e-5 on thin needles).
 - ``brute_force_ellipsoid_distance``: dense surface parametrisation + local refinement.
+- ``thin_axis_entry_rate``: Hall's entry rate by brute force with the thinnest position axis
+  as the pole (Archimedes: dA = R dz dpsi), composite Gauss-Legendre in z over +-14 thin sigmas
+  x a dense psi trapezoid; resolves blobs of any thinness, no clipping.
 - ``inward_speed_reference``: E[(-X)^+] for X ~ N(m, var) by its closed form (Coppola 2012a
   eq. 37, eq. 39 at var = 0), vectorised, for the brute-force rate quadratures.
 """
@@ -207,3 +210,41 @@ def inward_speed_reference(m, var):
     k = np.where(s > 0, m / np.where(s > 0, s, 1), 0)
     val = s * (np.exp(-0.5 * k * k) / np.sqrt(2 * np.pi) - 0.5 * k * erfc(k / np.sqrt(2)))
     return np.where(s > 0, np.maximum(val, 0), np.maximum(-m, 0))
+
+
+def thin_axis_entry_rate(mean, cov, radius, n_panels=80, n_gl=16, n_psi=8192, width=14.0):
+    """Entry rate (1/s) into |r| <= radius for (r, v) ~ N(mean, cov): R int dz int dpsi of
+    N3(x) E[(-u.v)^+ | x], z along the thinnest axis of A (its sharp factor, resolved by
+    n_panels x n_gl Gauss-Legendre nodes), psi about it by the trapezoid rule; A^-1 from the
+    eigendecomposition (no clip: any eigenvalue > 0)."""
+    A, B, C = cov[:3, :3], cov[3:, :3], cov[3:, 3:]
+    lam, V = np.linalg.eigh(A)
+    e3, e1, e2 = V[:, 0], V[:, 1], V[:, 2]
+    s3 = np.sqrt(lam[0])
+    m3 = mean[:3] @ e3
+    lo, hi = max(-radius, m3 - width * s3), min(radius, m3 + width * s3)
+    if hi <= lo:
+        return 0.0
+    q1 = B @ (V / lam) @ V.T
+    q2 = C - q1 @ B.T
+    q2 = 0.5 * (q2 + q2.T)
+    log_z = 0.5 * np.sum(np.log(2 * np.pi * lam))
+    x, w = np.polynomial.legendre.leggauss(n_gl)
+    edges = np.linspace(lo, hi, n_panels + 1)
+    half = 0.5 * np.diff(edges)[:, None]
+    z = (0.5 * (edges[:-1, None] + edges[1:, None]) + half * x).ravel()
+    wz = (half * w).ravel()
+    psi = np.arange(n_psi) * 2 * np.pi / n_psi
+    ring = np.cos(psi)[None, :, None] * e1 + np.sin(psi)[None, :, None] * e2
+    total = 0.0
+    for i in range(0, z.size, 64):
+        zz = z[i : i + 64, None, None]
+        pos = np.sqrt(np.maximum(radius**2 - zz**2, 0.0)) * ring + zz * e3
+        u, d = pos / radius, pos - mean[:3]
+        dv = d @ V
+        q = np.sum(dv * dv / lam, -1)
+        m = np.einsum("...i,...i->...", u, mean[3:] + d @ q1.T)
+        var = np.einsum("...i,ij,...j->...", u, q2, u)
+        f = radius * np.exp(-0.5 * q - log_z) * inward_speed_reference(m, var)
+        total += np.sum(f.sum(1) * (2 * np.pi / n_psi) * wz[i : i + 64])
+    return float(total)
