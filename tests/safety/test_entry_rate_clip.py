@@ -31,11 +31,13 @@ def _random_thin_blob(rng, crossing, align):
     sig = RADIUS_M * np.exp(np.r_[rng.uniform(np.log(1e-7), np.log(CLIP_FRACTION)),
                                   rng.uniform(np.log(3e-3), np.log(0.1), 2)])  # fmt: skip
     A = rot @ np.diag(sig**2) @ rot.T
-    K = rng.normal(size=(3, 3)) * 2e-3
-    cov = np.zeros((6, 6))
-    cov[:3, :3], cov[3:, :3] = A, K @ A
-    cov[:3, 3:] = cov[3:, :3].T
-    cov[3:, 3:] = K @ A @ K.T + (rng.uniform(0.0, 0.003) ** 2 + 1e-12) * np.eye(3)
+    # v = K r + noise: cov = T blockdiag(A, noise) T^T, T = [[I, 0], [K, I]]
+    T = np.eye(6)
+    T[3:, :3] = rng.normal(size=(3, 3)) * 2e-3
+    inner = np.zeros((6, 6))
+    inner[:3, :3] = A
+    inner[3:, 3:] = (rng.uniform(0.0, 0.003) ** 2 + 1e-12) * np.eye(3)
+    cov = T @ inner @ T.T
     c = rng.uniform(-4.0, 4.0) if crossing else rng.choice([-1.0, 1.0]) * rng.uniform(5.0, 12.0)
     sigma_n = np.sqrt(direction @ A @ direction)
     return np.r_[direction * (RADIUS_M + c * sigma_n), rng.normal(size=3) * 0.01], cov
