@@ -345,7 +345,7 @@ def screened_rate(
         rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx], t[idx])
     clip_err = _clip_err(mean, cov, r, lam, rate, err)
     err = np.maximum(err, clip_err)
-    live |= clip_err >= floor_rate  # the error is integrated even where the rate is 0
+    live |= (clip_err > 0) & (clip_err >= floor_rate)  # integrated even where the rate is 0
     return {"rate": rate, "err": err, "pruned": ~live, "gap2": gap2, "log_c": log_c,
             "lam": lam, "V": V}  # fmt: skip
 

@@ -25,9 +25,20 @@ MAX_EDGES = 64
 # Pieces whose Mahalanobis lower bound exceeds the case's surface gap^2 by more than this are
 # skipped: their density is < exp(-Q_SKIP / 2) ~ 3e-17 of the peak on the sphere.
 Q_SKIP = 76.0
-_CF_FROM = 4.0  # k above which inward_speed uses the continued fraction (the direct form
-# loses ~log10(k^2) digits and more where exp(-k^2 / 2) is subnormal)
-_CF_TERMS = 32
+# k above which inward_speed uses the continued fraction: below it the direct form loses only
+# ~log10(k^2) digits (< 1e-13 relative at k = 8), above it more, and all where exp(-k^2 / 2)
+# is subnormal. From k = 8 on, 9 + 600 / k^2 terms are exact to rounding (2.6e-16 relative
+# against 400 terms on k in [8, 60]); fewer terms where fewer do, as most calls are there.
+_CF_FROM = 8.0
+
+
+@helper
+def _mills_tail(k: float) -> float:
+    """c / (k + c) of ``inward_speed``'s continued fraction (k > _CF_FROM)."""
+    c = 0.0
+    for n in range(9 + int(600.0 / (k * k)), 0, -1):
+        c = n / (k + c)
+    return c / (k + c)
 
 
 @helper
@@ -36,17 +47,13 @@ def inward_speed(mean: float, var: float) -> float:
 
     For k > _CF_FROM the bracket cancels; with the Mills ratio's continued fraction Phi(-k) /
     phi(k) = 1 / (k + c), c = 1 / (k + 2 / (k + 3 / (k + ...))) (Laplace; Abramowitz & Stegun
-    26.2.14), it is phi(k) c / (k + c) without cancellation: _CF_TERMS terms are exact to
-    rounding (< 1e-14 relative) from k = 4 on."""
+    26.2.14), it is phi(k) c / (k + c) without cancellation."""
     if not var > 0.0:
         return max(-mean, 0.0)  # Coppola eq. 39, the s -> 0 limit
     s = math.sqrt(var)
     k = mean / s
     if k > _CF_FROM:
-        c = 0.0
-        for n in range(_CF_TERMS, 0, -1):
-            c = n / (k + c)
-        return s * _INV_SQRT2PI * math.exp(-0.5 * k * k) * c / (k + c)
+        return s * _INV_SQRT2PI * math.exp(-0.5 * k * k) * _mills_tail(k)
     if k < -40.0:  # phi(k) underflows and Phi(-k) = 1 in double (k may be -inf)
         return -mean
     return s * (_INV_SQRT2PI * math.exp(-0.5 * k * k) - 0.5 * k * math.erfc(k * _INV_SQRT2))
