@@ -218,7 +218,8 @@ def kink_edges(
     m: np.ndarray, c: int, t_lo: float, t_hi: float, samples: int, edges: np.ndarray, n: int,
 ) -> int:  # fmt: skip
     """Append to edges[:n] the roots of m(t) (``radial_on_circle``) in [t_lo, t_hi], bracketed
-    by ``samples`` steps, and their boundary layers' bounds; returns the new count."""
+    by ``samples`` steps, and their boundary layers' bounds; returns the new count. Callers
+    pass the counts as np.int64: a literal argument compiles a specialisation of its own."""
     step = (t_hi - t_lo) / samples
     prev, _ = radial_on_circle(R, t_lo, o, p, q, mv, Q1, Q2, m, c)
     for k in range(1, samples + 1):
@@ -272,8 +273,10 @@ def _theta_integral(
     for k in range(n):
         edges[k] = th[k]
     o, pole = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)  # u(theta) = pole cos theta + (0, cp, sp) sin theta
-    n = kink_edges(R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, _KINK_SAMPLES, edges, n)
-    sort_edges(edges, n)
+    n = kink_edges(
+        R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, np.int64(_KINK_SAMPLES), edges, n
+    )
+    sort_edges(edges, np.int64(n))
     hi = 0.0
     lo = 0.0
     ca, sa = math.cos(edges[0]), math.sin(edges[0])
