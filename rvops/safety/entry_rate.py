@@ -20,8 +20,10 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    axis x1 as the pole, each hemisphere x1 = +-h(x2, x3), h = sqrt(R^2 - x2^2 - x3^2), has
    dA = (R / h) dx2 dx3 and the density factorises, so
    Ndot = E over (x2, x3) ~ N of [1_{rho < R} (R/h) sum_+- p1(+-h) nu(+-h, x2, x3)],
-   a smooth expectation when the (x2, x3) blob lies inside the disc by HERMITE_MARGIN sigmas:
-   tensor Gauss-Hermite of orders 8 and 12, accepted when they agree (embedded check).
+   a smooth expectation when the (x2, x3) blob lies inside the disc by HERMITE_MARGIN sigmas
+   and nu has no sharp kink in it: tensor Gauss-Hermite of orders 8 and 12, the estimate
+   their difference plus the integrand beyond nu's kink (``entry_rate_kernel.kink_content``),
+   accepted when it is within HERMITE_AGREEMENT of the rate.
 2. Patch rule (small blobs on the surface: the patch of the density on the sphere, out to
    Mahalanobis^2 76 above the gap, within R / 2 of its peak). Gauss-Hermite of orders 8 and
    12 in the tangent plane at the Mahalanobis-nearest surface point, weighted by the
@@ -362,7 +364,8 @@ def _hermite(
     if idx.size:
         args = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx])
         coarse, fine = (kernel.hermite_rate(*args, *rule) for rule in _GH)
-        rate[idx], err[idx] = fine, np.abs(fine - coarse)
+        # both orders can agree by chance across nu's kink; its far side bounds what they miss
+        rate[idx], err[idx] = fine, np.abs(fine - coarse) + kernel.kink_content(*args)
     accepted = gate & (err <= HERMITE_AGREEMENT * rate + 1e-300)
     return rate, err, accepted
 

@@ -122,6 +122,69 @@ def hermite_rate(
     return out
 
 
+@helper
+def _hemisphere_point(
+    R: float, sign: float, d1: float, d2: float, lam: np.ndarray, m: np.ndarray,
+    mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, c: int,
+) -> tuple[float, float, float]:  # fmt: skip
+    """(mean, variance of u.v, log of the weight (R / h) p0) at the transverse blob's point
+    (m1 + d1 s1, m2 + d2 s2) on the hemisphere x0 = sign h (case c)."""
+    x1 = m[c, 1] + d1 * math.sqrt(lam[c, 1])
+    x2 = m[c, 2] + d2 * math.sqrt(lam[c, 2])
+    h = math.sqrt(max(R * R - x1 * x1 - x2 * x2, 1e-300))
+    dx0 = sign * h - m[c, 0]
+    log_w = math.log(R / h) - 0.5 * (dx0 * dx0 / lam[c, 0] + math.log(2.0 * math.pi * lam[c, 0]))
+    mean, var = radial_moments(sign * h / R, x1 / R, x2 / R, dx0, x1 - m[c, 1], x2 - m[c, 2],
+                               mv, Q1, Q2, c)  # fmt: skip
+    return mean, var, log_w
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _kink_content(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    for c in range(r.size):
+        total = 0.0
+        for sign in (1.0, -1.0):
+            mean, var, log_w = _hemisphere_point(r[c], sign, 0.0, 0.0, lam, m, mv, Q1, Q2, c)
+            g2 = 0.0
+            shift = mean
+            b2 = 0.0
+            for axis in range(2):
+                d1, d2 = (1.0, 0.0) if axis == 0 else (0.0, 1.0)
+                mp, _, wp = _hemisphere_point(r[c], sign, d1, d2, lam, m, mv, Q1, Q2, c)
+                mm, _, wm = _hemisphere_point(r[c], sign, -d1, -d2, lam, m, mv, Q1, Q2, c)
+                g, b = 0.5 * (mp - mm), 0.5 * (wp - wm)
+                g2 += g * g
+                b2 += b * b
+                shift += g * b
+            if g2 > var:  # the kink is narrower (s / |G| sigmas) than the blob
+                total += math.exp(log_w + 0.5 * b2) * inward_speed(abs(shift), var + g2)
+        out[c] = total
+
+
+def kink_content(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """(N,) the part of the transverse rule's integrand beyond nu's kink, which its
+    polynomial nodes cannot see, per hemisphere where the kink is sharp on the blob's scale.
+
+    Over the blob (x1, x2) = m + (s1 z1, s2 z2), z ~ N(0, I), the mean radial speed is
+    linearised, m(z) = m_c + G.z, and the weight (R / h) p0 log-linearised, w_c exp(b.z), by
+    secants over +-1 sigma. Where |G| > s (the kink's width s / |G| below one sigma) nu is
+    the smooth branch (0 or -m) plus the far side of the kink, nu(|m|); under the model
+    E[w nu(|m|)] = w_c exp(|b|^2 / 2) nu(|m_c + G.b|, s^2 + |G|^2) exactly (the Gaussian
+    shifted by b; nu averaged over N(m, |G|^2) is nu with the variances added). Where
+    |G| <= s, nu varies on the blob's scale or slower and the rule's orders converge
+    together (their difference is the estimate)."""
+    out = np.empty(r.size)
+    c = contiguous
+    _kink_content(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), out)
+    return out
+
+
 @inlined_helper
 def _surface(
     R: float, ct: float, st: float, cp: float, sp: float, lam: np.ndarray, m: np.ndarray,
