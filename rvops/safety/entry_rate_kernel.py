@@ -139,6 +139,29 @@ def _hemisphere_point(
     return mean, var, log_w
 
 
+@helper
+def _root_secant(
+    R: float, sign: float, mean: float, g0: float, g1: float, lam: np.ndarray,
+    m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, c: int,
+) -> float:  # fmt: skip
+    """The factor (>= 1) on the secant gradient g that makes the linear model vanish where
+    the parabola through m at -1, 0, +1 sigma along g (towards the kink) does, if nearer."""
+    norm = math.hypot(g0, g1)
+    if not norm > 0.0:
+        return 1.0
+    e1, e2 = -math.copysign(1.0, mean) * g0 / norm, -math.copysign(1.0, mean) * g1 / norm
+    mp, _, _ = _hemisphere_point(R, sign, e1, e2, lam, m, mv, Q1, Q2, c)
+    mm, _, _ = _hemisphere_point(R, sign, -e1, -e2, lam, m, mv, Q1, Q2, c)
+    slope, curv = -math.copysign(1.0, mean) * 0.5 * (mp - mm), (mp + mm - 2.0 * mean)
+    # along t: |m(t)| = |mean| - slope t - a t^2, slope > 0 towards the kink
+    a = -0.5 * curv * math.copysign(1.0, mean)
+    disc = slope * slope + 4.0 * a * abs(mean)
+    if a <= 0.0 or slope <= 0.0:  # straight or bending away: the linear root is the nearer
+        return 1.0
+    root = (math.sqrt(disc) - slope) / (2.0 * a)  # the positive root
+    return max(1.0, abs(mean) / (root * norm)) if root > 0.0 else 1.0
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _kink_content(
     lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
@@ -148,18 +171,17 @@ def _kink_content(
         total = 0.0
         for sign in (1.0, -1.0):
             mean, var, log_w = _hemisphere_point(r[c], sign, 0.0, 0.0, lam, m, mv, Q1, Q2, c)
-            g2 = 0.0
-            shift = mean
-            b2 = 0.0
-            for axis in range(2):
-                d1, d2 = (1.0, 0.0) if axis == 0 else (0.0, 1.0)
-                mp, _, wp = _hemisphere_point(r[c], sign, d1, d2, lam, m, mv, Q1, Q2, c)
-                mm, _, wm = _hemisphere_point(r[c], sign, -d1, -d2, lam, m, mv, Q1, Q2, c)
-                g, b = 0.5 * (mp - mm), 0.5 * (wp - wm)
-                g2 += g * g
-                b2 += b * b
-                shift += g * b
+            mp, _, wp = _hemisphere_point(r[c], sign, 1.0, 0.0, lam, m, mv, Q1, Q2, c)
+            mm, _, wm = _hemisphere_point(r[c], sign, -1.0, 0.0, lam, m, mv, Q1, Q2, c)
+            g0, b0 = 0.5 * (mp - mm), 0.5 * (wp - wm)
+            mp, _, wp = _hemisphere_point(r[c], sign, 0.0, 1.0, lam, m, mv, Q1, Q2, c)
+            mm, _, wm = _hemisphere_point(r[c], sign, 0.0, -1.0, lam, m, mv, Q1, Q2, c)
+            g1, b1 = 0.5 * (mp - mm), 0.5 * (wp - wm)
+            scale = _root_secant(r[c], sign, mean, g0, g1, lam, m, mv, Q1, Q2, c)
+            g2 = scale * scale * (g0 * g0 + g1 * g1)
             if g2 > var:  # the kink is narrower (s / |G| sigmas) than the blob
+                shift = mean + scale * (g0 * b0 + g1 * b1)
+                b2 = b0 * b0 + b1 * b1
                 total += math.exp(log_w + 0.5 * b2) * inward_speed(abs(shift), var + g2)
         out[c] = total
 
