@@ -195,7 +195,8 @@ def kink_content(
 
     Over the blob (x1, x2) = m + (s1 z1, s2 z2), z ~ N(0, I), the mean radial speed is
     linearised, m(z) = m_c + G.z, and the weight (R / h) p0 log-linearised, w_c exp(b.z), by
-    secants over +-1 sigma. Where |G| > s (the kink's width s / |G| below one sigma) nu is
+    secants over +-1 sigma (G scaled up so that m vanishes where the parabola through m at
+    -1, 0, +1 sigma along G does, where that is nearer: ``_root_secant``). Where |G| > s (the kink's width s / |G| below one sigma) nu is
     the smooth branch (0 or -m) plus the far side of the kink, nu(|m|); under the model
     E[w nu(|m|)] = w_c exp(|b|^2 / 2) nu(|m_c + G.b|, s^2 + |G|^2) exactly (the Gaussian
     shifted by b; nu averaged over N(m, |G|^2) is nu with the variances added). Where

@@ -73,8 +73,9 @@ def test_a_kink_across_the_blob_is_answered_within_its_estimate():
 def test_the_estimate_covers_the_error_on_random_needles_and_blobs():
     """Every case the transverse rule accepts (its estimate within HERMITE_AGREEMENT of the
     rate) is within TWICE its estimate of the brute force: the orders' difference estimates
-    the error of order 8, order 12's is smaller where the rule converges; on the slowest
-    accepted draws (the chord disc's rim ~7 sigmas off) it is up to 1.01x the difference."""
+    the error of order 8, order 12's is smaller where the rule converges (here at most 0.53x
+    the estimate; other seeds reach 3.7x where the chord disc's rim is 5.2 sigmas off,
+    docs/safety.md section 4)."""
     rng = np.random.default_rng(1)
     draws = [_draw(rng) for _ in range(300)]
     rate, err = entry_rate(np.stack([d[0] for d in draws]), np.stack([d[1] for d in draws]),
