@@ -21,18 +21,28 @@ the window (the Monte Carlo of ``horizon.py`` counts both and is the check).
 
 Time integration: adaptive Simpson on the caller's grid (its nodes and midpoints, then the
 quarter points of each interval; Lyness's error estimate |S2 - S1| / 15 and correction).
-Where that exceeds the interval's share of the tolerance, where the rate rises by more than
-STEEP_RATIO inside an interval that matters (a front the estimate cannot see), where the
-mean moves more than MAHALANOBIS_STEP position sigmas across an interval that is integrated
-(the rate's own time scale: a peak skipped by the samples fools the estimate), or where the
-nodes see no rate
-but the mean moves close enough to
-the sphere between them for its rate bound to reach the floor (a crossing shorter than the
-grid step), the interval is halved, up to MAX_LEVELS times. An interval whose nodes a, m, b
-see no rate and where no crossing can hide between them is accepted (0) before its quarter
-points are evaluated, by the same test. Points whose rigorous rate bound
-(``entry_rate.rate_upper_bound``) is below the floor are not integrated (rate 0): the dropped
-mass is at most ``nc_floor``.
+An interval is halved, up to MAX_LEVELS times, where:
+
+- the estimate exceeds its share of the tolerance (rtol of its own value plus its length's
+  share of a tenth of rtol over the window);
+- the rate rises by more than STEEP_RATIO inside it and it matters (its largest rate times
+  its length exceeds that share): a front the estimate cannot see;
+- anything is integrated in it and the mean moves more than MAHALANOBIS_STEP position
+  sigmas across it (a peak of the rate skipped by the samples fools the estimate), or
+  RESOLVED_STEP where it matters;
+- it matters and the second difference of log f at its inner nodes exceeds LOG_CURVATURE:
+  (step / width)^2 for a peak Gaussian in time, so that samples half a width apart at most
+  integrate it (composite Boole on a Gaussian: 3e-4 relative at half a width, 2 % at one
+  width with the estimate then short of the error). Five samples of an under-resolved peak
+  can make S1 and S2 agree by chance; these two tests catch it where the estimate cannot;
+- its nodes see no rate (all screened out) but the mean moves close enough to the sphere
+  between them that the rate bound there, times the interval's length, exceeds its share of
+  the tolerance (a crossing shorter than the grid step). Where it does not, the interval is
+  accepted with that bound as its error; an interval whose nodes a, m, b see no rate is
+  tested so before its quarter points are evaluated.
+
+Points whose rigorous rate bound (``entry_rate.rate_upper_bound``) is below the floor are
+not integrated (rate 0): the dropped mass is at most ``nc_floor``.
 """
 
 from __future__ import annotations
@@ -51,7 +61,9 @@ Stm = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Node = dict[str, np.ndarray]
 MAX_LEVELS = 14
 STEEP_RATIO = 1e3
-MAHALANOBIS_STEP = 6.0
+MAHALANOBIS_STEP = 6.0  # position sigmas the mean may move across an integrated interval
+RESOLVED_STEP = 4.0  # the same across an interval that matters
+LOG_CURVATURE = 0.25  # largest |second difference of log f| in an interval that matters
 _BATCH = 4096  # rate evaluations per call (memory of the (M, 6, 6) temporaries)
 
 
@@ -103,8 +115,7 @@ def _nodes(
         v = mean[:, 3:]
         parts.append({
             "f": sr["rate"], "e": sr["err"], "pruned": sr["pruned"], "pos": mean[:, :3],
-            "gap": np.sqrt(sr["gap2"]), "a_inv": a_inv,
-            "gap_live": np.sqrt(np.maximum(2.0 * (sr["log_c"] - np.log(floor_rate)), 0.0)),
+            "gap": np.sqrt(sr["gap2"]), "a_inv": a_inv, "log_c": sr["log_c"],
             "speed": np.sqrt(np.maximum(np.einsum("mi,mij,mj->m", v, a_inv, v), 0.0)),
         })  # fmt: skip
     return (
@@ -114,21 +125,24 @@ def _nodes(
     )
 
 
-def _may_hide(a: Node, m: Node, b: Node) -> np.ndarray:
-    """Whether a crossing could hide inside [a, m] or [m, b]: the surface gap could fall
-    below the gap at which the rate bound reaches the floor.
+def _hidden_mass(a: Node, m: Node, b: Node) -> np.ndarray:
+    """A bound on the entries that could hide inside [a, m] and [m, b] between nodes whose
+    rate is screened out: the interval's length times the closed-form rate bound at the
+    smallest surface gap it can reach.
 
     The Mahalanobis distance to the surface changes by at most the Mahalanobis length of the
     mean's displacement (triangle inequality in that norm; the covariance is taken as the
-    larger of the two nodes' measures of the step).
+    larger of the two nodes' measures of the step, the bound's factor as the larger of the
+    two nodes').
     """
-    hide = np.zeros(a["f"].size, bool)
+    mass = np.zeros(a["f"].size)
     for p, q in ((a, m), (m, b)):
         d = q["pos"] - p["pos"]
         move2 = np.maximum(*(np.einsum("mi,mij,mj->m", d, n["a_inv"], d) for n in (p, q)))
-        reach = np.maximum(p["gap_live"], q["gap_live"])
-        hide |= np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)) < reach
-    return hide
+        gap = np.maximum(np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)), 0.0)
+        log_c = np.maximum(p["log_c"], q["log_c"])
+        mass += (q["tau"] - p["tau"]) * np.exp(np.minimum(log_c - 0.5 * gap**2, 700.0))
+    return mass
 
 
 def _check(
@@ -156,6 +170,22 @@ def _join(x: Node, y: Node) -> Node:
     return {k: np.concatenate([x[k], y[k]]) for k in x}
 
 
+def _grid_intervals(
+    evaluate: Callable[[np.ndarray, np.ndarray], Node], tau: np.ndarray, B: int
+) -> tuple[Node, Node, Node, np.ndarray, np.ndarray]:
+    """The grid's intervals for B epochs, evaluated at their ends and midpoints (a, m, b),
+    and each epoch's largest rate there with its time."""
+    grid_tau = np.sort(np.concatenate([tau, 0.5 * (tau[1:] + tau[:-1])]))
+    n = grid_tau.size
+    grid = evaluate(np.repeat(np.arange(B), n), np.tile(grid_tau, B))
+    peak = grid["f"].reshape(B, n).max(axis=1)
+    peak_tau = grid_tau[grid["f"].reshape(B, n).argmax(axis=1)]
+    k = np.arange(B * n) % n
+    a, m, b = (_take(grid, (k % 2 == 0) & (k != n - 1)), _take(grid, k % 2 == 1),
+               _take(grid, (k % 2 == 0) & (k != 0)))  # fmt: skip
+    return a, m, b, peak, peak_tau
+
+
 def expected_entries(
     x0: ArrayLike,
     P0: ArrayLike,
@@ -180,25 +210,24 @@ def expected_entries(
     window = tau[-1] - tau[0]
     floor_rate = nc_floor / window
     evaluate = lambda ep, t: _nodes(x0, P0, stm, ep, t, radius_m, floor_rate) | {"ep": ep, "tau": t}  # noqa: E731
-    grid_tau = np.sort(np.concatenate([tau, 0.5 * (tau[1:] + tau[:-1])]))  # nodes and midpoints
-    n = grid_tau.size
-    grid = evaluate(np.repeat(np.arange(B), n), np.tile(grid_tau, B))
-    n_evals = n * B
-    peak = grid["f"].reshape(B, n).max(axis=1)
-    peak_tau = grid_tau[grid["f"].reshape(B, n).argmax(axis=1)]
+    a, m, b, peak, peak_tau = _grid_intervals(evaluate, tau, B)
+    n_evals = (2 * tau.size - 1) * B
     start = _moments(x0, P0, stm(np.arange(B), np.full(B, tau[0])), np.arange(B))
     p0 = pc_sphere(start[0][:, :3], start[1][:, :3, :3], radius_m)
-    k = np.arange(B * n) % n
-    a, m, b = (_take(grid, (k % 2 == 0) & (k != n - 1)), _take(grid, k % 2 == 1),
-               _take(grid, (k % 2 == 0) & (k != 0)))  # fmt: skip
     h = b["tau"] - a["tau"]
     nc, nc_err = np.zeros(B), np.zeros(B)
     estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
+    # the share of the absolute tolerance per second: a tenth of rtol spread over the window
+    share = lambda ep: (0.1 * rtol * estimate[ep] + nc_floor) / window  # noqa: E731
     for level in range(MAX_LEVELS + 1):
-        # intervals that see no rate at a, m, b and where no crossing can hide contribute 0
+        # intervals that see no rate at a, m, b and where what could hide between them is
+        # within their share of the tolerance are accepted (0, that bound as their error)
         # without their quarter points (the test that stops refining them, one level early)
-        keep = ~(a["pruned"] & m["pruned"] & b["pruned"] & ~_may_hide(a, m, b))
-        a, m, b = _take(a, keep), _take(m, keep), _take(b, keep)
+        hidden = _hidden_mass(a, m, b)
+        drop = a["pruned"] & m["pruned"] & b["pruned"]
+        drop &= hidden <= share(a["ep"]) * (b["tau"] - a["tau"])
+        np.add.at(nc_err, a["ep"][drop], hidden[drop])
+        a, m, b = _take(a, ~drop), _take(m, ~drop), _take(b, ~drop)
         if a["ep"].size == 0:
             break
         ni = a["ep"].size
@@ -210,10 +239,14 @@ def expected_entries(
         h = b["tau"] - a["tau"]
         s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
         s2 = h / 12.0 * (a["f"] + 4.0 * q1["f"] + 2.0 * m["f"] + 4.0 * q3["f"] + b["f"])
-        time_err = np.abs(s2 - s1) / 15.0  # Lyness 1969: the error of s2 for smooth rates
-        # each interval may err by rtol of its own share, plus a tenth of rtol spread over the
-        # window: the total stays within 1.1 rtol Nc + nc_floor
-        tol = rtol * np.abs(s2) + (0.1 * rtol * estimate[a["ep"]] + nc_floor) * h / window
+        unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
+        # Lyness 1969: the error of s2 for smooth rates; where all five nodes are screened
+        # out, the bound on what could hide between them
+        hidden = np.where(unseen, _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b), 0.0)
+        time_err = np.abs(s2 - s1) / 15.0 + hidden
+        # each interval may err by rtol of its own share, plus its share of a tenth of rtol
+        # spread over the window: the total stays within 1.1 rtol Nc + nc_floor
+        tol = rtol * np.abs(s2) + share(a["ep"]) * h
         split = _needs_split((a, q1, m, q3, b), h, time_err, tol) & (level < MAX_LEVELS)
         done = ~split
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
@@ -230,19 +263,28 @@ def _needs_split(
     five: tuple[Node, ...], h: np.ndarray, time_err: np.ndarray, tol: np.ndarray
 ) -> np.ndarray:
     """Which intervals (nodes a, q1, m, q3, b) are halved (see the module docstring)."""
-    a, q1, m, q3, b = five
-    unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
-    hide = _may_hide(a, q1, m) | _may_hide(m, q3, b)
+    unseen = np.logical_and.reduce([x["pruned"] for x in five])
     # a front (the rate rising by STEEP_RATIO inside one interval that matters) is split
     # whatever the estimate says: Lyness's estimate assumes a resolved, smooth rate
     f5 = np.stack([x["f"] for x in five])
-    steep = (f5.max(0) > STEEP_RATIO * f5.min(0)) & (f5.max(0) * h > tol)
+    matters = f5.max(0) * h > tol
+    steep = (f5.max(0) > STEEP_RATIO * f5.min(0)) & matters
     # resolution: where anything is integrated, each quarter step moves the mean by at most
-    # MAHALANOBIS_STEP / 4 sigmas (the rate's own time scale; a smooth-looking sample of a
-    # peak it skipped over fools the estimate)
+    # MAHALANOBIS_STEP / 4 sigmas (RESOLVED_STEP / 4 where it matters), and a peak the samples
+    # see is sampled at most half its width apart (LOG_CURVATURE)
     speed = np.max(np.stack([x["speed"] for x in five]), 0)
-    coarse = ~unseen & (speed * h > MAHALANOBIS_STEP)
-    return (time_err > tol) | steep | coarse | (unseen & hide)
+    coarse = ~unseen & (speed * h > MAHALANOBIS_STEP) | matters & (speed * h > RESOLVED_STEP)
+    return (time_err > tol) | steep | coarse | (_log_curvature(f5) > LOG_CURVATURE) & matters
+
+
+def _log_curvature(f5: np.ndarray) -> np.ndarray:
+    """(N,) the largest |second difference of log f| over the three inner nodes of each
+    interval (f5 (5, N)) where the rate is positive at all three: (step / width)^2 for a rate
+    Gaussian in time of that width."""
+    log_f = np.log(np.where(f5 > 0, f5, 1.0))
+    curv = np.abs(log_f[:-2] - 2.0 * log_f[1:-1] + log_f[2:])
+    seen = (f5[:-2] > 0) & (f5[1:-1] > 0) & (f5[2:] > 0)
+    return np.max(np.where(seen, curv, 0.0), 0)
 
 
 def _update_peak(peak: np.ndarray, peak_tau: np.ndarray, m: Node) -> None:

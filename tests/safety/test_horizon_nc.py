@@ -139,3 +139,61 @@ def test_the_flag_reads_the_error_relative_to_the_horizon_pc_above_the_floor():
     assert NC_ERR_LIMIT == 0.1
     # above the limit only (0.1 itself is not), at or above the floor only
     assert nc_err_too_large(err, pc, 1e-8).tolist() == [True, False, False, True] + [False] * 3
+
+
+def _dense_simpson_nc(x, P, n_rad_s, window_s, step_s, radius_m=1.0, period_s=None):
+    """The oracle: composite Simpson of the rate on a uniform grid over window_s (lo, hi)."""
+    from rvops.safety.entry_rate import screened_rate
+
+    lo, hi = window_s
+    t = np.linspace(lo, hi, 2 * int(np.ceil((hi - lo) / step_s / 2)) + 1)
+    phi = cw_stm(n_rad_s, t)
+    cov = phi @ P @ np.swapaxes(phi, -1, -2)
+    floor = 1e-12 / (period_s or hi - lo)
+    rate = screened_rate(phi @ x, 0.5 * (cov + np.swapaxes(cov, -1, -2)), radius_m, floor)["rate"]
+    w = np.ones(t.size)
+    w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+    return (t[1] - t[0]) / 3.0 * w @ rate, rate[[0, -1]]
+
+
+def _slow_grazing_entry():
+    # 0.05 position sigmas per second entering the 1 m sphere at a grazing angle, as the
+    # estimates ~100 s after a hop onto the target: one smooth peak of the rate ~200 s wide
+    x = np.array([1.04725, 49.8987, 0.00379901, 0.0107166, -0.0018215, 2.93326e-05])
+    P = np.diag([0.0118**2] * 3 + [1.24e-4**2] * 3)
+    P[[0, 1, 2], [3, 4, 5]] = P[[3, 4, 5], [0, 1, 2]] = 1.32e-6
+    return x, P, None, 0.5  # the oracle over the whole revolution
+
+
+def _fast_narrow_entry():
+    # millimetre sigmas crossing the surface at ~5 sigmas per second, as the estimates hours
+    # after the hop: a peak ~0.4 s wide; the drift meets the sphere once a revolution, so
+    # the oracle covers the 30 s around that crossing
+    x = np.array([11.74381, 33.48825, -0.001281156, 0.003620864, -0.02027971, 1.037887e-06])
+    sigma = np.array([2.774e-3, 4.451e-3, 3.850e-3, 1.879e-6, 4.526e-6, 4.368e-6])
+    corr = np.eye(6)
+    for (i, j), c in {(0, 1): -0.4618, (0, 3): 0.2655, (0, 4): -0.9975, (1, 3): 0.2662,
+                      (1, 4): 0.445, (2, 5): 0.2788, (3, 4): -0.2363}.items():  # fmt: skip
+        corr[i, j] = corr[j, i] = c
+    return x, corr * np.outer(sigma, sigma), (2100.0, 2130.0), 0.002
+
+
+@pytest.mark.parametrize("case", [_slow_grazing_entry, _fast_narrow_entry])
+def test_the_estimate_covers_the_error_of_an_entry_peak_against_a_dense_rule(case):
+    # peaks that five samples a few of the rate's widths apart see as smooth (Simpson's two
+    # rules agree by chance): the log-curvature test refines them
+    from rvops.safety.horizon_pass import GRID_PER_REV
+
+    x, P, window, step = case()
+    chief = ChiefOrbit.circular(MARS, 479e3)
+    n, period = chief.mean_motion_rad_s, chief.period_s
+    window = window or (0.0, period)
+    fine, edges = _dense_simpson_nc(x, P, n, window, step, period_s=period)
+    coarse, _ = _dense_simpson_nc(x, P, n, window, 2 * step, period_s=period)
+    assert fine == pytest.approx(coarse, rel=1e-6)  # the oracle has converged
+    assert np.all(edges == 0.0)  # the whole peak
+    assert 0.1 < fine < 1.01  # informative
+    tau = np.linspace(0.0, period, GRID_PER_REV + 1)
+    result = expected_entries(x, P, shared_stm(lambda t: cw_stm(n, t)), tau, 1.0)
+    assert abs(result.nc[0] - fine) <= result.nc_err[0]
+    assert result.nc_err[0] <= 1.1e-3 * fine  # and meets the target accuracy
