@@ -59,7 +59,7 @@ from rvops.safety.entry_rate import screened_rate
 # stm(epoch index (M,), tau (M,)) -> Phi (M, 6, 6); a node set is a dict of per-node arrays
 Stm = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Node = dict[str, np.ndarray]
-MAX_LEVELS = 14
+MAX_LEVELS = 15  # the pass's finest step: period / (16 * 2^15), ~0.014 s on a 2 h orbit
 STEEP_RATIO = 1e3
 MAHALANOBIS_STEP = 6.0  # position sigmas the mean may move across an integrated interval
 RESOLVED_STEP = 4.0  # the same across an interval that matters

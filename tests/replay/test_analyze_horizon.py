@@ -184,16 +184,17 @@ def test_nc_error_column_is_the_integrations_estimate_read_back(hop, tmp_path):
 
     from rvops.replay.analyze import write_outputs
     from rvops.safety.horizon_nc import expected_entries, shared_stm
+    from rvops.safety.horizon_pass import GRID_PER_REV
 
     sim, result = hop
     _, table, _ = write_outputs(result, tmp_path / "hop.rrd")
     df = pl.read_parquet(table)
     units = json.loads(pq.read_metadata(table).metadata[b"rvops.units"])
     assert units["nc_entries_err"] == "1"
-    # the same estimates, integrated here in one call on the stage's grid (32 intervals/rev)
+    # the same estimates, integrated here in one call on the stage's grid
     chief = sim.metadata.chief_orbit()
     revs = result.config["horizon_revs"]
-    tau = np.linspace(0.0, revs * chief.period_s, int(np.ceil(32 * revs)) + 1)
+    tau = np.linspace(0.0, revs * chief.period_s, int(np.ceil(GRID_PER_REV * revs)) + 1)
     rows = np.flatnonzero(df["pc_horizon_nc"].to_numpy() > 1e-6)[::7]
     assert rows.size > 5
     P = np.empty((rows.size, 6, 6))

@@ -111,7 +111,9 @@ def test_the_column_is_the_integrations_error_estimate_where_it_is_large(hop_ont
     e = result.epochs
     chief = read_file(src, AnalysisOptions()).metadata.chief_orbit()
     n_rad_s = chief.mean_motion_rad_s
-    tau = np.linspace(0.0, chief.period_s, 33)  # 1 rev, the stage's 32 intervals per rev
+    from rvops.safety.horizon_pass import GRID_PER_REV
+
+    tau = np.linspace(0.0, chief.period_s, GRID_PER_REV + 1)  # 1 rev, the stage's grid
     h = expected_entries(e.x[rows], e.P[rows], shared_stm(lambda s: cw_stm(n_rad_s, s)), tau, 1.0)
     np.testing.assert_allclose(err[rows], h.nc_err, rtol=1e-9)
     np.testing.assert_allclose(df["nc_entries"].to_numpy()[rows], h.nc, rtol=1e-9)
