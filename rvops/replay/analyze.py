@@ -112,10 +112,11 @@ class OutputWriters:
             self.recording.close()  # its own error first, if it has one
             raise
 
-    def finish(self, result: AnalysisResult) -> None:
-        """What needs the whole pass; then the files are complete."""
+    def finish(self, result: AnalysisResult, pass_summary: dict) -> None:
+        """What needs the whole pass (``pass_summary``: ``tables.summary(result)``); then the
+        files are complete."""
         assert self.recording is not None
-        self.recording.finish(result)
+        self.recording.finish(result, pass_summary)
         self.recording.close()
         self._table(lambda table: table.__exit__(None, None, None))
         self.table = None
@@ -133,20 +134,26 @@ def write_outputs(result: AnalysisResult, out_rrd: str | Path) -> tuple[Path, Pa
     """Write the recording, the epoch table and, last, the summary with their sizes and
     hashes (``output_set``): all three appear or none, and a reader can tell a set whose
     files do not belong together. ``result`` is one batch of ``OutputWriters``."""
+    from rvops.replay.tables import summary as pass_summary
+
     finals = output_paths(Path(out_rrd))
-    with atomic_group(list(finals)) as (rrd, parquet, summary):
-        with OutputWriters(rrd, parquet) as writers:
+    doc = pass_summary(result)
+    with atomic_group(list(finals)) as written:
+        with OutputWriters(*written[:2]) as writers:
             writers.add(result)
-            writers.finish(result)
-        _write_summary(result, finals, rrd, parquet, summary)
+            writers.finish(result, doc)
+        _write_summary(result, doc, finals, written)
     return finals
 
 
-def _write_summary(result, finals, rrd: Path, parquet: Path, summary: Path) -> None:
+def _write_summary(result, doc: dict, finals, written: tuple[Path, Path, Path]) -> None:
+    """The summary ``doc`` (computed once for the recording and the file) with the output
+    set's manifest."""
     from rvops.replay.tables import write_summary
 
+    rrd, parquet, summary = written
     outputs = manifest({"recording": (finals[0], rrd), "epoch_table": (finals[1], parquet)})
-    write_summary(result, summary, outputs)
+    write_summary(result, summary, outputs, doc)
 
 
 def stream_outputs(
@@ -157,18 +164,20 @@ def stream_outputs(
     batch into the output set's temporaries, the summary last. The result holds only the
     summary's per-epoch columns (``batches.PassScalars``)."""
     from rvops.replay.stream import stream_filtered_pass
+    from rvops.replay.tables import summary as pass_summary
 
     fp = stream_filtered_pass(path, options, batch_epochs)
     finals = output_paths(Path(out_rrd))
     batches = PassBatches(fp, options, options.quiet)
     scalars = PassScalars()
     try:
-        with atomic_group(list(finals)) as (rrd, parquet, summary):
-            with OutputWriters(rrd, parquet) as writers:
+        with atomic_group(list(finals)) as written:
+            with OutputWriters(*written[:2]) as writers:
                 batches.run([writers, scalars], batch_epochs)
                 result = scalars.result(batches)
-                writers.finish(result)
-            _write_summary(result, finals, rrd, parquet, summary)
+                doc = pass_summary(result)
+                writers.finish(result, doc)
+            _write_summary(result, doc, finals, written)
     finally:
         fp.epochs.close()
         fp.measurements.close()

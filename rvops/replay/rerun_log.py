@@ -163,10 +163,11 @@ class RecordingWriter:
         self.along_logged |= n_arcs > 0 and int(batch.arcs.along_center_m.shape[1]) > 0
         self.previous_state = _log_states(rec, batch, self.previous_state)
 
-    def finish(self, result: AnalysisResult) -> None:
-        """The parts of the recording that need the whole pass; then flush."""
+    def finish(self, result: AnalysisResult, pass_summary: dict | None = None) -> None:
+        """The parts of the recording that need the whole pass (``pass_summary``:
+        ``tables.summary(result)``, computed here when not given); then flush."""
         rec = self.rec
-        pass_summary = summary(result)
+        pass_summary = summary(result) if pass_summary is None else pass_summary
         trace = self.kept.read(0, self.kept.rows, ("trace",))["trace"]
         frame = review_frame(result, pass_summary, trace)
         _log_properties(rec, result)

@@ -438,9 +438,13 @@ class EpochTableWriter:
             self._file.close()
 
 
-def write_summary(result: AnalysisResult, path: Path, outputs: dict | None = None) -> None:
-    """The summary JSON with ``outputs`` (the output set's manifest, ``replay.output_set``),
-    checked against its published schema before it is written."""
-    doc = summary(result) | ({"outputs": outputs} if outputs is not None else {})
+def write_summary(
+    result: AnalysisResult, path: Path, outputs: dict | None = None, doc: dict | None = None
+) -> None:
+    """The summary JSON (``doc``: ``summary(result)``, computed here when not given) with
+    ``outputs`` (the output set's manifest, ``replay.output_set``), checked against its
+    published schema before it is written."""
+    doc = summary(result) if doc is None else doc
+    doc = doc | ({"outputs": outputs} if outputs is not None else {})
     validate_summary(doc, str(path))
     path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")

@@ -21,7 +21,7 @@ def test_output_paths_sit_beside_each_other():
 
 
 def test_all_three_outputs_or_none(tmp_path, synth, monkeypatch):
-    def broken(result, path, outputs):
+    def broken(result, path, outputs, doc):
         Path(path).write_text("half")
         raise RuntimeError("disk full")
 

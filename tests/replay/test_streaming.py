@@ -227,3 +227,24 @@ def test_a_streamed_result_keeps_one_string_per_state(sample, in_memory, tmp_pat
     assert state.dtype == object
     assert list(state) == list(in_memory[0].epochs.state)
     assert len({id(s) for s in state}) == len(set(state)) >= 3
+
+
+def test_the_summary_is_computed_once_for_the_recording_and_the_file(sample, tmp_path, monkeypatch):
+    import json
+
+    from rvops.replay import rerun_log, tables
+
+    calls = []
+    computed = tables.summary
+
+    def counted(result):
+        calls.append(result)
+        return computed(result)
+
+    monkeypatch.setattr(tables, "summary", counted)
+    monkeypatch.setattr(rerun_log, "summary", counted)
+    result, (_, _, summary_path) = stream_outputs(sample, tmp_path / "s.rrd", AnalysisOptions())
+    assert calls == [result]
+    written = json.loads(summary_path.read_text())
+    assert written.pop("outputs").keys() == {"recording", "epoch_table"}
+    assert written == json.loads(json.dumps(computed(result)))
