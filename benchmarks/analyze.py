@@ -37,15 +37,8 @@ def write_long_pass(path: Path, n_epochs: int, dt_s: float = 1.0) -> Path:
     """A hold-then-hop pass of ``n_epochs`` fixes every ``dt_s`` about Goggin's Mars orbit."""
     from rvops.bodies import MARS, ChiefOrbit
     from rvops.dynamics.cw import propagate_state, radial_hop_dv
-    from rvops.telemetry.mcap_io import RunWriter
-    from rvops.telemetry.records import ManeuverRecord, MeasurementRecord, RunMetadata, TruthRecord
 
-    chief = ChiefOrbit.circular(MARS, 479e3, 0.0)
-    n = chief.mean_motion_rad_s
-    meta = RunMetadata.from_chief(
-        chief, EPOCH_UTC, hardbody_radius_m=1.0, target_box_half_extents_m=(1.0, 1.0, 1.0),
-        p_fault_per_observation=1e-4, p_fault_per_maneuver=1e-4, scenario="bench-long-pass", seed=0,
-    )  # fmt: skip
+    n = ChiefOrbit.circular(MARS, 479e3, 0.0).mean_motion_rad_s
     t = np.arange(n_epochs) * dt_s
     t_hop = 0.37 * t[-1]
     x0 = np.array([0.0, 50.0, 0.0, 0.0, 0.0, 0.0])
@@ -56,14 +49,30 @@ def write_long_pass(path: Path, n_epochs: int, dt_s: float = 1.0) -> Path:
         x0,
         propagate_state(hop, n, np.maximum(t - t_hop, 0.0)),
     )
+    return write_pass(path, t, truth, [(float(t_hop), dv, "radial_impulse")], "bench-long-pass")
+
+
+def write_pass(path: Path, t_s: np.ndarray, truth: np.ndarray, burns: list, scenario: str) -> Path:
+    """An MCAP of fixes with 0.1 m noise (seed 0) of ``truth`` (N, 6) at ``t_s`` (N,) about
+    Goggin's Mars orbit, with ``burns`` [(t_s, dv_ric_mps, kind)] executed."""
+    from rvops.bodies import MARS, ChiefOrbit
+    from rvops.telemetry.mcap_io import RunWriter
+    from rvops.telemetry.records import ManeuverRecord, MeasurementRecord, RunMetadata, TruthRecord
+
+    meta = RunMetadata.from_chief(
+        ChiefOrbit.circular(MARS, 479e3, 0.0), EPOCH_UTC, hardbody_radius_m=1.0,
+        target_box_half_extents_m=(1.0, 1.0, 1.0), p_fault_per_observation=1e-4,
+        p_fault_per_maneuver=1e-4, scenario=scenario, seed=0,
+    )  # fmt: skip
     rng = np.random.default_rng(0)
-    z = truth[:, :3] + rng.normal(0.0, 0.1, (n_epochs, 3))
+    z = truth[:, :3] + rng.normal(0.0, 0.1, (t_s.size, 3))
     cov = np.eye(3) * 0.01
     with RunWriter(path, meta) as w:
-        w.write(ManeuverRecord(float(t_hop), dv, "RIC", 0.015, 0.015, "radial_impulse", True))
-        for i in range(n_epochs):
-            w.write(MeasurementRecord(float(t[i]), z[i], cov, "RIC", "lidar"))
-            w.write(TruthRecord(float(t[i]), truth[i], "RIC"))
+        for t_burn, dv, kind in burns:
+            w.write(ManeuverRecord(float(t_burn), dv, "RIC", 0.015, 0.015, kind, True))
+        for i in range(t_s.size):
+            w.write(MeasurementRecord(float(t_s[i]), z[i], cov, "RIC", "lidar"))
+            w.write(TruthRecord(float(t_s[i]), truth[i], "RIC"))
     return path
 
 

@@ -6,6 +6,15 @@ and ``rvops analyze`` runs on it in a fresh subprocess: CPU seconds (``resource.
 and peak RSS of that process. Targets: <= 15 CPU-s and <= 450 MB for the 86,400-epoch pass;
 peak RSS independent of the pass length (100,000 epochs minus 1,000 epochs <= 50 MB).
 ``--quick`` skips it (one "full run only" row).
+
+The growth row compares two passes with the same regimes at the same times
+(``write_transfer_pass``): a +50 m V-bar hold, at 300 s a transfer burn onto the target, the
+risky approach and the capture at 900 s, all inside the first 1,000 epochs; the longer pass
+goes on drifting freely away from the target (safe, ~25 km after 100,000 s). A hold-then-hop
+pass would not do: its 1,000-epoch cut ends before the approach, so the difference would
+include the working set of the risky epochs (kernels loaded, the whole-grid check's arrays),
+which a short pass never reaches, instead of what the length costs. The drift has few state
+changes: memory held per event is not what this row measures.
 """
 
 from __future__ import annotations
@@ -13,19 +22,40 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from benchmarks import BenchRow, full_run_only, progress, verdict
-from benchmarks.analyze import measure_child, write_long_pass
+from benchmarks.analyze import measure_child, write_long_pass, write_pass
 
 DAY_EPOCHS = 86_400
 CPU_TARGET_S = 15.0
 RSS_TARGET_MB = 450.0
 GROWTH_EPOCHS = (1_000, 100_000)
 GROWTH_TARGET_MB = 50.0
+TRANSFER_BURN_S = 300.0
+TRANSFER_S = 600.0
 
 
-def _analyse(tmp: Path, n_epochs: int) -> dict:
+def write_transfer_pass(path: Path, n_epochs: int) -> Path:
+    """A +50 m V-bar hold, a burn at ``TRANSFER_BURN_S`` onto a free-drift course through the
+    target in ``TRANSFER_S`` (the capture), then the drift that follows; 0.1 m fixes every
+    second about Goggin's Mars orbit (as ``write_long_pass``). The first 1,000 epochs are the
+    same for every ``n_epochs`` >= 1,000."""
+    from rvops.bodies import MARS, ChiefOrbit
+    from rvops.dynamics.cw import propagate_state, two_impulse_transfer
+
+    n = ChiefOrbit.circular(MARS, 479e3, 0.0).mean_motion_rad_s
+    x0 = np.array([0.0, 50.0, 0.0, 0.0, 0.0, 0.0])
+    dv, _ = two_impulse_transfer(x0, np.zeros(3), n, TRANSFER_S)
+    t = np.arange(n_epochs, dtype=float)
+    after = propagate_state(x0 + np.r_[0.0, 0.0, 0.0, dv], n, np.maximum(t - TRANSFER_BURN_S, 0.0))
+    truth = np.where((t < TRANSFER_BURN_S)[:, None], x0, after)
+    return write_pass(path, t, truth, [(TRANSFER_BURN_S, dv, "transfer")], "bench-transfer-pass")
+
+
+def _analyse(tmp: Path, n_epochs: int, writer=write_long_pass) -> dict:
     progress(f"long_pass: writing a {n_epochs}-epoch pass")
-    src = write_long_pass(tmp / f"pass{n_epochs}.mcap", n_epochs)
+    src = writer(tmp / f"pass{n_epochs}.mcap", n_epochs)
     progress("long_pass: analysing it (subprocess)")
     m = measure_child(src, tmp / f"pass{n_epochs}.rrd", "simplified")
     src.unlink()
@@ -53,13 +83,15 @@ def run(quick: bool) -> list[BenchRow]:
             )
         ]  # fmt: skip
         if full:
-            small, large = (_analyse(tmp, k) for k in GROWTH_EPOCHS)
+            small, large = (_analyse(tmp, k, write_transfer_pass) for k in GROWTH_EPOCHS)
             growth = large["maxrss_mb"] - small["maxrss_mb"]
             rows.append(
                 BenchRow(
                     "long_pass", f"peak RSS growth, {GROWTH_EPOCHS[1]} minus {GROWTH_EPOCHS[0]} epochs",
                     None, None, 1, f"<= {GROWTH_TARGET_MB:g} MB", verdict(growth, GROWTH_TARGET_MB),
-                    f"{small['maxrss_mb']:.0f} MB -> {large['maxrss_mb']:.0f} MB",
+                    f"{small['maxrss_mb']:.0f} MB -> {large['maxrss_mb']:.0f} MB; both passes: hold, "
+                    f"transfer burn at {TRANSFER_BURN_S:g} s, capture at "
+                    f"{TRANSFER_BURN_S + TRANSFER_S:g} s, then the longer one drifts away (safe)",
                     value=growth, unit=" MB",
                 )
             )  # fmt: skip
