@@ -360,7 +360,6 @@ def _log_whole_pass_geometry(
                 quaternions=part["quat"],
             ).partition(_ones(part["t_s"].size)),
         )
-        rec.flush()  # written before the next slice: Rerun queues what is sent unbounded
     rec.log(
         E_COV_DISPLAY,
         rr.Ellipsoids3D.from_fields(

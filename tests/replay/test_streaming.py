@@ -215,19 +215,10 @@ def test_whole_pass_ellipsoids_sent_in_slices_equal_one_slice(in_memory, tmp_pat
     n = len(result.epochs)
     assert n > 2 * 7
     monkeypatch.setattr(rerun_log, "WHOLE_PASS_SLICE_ROWS", 7)
-    flushes = []
-    flush = rerun_log.rr.RecordingStream.flush
-    monkeypatch.setattr(
-        rerun_log.rr.RecordingStream,
-        "flush",
-        lambda rec, **kw: flushes.append(1) or flush(rec, **kw),
-    )
     sliced = tmp_path / "s.rrd"
     write_outputs(result, sliced)
     assert_same_outputs(whole, sliced)
     assert recording_content(sliced)[("/" + E_COV_DISPLAY, False)].height == n
-    # each slice is written out before the next is sent: Rerun's queue holds one at a time
-    assert len(flushes) >= -(-n // 7)
 
 
 def test_a_streamed_result_keeps_one_string_per_state(sample, in_memory, tmp_path):
