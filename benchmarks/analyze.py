@@ -85,6 +85,8 @@ from rvops.replay.analyze import analyze_file
 from rvops.replay.options import AnalysisOptions
 from rvops.replay.config import AnalysisConfig
 src, out, model = sys.argv[1], sys.argv[2], sys.argv[3]
+if sys.argv[4] == "preload":  # the output libraries, before the first batch (long_pass)
+    import rvops.replay.rerun_log, rvops.replay.tables
 t0 = time.perf_counter()
 cfg = AnalysisConfig(horizon_revs=1.0, grid_points=1000)
 done = analyze_file(src, out, AnalysisOptions(model=model, config=cfg, quiet=True))
@@ -96,11 +98,15 @@ print(json.dumps({"total_s": t1 - t0, "cpu_s": ru.ru_utime + ru.ru_stime,
 """
 
 
-def measure_child(src: Path, out: Path, model: str) -> dict:
-    """Run one analysis in a subprocess; wall time includes interpreter start and imports."""
+def measure_child(src: Path, out: Path, model: str, preload_outputs: bool = False) -> dict:
+    """Run one analysis in a subprocess; wall time includes interpreter start and imports.
+    ``preload_outputs``: import the output writers' libraries before the analysis (as
+    ``rvops analyze`` has them loaded from its first batch on), so that a one-batch pass's
+    peak does not hide them under its batch's freed working set."""
     t0 = time.perf_counter()
+    preload = "preload" if preload_outputs else "lazy"
     proc = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(src), str(out), model],
+        [sys.executable, "-c", _CHILD, str(src), str(out), model, preload],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     wall = time.perf_counter() - t0

@@ -14,7 +14,11 @@ goes on drifting freely away from the target (safe, ~25 km after 100,000 s). A h
 pass would not do: its 1,000-epoch cut ends before the approach, so the difference would
 include the working set of the risky epochs (kernels loaded, the whole-grid check's arrays),
 which a short pass never reaches, instead of what the length costs. The drift has few state
-changes: memory held per event is not what this row measures.
+changes: memory held per event is not what this row measures. Both children import the output
+writers' libraries (Rerun, pyarrow) before analysing: ``rvops analyze`` imports them after its
+first batch, so a one-batch pass would load them into that batch's freed working set while a
+longer pass runs its later batches on top of them; its peak would hide a fixed cost (~40 MB
+measured) that the longer pass shows.
 """
 
 from __future__ import annotations
@@ -53,11 +57,11 @@ def write_transfer_pass(path: Path, n_epochs: int) -> Path:
     return write_pass(path, t, truth, [(TRANSFER_BURN_S, dv, "transfer")], "bench-transfer-pass")
 
 
-def _analyse(tmp: Path, n_epochs: int, writer=write_long_pass) -> dict:
+def _analyse(tmp: Path, n_epochs: int, writer=write_long_pass, preload: bool = False) -> dict:
     progress(f"long_pass: writing a {n_epochs}-epoch pass")
     src = writer(tmp / f"pass{n_epochs}.mcap", n_epochs)
     progress("long_pass: analysing it (subprocess)")
-    m = measure_child(src, tmp / f"pass{n_epochs}.rrd", "simplified")
+    m = measure_child(src, tmp / f"pass{n_epochs}.rrd", "simplified", preload)
     src.unlink()
     return m
 
@@ -83,7 +87,7 @@ def run(quick: bool) -> list[BenchRow]:
             )
         ]  # fmt: skip
         if full:
-            small, large = (_analyse(tmp, k, write_transfer_pass) for k in GROWTH_EPOCHS)
+            small, large = (_analyse(tmp, k, write_transfer_pass, True) for k in GROWTH_EPOCHS)
             growth = large["maxrss_mb"] - small["maxrss_mb"]
             rows.append(
                 BenchRow(
@@ -91,7 +95,8 @@ def run(quick: bool) -> list[BenchRow]:
                     None, None, 1, f"<= {GROWTH_TARGET_MB:g} MB", verdict(growth, GROWTH_TARGET_MB),
                     f"{small['maxrss_mb']:.0f} MB -> {large['maxrss_mb']:.0f} MB; both passes: hold, "
                     f"transfer burn at {TRANSFER_BURN_S:g} s, capture at "
-                    f"{TRANSFER_BURN_S + TRANSFER_S:g} s, then the longer one drifts away (safe)",
+                    f"{TRANSFER_BURN_S + TRANSFER_S:g} s, then the longer one drifts away (safe); "
+                    "output libraries imported before the analysis in both",
                     value=growth, unit=" MB",
                 )
             )  # fmt: skip
