@@ -14,11 +14,13 @@ goes on drifting freely away from the target (safe, ~25 km after 100,000 s). A h
 pass would not do: its 1,000-epoch cut ends before the approach, so the difference would
 include the working set of the risky epochs (kernels loaded, the whole-grid check's arrays),
 which a short pass never reaches, instead of what the length costs. The drift has few state
-changes: memory held per event is not what this row measures. Both children import the output
-writers' libraries (Rerun, pyarrow) before analysing: ``rvops analyze`` imports them after its
-first batch, so a one-batch pass would load them into that batch's freed working set while a
-longer pass runs its later batches on top of them; its peak would hide a fixed cost (~40 MB
-measured) that the longer pass shows.
+changes: memory held per event is not what this row measures. The verdict is the growth as
+``rvops analyze`` runs. It imports the output writers' libraries (Rerun, pyarrow) after its
+first batch, so a one-batch pass loads them into that batch's freed working set while a
+longer pass runs its later batches on top of them: a fixed cost (~40 MB measured) that every
+pass of two or more batches pays. A second row, without a target, shows the growth against
+the short pass with those libraries imported before its batch: the part that grows with the
+length.
 """
 
 from __future__ import annotations
@@ -87,17 +89,32 @@ def run(quick: bool) -> list[BenchRow]:
             )
         ]  # fmt: skip
         if full:
-            small, large = (_analyse(tmp, k, write_transfer_pass, True) for k in GROWTH_EPOCHS)
-            growth = large["maxrss_mb"] - small["maxrss_mb"]
-            rows.append(
-                BenchRow(
-                    "long_pass", f"peak RSS growth, {GROWTH_EPOCHS[1]} minus {GROWTH_EPOCHS[0]} epochs",
-                    None, None, 1, f"<= {GROWTH_TARGET_MB:g} MB", verdict(growth, GROWTH_TARGET_MB),
-                    f"{small['maxrss_mb']:.0f} MB -> {large['maxrss_mb']:.0f} MB; both passes: hold, "
-                    f"transfer burn at {TRANSFER_BURN_S:g} s, capture at "
-                    f"{TRANSFER_BURN_S + TRANSFER_S:g} s, then the longer one drifts away (safe); "
-                    "output libraries imported before the analysis in both",
-                    value=growth, unit=" MB",
-                )
-            )  # fmt: skip
+            rows += _growth_rows(tmp)
     return rows
+
+
+def _growth_rows(tmp: Path) -> list[BenchRow]:
+    """The growth as ``rvops analyze`` runs (the verdict), and with the short pass's output
+    libraries loaded before its batch (the part that grows with the length; no target)."""
+    small, large = (_analyse(tmp, k, write_transfer_pass) for k in GROWTH_EPOCHS)
+    small_preloaded = _analyse(tmp, GROWTH_EPOCHS[0], write_transfer_pass, preload=True)
+    growth = large["maxrss_mb"] - small["maxrss_mb"]
+    length_part = large["maxrss_mb"] - small_preloaded["maxrss_mb"]
+    name = f"peak RSS growth, {GROWTH_EPOCHS[1]} minus {GROWTH_EPOCHS[0]} epochs"
+    regimes = (f"both passes: hold, transfer burn at {TRANSFER_BURN_S:g} s, capture at "
+               f"{TRANSFER_BURN_S + TRANSFER_S:g} s, then the longer one drifts away (safe)")  # fmt: skip
+    return [
+        BenchRow(
+            "long_pass", name, None, None, 1, f"<= {GROWTH_TARGET_MB:g} MB",
+            verdict(growth, GROWTH_TARGET_MB),
+            f"{small['maxrss_mb']:.0f} MB -> {large['maxrss_mb']:.0f} MB; {regimes}",
+            value=growth, unit=" MB",
+        ),
+        BenchRow(
+            "long_pass", f"{name}, output libraries loaded first in the short pass", None, None,
+            1, "", "",
+            f"{small_preloaded['maxrss_mb']:.0f} MB -> {large['maxrss_mb']:.0f} MB; the rest of "
+            "the row above is a fixed cost every pass of two or more batches pays",
+            value=length_part, unit=" MB",
+        ),
+    ]  # fmt: skip
