@@ -77,8 +77,8 @@ def _circle_integral(
     for k in range(ps.size - 1):
         if ps[k + 1] > ps[k] and qz + _arc_qmin(rho, ps[k], ps[k + 1], lam, m, c) <= q_floor:
             n = kink_edges(R, o, p, q, mv, Q1, Q2, m, c, ps[k], ps[k + 1],
-                           np.int64(_KINK_SAMPLES), edges, np.int64(n))  # fmt: skip
-    sort_edges(edges, np.int64(n))
+                           int(_KINK_SAMPLES), edges, int(n))  # fmt: skip
+    sort_edges(edges, int(n))
     total = 0.0
     err = 0.0
     last_t, last_f = -1e300, 0.0  # the previous piece's end node (Clenshaw-Curtis has both ends)

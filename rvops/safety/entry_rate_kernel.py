@@ -305,7 +305,7 @@ def kink_edges(
 ) -> int:  # fmt: skip
     """Append to edges[:n] the roots of m(t) (``radial_on_circle``) in [t_lo, t_hi], bracketed
     by ``samples`` steps, and their boundary layers' bounds; returns the new count. Callers
-    pass the counts as np.int64: a literal argument compiles a specialisation of its own."""
+    pass the counts through int(): a literal argument compiles a specialisation of its own."""
     step = (t_hi - t_lo) / samples
     prev, _ = radial_on_circle(R, t_lo, o, p, q, mv, Q1, Q2, m, c)
     for k in range(1, samples + 1):
@@ -360,9 +360,9 @@ def _theta_integral(
         edges[k] = th[k]
     o, pole = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)  # u(theta) = pole cos theta + (0, cp, sp) sin theta
     n = kink_edges(
-        R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, np.int64(_KINK_SAMPLES), edges, n
+        R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, int(_KINK_SAMPLES), edges, n
     )
-    sort_edges(edges, np.int64(n))
+    sort_edges(edges, int(n))
     hi = 0.0
     lo = 0.0
     ca, sa = math.cos(edges[0]), math.sin(edges[0])
