@@ -68,7 +68,8 @@ class IntegrityConfig:
 
 
 @lru_cache(maxsize=4096)
-def _limit(count: int, probability: float, dim: int) -> float:
+def window_limit(count: int, probability: float, dim: int = MEASUREMENT_DIM) -> float:
+    """``nis_window_limit`` of one count >= 1 (cached: the filter loop asks at every fix)."""
     return float(chi2.isf(probability, dim * count) / count)
 
 
@@ -78,7 +79,9 @@ def nis_window_limit(
     """Upper limit of the mean of ``count`` NIS values (chi2.isf(p, dim count) / count);
     inf where count is 0. ``count`` broadcasts."""
     count = np.asarray(count, dtype=np.int64)
-    flat = [np.inf if c <= 0 else _limit(int(c), float(probability), dim) for c in count.ravel()]
+    flat = [
+        np.inf if c <= 0 else window_limit(int(c), float(probability), dim) for c in count.ravel()
+    ]
     return np.asarray(flat, dtype=float).reshape(count.shape)
 
 

@@ -28,6 +28,7 @@ Three actions, each logged as a ``NavigationEvent`` (docs/filters.md, "Integrity
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError
 from rvops.estimation.base import SequentialFilter
 from rvops.estimation.batch import Prior, WindowFit, fit_window
-from rvops.estimation.integrity import MEASUREMENT_DIM, IntegrityConfig, nis_window_limit
+from rvops.estimation.integrity import MEASUREMENT_DIM, IntegrityConfig, window_limit
 from rvops.estimation.measurements import Measurement
 from rvops.estimation.process_noise import white_acceleration_q
 
@@ -247,6 +248,11 @@ def inflation_factor(nis_window_mean: float, cfg: RecoveryConfig) -> float:
     return float(np.clip(nis_window_mean / MEASUREMENT_DIM, 1.0, cfg.max_inflation))
 
 
+_NO_STATE = np.full(6, np.nan)
+_NO_COVARIANCE = np.full((6, 6), np.nan)
+_NO_STATE.flags.writeable = _NO_COVARIANCE.flags.writeable = False
+
+
 class FixHistory:
     """The recent fixes of the filter loop and the estimates after them, by epoch index: what
     the navigator looks back at (a detection window, a rejected run). Bounded: entries older
@@ -263,8 +269,8 @@ class FixHistory:
     def append(self, m: Measurement, needed_from: int) -> None:
         """Add the next fix; keep entries from min(newest - keep, needed_from) on."""
         self.meas.append(m)
-        self.x.append(np.full(6, np.nan))
-        self.P.append(np.full((6, 6), np.nan))
+        self.x.append(_NO_STATE)  # until set_estimate
+        self.P.append(_NO_COVARIANCE)
         newest = self.first + len(self.meas) - 1
         oldest = max(min(newest - self.keep, needed_from), 0)
         while self.first < oldest:
@@ -318,11 +324,12 @@ class Navigator:
 
     def window_failing(self, probability: float) -> tuple[bool, float]:
         """Does the windowed NIS test at false-alarm ``probability`` fail? (and the mean)"""
-        values = [v for v in self.window if np.isfinite(v)]
+        # plain floats: numpy's per-call overhead would be most of the filter loop's time
+        values = [v for v in self.window if math.isfinite(v)]
         if not values:
             return False, np.nan
-        mean = float(np.mean(values))
-        return bool(mean > nis_window_limit(len(values), probability)), mean
+        mean = sum(values) / len(values)
+        return mean > window_limit(len(values), probability), mean
 
     def before_update(self, k: int) -> None:
         """The process noise returns to its nominal value when a burn sequence is over."""

@@ -34,6 +34,7 @@ from rvops.estimation.relative_dynamics import DEFAULT_MAX_STEP_S, propagate_rel
 
 # forward-difference steps of the Jacobian: position m, velocity m/s (module doc)
 JACOBIAN_STEPS = np.array([1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3])
+_JACOBIAN_OFFSETS = np.vstack([np.zeros(6), np.diag(JACOBIAN_STEPS)])  # x, then x + step_i e_i
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,8 +84,7 @@ class WorldPropagation:
         if self.world.kind == "cw":
             Phi = cw_transition(self.chief.mean_motion_rad_s, dt_s)
             return Phi @ x, Phi
-        X = np.tile(np.asarray(x, dtype=float), (7, 1))
-        X[1:] += np.diag(JACOBIAN_STEPS)
+        X = np.asarray(x, dtype=float) + _JACOBIAN_OFFSETS
         Y = self.propagate(X, dt_s, chief_t0, chief_t1)
         Phi = ((Y[1:] - Y[0]) / JACOBIAN_STEPS[:, None]).T
         return Y[0], Phi
