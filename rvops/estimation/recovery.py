@@ -4,8 +4,9 @@ Three actions, each logged as a ``NavigationEvent`` (docs/filters.md, "Integrity
 
 - **re-acquisition** after ``reacquire_after_rejections`` consecutive rejected fixes (a
   lock-out: once the error and the covariance grow together the gate never re-opens): the
-  filter restarts from a batch least-squares fit of those fixes (``batch.fit_window``, known
-  burns included), when the fit itself is consistent (its cost below the chi-square quantile);
+  filter restarts from a batch least-squares fit of the latest of them, at most
+  ``REACQUIRE_MAX_FIXES`` (``batch.fit_window``, known burns included), when the fit itself is
+  consistent (its cost below the chi-square quantile);
 - **manoeuvre detection** (when the pass carries no manoeuvres): on a rejected fix or a failed
   windowed NIS test, a generalised likelihood ratio test of "an impulse happened in the last
   ``maneuver_window_fixes`` fixes" against "none" (Willsky & Jones 1976, in batch form: the
@@ -45,6 +46,13 @@ from rvops.estimation.batch import Prior, WindowFit, fit_window
 from rvops.estimation.integrity import MEASUREMENT_DIM, IntegrityConfig, window_limit
 from rvops.estimation.measurements import Measurement
 from rvops.estimation.process_noise import white_acceleration_q
+
+# The re-acquisition fit's CW dynamics against the world's J2 (and drag): their error grows
+# with the arc faster than the fit's uncertainty shrinks. Noise-free fixes at 0.1 Hz on the
+# shipped orbits put the fitted state off by at most 0.13 of its sigma at 10 fixes, 0.76 at
+# 20, 4.3 at 40 (LEO far range; Mars 0.01, 0.06, 0.36), while the fit's cost stays far below
+# its test: only a short arc keeps the restart honest (tests/estimation/test_recovery_model_error.py).
+REACQUIRE_MAX_FIXES = 10
 
 REACQUIRED = 1
 MANEUVER_DETECTED = 2
@@ -418,7 +426,7 @@ class Navigator:
         return True
 
     def _reacquire(self, k: int, gate: float) -> bool:
-        first = k - self.run + 1
+        first = k - min(self.run, REACQUIRE_MAX_FIXES) + 1
         n = self.filt.mean_motion_rad_s
         fixes = self.history.fixes(first, k + 1)
         fit = reacquisition_fit(fixes, n, self.burns, gate, self.cfg)
@@ -427,7 +435,7 @@ class Navigator:
         self._restart(k, fit)
         sd = np.sqrt(np.diag(fit.P))
         self._event(k, REACQUIRED, (
-            f"navigation re-acquired after {k - first + 1} rejected fixes: batch fit of "
+            f"navigation re-acquired after {self.run} rejected fixes: batch fit of "
             f"t = {fixes[0].t_s:.1f}-{fixes[-1].t_s:.1f} s, position 1-sigma "
             f"{np.linalg.norm(sd[:3]):.3g} m, velocity 1-sigma {np.linalg.norm(sd[3:]):.3g} m/s"
         ))  # fmt: skip

@@ -14,6 +14,7 @@ from rvops.estimation.kalman import CWKalmanFilter
 from rvops.estimation.measurements import PositionMeasurement
 from rvops.estimation.recovery import (
     MANEUVER_DETECTED,
+    REACQUIRE_MAX_FIXES,
     REACQUIRED,
     RecoveryConfig,
     absorbing_impulse_variance,
@@ -155,3 +156,19 @@ def test_an_open_burn_sequence_adds_its_noise_to_every_time_update(kind, compens
     n = chief.mean_motion_rad_s
     expected, _ = quad_vec(lambda s: q * cw_stm(n, s)[:, 3:] @ cw_stm(n, s)[:, 3:].T, 0.0, dt)
     np.testing.assert_allclose(predicted(q) - predicted(0.0), expected, rtol=1e-6, atol=1e-9 * q)
+
+
+def test_a_long_lock_out_is_left_from_a_fit_of_its_latest_fixes_only():
+    rng = np.random.default_rng(2)
+    truth = trajectory(CIRCLE, 600)
+    cfg = RecoveryConfig(reacquire_after_rejections=3 * REACQUIRE_MAX_FIXES)
+    h = run_filter(
+        CWKalmanFilter(N_RAD_S, initial_velocity_sigma_mps=TIGHT_PRIOR_MPS), fixes(truth, rng),
+        recovery=cfg,
+    )  # fmt: skip
+    event = next(e for e in h.nav_events if e.kind == REACQUIRED)
+    assert f"after {3 * REACQUIRE_MAX_FIXES} rejected fixes" in event.text
+    t_first = event.t_s - (REACQUIRE_MAX_FIXES - 1) * DT_S  # the arc: the latest fixes
+    assert f"t = {t_first:.1f}-{event.t_s:.1f} s" in event.text
+    later = slice(event.index, None)
+    assert inside_3sigma(h, truth)[later].mean() >= WITHIN_3SIGMA_MIN
