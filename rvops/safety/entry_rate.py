@@ -365,7 +365,12 @@ def _hermite(
         args = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx])
         coarse, fine = (kernel.hermite_rate(*args, *rule) for rule in _GH)
         # both orders can agree by chance across nu's kink; its far side bounds what they miss
-        rate[idx], err[idx] = fine, np.abs(fine - coarse) + kernel.kink_content(*args)
+        # (computed only where the orders agree: elsewhere the rule is declined anyway)
+        diff = np.abs(fine - coarse)
+        agree = np.nonzero(diff <= HERMITE_AGREEMENT * fine + 1e-300)[0]
+        if agree.size:
+            diff[agree] += kernel.kink_content(*(a[agree] for a in args))
+        rate[idx], err[idx] = fine, diff
     accepted = gate & (err <= HERMITE_AGREEMENT * rate + 1e-300)
     return rate, err, accepted
 
