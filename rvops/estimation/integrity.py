@@ -85,6 +85,36 @@ def nis_window_limit(
     return np.asarray(flat, dtype=float).reshape(count.shape)
 
 
+def fix_residual_test(
+    t_est_s: ArrayLike, x_est: ArrayLike, P_est: ArrayLike, t_fix_s: ArrayLike,
+    z_fix_m: ArrayLike, R_fix_m2: ArrayLike, gate: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Estimates filtered elsewhere (onboard) against the fixes of their epochs: per estimate
+    (N,), the NIS (z - r)^T (P_rr + R)^-1 (z - r) of the fix with the same time (the last one
+    when several), and whether it is within ``gate``; NaN and True where no fix has that time.
+
+    P_rr + R is the innovation's covariance where the estimate did not use the fix (rejected,
+    or a locked-out filter): the test is then the filter's own gate test. Where it did, the
+    residual's covariance R - P_rr is smaller and the NIS low: the test finds a filter that
+    stopped following its fixes, not an overconfident one that still uses them.
+    ``t_fix_s`` (K,) increasing; ``z_fix_m`` (K, 3), ``R_fix_m2`` (K, 3, 3) positions in RIC.
+    """
+    t_est = np.asarray(t_est_s, dtype=float)
+    t_fix = np.asarray(t_fix_s, dtype=float)
+    nis, accepted = np.full(t_est.size, np.nan), np.ones(t_est.size, bool)
+    if t_fix.size == 0 or t_est.size == 0:
+        return nis, accepted
+    j = np.searchsorted(t_fix, t_est, side="right") - 1
+    k = np.nonzero((j >= 0) & (t_fix[np.maximum(j, 0)] == t_est))[0]
+    if k.size:
+        x, P = np.asarray(x_est, dtype=float)[k], np.asarray(P_est, dtype=float)[k]
+        nu = np.asarray(z_fix_m, dtype=float)[j[k]] - x[:, :3]
+        S = P[:, :3, :3] + np.asarray(R_fix_m2, dtype=float)[j[k]]
+        nis[k] = np.einsum("ni,ni->n", nu, np.linalg.solve(S, nu[..., None])[..., 0])
+        accepted[k] = nis[k] <= gate
+    return nis, accepted
+
+
 @dataclass
 class IntegrityCarry:
     """What the next batch needs from the previous ones: the last ``window_fixes`` epochs
@@ -138,7 +168,7 @@ def integrity_status(
 ) -> tuple[IntegrityStatus, IntegrityCarry]:
     """Integrity statistics of N epochs (module doc) and the carry for the next batch.
 
-    ``nis`` (N,) NaN where no gate test was made (first fix, onboard estimates);
+    ``nis`` (N,) NaN where no gate test was made (first fix, an onboard estimate without a fix);
     ``accepted`` (N,) the fix was used; ``position_trace_m2`` (N,) trace of P[:3, :3];
     ``restart`` (N,) a navigation event at the epoch (the NIS window restarts after it).
     """

@@ -22,7 +22,7 @@ from rvops.replay.result import (
     NavigationSeries,
     PredictedArcs,
 )
-from rvops.replay.stages import Estimates, FaultExposure, instantaneous_pc
+from rvops.replay.stages import Estimates, FaultExposure, fix_verdicts, instantaneous_pc
 
 
 @dataclass(frozen=True)
@@ -378,7 +378,9 @@ def measurement_series(
     pos = np.array([x.z for x in m], dtype=float).reshape(-1, 3)
     if options.estimates == "reprocess":
         return MeasurementSeries(t, pos, estimates.accepted.copy(), estimates.nis.copy())
-    return MeasurementSeries(t, pos, np.ones(t.size, bool), np.full(t.size, np.nan))
+    return MeasurementSeries(
+        t, pos, *fix_verdicts(t, estimates.t_s, estimates.accepted, estimates.nis)
+    )
 
 
 def predicted_arcs(

@@ -44,6 +44,7 @@ from rvops.replay.stages import (
     assessment_config_for,
     exposure_start,
     fault_exposure_batch,
+    fix_verdicts,
     horizon,
     horizon_pc,
     instantaneous_pc,
@@ -67,7 +68,9 @@ EPOCH_COLUMNS = {
     "accepted": ("?", ()),
     "nav_event": ("i1", ()),
 }
-MEASUREMENT_COLUMNS = {"t_s": ("f8", ()), "position_m": ("f8", (3,))}
+# a fix's verdict: the gate's (filter re-run) or its onboard estimate's (``stages.fix_verdicts``)
+MEASUREMENT_COLUMNS = {"t_s": ("f8", ()), "position_m": ("f8", (3,)), "accepted": ("?", ()),
+                       "nis": ("f8", ())}  # fmt: skip
 
 
 @dataclass
@@ -97,10 +100,15 @@ def filtered_in_memory(pass_input: PassInput, estimates: Estimates, reprocessed:
     )  # fmt: skip
     measurements = ColumnStore(MEASUREMENT_COLUMNS, spill=False)
     m = pass_input.telemetry.measurements
+    t_fix = np.array([x.t_s for x in m], dtype=float)
+    if reprocessed:
+        accepted, nis = estimates.accepted, estimates.nis
+    else:
+        accepted, nis = fix_verdicts(t_fix, estimates.t_s, estimates.accepted, estimates.nis)
     measurements.append(
-        t_s=np.array([x.t_s for x in m], dtype=float),
-        position_m=np.array([x.z for x in m], dtype=float).reshape(-1, 3),
-    )
+        t_s=t_fix, position_m=np.array([x.z for x in m], dtype=float).reshape(-1, 3),
+        accepted=accepted, nis=nis,
+    )  # fmt: skip
     return FilteredPass(
         pass_input, epochs, measurements, estimates.maneuver_epochs_s,
         estimates.unapplied_maneuvers, list(estimates.nav_events),
@@ -197,15 +205,12 @@ class PassBatches:
         fp = self.fp
         if fp.reprocessed:
             m = fp.measurements.read(start, stop)
-            return MeasurementSeries(
-                m["t_s"], m["position_m"], estimates.accepted.copy(), estimates.nis.copy()
-            )
-        rows = fp.measurements.rows
-        lo = rows * start // self.n if self.n else 0
-        hi = rows if stop >= self.n else rows * stop // self.n
-        m = fp.measurements.read(lo, hi)
-        n = m["t_s"].size
-        return MeasurementSeries(m["t_s"], m["position_m"], np.ones(n, bool), np.full(n, np.nan))
+        else:
+            rows = fp.measurements.rows
+            lo = rows * start // self.n if self.n else 0
+            hi = rows if stop >= self.n else rows * stop // self.n
+            m = fp.measurements.read(lo, hi)
+        return MeasurementSeries(m["t_s"], m["position_m"], m["accepted"], m["nis"])
 
     def _result(self, epochs, measurements, arcs, aborts, nav_events, detected, events=None):
         assert self.exposure is not None

@@ -31,8 +31,8 @@ class Estimates:
     t_s: np.ndarray  # (N,) epochs, s since the run epoch
     x: np.ndarray  # (N, 6) RIC state, m and m/s
     P: np.ndarray  # (N, 6, 6) its covariance, m^2, m^2/s, m^2/s^2
-    nis: np.ndarray  # (N,) normalised innovation squared (NaN for onboard estimates)
-    accepted: np.ndarray  # (N,) bool, measurement passed the gate
+    nis: np.ndarray  # (N,) NIS of the epoch's fix (onboard: against the estimate; NaN: no test)
+    accepted: np.ndarray  # (N,) bool, the fix passed the gate (onboard: the fix residual test)
     maneuver_epochs_s: np.ndarray  # (M,) times of the burns applied or detected, s
     unapplied_maneuvers: int  # burns outside the measurement span
     nav_event: np.ndarray | None = None  # (N,) int8 recovery.EVENT_NAMES codes (reprocess)
@@ -76,17 +76,9 @@ def estimate(pass_input: PassInput, options: AnalysisOptions) -> Estimates:
     require_data(pass_input, options)
     telemetry = pass_input.telemetry
     if options.estimates == "onboard":
-        x, P = zip(*(r.in_ric() for r in telemetry.onboard), strict=True)
-        n = len(telemetry.onboard)
-        return Estimates(
-            np.array([r.t_s for r in telemetry.onboard]),
-            np.array(x),
-            np.array(P),
-            np.full(n, np.nan),
-            np.ones(n, bool),
-            np.array([m.t_s for m in telemetry.maneuvers]),
-            0,
-        )
+        t, x, P = onboard_arrays(telemetry.onboard)
+        nis, accepted = onboard_fix_test(t, x, P, telemetry.measurements, options)
+        return Estimates(t, x, P, nis, accepted, np.array([m.t_s for m in telemetry.maneuvers]), 0)
     from rvops.estimation.filtering import run_filter
 
     history = run_filter(
@@ -96,6 +88,43 @@ def estimate(pass_input: PassInput, options: AnalysisOptions) -> Estimates:
         recovery_config(options.config, detect=detects_maneuvers(telemetry, options.config)),
     )
     return estimates_of(history, len(history.unapplied_maneuver_epochs_s))
+
+
+def onboard_arrays(records) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (N,), x (N, 6), P (N, 6, 6)) of onboard estimate records, in RIC."""
+    x, P = zip(*(r.in_ric() for r in records), strict=True)
+    return np.array([r.t_s for r in records]), np.array(x), np.array(P)
+
+
+def onboard_fix_test(
+    t_s: np.ndarray, x: np.ndarray, P: np.ndarray, measurements, options: AnalysisOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """(NIS, within the gate) of the fixes against the onboard estimates of their epochs
+    (``integrity.fix_residual_test``, the analysis filter's gate): what the integrity monitor
+    judges an onboard navigation by. NaN / True where an estimate has no fix at its time."""
+    from rvops.estimation.base import gate_threshold
+    from rvops.estimation.integrity import fix_residual_test
+    from rvops.estimation.recovery import fixes_arrays
+
+    if not measurements:
+        return np.full(t_s.size, np.nan), np.ones(t_s.size, bool)
+    t_fix, z, R = fixes_arrays(measurements)
+    order = np.argsort(t_fix, kind="stable")
+    gate = gate_threshold(options.config.gate_probability)
+    return fix_residual_test(t_s, x, P, t_fix[order], z[order], R[order], gate)
+
+
+def fix_verdicts(
+    t_fix_s: np.ndarray, t_est_s: np.ndarray, accepted: np.ndarray, nis: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per fix (K,): the test verdict and NIS of the onboard estimate with its time (``t_est_s``
+    increasing); True / NaN for a fix no estimate has the time of."""
+    ok, value = np.ones(t_fix_s.size, bool), np.full(t_fix_s.size, np.nan)
+    if t_est_s.size and t_fix_s.size:
+        k = np.minimum(np.searchsorted(t_est_s, t_fix_s), t_est_s.size - 1)
+        hit = t_est_s[k] == t_fix_s
+        ok[hit], value[hit] = accepted[k[hit]], nis[k[hit]]
+    return ok, value
 
 
 def filter_for(pass_input: PassInput, options: AnalysisOptions):

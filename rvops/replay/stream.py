@@ -37,7 +37,14 @@ from rvops.replay.read import (
     require_data,
     two_maneuver_sources,
 )
-from rvops.replay.stages import detects_maneuvers, filter_for, recovery_config
+from rvops.replay.stages import (
+    detects_maneuvers,
+    filter_for,
+    fix_verdicts,
+    onboard_arrays,
+    onboard_fix_test,
+    recovery_config,
+)
 
 
 class _StreamFilter:
@@ -51,6 +58,7 @@ class _StreamFilter:
         self.epochs = ColumnStore(EPOCH_COLUMNS, spill=True)
         self.measurements = ColumnStore(MEASUREMENT_COLUMNS, spill=True)
         self.pending: list = []
+        self.onboard_fixes: list = []  # fixes not yet tested against an onboard estimate
         self.applied: list[np.ndarray] = []
         self.nav_events: list = []
         self.detected: list = []
@@ -74,31 +82,40 @@ class _StreamFilter:
             return
         pending, self.pending = self.pending, []
         if not self.reprocess:
-            x, P = zip(*(r.in_ric() for r in pending), strict=True)
-            n = len(pending)
+            t, x, P = onboard_arrays(pending)
+            # the fixes up to the last estimate are read (log-time order); later ones wait
+            fixes = [m for m in self.onboard_fixes if m.t_s <= t[-1]]
+            self.onboard_fixes = self.onboard_fixes[len(fixes) :]
+            nis, accepted = onboard_fix_test(t, x, P, fixes, self.options)
             self.epochs.append(
-                t_s=np.array([r.t_s for r in pending]), x=np.array(x), P=np.array(P),
-                nis=np.full(n, np.nan), accepted=np.ones(n, bool), nav_event=np.zeros(n, np.int8),
-            )  # fmt: skip
+                t_s=t, x=x, P=P, nis=nis, accepted=accepted, nav_event=np.zeros(t.size, np.int8)
+            )
+            t_fix = np.array([m.t_s for m in fixes], dtype=float)
+            self.add_measurements(fixes, *fix_verdicts(t_fix, t, accepted, nis))
             return
         assert self.loop is not None
         h = self.loop.run(pending)
         self.epochs.append(
             t_s=h.t_s, x=h.x, P=h.P, nis=h.nis, accepted=h.accepted, nav_event=h.nav_event
         )
-        self.add_measurements(pending)
+        self.add_measurements(pending, h.accepted, h.nis)
         self.applied.append(h.maneuver_epochs_s)
         self.nav_events += h.nav_events
         self.detected += h.detected_maneuvers
 
-    def add_measurements(self, measurements: list) -> None:
+    def add_measurements(self, measurements: list, accepted: np.ndarray, nis: np.ndarray) -> None:
         self.measurements.append(
             t_s=np.array([m.t_s for m in measurements], dtype=float),
             position_m=np.array([m.z for m in measurements], dtype=float).reshape(-1, 3),
-        )
+            accepted=accepted, nis=nis,
+        )  # fmt: skip
 
     def finish(self, pass_input: PassInput) -> FilteredPass:
         self.flush()
+        if self.onboard_fixes:  # after the last onboard estimate: nothing to test them against
+            n = len(self.onboard_fixes)
+            self.add_measurements(self.onboard_fixes, np.ones(n, bool), np.full(n, np.nan))
+            self.onboard_fixes = []
         unapplied = 0
         detected = np.array([d.t_s for d in self.detected])
         burns = np.sort(np.concatenate([*self.applied, np.zeros(0), detected]))
@@ -163,7 +180,7 @@ def _take(rec, telemetry: Telemetry, stream: _StreamFilter, truth: tuple, option
         if stream.reprocess:
             stream.pending.append(m)
         else:
-            stream.add_measurements([m])
+            stream.onboard_fixes.append(m)
     elif isinstance(rec, ManeuverRecord):
         if options.maneuvers is not None:
             raise two_maneuver_sources(options, path)

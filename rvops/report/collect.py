@@ -76,6 +76,8 @@ def load_run(directory: Path, summary_path: Path) -> RunEntry:
     if problem:
         raise InputError(problem)
     nis = pl.read_parquet(parquet, columns=["nis"])["nis"].to_numpy().astype(float)
+    if summary.get("estimates") == "onboard":  # fixes against a posteriori estimates: not chi2(3)
+        nis = nis[:0]
     name = str(summary_path.relative_to(directory))[: -len(SUMMARY_SUFFIX)]
     return RunEntry(
         name=name,

@@ -14,6 +14,7 @@ from rvops.estimation.integrity import (
     REJECTION_RUN,
     IntegrityConfig,
     describe,
+    fix_residual_test,
     integrity_status,
 )
 
@@ -114,3 +115,37 @@ def test_description_names_each_failed_test_with_its_value(sequence):
     assert f"{status.rejected_run[105]} consecutive fixes rejected" in text
     assert "of the last 6 fixes rejected" in text
     assert describe(status, int(np.flatnonzero(status.reasons == 0)[0]), 6) == ""
+
+
+def test_the_fix_residual_test_of_an_estimate_that_did_not_use_its_fix_is_chi2_3():
+    # an estimate N(truth, P) that did not use the fix N(truth, R): the innovation test itself
+    rng = np.random.default_rng(11)
+    n = 4000
+    A = rng.normal(size=(n, 6, 6))
+    P = A @ np.swapaxes(A, 1, 2) * 0.1 + np.eye(6) * 0.01
+    R = np.broadcast_to(np.diag([0.04, 0.01, 0.09]), (n, 3, 3))
+    truth = rng.normal(0.0, 100.0, (n, 6))
+    x = truth + np.einsum("nij,nj->ni", np.linalg.cholesky(P), rng.normal(size=(n, 6)))
+    z = truth[:, :3] + rng.normal(size=(n, 3)) * np.sqrt([0.04, 0.01, 0.09])
+    t = np.arange(n, dtype=float)
+    gate = float(chi2.ppf(0.99, 3))
+    nis, accepted = fix_residual_test(t, x, P, t, z, R, gate)
+    assert abs(nis.mean() - 3.0) < 4 * np.sqrt(6.0 / n)  # chi2(3): mean 3, variance 6
+    rejected = np.mean(~accepted)
+    assert abs(rejected - 0.01) < 4 * np.sqrt(0.01 * 0.99 / n)
+
+
+def test_the_fix_residual_test_matches_fixes_by_time_and_flags_a_lost_estimate():
+    P = np.broadcast_to(np.eye(6), (4, 6, 6))
+    x = np.zeros((4, 6))
+    x[3, 1] = 100.0  # an estimate 100 m away from its fix: a filter that lost its fixes
+    t_est = np.array([0.0, 10.0, 20.0, 30.0])
+    t_fix = np.array([0.0, 10.0, 10.0, 25.0, 30.0])  # none at 20 s; two at 10 s
+    z = np.array([[1.0, 0, 0], [9.0, 9.0, 9.0], [0, 2.0, 0], [5.0, 5, 5], [0, 0, 0]])
+    R = np.broadcast_to(np.eye(3), (5, 3, 3))
+    nis, accepted = fix_residual_test(t_est, x, P, t_fix, z, R, gate=16.27)
+    # (z - r)^T (P_rr + R)^-1 (z - r) with P_rr + R = 2 I; at 10 s the later of the two fixes
+    np.testing.assert_allclose(nis[[0, 1, 3]], [0.5, 2.0, 100.0**2 / 2])
+    assert np.isnan(nis[2])  # no fix at 20 s: no test
+    assert accepted[:3].all()
+    assert not accepted[3]

@@ -22,7 +22,11 @@ def test_onboard_estimates_are_assessed_as_given(tmp_path):
     truth = passes.cw_truth((0.0, 50.0, 0.0, 0.0, 0.0, 0.0), np.arange(20) * 10.0)
     np.testing.assert_allclose(r.epochs.x, truth + 0.01, atol=1e-9)
     np.testing.assert_allclose(r.epochs.P[:, 0, 0], 0.01)
-    assert np.all(np.isnan(r.epochs.nis))
+    # the integrity monitor's test: each fix against the estimate of its epoch, with
+    # P_rr + R = (0.01 + 0.01) I
+    z = r.measurements.position_m
+    np.testing.assert_allclose(r.epochs.nis, ((z - r.epochs.x[:, :3]) ** 2).sum(1) / 0.02)
+    assert r.epochs.accepted.all()
     assert r.estimates == "onboard"
 
 

@@ -99,3 +99,47 @@ def test_no_scenario_is_nominal_with_more_than_a_tenth_of_its_fixes_rejected(pat
     s = summary(analyze_records(sim.metadata, sim.records, AnalysisOptions(config=config)))
     if s["rejected_fix_fraction"] > MAX_REJECTED_IF_NOMINAL:
         assert s["worst_state"] != "NOMINAL", s["rejected_fix_fraction"]
+
+
+# the onboard estimates as they are; no horizon Nc: the lost estimate's diffuse covariance makes
+# it the costly part (the split rule at every node), and it is not what these tests are about
+ONBOARD = AnalysisOptions(estimates="onboard", config=AnalysisConfig(horizon_nc=False))
+
+
+@pytest.fixture(scope="module")
+def circle_onboard(tmp_path_factory):
+    """The safety-circle hold simulated, as an MCAP, analysed from its onboard estimates (the
+    simulator's filter, no recovery: it locks out while the fixes follow the truth) in
+    memory and written: (MCAP, result, OUT.rrd)."""
+    from rvops.replay.analyze import analyze_run, write_outputs
+    from rvops.sim.simulate import write_run
+
+    folder = tmp_path_factory.mktemp("circle")
+    path, out = folder / "circle.mcap", folder / "whole" / "c.rrd"
+    write_run(simulate(load_scenario(CIRCLE)), path)
+    result = analyze_run(path, ONBOARD)
+    out.parent.mkdir()
+    write_outputs(result, out)
+    return path, result, out
+
+
+def test_onboard_estimates_that_lost_their_fixes_are_nav_degraded(circle_onboard):
+    _, result, _ = circle_onboard
+    e = result.epochs
+    lost = np.linalg.norm(e.x[:, :3] - e.truth_x[:, :3], axis=1) > 10.0  # the onboard filter's
+    assert lost.mean() > 0.9  # the premise: the onboard estimate leaves the truth early
+    s = summary(result)
+    assert s["worst_state"] == "NAV_DEGRADED"
+    assert np.all(e.state[lost] == "NAV_DEGRADED")
+    assert s["rejected_fix_fraction"] > 0.9  # the fixes disagree with the onboard estimates
+    assert not s["navigation"]["ever_healthy"]
+
+
+def test_onboard_integrity_streamed_equals_the_in_memory_analysis(circle_onboard, tmp_path):
+    from rvops.replay.analyze import stream_outputs
+    from tests._support.output_compare import assert_same_outputs
+
+    path, _, whole = circle_onboard
+    streamed = tmp_path / "c.rrd"
+    stream_outputs(path, streamed, ONBOARD, 500)
+    assert_same_outputs(whole, streamed)
