@@ -130,16 +130,24 @@ def _hidden_mass(a: Node, m: Node, b: Node) -> np.ndarray:
     rate is screened out: the interval's length times the closed-form rate bound at the
     smallest surface gap it can reach.
 
-    The Mahalanobis distance to the surface changes by at most the Mahalanobis length of the
-    mean's displacement (triangle inequality in that norm; the covariance is taken as the
-    larger of the two nodes' measures of the step, the bound's factor as the larger of the
-    two nodes').
+    The Mahalanobis distance g to the surface is 1-Lipschitz in that norm (a distance to a
+    set), so a point a length l from p along a path of length L from p to q has
+    g >= max(g_p - l, g_q - (L - l)); the smallest over l is
+    max((g_p + g_q - L) / 2, max(g_p, g_q) - L), the gap of an approach straight at the
+    surface being exact. L is the larger of the chord and the interval's length times the
+    larger of the nodes' Mahalanobis speeds (the path's length when the speed varies little
+    across the interval); the covariance is taken as the larger of the two nodes' measures
+    of the step, the bound's factor as the larger of the two nodes'.
     """
     mass = np.zeros(a["f"].size)
     for p, q in ((a, m), (m, b)):
         d = q["pos"] - p["pos"]
         move2 = np.maximum(*(np.einsum("mi,mij,mj->m", d, n["a_inv"], d) for n in (p, q)))
-        gap = np.maximum(np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)), 0.0)
+        path = np.maximum(np.sqrt(np.maximum(move2, 0.0)),
+                          (q["tau"] - p["tau"]) * np.maximum(p["speed"], q["speed"]))  # fmt: skip
+        g_p, g_q = p["gap"], q["gap"]
+        gap = np.maximum(0.5 * (g_p + g_q - path), np.maximum(g_p, g_q) - path)
+        gap = np.maximum(gap, 0.0)
         log_c = np.maximum(p["log_c"], q["log_c"])
         mass += (q["tau"] - p["tau"]) * np.exp(np.minimum(log_c - 0.5 * gap**2, 700.0))
     return mass
@@ -239,6 +247,9 @@ def expected_entries(
         h = b["tau"] - a["tau"]
         s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
         s2 = h / 12.0 * (a["f"] + 4.0 * q1["f"] + 2.0 * m["f"] + 4.0 * q3["f"] + b["f"])
+        # the tolerance's scale: what is accepted plus this level's estimate of the rest (the
+        # smaller of the two rules: a peak on a node is over-weighted on a coarse interval)
+        estimate = np.maximum(nc + np.bincount(a["ep"], np.minimum(s1, s2), B), nc_floor)
         unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
         # Lyness 1969: the error of s2 for smooth rates; where all five nodes are screened
         # out, the bound on what could hide between them
@@ -255,7 +266,6 @@ def expected_entries(
         np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
         left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
         a, m, b = (_join(x, y) for x, y in zip(left, right))
-        estimate = np.maximum(estimate, nc + nc_floor)
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
 
 
