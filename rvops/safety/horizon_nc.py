@@ -227,6 +227,8 @@ def expected_entries(
     estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
     # the share of the absolute tolerance per second: a tenth of rtol spread over the window
     share = lambda ep: (0.1 * rtol * estimate[ep] + nc_floor) / window  # noqa: E731
+    # per interval: its parent's S2 - S1 (NaN on the grid) and its pair of siblings
+    parent_d, pair = np.full(h.size, np.nan), np.arange(h.size)
     for level in range(MAX_LEVELS + 1):
         # intervals that see no rate at a, m, b and where what could hide between them is
         # within their share of the tolerance are accepted (0, that bound as their error)
@@ -236,6 +238,7 @@ def expected_entries(
         drop &= hidden <= share(a["ep"]) * (b["tau"] - a["tau"])
         np.add.at(nc_err, a["ep"][drop], hidden[drop])
         a, m, b = _take(a, ~drop), _take(m, ~drop), _take(b, ~drop)
+        parent_d, pair = parent_d[~drop], pair[~drop]
         if a["ep"].size == 0:
             break
         ni = a["ep"].size
@@ -251,10 +254,11 @@ def expected_entries(
         # smaller of the two rules: a peak on a node is over-weighted on a coarse interval)
         estimate = np.maximum(nc + np.bincount(a["ep"], np.minimum(s1, s2), B), nc_floor)
         unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
-        # Lyness 1969: the error of s2 for smooth rates; where all five nodes are screened
-        # out, the bound on what could hide between them
+        # Lyness 1969: the error of s2 for smooth rates, at the convergence ratio observed from
+        # the parent (``_simpson_error``); where all five nodes are screened out, the bound on
+        # what could hide between them
         hidden = np.where(unseen, _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b), 0.0)
-        time_err = np.abs(s2 - s1) / 15.0 + hidden
+        time_err = _simpson_error(s2 - s1, parent_d, pair) + hidden
         # each interval may err by rtol of its own share, plus its share of a tenth of rtol
         # spread over the window: the total stays within 1.1 rtol Nc + nc_floor
         tol = rtol * np.abs(s2) + share(a["ep"]) * h
@@ -264,9 +268,26 @@ def expected_entries(
         # the sphere rule's own error (its two embedded rules' difference), integrated alike
         rule_err = h / 12.0 * (a["e"] + 4.0 * q1["e"] + 2.0 * m["e"] + 4.0 * q3["e"] + b["e"])
         np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
+        parent_d = np.tile((s2 - s1)[split], 2)
+        pair = np.tile(np.arange(np.count_nonzero(split)), 2)
         left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
         a, m, b = (_join(x, y) for x, y in zip(left, right))
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
+
+
+def _simpson_error(d: np.ndarray, parent_d: np.ndarray, pair: np.ndarray) -> np.ndarray:
+    """(N,) the error estimate of S2 from d = S2 - S1 of each interval: |d| / (rho - 1), rho
+    the ratio of its parent's S2 - S1 to its siblings' summed S2 - S1 (the two siblings' S1
+    sum to the parent's S2, so rho is the Romberg table's ratio of successive differences),
+    clipped to [2, 16]. Where the rule converges as h^4 (rho = 16) it is Lyness's |d| / 15;
+    where the differences shrink more slowly (the rate not yet smooth on the step) it is
+    the remainder of a geometric series at the observed ratio, which Lyness's understates.
+    Intervals of the initial grid (no parent) take rho = 16."""
+    siblings = np.abs(np.bincount(pair, d)[pair])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.abs(parent_d) / siblings
+    rho = np.where(np.isnan(parent_d) | (siblings == 0.0), 16.0, rho)
+    return np.abs(d) / (np.clip(rho, 2.0, 16.0) - 1.0)
 
 
 def _needs_split(
