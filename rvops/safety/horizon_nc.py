@@ -130,24 +130,16 @@ def _hidden_mass(a: Node, m: Node, b: Node) -> np.ndarray:
     rate is screened out: the interval's length times the closed-form rate bound at the
     smallest surface gap it can reach.
 
-    The Mahalanobis distance g to the surface is 1-Lipschitz in that norm (a distance to a
-    set), so a point a length l from p along a path of length L from p to q has
-    g >= max(g_p - l, g_q - (L - l)); the smallest over l is
-    max((g_p + g_q - L) / 2, max(g_p, g_q) - L), the gap of an approach straight at the
-    surface being exact. L is the larger of the chord and the interval's length times the
-    larger of the nodes' Mahalanobis speeds (the path's length when the speed varies little
-    across the interval); the covariance is taken as the larger of the two nodes' measures
-    of the step, the bound's factor as the larger of the two nodes'.
+    The Mahalanobis distance to the surface changes by at most the Mahalanobis length of the
+    mean's displacement (triangle inequality in that norm; the covariance is taken as the
+    larger of the two nodes' measures of the step, the bound's factor as the larger of the
+    two nodes').
     """
     mass = np.zeros(a["f"].size)
     for p, q in ((a, m), (m, b)):
         d = q["pos"] - p["pos"]
         move2 = np.maximum(*(np.einsum("mi,mij,mj->m", d, n["a_inv"], d) for n in (p, q)))
-        path = np.maximum(np.sqrt(np.maximum(move2, 0.0)),
-                          (q["tau"] - p["tau"]) * np.maximum(p["speed"], q["speed"]))  # fmt: skip
-        g_p, g_q = p["gap"], q["gap"]
-        gap = np.maximum(0.5 * (g_p + g_q - path), np.maximum(g_p, g_q) - path)
-        gap = np.maximum(gap, 0.0)
+        gap = np.maximum(np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)), 0.0)
         log_c = np.maximum(p["log_c"], q["log_c"])
         mass += (q["tau"] - p["tau"]) * np.exp(np.minimum(log_c - 0.5 * gap**2, 700.0))
     return mass
