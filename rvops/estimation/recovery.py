@@ -4,8 +4,9 @@ Three actions, each logged as a ``NavigationEvent`` (docs/filters.md, "Integrity
 
 - **re-acquisition** after ``reacquire_after_rejections`` consecutive rejected fixes (a
   lock-out: once the error and the covariance grow together the gate never re-opens): the
-  filter restarts from a batch least-squares fit of those fixes (``batch.fit_window``, known
-  burns included), when the fit itself is consistent (its cost below the chi-square quantile);
+  filter restarts from a batch least-squares fit of the latest of them, at most
+  ``REACQUIRE_MAX_FIXES`` (``batch.fit_window``, known burns included), when the fit itself is
+  consistent (its cost below the chi-square quantile);
 - **manoeuvre detection** (when the pass carries no manoeuvres): on a rejected fix or a failed
   windowed NIS test, a generalised likelihood ratio test of "an impulse happened in the last
   ``maneuver_window_fixes`` fixes" against "none" (Willsky & Jones 1976, in batch form: the
@@ -28,6 +29,7 @@ Three actions, each logged as a ``NavigationEvent`` (docs/filters.md, "Integrity
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,9 +43,16 @@ from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError
 from rvops.estimation.base import SequentialFilter
 from rvops.estimation.batch import Prior, WindowFit, fit_window
-from rvops.estimation.integrity import MEASUREMENT_DIM, IntegrityConfig, nis_window_limit
+from rvops.estimation.integrity import MEASUREMENT_DIM, IntegrityConfig, window_limit
 from rvops.estimation.measurements import Measurement
 from rvops.estimation.process_noise import white_acceleration_q
+
+# The re-acquisition fit's CW dynamics against the world's J2 (and drag): their error grows
+# with the arc faster than the fit's uncertainty shrinks. Noise-free fixes at 0.1 Hz on the
+# shipped orbits put the fitted state off by at most 0.13 of its sigma at 10 fixes, 0.76 at
+# 20, 4.3 at 40 (LEO far range; Mars 0.01, 0.06, 0.36), while the fit's cost stays far below
+# its test: only a short arc keeps the restart honest (tests/estimation/test_recovery_model_error.py).
+REACQUIRE_MAX_FIXES = 10
 
 REACQUIRED = 1
 MANEUVER_DETECTED = 2
@@ -247,6 +256,11 @@ def inflation_factor(nis_window_mean: float, cfg: RecoveryConfig) -> float:
     return float(np.clip(nis_window_mean / MEASUREMENT_DIM, 1.0, cfg.max_inflation))
 
 
+_NO_STATE = np.full(6, np.nan)
+_NO_COVARIANCE = np.full((6, 6), np.nan)
+_NO_STATE.flags.writeable = _NO_COVARIANCE.flags.writeable = False
+
+
 class FixHistory:
     """The recent fixes of the filter loop and the estimates after them, by epoch index: what
     the navigator looks back at (a detection window, a rejected run). Bounded: entries older
@@ -263,8 +277,8 @@ class FixHistory:
     def append(self, m: Measurement, needed_from: int) -> None:
         """Add the next fix; keep entries from min(newest - keep, needed_from) on."""
         self.meas.append(m)
-        self.x.append(np.full(6, np.nan))
-        self.P.append(np.full((6, 6), np.nan))
+        self.x.append(_NO_STATE)  # until set_estimate
+        self.P.append(_NO_COVARIANCE)
         newest = self.first + len(self.meas) - 1
         oldest = max(min(newest - self.keep, needed_from), 0)
         while self.first < oldest:
@@ -318,11 +332,12 @@ class Navigator:
 
     def window_failing(self, probability: float) -> tuple[bool, float]:
         """Does the windowed NIS test at false-alarm ``probability`` fail? (and the mean)"""
-        values = [v for v in self.window if np.isfinite(v)]
+        # plain floats: numpy's per-call overhead would be most of the filter loop's time
+        values = [v for v in self.window if math.isfinite(v)]
         if not values:
             return False, np.nan
-        mean = float(np.mean(values))
-        return bool(mean > nis_window_limit(len(values), probability)), mean
+        mean = sum(values) / len(values)
+        return mean > window_limit(len(values), probability), mean
 
     def before_update(self, k: int) -> None:
         """The process noise returns to its nominal value when a burn sequence is over."""
@@ -411,7 +426,7 @@ class Navigator:
         return True
 
     def _reacquire(self, k: int, gate: float) -> bool:
-        first = k - self.run + 1
+        first = k - min(self.run, REACQUIRE_MAX_FIXES) + 1
         n = self.filt.mean_motion_rad_s
         fixes = self.history.fixes(first, k + 1)
         fit = reacquisition_fit(fixes, n, self.burns, gate, self.cfg)
@@ -420,7 +435,7 @@ class Navigator:
         self._restart(k, fit)
         sd = np.sqrt(np.diag(fit.P))
         self._event(k, REACQUIRED, (
-            f"navigation re-acquired after {k - first + 1} rejected fixes: batch fit of "
+            f"navigation re-acquired after {self.run} rejected fixes: batch fit of "
             f"t = {fixes[0].t_s:.1f}-{fixes[-1].t_s:.1f} s, position 1-sigma "
             f"{np.linalg.norm(sd[:3]):.3g} m, velocity 1-sigma {np.linalg.norm(sd[3:]):.3g} m/s"
         ))  # fmt: skip
