@@ -139,7 +139,13 @@ def _hidden_mass(a: Node, m: Node, b: Node) -> np.ndarray:
     for p, q in ((a, m), (m, b)):
         d = q["pos"] - p["pos"]
         move2 = np.maximum(*(np.einsum("mi,mij,mj->m", d, n["a_inv"], d) for n in (p, q)))
-        gap = np.maximum(np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)), 0.0)
+        move, g_p, g_q = np.sqrt(np.maximum(move2, 0.0)), p["gap"], q["gap"]
+        # the smallest gap a 1-Lipschitz distance can reach between nodes move apart; where
+        # the nodes' gaps differ by more than move the metric changed across the interval,
+        # and the smaller gap less move is taken
+        lipschitz = np.abs(g_p - g_q) <= move
+        gap = np.where(lipschitz, 0.5 * (g_p + g_q - move), np.minimum(g_p, g_q) - move)
+        gap = np.maximum(gap, 0.0)
         log_c = np.maximum(p["log_c"], q["log_c"])
         mass += (q["tau"] - p["tau"]) * np.exp(np.minimum(log_c - 0.5 * gap**2, 700.0))
     return mass

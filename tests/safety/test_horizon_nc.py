@@ -178,10 +178,30 @@ def _fast_narrow_entry():
     return x, corr * np.outer(sigma, sigma), (2100.0, 2130.0), 0.002
 
 
-@pytest.mark.parametrize("case", [_slow_grazing_entry, _fast_narrow_entry])
+def _slowly_converging_entry():
+    # centimetre sigmas entering at ~0.3 position sigmas per second, as the estimates ~30
+    # minutes after the hop: on the 14 s interval that holds a fifth of the entries,
+    # Simpson's differences shrink 3.5x per halving rather than 16x (Lyness's estimate there
+    # is 3.6x short of the error); the rate is 0 outside the 300 s around the entry
+    x = np.array([4.483610725, 48.34891349, 0.005186413153, 0.01008947495, -0.007675702749,
+                  6.024610004e-06])  # fmt: skip
+    sigma = np.array([0.008773708708, 0.008579232047, 0.008562983069, 2.861191948e-05,
+                      2.663628044e-05, 2.513578248e-05])  # fmt: skip
+    corr = np.eye(6)
+    for (i, j), c in {(0, 1): -0.009050426258, (0, 3): 0.8870247859, (0, 4): -0.3031365955,
+                      (1, 3): 0.239062092, (1, 4): 0.8509207682, (2, 5): 0.891665851,
+                      (3, 4): -0.06459527828}.items():  # fmt: skip
+        corr[i, j] = corr[j, i] = c
+    return x, corr * np.outer(sigma, sigma), (3050.0, 3350.0), 0.05
+
+
+@pytest.mark.parametrize(
+    "case", [_slow_grazing_entry, _fast_narrow_entry, _slowly_converging_entry]
+)
 def test_the_estimate_covers_the_error_of_an_entry_peak_against_a_dense_rule(case):
     # peaks that five samples a few of the rate's widths apart see as smooth (Simpson's two
-    # rules agree by chance): the log-curvature test refines them
+    # rules agree by chance): the log-curvature test refines them; where the differences
+    # shrink slower than h^4, the estimate takes the observed ratio
     from rvops.safety.horizon_pass import GRID_PER_REV
 
     x, P, window, step = case()
@@ -197,3 +217,63 @@ def test_the_estimate_covers_the_error_of_an_entry_peak_against_a_dense_rule(cas
     result = expected_entries(x, P, shared_stm(lambda t: cw_stm(n, t)), tau, 1.0)
     assert abs(result.nc[0] - fine) <= result.nc_err[0]
     assert result.nc_err[0] <= 1.1e-3 * fine  # and meets the target accuracy
+
+
+def _crossing_case(rng, h_s, miss_m, speed_mps, sigma_m, u):
+    """A CW drift passing miss_m from the target at tc with speed_mps across it, the
+    interval [tc - u h, tc + (1 - u) h] inside one revolution, a random correlated
+    covariance with position sigmas ~sigma_m."""
+    tc = rng.uniform(h_s, CHIEF.period_s - h_s)
+    d = rng.normal(size=3)
+    d /= np.linalg.norm(d)
+    v = rng.normal(size=3)
+    v -= v @ d * d
+    xc = np.r_[miss_m * d, v * speed_mps / np.linalg.norm(v)]
+    x0 = cw_stm(N_RAD_S, np.array([-tc]))[0] @ xc
+    L = rng.normal(size=(6, 6)) * 0.3 + np.eye(6)
+    S = L @ L.T
+    corr = S / np.sqrt(np.outer(np.diag(S), np.diag(S)))
+    sig = np.r_[sigma_m * 10 ** rng.uniform(-0.5, 0.5, 3), 10 ** rng.uniform(-6, -3, 3)]
+    return x0, corr * np.outer(sig, sig), tc - u * h_s, tc + (1 - u) * h_s, tc
+
+
+def _dense_closed_form_bound(x0, P0, lo, hi, tc, radius_m) -> float:
+    """The closed-form rate bound exp(log_c - gap^2 / 2) (entry_rate.screened_rate; the
+    rate's bound, tested in test_entry_rate.py) integrated by the trapezoid rule on 20,001
+    points over the interval plus 20,001 within 1 s of the closest approach (a crossing
+    shorter than any grid step)."""
+    from rvops.safety.entry_rate import screened_rate
+
+    t = np.unique(np.r_[np.linspace(lo, hi, 20_001), np.linspace(tc - 1.0, tc + 1.0, 20_001)])
+    t = t[(t >= lo) & (t <= hi)]
+    phi = cw_stm(N_RAD_S, t)
+    mean, cov = phi @ x0, phi @ P0 @ np.swapaxes(phi, -1, -2)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    sr = screened_rate(mean, cov, radius_m, np.inf)  # nothing integrated: gap and factor only
+    return np.trapezoid(np.exp(np.minimum(sr["log_c"] - 0.5 * sr["gap2"], 700.0)), t)
+
+
+@pytest.mark.slow
+def test_the_bound_on_entries_hidden_between_screened_nodes_holds_against_dense_sampling():
+    # with an nc_floor no rate reaches, the nodes a, m, b of the one interval are screened
+    # out and the interval is accepted at once with the hidden-mass bound as its error: it
+    # must exceed the dense integral of the closed-form bound it extrapolates on random
+    # drifts, crossings much shorter than the interval and grazing passes
+    rng = np.random.default_rng(11)
+    stm = shared_stm(lambda t: cw_stm(N_RAD_S, t))
+    cases = [(10 ** rng.uniform(0, 2.66), rng.uniform(0, 3), 10 ** rng.uniform(-3, 0.5),
+              10 ** rng.uniform(-3, -0.5), rng.uniform()) for _ in range(60)]  # fmt: skip
+    cases += [(400.0, 0.0, 3.0, 0.01, u) for u in (0.01, 0.3, 0.5, 0.77)]  # fast crossings
+    cases += [(300.0, 1.0, s, 0.02, u) for s in (0.01, 0.3) for u in (0.2, 0.5)]  # grazing
+    # slow drifts over long intervals: the covariance changes across them
+    cases += [(h, 2.0, 0.002, 0.005, 0.5) for h in (200.0, 300.0, 450.0)]
+    informative = 0
+    for h, miss, speed, sigma, u in cases:
+        x0, P0, lo, hi, tc = _crossing_case(rng, h, miss, speed, sigma, u)
+        result = expected_entries(x0, P0, stm, [lo, hi], 1.0, nc_floor=1e300)
+        assert result.n_rate_evals == 3  # accepted from a, m, b
+        assert result.nc[0] == 0.0
+        bound = _dense_closed_form_bound(x0, P0, lo, hi, tc, 1.0)
+        assert bound <= result.nc_err[0] * (1 + 1e-9)
+        informative += bound > 1e-3 * result.nc_err[0] > 0
+    assert informative >= 10  # cases where the bound is close to what it bounds
