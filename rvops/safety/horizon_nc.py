@@ -20,11 +20,18 @@ trajectory enters twice in the window; a double entry needs an exit and a return
 the window (the Monte Carlo of ``horizon.py`` counts both and is the check).
 
 Time integration: adaptive Simpson on the caller's grid (its nodes and midpoints, then the
-quarter points of each interval; Lyness's error estimate |S2 - S1| / 15 and correction).
-An interval is halved, up to MAX_LEVELS times, where:
+quarter points of each interval; Lyness's correction (S2 - S1) / 15). The error estimate of
+an interval is |S2 - S1| / (rho - 1), rho the ratio of its parent's S2 - S1 to its and its
+sibling's summed S2 - S1 (Romberg's ratio of successive differences), clipped to [2, 16]:
+Lyness's |S2 - S1| / 15 where the rule converges as h^4, more where the differences shrink
+more slowly (on an entry of the long pass they shrink 3.5x per halving on a 14 s
+interval, where |S2 - S1| / 15 is 3.6x short of the error); rho = 16 on the initial grid. The tolerance's scale is
+each epoch's Nc as estimated at the current level (what is accepted plus the smaller of S1
+and S2 of every interval still refined), so that the coarse grid's estimate of a peak it
+misses does not shrink the tolerance. An interval is halved, up to MAX_LEVELS times, where:
 
 - the estimate exceeds its share of the tolerance (rtol of its own value plus its length's
-  share of a tenth of rtol over the window);
+  share of a tenth of rtol over that scale);
 - the rate rises by more than STEEP_RATIO inside it and it matters (its largest rate times
   its length exceeds that share): a front the estimate cannot see;
 - anything is integrated in it and the mean moves more than MAHALANOBIS_STEP position
@@ -130,10 +137,15 @@ def _hidden_mass(a: Node, m: Node, b: Node) -> np.ndarray:
     rate is screened out: the interval's length times the closed-form rate bound at the
     smallest surface gap it can reach.
 
-    The Mahalanobis distance to the surface changes by at most the Mahalanobis length of the
-    mean's displacement (triangle inequality in that norm; the covariance is taken as the
-    larger of the two nodes' measures of the step, the bound's factor as the larger of the
-    two nodes').
+    The Mahalanobis distance g to the surface is 1-Lipschitz in that norm (a distance to a
+    set): along the straight step of length L (the larger of the two nodes' measures of it)
+    from p to q, a point l from p has g >= max(g_p - l, g_q - (L - l)), whose smallest value
+    is (g_p + g_q - L) / 2, exact for a step straight at the surface. That needs
+    |g_p - g_q| <= L; where the gaps differ by more, the covariance changed across the step
+    (one metric does not describe it) and min(g_p, g_q) - L is taken. The bound's factor is
+    the larger of the two nodes'. Both are checked against the dense integral of the
+    closed-form bound on random drifts, fast crossings, grazing passes and slow drifts over
+    long steps (tests/safety/test_horizon_nc.py).
     """
     mass = np.zeros(a["f"].size)
     for p, q in ((a, m), (m, b)):

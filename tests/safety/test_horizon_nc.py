@@ -219,10 +219,10 @@ def test_the_estimate_covers_the_error_of_an_entry_peak_against_a_dense_rule(cas
     assert result.nc_err[0] <= 1.1e-3 * fine  # and meets the target accuracy
 
 
-def _crossing_case(rng, h_s, miss_m, speed_mps, sigma_m, u):
+def _crossing_case(rng, h_s, miss_m, speed_mps, sigma_m, u, sigma_mps=None):
     """A CW drift passing miss_m from the target at tc with speed_mps across it, the
     interval [tc - u h, tc + (1 - u) h] inside one revolution, a random correlated
-    covariance with position sigmas ~sigma_m."""
+    covariance with position sigmas ~sigma_m (velocity sigmas sigma_mps, or random)."""
     tc = rng.uniform(h_s, CHIEF.period_s - h_s)
     d = rng.normal(size=3)
     d /= np.linalg.norm(d)
@@ -233,7 +233,8 @@ def _crossing_case(rng, h_s, miss_m, speed_mps, sigma_m, u):
     L = rng.normal(size=(6, 6)) * 0.3 + np.eye(6)
     S = L @ L.T
     corr = S / np.sqrt(np.outer(np.diag(S), np.diag(S)))
-    sig = np.r_[sigma_m * 10 ** rng.uniform(-0.5, 0.5, 3), 10 ** rng.uniform(-6, -3, 3)]
+    sig_v = 10 ** rng.uniform(-6, -3, 3) if sigma_mps is None else np.full(3, sigma_mps)
+    sig = np.r_[sigma_m * 10 ** rng.uniform(-0.5, 0.5, 3), sig_v]
     return x0, corr * np.outer(sig, sig), tc - u * h_s, tc + (1 - u) * h_s, tc
 
 
@@ -265,11 +266,12 @@ def test_the_bound_on_entries_hidden_between_screened_nodes_holds_against_dense_
               10 ** rng.uniform(-3, -0.5), rng.uniform()) for _ in range(60)]  # fmt: skip
     cases += [(400.0, 0.0, 3.0, 0.01, u) for u in (0.01, 0.3, 0.5, 0.77)]  # fast crossings
     cases += [(300.0, 1.0, s, 0.02, u) for s in (0.01, 0.3) for u in (0.2, 0.5)]  # grazing
-    # slow drifts over long intervals: the covariance changes across them
-    cases += [(h, 2.0, 0.002, 0.005, 0.5) for h in (200.0, 300.0, 450.0)]
+    cases = [c + (None,) for c in cases]
+    # slow drifts over long intervals: the covariance grows across them many times over
+    cases += [(h, 2.0, 0.002, 0.005, 0.5, 1e-3) for h in (200.0, 300.0, 450.0)]
     informative = 0
-    for h, miss, speed, sigma, u in cases:
-        x0, P0, lo, hi, tc = _crossing_case(rng, h, miss, speed, sigma, u)
+    for h, miss, speed, sigma, u, sigma_mps in cases:
+        x0, P0, lo, hi, tc = _crossing_case(rng, h, miss, speed, sigma, u, sigma_mps)
         result = expected_entries(x0, P0, stm, [lo, hi], 1.0, nc_floor=1e300)
         assert result.n_rate_evals == 3  # accepted from a, m, b
         assert result.nc[0] == 0.0
