@@ -20,11 +20,18 @@ trajectory enters twice in the window; a double entry needs an exit and a return
 the window (the Monte Carlo of ``horizon.py`` counts both and is the check).
 
 Time integration: adaptive Simpson on the caller's grid (its nodes and midpoints, then the
-quarter points of each interval; Lyness's error estimate |S2 - S1| / 15 and correction).
-An interval is halved, up to MAX_LEVELS times, where:
+quarter points of each interval; Lyness's correction (S2 - S1) / 15). The error estimate of
+an interval is |S2 - S1| / (rho - 1), rho the ratio of its parent's S2 - S1 to its and its
+sibling's summed S2 - S1 (Romberg's ratio of successive differences), clipped to [2, 16]:
+Lyness's |S2 - S1| / 15 where the rule converges as h^4, more where the differences shrink
+more slowly (on an entry of the long pass they shrink 3.5x per halving on a 14 s
+interval, where |S2 - S1| / 15 is 3.6x short of the error); rho = 16 on the initial grid. The tolerance's scale is
+each epoch's Nc as estimated at the current level (what is accepted plus the smaller of S1
+and S2 of every interval still refined), so that the coarse grid's estimate of a peak it
+misses does not shrink the tolerance. An interval is halved, up to MAX_LEVELS times, where:
 
 - the estimate exceeds its share of the tolerance (rtol of its own value plus its length's
-  share of a tenth of rtol over the window);
+  share of a tenth of rtol over that scale);
 - the rate rises by more than STEEP_RATIO inside it and it matters (its largest rate times
   its length exceeds that share): a front the estimate cannot see;
 - anything is integrated in it and the mean moves more than MAHALANOBIS_STEP position
@@ -130,16 +137,27 @@ def _hidden_mass(a: Node, m: Node, b: Node) -> np.ndarray:
     rate is screened out: the interval's length times the closed-form rate bound at the
     smallest surface gap it can reach.
 
-    The Mahalanobis distance to the surface changes by at most the Mahalanobis length of the
-    mean's displacement (triangle inequality in that norm; the covariance is taken as the
-    larger of the two nodes' measures of the step, the bound's factor as the larger of the
-    two nodes').
+    The Mahalanobis distance g to the surface is 1-Lipschitz in that norm (a distance to a
+    set): along the straight step of length L (the larger of the two nodes' measures of it)
+    from p to q, a point l from p has g >= max(g_p - l, g_q - (L - l)), whose smallest value
+    is (g_p + g_q - L) / 2, exact for a step straight at the surface. That needs
+    |g_p - g_q| <= L; where the gaps differ by more, the covariance changed across the step
+    (one metric does not describe it) and min(g_p, g_q) - L is taken. The bound's factor is
+    the larger of the two nodes'. Both are checked against the dense integral of the
+    closed-form bound on random drifts, fast crossings, grazing passes and slow drifts over
+    long steps (tests/safety/test_horizon_nc.py).
     """
     mass = np.zeros(a["f"].size)
     for p, q in ((a, m), (m, b)):
         d = q["pos"] - p["pos"]
         move2 = np.maximum(*(np.einsum("mi,mij,mj->m", d, n["a_inv"], d) for n in (p, q)))
-        gap = np.maximum(np.minimum(p["gap"], q["gap"]) - np.sqrt(np.maximum(move2, 0.0)), 0.0)
+        move, g_p, g_q = np.sqrt(np.maximum(move2, 0.0)), p["gap"], q["gap"]
+        # the smallest gap a 1-Lipschitz distance can reach between nodes move apart; where
+        # the nodes' gaps differ by more than move the metric changed across the interval,
+        # and the smaller gap less move is taken
+        lipschitz = np.abs(g_p - g_q) <= move
+        gap = np.where(lipschitz, 0.5 * (g_p + g_q - move), np.minimum(g_p, g_q) - move)
+        gap = np.maximum(gap, 0.0)
         log_c = np.maximum(p["log_c"], q["log_c"])
         mass += (q["tau"] - p["tau"]) * np.exp(np.minimum(log_c - 0.5 * gap**2, 700.0))
     return mass
@@ -219,6 +237,8 @@ def expected_entries(
     estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
     # the share of the absolute tolerance per second: a tenth of rtol spread over the window
     share = lambda ep: (0.1 * rtol * estimate[ep] + nc_floor) / window  # noqa: E731
+    # per interval: its parent's S2 - S1 (NaN on the grid) and its pair of siblings
+    parent_d, pair = np.full(h.size, np.nan), np.arange(h.size)
     for level in range(MAX_LEVELS + 1):
         # intervals that see no rate at a, m, b and where what could hide between them is
         # within their share of the tolerance are accepted (0, that bound as their error)
@@ -228,6 +248,7 @@ def expected_entries(
         drop &= hidden <= share(a["ep"]) * (b["tau"] - a["tau"])
         np.add.at(nc_err, a["ep"][drop], hidden[drop])
         a, m, b = _take(a, ~drop), _take(m, ~drop), _take(b, ~drop)
+        parent_d, pair = parent_d[~drop], pair[~drop]
         if a["ep"].size == 0:
             break
         ni = a["ep"].size
@@ -239,11 +260,15 @@ def expected_entries(
         h = b["tau"] - a["tau"]
         s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
         s2 = h / 12.0 * (a["f"] + 4.0 * q1["f"] + 2.0 * m["f"] + 4.0 * q3["f"] + b["f"])
+        # the tolerance's scale: what is accepted plus this level's estimate of the rest (the
+        # smaller of the two rules: a peak on a node is over-weighted on a coarse interval)
+        estimate = np.maximum(nc + np.bincount(a["ep"], np.minimum(s1, s2), B), nc_floor)
         unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
-        # Lyness 1969: the error of s2 for smooth rates; where all five nodes are screened
-        # out, the bound on what could hide between them
+        # Lyness 1969: the error of s2 for smooth rates, at the convergence ratio observed from
+        # the parent (``_simpson_error``); where all five nodes are screened out, the bound on
+        # what could hide between them
         hidden = np.where(unseen, _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b), 0.0)
-        time_err = np.abs(s2 - s1) / 15.0 + hidden
+        time_err = _simpson_error(s2 - s1, parent_d, pair) + hidden
         # each interval may err by rtol of its own share, plus its share of a tenth of rtol
         # spread over the window: the total stays within 1.1 rtol Nc + nc_floor
         tol = rtol * np.abs(s2) + share(a["ep"]) * h
@@ -253,10 +278,26 @@ def expected_entries(
         # the sphere rule's own error (its two embedded rules' difference), integrated alike
         rule_err = h / 12.0 * (a["e"] + 4.0 * q1["e"] + 2.0 * m["e"] + 4.0 * q3["e"] + b["e"])
         np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
+        parent_d = np.tile((s2 - s1)[split], 2)
+        pair = np.tile(np.arange(np.count_nonzero(split)), 2)
         left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
         a, m, b = (_join(x, y) for x, y in zip(left, right))
-        estimate = np.maximum(estimate, nc + nc_floor)
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
+
+
+def _simpson_error(d: np.ndarray, parent_d: np.ndarray, pair: np.ndarray) -> np.ndarray:
+    """(N,) the error estimate of S2 from d = S2 - S1 of each interval: |d| / (rho - 1), rho
+    the ratio of its parent's S2 - S1 to its siblings' summed S2 - S1 (the two siblings' S1
+    sum to the parent's S2, so rho is the Romberg table's ratio of successive differences),
+    clipped to [2, 16]. Where the rule converges as h^4 (rho = 16) it is Lyness's |d| / 15;
+    where the differences shrink more slowly (the rate not yet smooth on the step) it is
+    the remainder of a geometric series at the observed ratio, which Lyness's understates.
+    Intervals of the initial grid (no parent) take rho = 16."""
+    siblings = np.abs(np.bincount(pair, d)[pair])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.abs(parent_d) / siblings
+    rho = np.where(np.isnan(parent_d) | (siblings == 0.0), 16.0, rho)
+    return np.abs(d) / (np.clip(rho, 2.0, 16.0) - 1.0)
 
 
 def _needs_split(
