@@ -169,7 +169,7 @@ def stream_outputs(
     fp = stream_filtered_pass(path, options, batch_epochs)
     finals = output_paths(Path(out_rrd))
     batches = PassBatches(fp, options, options.quiet)
-    scalars = PassScalars()
+    scalars = PassScalars(batches.n)
     try:
         with atomic_group(list(finals)) as written:
             with OutputWriters(*written[:2]) as writers:

@@ -309,32 +309,48 @@ OPTIONAL_SUMMARY_FIELDS = (
 class PassScalars:
     """A sink that keeps only what the summary, the review aids and the report line need:
     a few values per epoch (``SUMMARY_EPOCH_FIELDS``, the navigation integrity series) and
-    the measurements' gate verdicts."""
+    the measurements' gate verdicts.
 
-    def __init__(self) -> None:
-        self.kept: dict[str, list] = {name: [] for name in SUMMARY_EPOCH_FIELDS}
-        self.navigation: dict[str, list] = {name: [] for name in _NAVIGATION_KEPT}
+    Each column is allocated once for the pass's ``n_epochs`` rows (at the first batch, with
+    the batch's dtype) and every batch is copied into its rows: the pass's columns are held
+    once, and never joined from the batches' parts (which would hold them twice at the end
+    and leave the parts' freed blocks scattered over the heap)."""
+
+    def __init__(self, n_epochs: int) -> None:
+        self.n = n_epochs
+        self.rows = 0
+        self.filled: dict[str, int] = {}  # rows given per column (an optional one: every batch)
+        self.kept: dict[str, np.ndarray] = {}
+        self.navigation: dict[str, np.ndarray] = {}
         self.accepted: list[np.ndarray] = []
 
     def add(self, batch: AnalysisResult) -> None:
         e = batch.epochs
-        for name in SUMMARY_EPOCH_FIELDS:
+        rows = slice(self.rows, self.rows + len(e))
+        for name in (*SUMMARY_EPOCH_FIELDS, *OPTIONAL_SUMMARY_FIELDS):
             values = getattr(e, name)
-            # one shared str object per state name, not one per epoch
-            self.kept[name].append(_shared_strings(values) if name == "state" else values)
-        for name in OPTIONAL_SUMMARY_FIELDS:
-            if getattr(e, name) is not None:
-                self.kept.setdefault(name, []).append(getattr(e, name))
+            if values is not None:
+                # one shared str object per state name, not one per epoch
+                values = _shared_strings(values) if name == "state" else values
+                _column(self.kept, name, self.n, values)[rows] = values
+                self.filled[name] = self.filled.get(name, 0) + len(e)
         for name in _NAVIGATION_KEPT:
-            self.navigation[name].append(getattr(e.navigation, name))
+            values = getattr(e.navigation, name)
+            _column(self.navigation, name, self.n, values)[rows] = values
+        self.rows = rows.stop
         self.accepted.append(batch.measurements.accepted)
 
     def result(self, batches: PassBatches) -> AnalysisResult:
-        """The pass's result; the batches' parts are released column by column as they are
-        joined (the sink is spent), so the pass's columns are held once, not twice."""
-        kept = _joined(self.kept)
-        n = kept["t_s"].size
-        navigation = NavigationSeries(**_joined(self.navigation), event=_absent(n, (), ""))
+        """The pass's result (the columns are handed over: the sink is spent)."""
+        if self.rows != self.n:
+            raise ValueError(f"PassScalars: {self.rows} epochs added of the pass's {self.n}")
+        partial = [name for name, rows in self.filled.items() if rows != self.n]
+        if partial:
+            raise ValueError(f"PassScalars: columns {partial} missing from some batches")
+        kept, self.kept = self.kept, {}
+        navigation_kept, self.navigation = self.navigation, {}
+        n = self.n
+        navigation = NavigationSeries(**navigation_kept, event=_absent(n, (), ""))
         epochs = EpochArrays(
             t_s=kept["t_s"], x=kept["x"], P=_absent(n, (6, 6)), range_m=kept["range_m"],
             pc_max=kept["pc_max"], pc_max_time_s=_absent(n), pc_indicator=_absent(n, (), ""),
@@ -355,9 +371,18 @@ class PassScalars:
         return batches.pass_result(epochs, measurements, PredictedArcs.empty())
 
 
-def _joined(parts: dict[str, list[np.ndarray]]) -> dict[str, np.ndarray]:
-    """Each column's parts joined, the parts dropped from ``parts`` as each column is done."""
-    return {name: np.concatenate(parts.pop(name)) for name in list(parts)}
+def _column(columns: dict[str, np.ndarray], name: str, n: int, values: np.ndarray) -> np.ndarray:
+    """The pass's column ``name`` of ``n`` rows shaped as ``values``' rows (made at its first
+    batch; every batch's values have its dtype, so that nothing is cast on the way in)."""
+    if name not in columns:
+        columns[name] = np.empty((n, *values.shape[1:]), dtype=values.dtype)
+    column = columns[name]
+    if values.dtype != column.dtype or values.shape[1:] != column.shape[1:]:
+        raise ValueError(
+            f"PassScalars: column {name} is {values.dtype} {values.shape[1:]} in this batch, "
+            f"{column.dtype} {column.shape[1:]} in the first"
+        )
+    return column
 
 
 # the navigation series but its per-epoch event names (the summary lists the events themselves)

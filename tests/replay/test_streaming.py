@@ -248,3 +248,70 @@ def test_the_summary_is_computed_once_for_the_recording_and_the_file(sample, tmp
     written = json.loads(summary_path.read_text())
     assert written.pop("outputs").keys() == {"recording", "epoch_table"}
     assert written == json.loads(json.dumps(computed(result)))
+
+
+def _batch_results(sample, batch_epochs: int):
+    """The sample pass's batch results (in order) and the ``PassBatches`` that ran them."""
+    from rvops.replay.batches import Collector
+    from rvops.replay.stream import stream_filtered_pass
+
+    options = AnalysisOptions()
+    fp = stream_filtered_pass(sample, options, batch_epochs)
+    batches = PassBatches(fp, options)
+    results = Collector()
+    try:
+        batches.run([results], batch_epochs)
+    finally:
+        fp.epochs.close()
+        fp.measurements.close()
+    return results, batches
+
+
+def test_the_scalars_kept_are_the_whole_pass_columns_and_give_its_summary(sample):
+    from rvops.replay.batches import OPTIONAL_SUMMARY_FIELDS, SUMMARY_EPOCH_FIELDS, PassScalars
+    from rvops.replay.tables import summary
+
+    results, batches = _batch_results(sample, 500)
+    assert len(results.parts) > 2
+    scalars = PassScalars(batches.n)
+    for part in results.parts:
+        scalars.add(part)
+    kept, whole = scalars.result(batches), results.result(batches)
+    for name in SUMMARY_EPOCH_FIELDS + OPTIONAL_SUMMARY_FIELDS:
+        a, b = getattr(kept.epochs, name), getattr(whole.epochs, name)
+        assert (a is None) == (b is None), name
+        if a is not None:
+            assert a.dtype == b.dtype, name
+            assert np.array_equal(a, b, equal_nan=a.dtype != object), name
+    for name in ("reasons", "nis_window_mean", "covariance_growth", "time_since_accepted_s"):
+        a, b = getattr(kept.epochs.navigation, name), getattr(whole.epochs.navigation, name)
+        assert np.array_equal(a, b, equal_nan=True), name
+    assert np.array_equal(kept.measurements.accepted, whole.measurements.accepted)
+    assert summary(kept) == summary(whole)
+
+
+def test_scalars_of_fewer_epochs_than_the_pass_are_refused(sample):
+    from rvops.replay.batches import PassScalars
+
+    results, batches = _batch_results(sample, 500)
+    scalars = PassScalars(batches.n)
+    for part in results.parts[:-1]:
+        scalars.add(part)
+    with pytest.raises(ValueError, match=r"PassScalars: \d+ epochs added of the pass's \d+"):
+        scalars.result(batches)
+
+
+def test_scalars_with_a_column_missing_from_a_batch_are_refused(sample):
+    from dataclasses import replace
+
+    from rvops.replay.batches import PassScalars
+
+    results, batches = _batch_results(sample, 500)
+    first, *rest = results.parts
+    assert first.epochs.pc_horizon_nc is not None
+    scalars = PassScalars(batches.n)
+    scalars.add(first)
+    for part in rest:
+        scalars.add(replace(part, epochs=replace(part.epochs, pc_horizon_nc=None)))
+    with pytest.raises(ValueError, match=r"columns \['pc_horizon_nc'\] missing"):
+        scalars.result(batches)
