@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rvops.atomic import atomic_group, check_outputs
+from rvops.replay.allocators import release_freed_memory
 from rvops.replay.batches import (
     STREAM_BATCH_EPOCHS,
     Collector,
@@ -251,6 +252,7 @@ def analyze_file(
     analysis: writable, and none of them the input or one of ``other_inputs`` (the --config
     file, the chief's OEM).
     """
+    release_freed_memory()  # before the output libraries load
     path = Path(path)
     out_rrd = out_rrd or path.with_suffix(".rrd")
     check_outputs(output_paths(Path(out_rrd)), [path, *other_inputs])
