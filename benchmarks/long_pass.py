@@ -17,7 +17,7 @@ which a short pass never reaches, instead of what the length costs. The drift ha
 changes: memory held per event is not what this row measures. The verdict is the growth as
 ``rvops analyze`` runs. It imports the output writers' libraries (Rerun, pyarrow) after its
 first batch, so a one-batch pass loads them into that batch's freed working set while a
-longer pass runs its later batches on top of them: a fixed cost (~40 MB measured) that every
+longer pass runs its later batches on top of them: a fixed cost (~50 MB measured) that every
 pass of two or more batches pays. A second row, without a target, shows the growth against
 the short pass with those libraries imported before its batch: the part that grows with the
 length.
