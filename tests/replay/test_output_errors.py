@@ -31,6 +31,7 @@ from tests._support.cli import assert_one_line_error, files_in, run_cli
 OUTPUTS = ["out.epochs.parquet", "out.rrd", "out.summary.json"]
 CLI_TIMEOUT_S = 300
 ENV = os.environ | {"RERUN_ANALYTICS": "off", "MPLBACKEND": "Agg"}
+OUTPUT_SIZE_SPREAD_B = 512  # an output's size from run to run, at most (well within a page)
 
 
 @pytest.fixture(scope="module")
@@ -107,10 +108,11 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, pass_and_cfg, outp
     before = {"out.rrd": [], "out.epochs.parquet": ["out.rrd"]}.get(
         fills_at, ["out.rrd", "out.epochs.parquet"]
     )
-    # one page of slack: the .rrd's size varies by ~100 bytes between runs (rerun batches its
-    # chunks by time), less than a page, and every later output needs more than a page
+    # the outputs before it counted at their smallest (the .rrd's size varies between runs: 183
+    # bytes over 8 runs, its wall-clock log times compress differently), plus one page: they
+    # fit at their largest, and the output to fill, more than a page, does not
     assert output_sizes[fills_at] > 4096
-    size_kib = 4 + sum(pages_kib(output_sizes[name]) for name in before)
+    size_kib = 4 + sum(pages_kib(output_sizes[name] - OUTPUT_SIZE_SPREAD_B) for name in before)
     mount = tmp_path / "small"
     code, err, left = on_tmpfs(
         mount,
