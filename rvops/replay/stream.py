@@ -85,7 +85,7 @@ class _StreamFilter:
             t, x, P = onboard_arrays(pending)
             # the fixes up to the last estimate are read (log-time order); later ones wait
             fixes = [m for m in self.onboard_fixes if m.t_s <= t[-1]]
-            self.onboard_fixes = self.onboard_fixes[len(fixes) :]
+            self.onboard_fixes = [m for m in self.onboard_fixes if m.t_s > t[-1]]
             nis, accepted = onboard_fix_test(t, x, P, fixes, self.options)
             self.epochs.append(
                 t_s=t, x=x, P=P, nis=nis, accepted=accepted, nav_event=np.zeros(t.size, np.int8)
