@@ -44,15 +44,26 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    (``entry_rate_band``).
 4. Split product rule (the rest). Spherical coordinates (theta, psi) about a pole axis: the
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
-   axis (pancakes, big blobs: the sharp factor is then p3 along the pole). theta is split at
+   axis (pancakes: the sharp factor is then p3 along the pole), or, where no axis is sharp
+   (sigma_3 >= BROAD_POLE R), the principal axis nearest the gradient of the conditional
+   mean radial speed (``_kink_pole``: nu's kink then crosses the meridians steeply, far
+   from the pole; where it passes the pole within a small angle, the theta integral jumps
+   across that angle in psi and the trapezoid in psi converges only as ~h^2.5). theta is split at
    the images of the pole Gaussian's mean +-(2, 5) sigma and of the transverse blob's radius
    +-(2, 5) sigma (both caps), around the density's peak on the sphere (the Mahalanobis-
    nearest surface point), at multiples of pi/4 and, per psi node, where the radial
    mean velocity changes sign (nu's kink) +-3 boundary-layer widths; psi at the peak's angle
    +-(1, 2.5, 6) of the patch's angular sigma, or (blob around the pole, broad blobs) a periodic
-   trapezoid rule. Pieces whose density bound is negligible are skipped. Clenshaw-Curtis
-   (7 nodes) on each piece, with the nested 4-node rule as the check: the difference is the
-   error estimate (that of the 4-node rule: pessimistic for the 7-node one).
+   trapezoid rule: PERIODIC_NODES nodes, or for the broad cases the fewest of
+   PERIODIC_LADDER whose nested rules agree to SPLIT_AGREEMENT (the integral is analytic in
+   psi there: the error falls ~100x per doubling from 16 nodes on the diffuse covariances of a
+   lost filter). Pieces whose density bound is negligible are skipped. Clenshaw-Curtis
+   (7 nodes) on each piece, with the nested 4-node rule as the check. The error estimate is
+   the psi rule's difference (the 7-node theta rule on all psi nodes and on every other one)
+   plus the theta rule's (7 against 4 nodes on the coarse psi nodes): kept apart, since the
+   two can cancel. A kink passing within a small angle of the thin-axis pole (sigma_3 <
+   BROAD_POLE R) is a feature of that width in psi that 32 and 64 nodes can miss alike: the
+   estimate can then fall short of the error (2x measured at sigma_3 = 0.07 R).
 
 All four are compiled (numba, ``entry_rate_kernel``, ``entry_rate_patch``, ``entry_rate_band``). The small-HBR limit pi R^2 N3(0) E|...|
 (CARA's ``Ncdot_SmallHBR``) is NOT used: rendezvous has R comparable to sigma.
@@ -89,6 +100,10 @@ HERMITE_ORDERS = (8, 12)
 HERMITE_MARGIN = 5.0  # transverse sigmas between the blob's edge and the chord disc's rim
 HERMITE_AGREEMENT = 1e-7  # relative agreement of the two Gauss-Hermite orders to accept
 POLE_SWITCH = 0.5  # sigma_2 / R above which the pole is the thin axis
+# sigma_3 / R at or above which no axis needs to be the pole: it is then the principal axis
+# nearest the kink gradient b, and the psi trapezoid starts at the fewest of PERIODIC_LADDER
+# (below 0.1 the thin density is not resolved about that pole: 1e-2 relative errors)
+BROAD_POLE = 0.1
 CC_ORDER = 6  # Clenshaw-Curtis intervals per piece (7 nodes), checked by the nested 4-node rule
 BAND_THIN = 0.05  # sqrt(lam_3) / R at or below which the band rule is tried
 BAND_MARGIN = 6.0  # thin-axis sigmas between the band's edge and the pole
@@ -97,6 +112,8 @@ BAND_AGREEMENT = 1e-4  # relative agreement of the band rule's lower rules to ac
 _BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
 _CIRCLE_SAMPLES = 64
 PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
+PERIODIC_LADDER = (16, 32, PERIODIC_NODES)  # broad cases: doubled until the rule agrees
+SPLIT_AGREEMENT = 1e-3  # relative agreement of a broad case's nested rules to stop doubling
 _THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
 _PSI_WIDTHS = (-6.0, -2.5, -1.0, 0.0, 1.0, 2.5, 6.0)
 _PERIODIC_BELOW = 3.0  # blob radius / tangential sigma below which psi is periodic
@@ -417,7 +434,9 @@ def _split_rule(
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(rate, err) of the split product rule in (theta, psi) for every case given."""
     compact = np.sqrt(lam[:, 1]) < POLE_SWITCH * r
+    broad = ~compact & (np.sqrt(lam[:, 2]) >= BROAD_POLE * r)
     perm = np.where(compact[:, None], np.array([0, 1, 2]), np.array([2, 0, 1]))
+    perm = np.where(broad[:, None], _kink_pole(m, mv, Q1), perm)
     lam_p = np.take_along_axis(lam, perm, 1)
     m_p = np.take_along_axis(m, perm, 1)
     mv_p = np.take_along_axis(mv, perm, 1)
@@ -434,10 +453,34 @@ def _split_rule(
     th = _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho, peak, sig_theta)
     ps, periodic = _psi_edges(peak, sig_psi, compact)
     log_z = 0.5 * np.log((2 * np.pi) ** 3 * lam_p.prod(1))
-    hi, lo = kernel.split_rate(
-        lam_p, m_p, mv_p, Q1_p, Q2_p, r, log_z, gap2, th, ps, periodic, *_CC, PERIODIC_NODES
-    )
-    return hi, np.abs(hi - lo)
+    args = (lam_p, m_p, mv_p, Q1_p, Q2_p, r, log_z, gap2, th, ps, periodic)
+    hi, err = np.zeros(r.size), np.zeros(r.size)
+    # broad cases: the trapezoid in psi converges geometrically once the kink keeps clear of
+    # the pole, so it is doubled only until the nested rules agree; the rest take the most
+    pending = np.nonzero(broad)[0]
+    for n_psi in PERIODIC_LADDER:
+        if n_psi == PERIODIC_LADDER[-1]:
+            pending = np.union1d(pending, np.nonzero(~broad)[0])
+        if pending.size == 0:
+            continue
+        h, mid, lo = kernel.split_rate(*(a[pending] for a in args), *_CC, n_psi).T
+        # psi's and theta's own differences, apart: together they can cancel where the psi
+        # rule converges slowly (a kink passing near the pole)
+        hi[pending], err[pending] = h, np.abs(h - mid) + np.abs(mid - lo)
+        pending = pending[err[pending] > SPLIT_AGREEMENT * hi[pending] + 1e-300]
+    return hi, err
+
+
+def _kink_pole(m: np.ndarray, mv: np.ndarray, Q1: np.ndarray) -> np.ndarray:
+    """(N, 3) the axis permutation whose pole is the principal axis nearest the gradient b =
+    mv - Q1 m of the conditional mean radial speed u.b + R u^T Q1 u: nu's kink (where it
+    vanishes) then runs near the equator and crosses every meridian steeply (at least
+    asin(1 / sqrt 3) from the pole where the linear term rules). Where it passes near the
+    pole, the theta integral changes on that distance's scale in psi and the trapezoid in
+    psi converges only algebraically (~h^2.5)."""
+    b = mv - np.einsum("nij,nj->ni", Q1, m)
+    axis = np.argmax(np.abs(b), axis=1)
+    return np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])[axis]
 
 
 def _circle_edges(lam_p: np.ndarray, m_p: np.ndarray, r: np.ndarray) -> np.ndarray:

@@ -396,7 +396,7 @@ def _split(
     lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     r: np.ndarray, log_z: np.ndarray, gap2: np.ndarray, th_edges: np.ndarray,
     ps_edges: np.ndarray, periodic: np.ndarray, x: np.ndarray, w_hi: np.ndarray,
-    w_lo: np.ndarray, n_periodic: int, hi: np.ndarray, lo: np.ndarray,
+    w_lo: np.ndarray, n_periodic: int, out: np.ndarray,
 ) -> None:  # fmt: skip
     edges = np.empty(MAX_EDGES)
     n_th = th_edges.shape[1]
@@ -410,6 +410,7 @@ def _split(
             cth[k] = math.cos(th[k])
             sth[k] = math.sin(th[k])
         acc_hi = 0.0
+        acc_mid = 0.0  # the fine theta rule on the coarse psi rule's nodes
         acc_lo = 0.0
         if periodic[c]:  # trapezoid on n_periodic nodes, nested with every other one
             step = 2.0 * math.pi / n_periodic
@@ -418,6 +419,7 @@ def _split(
                                              sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
                 acc_hi += step * f_hi
                 if k % 2 == 0:
+                    acc_mid += 2.0 * step * f_hi
                     acc_lo += 2.0 * step * f_lo
         else:
             last_p, last_hi, last_lo = -1e300, 0.0, 0.0  # shared end node of adjacent pieces
@@ -435,10 +437,12 @@ def _split(
                         f_hi, f_lo = _theta_integral(R, psi, lam, m, mv, Q1, Q2, log_z, th, cth,
                                                      sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
                     acc_hi += width * w_hi[k] * f_hi
+                    acc_mid += width * w_lo[k] * f_hi
                     acc_lo += width * w_lo[k] * f_lo
                 last_p, last_hi, last_lo = a + width, f_hi, f_lo
-        hi[c] = acc_hi
-        lo[c] = acc_lo
+        out[c, 0] = acc_hi
+        out[c, 1] = acc_mid
+        out[c, 2] = acc_lo
 
 
 def split_rate(
@@ -446,12 +450,14 @@ def split_rate(
     r: np.ndarray, log_z: np.ndarray, gap2: np.ndarray, th_edges: np.ndarray,
     ps_edges: np.ndarray, periodic: np.ndarray, x: np.ndarray, w_hi: np.ndarray,
     w_lo: np.ndarray, n_periodic: int,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """(hi, lo) split product-rule rates (N,): the nested rule (x, w_hi, w_lo) on [0, 1] for
-    every theta piece and psi piece, or n_periodic trapezoid nodes in psi."""
-    hi, lo = np.empty(r.size), np.empty(r.size)
+) -> np.ndarray:  # fmt: skip
+    """(N, 3) split product-rule rates: the nested rule (x, w_hi, w_lo) on [0, 1] for every
+    theta piece and psi piece, or n_periodic trapezoid nodes in psi (nested with every other
+    one); columns: the fine rule in both, the fine theta rule on the coarse psi rule, the
+    coarse rule in both."""
+    out = np.empty((r.size, 3))
     c = contiguous
     periodic = contiguous(periodic, bool)
     _split(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(log_z), c(gap2), c(th_edges), c(ps_edges),
-           periodic, c(x), c(w_hi), c(w_lo), int(n_periodic), hi, lo)  # fmt: skip
-    return hi, lo
+           periodic, c(x), c(w_hi), c(w_lo), int(n_periodic), out)  # fmt: skip
+    return out
