@@ -114,3 +114,22 @@ def test_broad_rule_agrees_with_the_fine_thin_pole_rule(monkeypatch):
         fine, fine_err = _thin_pole_fine(monkeypatch, mean, cov)
         assert abs(rate - fine) <= err
         assert abs(fine - _reference(mean, cov)) <= 1e-5 * fine
+
+
+def test_horizon_nc_on_a_diffuse_state_matches_the_fine_rule(monkeypatch):
+    # Hall's Nc over a tenth of a revolution of HCW drift from a lost filter's state, against
+    # the same integrand on the thin-axis pole with 1024 psi nodes and rtol 1e-5: within the
+    # estimate the pass reports
+    from rvops.dynamics.cw import cw_stm
+    from rvops.safety.horizon_nc import expected_entries, shared_stm
+
+    mean, cov = _lost_nav_case(np.random.default_rng(21), (150.0, 3.0, 1.5))
+    stm = shared_stm(lambda tau: cw_stm(1e-3, tau))
+    tau = np.linspace(0.0, 0.2 * np.pi / 1e-3, 5)
+    nc = expected_entries(mean[None], cov[None], stm, tau, RADIUS_M)
+    with monkeypatch.context() as m:
+        m.setattr(er, "BROAD_POLE", np.inf)
+        m.setattr(er, "PERIODIC_LADDER", (1024,))
+        ref = expected_entries(mean[None], cov[None], stm, tau, RADIUS_M, rtol=1e-5)
+    assert nc.nc[0] > 0
+    assert abs(nc.nc[0] - ref.nc[0]) <= nc.nc_err[0]
