@@ -55,7 +55,7 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    mean velocity changes sign (nu's kink) +-3 boundary-layer widths; psi at the peak's angle
    +-(1, 2.5, 6) of the patch's angular sigma, or (blob around the pole, broad blobs) a periodic
    trapezoid rule: PERIODIC_NODES nodes, or for the broad cases the fewest of
-   PERIODIC_LADDER whose nested rules agree to SPLIT_AGREEMENT (the integral is analytic in
+   PERIODIC_LADDER whose nested psi rules agree to SPLIT_AGREEMENT (the integral is analytic in
    psi there: the error falls ~100x per doubling from 16 nodes on the diffuse covariances of a
    lost filter). Pieces whose density bound is negligible are skipped. Clenshaw-Curtis
    (7 nodes) on each piece, with the nested 4-node rule as the check. The error estimate is
@@ -113,7 +113,7 @@ _BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
 _CIRCLE_SAMPLES = 64
 PERIODIC_NODES = 64  # psi trapezoid nodes (checked by every other one)
 PERIODIC_LADDER = (16, 32, PERIODIC_NODES)  # broad cases: doubled until the rule agrees
-SPLIT_AGREEMENT = 1e-3  # relative agreement of a broad case's nested rules to stop doubling
+SPLIT_AGREEMENT = 1e-3  # relative agreement of a broad case's psi rules to stop doubling
 _THETA_SIGMAS = (-5.0, -2.0, 0.0, 2.0, 5.0)
 _PSI_WIDTHS = (-6.0, -2.5, -1.0, 0.0, 1.0, 2.5, 6.0)
 _PERIODIC_BELOW = 3.0  # blob radius / tangential sigma below which psi is periodic
@@ -467,7 +467,8 @@ def _split_rule(
         # psi's and theta's own differences, apart: together they can cancel where the psi
         # rule converges slowly (a kink passing near the pole)
         hi[pending], err[pending] = h, np.abs(h - mid) + np.abs(mid - lo)
-        pending = pending[err[pending] > SPLIT_AGREEMENT * hi[pending] + 1e-300]
+        # more psi nodes only where the psi rule's own difference is what does not agree
+        pending = pending[np.abs(h - mid) > SPLIT_AGREEMENT * h + 1e-300]
     return hi, err
 
 
