@@ -453,7 +453,6 @@ def _split_rule(
     th = _theta_edges(lam_p, m_p, r, compact, rho0, sig_rho, peak, sig_theta)
     ps, periodic = _psi_edges(peak, sig_psi, compact)
     log_z = 0.5 * np.log((2 * np.pi) ** 3 * lam_p.prod(1))
-    args = (lam_p, m_p, mv_p, Q1_p, Q2_p, r, log_z, gap2, th, ps, periodic)
     hi, err = np.zeros(r.size), np.zeros(r.size)
     # broad cases: the trapezoid in psi converges geometrically once the kink keeps clear of
     # the pole, so it is doubled only until the nested rules agree; the rest take the most
@@ -463,7 +462,11 @@ def _split_rule(
             pending = np.union1d(pending, np.nonzero(~broad)[0])
         if pending.size == 0:
             continue
-        h, mid, lo = kernel.split_rate(*(a[pending] for a in args), *_CC, n_psi).T
+        i = pending
+        h, mid, lo = kernel.split_rate(
+            lam_p[i], m_p[i], mv_p[i], Q1_p[i], Q2_p[i], r[i], log_z[i], gap2[i], th[i], ps[i],
+            periodic[i], *_CC, n_psi,
+        ).T  # fmt: skip
         # psi's and theta's own differences, apart: together they can cancel where the psi
         # rule converges slowly (a kink passing near the pole)
         hi[pending], err[pending] = h, np.abs(h - mid) + np.abs(mid - lo)
