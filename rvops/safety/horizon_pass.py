@@ -28,7 +28,7 @@ from rvops.safety.horizon_nc import HorizonNc, Stm, expected_entries, shared_stm
 # hide test sends the intervals that could hold a crossing down; those that cannot are
 # accepted at level 0 from their three nodes, so a coarser grid costs a hold epoch less)
 GRID_PER_REV = 16
-EPOCHS_PER_CALL = 256  # epochs integrated together (bounds the refinement's memory)
+EPOCHS_PER_CALL = 64  # epochs integrated together (bounds the refinement's memory)
 NC_ERR_LIMIT = 0.1  # relative error estimate of the horizon Pc above which the outputs say so
 
 

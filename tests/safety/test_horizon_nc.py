@@ -128,6 +128,26 @@ def test_the_pass_stage_reports_its_progress_epoch_by_epoch():
     assert r.nc.shape == (n,)
 
 
+def test_an_epochs_nc_does_not_depend_on_the_epochs_integrated_with_it():
+    # the pass stage integrates EPOCHS_PER_CALL epochs together (a memory bound): each epoch's
+    # refinement must be its own, so the grouping cannot change a bit of the outputs
+    hop = radial_hop_dv(-13.0, N_RAD_S)
+    x = np.array([[0.0, 15.0, 0.0, hop, 0.0, 0.0], [0.0, 500.0, 0.0, 0.0, 0.0, 0.0],
+                  [0.0, 15.0, 0.0, 0.9 * hop, 0.0, 0.0]])  # fmt: skip
+    P = np.stack([np.diag([0.3] * 3 + [1e-4] * 3) ** 2, np.diag([0.1] * 3 + [1e-5] * 3) ** 2,
+                  np.diag([0.05] * 3 + [2e-5] * 3) ** 2])  # fmt: skip
+    stm = shared_stm(lambda t: cw_stm(N_RAD_S, t))
+    tau = np.linspace(0.0, CHIEF.period_s, 17)
+    together = expected_entries(x, P, stm, tau, 2.0)
+    alone = [expected_entries(x[i : i + 1], P[i : i + 1], stm, tau, 2.0) for i in range(3)]
+    assert together.nc[0] > 1e-3  # a crossing...
+    assert together.nc[1] < 1e-6  # ...next to a far hold
+    for name in ("nc", "nc_err", "p_inside_start", "peak_rate_per_s"):
+        assert np.array_equal(
+            getattr(together, name), np.concatenate([getattr(a, name) for a in alone])
+        )
+
+
 def test_the_flag_reads_the_error_relative_to_the_horizon_pc_above_the_floor():
     from rvops.safety.horizon_pass import NC_ERR_LIMIT, nc_err_relative, nc_err_too_large
 

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.special import beta, betainc, erfc, ndtr
 
 # Cases evaluated together in pc_sphere (memory: ~PC_CHUNK * 9000 nodes * ~20 temporaries).
-PC_CHUNK = 64
+PC_CHUNK = 16
 # End-point clustering powers: 1 = none (clip ends, the mode), 2 = disc edge and outer switch
 # (sqrt(x - a) behaviour becomes analytic), 4 = inner switch (boundary layer of D; even, so a
 # switch merged with a disc edge keeps the sqrt analytic).
