@@ -20,6 +20,7 @@ BOX_MAXPTS = 300_000
 # accuracy, at 1/7 of the cost), and cases per vectorised chunk.
 BOX_NODES = 24
 BOX_CHUNK = 512
+_BOX_GL = np.polynomial.legendre.leggauss(BOX_NODES)
 
 
 def pc_box(mean: ArrayLike, cov: ArrayLike, half_extents_m: ArrayLike) -> np.ndarray:
@@ -78,7 +79,7 @@ def _box_genz(mean: np.ndarray, cov: np.ndarray, a: np.ndarray) -> np.ndarray:
         return _box_scipy(mean, cov, a)
     if np.any(np.diagonal(L, axis1=-2, axis2=-1) <= 0.0):
         return _box_scipy(mean, cov, a)
-    x, wq = np.polynomial.legendre.leggauss(BOX_NODES)
+    x, wq = _BOX_GL
     w = 0.5 * (x + 1.0)
     wq = 0.5 * wq
     # level 1: scalar interval per case

@@ -35,9 +35,11 @@ def nearest_in_ball(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> tuple[np.n
     Newton on G(u) = log|x|^2 - 2 log r in u = log t (smooth, slope -> -2 for large u).
     """
     m2 = m * m
-    outside = np.sum(m2, axis=-1) > r * r
+    m2_lam = m2 * lam  # loop invariant: (m2 lam) t q^3 is the product's left-to-right order
+    norm2 = np.sum(m2, axis=-1)
+    outside = norm2 > r * r
     lam_ref = np.maximum(np.max(lam, axis=-1), 1e-300)
-    ratio = np.sqrt(np.sum(m2, axis=-1)) / np.maximum(r, 1e-300)
+    ratio = np.sqrt(norm2) / np.maximum(r, 1e-300)
     u = np.log(np.maximum(ratio - 1.0, 1e-12) / lam_ref)
     log_r2 = 2.0 * np.log(np.maximum(r, 1e-300))
     with np.errstate(all="ignore"):
@@ -45,9 +47,10 @@ def nearest_in_ball(m: np.ndarray, lam: np.ndarray, r: np.ndarray) -> tuple[np.n
             t = np.exp(u)[..., None]
             q = 1.0 / (1.0 + t * lam)
             s0 = np.maximum(np.sum(m2 * q * q, axis=-1), 1e-300)
-            slope = np.minimum(-2.0 * np.sum(m2 * lam * t * q**3, axis=-1) / s0, -1e-300)
-            step = np.where(outside, np.nan_to_num((np.log(s0) - log_r2) / slope), 0.0)
-            u = np.clip(u - np.clip(step, -5.0, 5.0), -700.0, 700.0)
+            slope = np.minimum(-2.0 * np.sum(m2_lam * t * q**3, axis=-1) / s0, -1e-300)
+            step = (np.log(s0) - log_r2) / slope  # NaN (inf / inf): no step; +-inf: +-5 below
+            step = np.where(outside & ~np.isnan(step), step, 0.0)
+            u = np.minimum(np.maximum(u - np.minimum(np.maximum(step, -5.0), 5.0), -700.0), 700.0)
             # Converged everywhere (quadratic convergence: the next step would be ~1e-24).
             if not np.any(np.abs(step) > _SECULAR_CONVERGED):
                 break
@@ -91,11 +94,10 @@ def fast_exits(
     """
     upper = chi2_3_sf(mahalanobis_gap_squared(m, lam, r))
     sigma_max = np.sqrt(np.max(lam, axis=-1))
+    clearance = r - np.linalg.norm(m, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth = (r - np.linalg.norm(m, axis=-1)) / sigma_max
-    depth = np.where(
-        sigma_max > 0, depth, np.where(r - np.linalg.norm(m, axis=-1) > 0, np.inf, 0.0)
-    )
+        depth = clearance / sigma_max
+    depth = np.where(sigma_max > 0, depth, np.where(clearance > 0, np.inf, 0.0))
     outside_mass = np.where(depth > 0, chi2_3_sf(np.where(depth > 0, depth, 0.0) ** 2), 1.0)
     certain = outside_mass < CERTAIN_BOUND
     return upper < NEGLIGIBLE_BOUND, certain, 1.0 - 0.5 * outside_mass
