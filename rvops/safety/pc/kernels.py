@@ -206,35 +206,39 @@ def _polar(
     cut_sigmas: np.ndarray, g: np.ndarray, wg: np.ndarray, out: np.ndarray,
 ) -> None:  # fmt: skip
     half_pi = 0.5 * math.pi
+    # work arrays sized for the largest case, allocated once
+    edges = np.empty(cut_sigmas.size + max(pieces.max(), 1) + 1)
+    n_max = orders.max() // 4 + 1
+    quad, lx, ly, wt = np.empty(n_max), np.empty(n_max), np.empty(n_max), np.empty(n_max)
     for c in range(r.size):
         order, n_pieces, rc = orders[c], pieces[c], r[c]
         s1, s2, s3 = np.sqrt(lam[c, 2]), np.sqrt(lam[c, 1]), np.sqrt(lam[c, 0])
         l1, l2, m1, m2, m3 = lam[c, 2], lam[c, 1], m[c, 2], m[c, 1], abs(m[c, 0])
         # phi edges: 0, the cuts where D switches on, the uniform cuts, pi/2 (sorted)
-        edges = np.empty(cut_sigmas.size + n_pieces + 1)
+        n_edges = cut_sigmas.size + n_pieces + 1
         edges[0] = 0.0
         for q in range(cut_sigmas.size):
             edges[1 + q] = np.arcsin(min(max((m3 + s3 * cut_sigmas[q]) / rc, 0.0), 1.0))
         for j in range(1, n_pieces):
             edges[cut_sigmas.size + j] = half_pi * j / n_pieces
-        edges[-1] = half_pi
-        _sort_in_place(edges, 1, edges.size - 1)
+        edges[n_edges - 1] = half_pi
+        _sort_in_place(edges, 1, n_edges - 1)
         # angular terms of the plane exponent rho^2 q(t) + rho l(t) + c0 on one quadrant: the
         # nodes theta, -theta, pi - theta, pi + theta share q, and l = +-x +-y there (x = ct
         # m1 / l1, y = st m2 / l2), so their four terms are exp(rho^2 q + c0 + rho (|x| + |y|))
         # (1 + exp(-2 rho |x|)) (1 + exp(-2 rho |y|)) (orders are multiples of 4; theta = 0
         # and pi / 2 stand for two nodes each: weight 1/2)
         nq = order // 4
-        quad, lx, ly, wt = np.empty(nq + 1), np.empty(nq + 1), np.empty(nq + 1), np.ones(nq + 1)
         for t in range(nq + 1):
             theta = 2.0 * math.pi * t / order
             ct, st = math.cos(theta), math.sin(theta)
             quad[t] = -0.5 * (ct * ct / l1 + st * st / l2)
             lx[t], ly[t] = abs(ct * (m1 / l1)), abs(st * (m2 / l2))
+            wt[t] = 1.0
         wt[0] = wt[nq] = 0.5
         c0 = -0.5 * (m1 * m1 / l1 + m2 * m2 / l2)
         total = 0.0
-        for q in range(edges.size - 1):
+        for q in range(n_edges - 1):
             length = edges[q + 1] - edges[q]
             if not length > 0.0:
                 continue
@@ -297,6 +301,7 @@ def _axis_cells(
     hi = max(min(R, mu + window * sigma), lo)
     e0, z0 = lo, (lo - mu) / sigma
     q0 = _tail_at(z0)
+    zl, ql = z0, q0  # the window's end tails serve the outside masses too
     for k in range(n):
         e1 = hi if k == n - 1 else lo + (hi - lo) * (k + 1) / n
         z1 = (e1 - mu) / sigma
@@ -304,10 +309,12 @@ def _axis_cells(
         mass[k] = _mass_between(z0, z1, q0, q1)
         low[k] = 0.0 if (e0 <= 0.0 <= e1) else min(abs(e0), abs(e1))
         e0, z0, q0 = e1, z1, q1
+    zh = (hi - mu) / sigma
+    qh = q0 if zh == z0 else _tail_at(zh)
     za, zb = (-R - mu) / sigma, (R - mu) / sigma
-    zl, zh = (lo - mu) / sigma, (hi - mu) / sigma
-    left = _mass_between(za, zl, _tail_at(za), _tail_at(zl))
-    return left + _mass_between(zh, zb, _tail_at(zh), _tail_at(zb))
+    qa = ql if za == zl else _tail_at(za)  # the window ends at -R: the same tail
+    qb = qh if zb == zh else _tail_at(zb)
+    return _mass_between(za, zl, qa, ql) + _mass_between(zh, zb, qh, qb)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -316,6 +323,7 @@ def _cell_sum(
     out: np.ndarray,
 ) -> None:  # fmt: skip
     mass0, low0, mass1, low1 = np.empty(cells), np.empty(cells), np.empty(cells), np.empty(cells)
+    low1_sq = np.empty(cells)
     # D is increasing in h: D(h) <= D at the next of CELL_D_LEVELS levels of h^2 above it,
     # each computed once per case, when first needed (-1: not yet)
     d_at = np.empty(CELL_D_LEVELS + 1)
@@ -326,23 +334,29 @@ def _cell_sum(
             continue
         total = _axis_cells(m[c, 0], s[c, 0], R, window, mass0, low0)
         total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
+        for j in range(cells):
+            low1_sq[j] = low1[j] * low1[j]
         for t in range(CELL_D_LEVELS + 1):
             d_at[t] = -1.0
-        step = R * R / CELL_D_LEVELS
+        R2, light, m2, s2 = R * R, slack[c], m[c, 2], s[c, 2]
+        step = R2 / CELL_D_LEVELS
         for k in range(cells):
-            if not mass0[k] > 0.0:
+            mk = mass0[k]
+            if not mk > 0.0:
                 continue
+            row_h2 = R2 - low0[k] * low0[k]
             row = 0.0
             for j in range(cells):
-                h2 = R * R - low0[k] * low0[k] - low1[j] * low1[j]
-                if not (h2 > 0.0 and mass1[j] > 0.0):
+                h2 = row_h2 - low1_sq[j]
+                mj = mass1[j]
+                if not (h2 > 0.0 and mj > 0.0):
                     continue
-                if mass0[k] * mass1[j] <= slack[c]:
-                    row += mass1[j]
+                if mk * mj <= light:
+                    row += mj
                     continue
                 t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS)
                 if d_at[t] < 0.0:
-                    d_at[t] = interval_mass_at(m[c, 2], s[c, 2], math.sqrt(t * step))
-                row += mass1[j] * d_at[t]
-            total += mass0[k] * row
+                    d_at[t] = interval_mass_at(m2, s2, math.sqrt(t * step))
+                row += mj * d_at[t]
+            total += mk * row
         out[c] = total
