@@ -310,16 +310,17 @@ def _slab(center: float, sigma: float, R: float) -> float:
 
 @helper
 def _conjugate(mi: float, mj: float, Cii: float, Cij: float, Cjj: float, a0: float, a1: float,
-               a2: float, a_ll: float, det: float, vl: float, R: float) -> float:  # fmt: skip
+               a2: float, a_ll: float, det: float, vl: float, R: float,
+               slab_i: float) -> float:  # fmt: skip
     """pc_bounds._conjugate_slab_product for the axis order (i, j, l): the entries of m, C,
-    column l of adj(C) (a0, a1, a2; a_ll its diagonal entry) and v = adj(C) m it reads."""
+    column l of adj(C) (a0, a1, a2; a_ll its diagonal entry) and v = adj(C) m it reads;
+    ``slab_i`` = _slab(mi, sqrt(Cii), R), the axis-i slab the caller already has."""
     r = Cij / Cii
     n2 = math.sqrt(1.0 + r * r)
     s2 = math.sqrt(_clip0(Cjj - Cij * r)) / n2
     n3 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     s3 = math.sqrt(_clip0(det * a_ll)) / n3
-    prod = (_slab(mi, math.sqrt(Cii), R) * _slab((mj - r * mi) / n2, s2, R)
-            * _slab(vl / n3, s3, R))  # fmt: skip
+    prod = slab_i * _slab((mj - r * mi) / n2, s2, R) * _slab(vl / n3, s3, R)
     return prod if abs(prod) <= _MAX_FLOAT else 1.0
 
 
@@ -346,8 +347,9 @@ def _cascade(
             continue
         # pc_bounds.pc_upper_bound
         bound = fisher / infl
-        bound = _nan_min(bound, _slab(m0, math.sqrt(a), R))
-        bound = _nan_min(bound, _slab(m1, math.sqrt(d), R))
+        slab0, slab1 = _slab(m0, math.sqrt(a), R), _slab(m1, math.sqrt(d), R)
+        bound = _nan_min(bound, slab0)
+        bound = _nan_min(bound, slab1)
         bound = _nan_min(bound, _slab(m2, math.sqrt(f), R))
         rho = math.sqrt(rho2)
         bound = _nan_min(bound, _slab(rho, math.sqrt(quad) / rho, R) if rho > 0.0 else 1.0)
@@ -358,7 +360,7 @@ def _cascade(
         density = density * math.exp(-0.5 * mm * mm)
         bound = _nan_min(bound, density if det > 0.0 else 1.0)
         # axis orders (0, 2, 1) and (1, 0, 2)
-        bound = _nan_min(bound, _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R))
-        bound = _nan_min(bound, _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R))
+        bound = _nan_min(bound, _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R, slab0))
+        bound = _nan_min(bound, _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R, slab1))
         bound = bound * infl + 1e-300
         out[n] = bound if bound != bound else min(max(bound, 0.0), 1.0)
