@@ -337,7 +337,7 @@ def grid_max_pc(
     while True:
         keep = bound > np.maximum(best_pc * (1.0 + GRID_CHECK_RTOL), floor)[:, None]
         keep &= (best_pc < stop)[:, None]
-        bound = np.where(keep, bound, 0.0)
+        np.copyto(bound, 0.0, where=~keep)
         live = np.nonzero(keep.any(1))[0]
         if live.size == 0:
             exact = np.minimum(best_pc * (1.0 + GRID_CHECK_RTOL), 1.0)
@@ -360,8 +360,9 @@ def _evaluate_highest(
     """One round of ``grid_max_pc``: pc_sphere at the ``kk`` highest bounds of every live
     epoch (one batched call); those bounds are zeroed and the running maxima ``best_pc`` /
     ``best_idx`` raised, in place. Returns the number of evaluations."""
-    top = np.argpartition(-bound[live], kk - 1, axis=1)[:, :kk]  # (L, kk)
-    top_b = np.take_along_axis(bound[live], top, 1)
+    live_bound = bound[live]
+    top = np.argpartition(-live_bound, kk - 1, axis=1)[:, :kk]  # (L, kk)
+    top_b = np.take_along_axis(live_bound, top, 1)
     sel_mask = top_b.ravel() > 0
     bi = np.repeat(live, kk)[sel_mask]
     gi = top.ravel()[sel_mask]
