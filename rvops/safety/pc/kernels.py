@@ -324,9 +324,14 @@ def _cell_sum(
 ) -> None:  # fmt: skip
     mass0, low0, mass1, low1 = np.empty(cells), np.empty(cells), np.empty(cells), np.empty(cells)
     low1_sq = np.empty(cells)
+    # per cell: 0 adds nothing (outside the disc or massless), 1 its mass (light: D <= 1),
+    # 2 its mass times D at level[cell]; deciding first and summing after keeps the sum's
+    # loop free of unpredictable branches (adding 0.0 to a sum >= 0 leaves it unchanged)
+    kind, level = np.empty(cells * cells, np.int64), np.empty(cells * cells, np.int64)
     # D is increasing in h: D(h) <= D at the next of CELL_D_LEVELS levels of h^2 above it,
-    # each computed once per case, when first needed (-1: not yet)
+    # each computed once per case if a cell needs it (d_at[0]: the light cells' placeholder)
     d_at = np.empty(CELL_D_LEVELS + 1)
+    need = np.empty(CELL_D_LEVELS + 1, np.bool_)
     for c in range(r.size):
         R = r[c]
         if not (s[c, 0] > 0.0 and s[c, 1] > 0.0 and R > 0.0):
@@ -336,27 +341,33 @@ def _cell_sum(
         total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
         for j in range(cells):
             low1_sq[j] = low1[j] * low1[j]
-        for t in range(CELL_D_LEVELS + 1):
-            d_at[t] = -1.0
+        need[:] = False
         R2, light, m2, s2 = R * R, slack[c], m[c, 2], s[c, 2]
         step = R2 / CELL_D_LEVELS
         for k in range(cells):
             mk = mass0[k]
-            if not mk > 0.0:
-                continue
             row_h2 = R2 - low0[k] * low0[k]
-            row = 0.0
             for j in range(cells):
                 h2 = row_h2 - low1_sq[j]
                 mj = mass1[j]
-                if not (h2 > 0.0 and mj > 0.0):
-                    continue
-                if mk * mj <= light:
-                    row += mj
-                    continue
-                t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS)
-                if d_at[t] < 0.0:
-                    d_at[t] = interval_mass_at(m2, s2, math.sqrt(t * step))
-                row += mj * d_at[t]
+                valid = h2 > 0.0 and mj > 0.0
+                heavy = valid and not (mk * mj <= light)
+                t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS) if heavy else 0
+                kind[k * cells + j] = 2 if heavy else (1 if valid else 0)
+                level[k * cells + j] = t
+                need[t] = True
+        d_at[0] = 0.0
+        for t in range(1, CELL_D_LEVELS + 1):
+            if need[t]:
+                d_at[t] = interval_mass_at(m2, s2, math.sqrt(t * step))
+        for k in range(cells):
+            mk = mass0[k]
+            if not mk > 0.0:
+                continue
+            row = 0.0
+            for j in range(cells):
+                q = kind[k * cells + j]
+                mj = mass1[j]
+                row += mj * d_at[level[k * cells + j]] if q == 2 else (mj if q == 1 else 0.0)
             total += mk * row
         out[c] = total
