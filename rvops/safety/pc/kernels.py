@@ -206,16 +206,13 @@ def _polar(
     cut_sigmas: np.ndarray, g: np.ndarray, wg: np.ndarray, out: np.ndarray,
 ) -> None:  # fmt: skip
     half_pi = 0.5 * math.pi
-    # work arrays sized for the largest case, allocated once
-    edges = np.empty(cut_sigmas.size + max(pieces.max(), 1) + 1)
-    n_max = orders.max() // 4 + 1
-    quad, lx, ly, wt = np.empty(n_max), np.empty(n_max), np.empty(n_max), np.empty(n_max)
     for c in range(r.size):
         order, n_pieces, rc = orders[c], pieces[c], r[c]
         s1, s2, s3 = np.sqrt(lam[c, 2]), np.sqrt(lam[c, 1]), np.sqrt(lam[c, 0])
         l1, l2, m1, m2, m3 = lam[c, 2], lam[c, 1], m[c, 2], m[c, 1], abs(m[c, 0])
         # phi edges: 0, the cuts where D switches on, the uniform cuts, pi/2 (sorted)
         n_edges = cut_sigmas.size + n_pieces + 1
+        edges = np.empty(n_edges)
         edges[0] = 0.0
         for q in range(cut_sigmas.size):
             edges[1 + q] = np.arcsin(min(max((m3 + s3 * cut_sigmas[q]) / rc, 0.0), 1.0))
@@ -229,12 +226,12 @@ def _polar(
         # (1 + exp(-2 rho |x|)) (1 + exp(-2 rho |y|)) (orders are multiples of 4; theta = 0
         # and pi / 2 stand for two nodes each: weight 1/2)
         nq = order // 4
+        quad, lx, ly, wt = np.empty(nq + 1), np.empty(nq + 1), np.empty(nq + 1), np.ones(nq + 1)
         for t in range(nq + 1):
             theta = 2.0 * math.pi * t / order
             ct, st = math.cos(theta), math.sin(theta)
             quad[t] = -0.5 * (ct * ct / l1 + st * st / l2)
             lx[t], ly[t] = abs(ct * (m1 / l1)), abs(st * (m2 / l2))
-            wt[t] = 1.0
         wt[0] = wt[nq] = 0.5
         c0 = -0.5 * (m1 * m1 / l1 + m2 * m2 / l2)
         total = 0.0
@@ -324,14 +321,13 @@ def _cell_sum(
 ) -> None:  # fmt: skip
     mass0, low0, mass1, low1 = np.empty(cells), np.empty(cells), np.empty(cells), np.empty(cells)
     low1_sq = np.empty(cells)
-    # per cell: 0 adds nothing (outside the disc or massless), 1 its mass (light: D <= 1),
-    # 2 its mass times D at level[cell]; deciding first and summing after keeps the sum's
-    # loop free of unpredictable branches (adding 0.0 to a sum >= 0 leaves it unchanged)
-    kind, level = np.empty(cells * cells, np.int64), np.empty(cells * cells, np.int64)
+    # per cell the slot of d_at its mass is multiplied by: 0 (0.0: outside the disc or
+    # massless), 1 (1.0: light, D <= 1) or 1 + t (D at level t); deciding first and summing
+    # after keeps the sum's loop free of unpredictable branches (x 1.0 and + 0.0 are exact)
+    slot = np.empty(cells * cells, np.int64)
     # D is increasing in h: D(h) <= D at the next of CELL_D_LEVELS levels of h^2 above it,
-    # each computed once per case if a cell needs it (d_at[0]: the light cells' placeholder)
-    d_at = np.empty(CELL_D_LEVELS + 1)
-    need = np.empty(CELL_D_LEVELS + 1, np.bool_)
+    # each computed once per case if a cell needs it (-2: needed)
+    d_at = np.empty(CELL_D_LEVELS + 2)
     for c in range(r.size):
         R = r[c]
         if not (s[c, 0] > 0.0 and s[c, 1] > 0.0 and R > 0.0):
@@ -341,7 +337,8 @@ def _cell_sum(
         total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
         for j in range(cells):
             low1_sq[j] = low1[j] * low1[j]
-        need[:] = False
+        for t in range(CELL_D_LEVELS + 2):
+            d_at[t] = -1.0
         R2, light, m2, s2 = R * R, slack[c], m[c, 2], s[c, 2]
         step = R2 / CELL_D_LEVELS
         for k in range(cells):
@@ -352,22 +349,20 @@ def _cell_sum(
                 mj = mass1[j]
                 valid = h2 > 0.0 and mj > 0.0
                 heavy = valid and not (mk * mj <= light)
-                t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS) if heavy else 0
-                kind[k * cells + j] = 2 if heavy else (1 if valid else 0)
-                level[k * cells + j] = t
-                need[t] = True
-        d_at[0] = 0.0
-        for t in range(1, CELL_D_LEVELS + 1):
-            if need[t]:
-                d_at[t] = interval_mass_at(m2, s2, math.sqrt(t * step))
+                t = 1 + min(int(math.ceil(h2 / step)), CELL_D_LEVELS) if heavy else int(valid)
+                slot[k * cells + j] = t
+                d_at[t] = -2.0
+        for t in range(2, CELL_D_LEVELS + 2):
+            if d_at[t] == -2.0:
+                d_at[t] = interval_mass_at(m2, s2, math.sqrt((t - 1) * step))
+        d_at[0], d_at[1] = 0.0, 1.0
         for k in range(cells):
             mk = mass0[k]
             if not mk > 0.0:
                 continue
             row = 0.0
             for j in range(cells):
-                q = kind[k * cells + j]
-                mj = mass1[j]
-                row += mj * d_at[level[k * cells + j]] if q == 2 else (mj if q == 1 else 0.0)
+                t = slot[k * cells + j]
+                row += (mass1[j] if t > 0 else 0.0) * d_at[t]
             total += mk * row
         out[c] = total
