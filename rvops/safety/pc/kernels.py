@@ -211,14 +211,15 @@ def _polar(
         s1, s2, s3 = np.sqrt(lam[c, 2]), np.sqrt(lam[c, 1]), np.sqrt(lam[c, 0])
         l1, l2, m1, m2, m3 = lam[c, 2], lam[c, 1], m[c, 2], m[c, 1], abs(m[c, 0])
         # phi edges: 0, the cuts where D switches on, the uniform cuts, pi/2 (sorted)
-        edges = np.empty(cut_sigmas.size + n_pieces + 1)
+        n_edges = cut_sigmas.size + n_pieces + 1
+        edges = np.empty(n_edges)
         edges[0] = 0.0
         for q in range(cut_sigmas.size):
             edges[1 + q] = np.arcsin(min(max((m3 + s3 * cut_sigmas[q]) / rc, 0.0), 1.0))
         for j in range(1, n_pieces):
             edges[cut_sigmas.size + j] = half_pi * j / n_pieces
-        edges[-1] = half_pi
-        _sort_in_place(edges, 1, edges.size - 1)
+        edges[n_edges - 1] = half_pi
+        _sort_in_place(edges, 1, n_edges - 1)
         # angular terms of the plane exponent rho^2 q(t) + rho l(t) + c0 on one quadrant: the
         # nodes theta, -theta, pi - theta, pi + theta share q, and l = +-x +-y there (x = ct
         # m1 / l1, y = st m2 / l2), so their four terms are exp(rho^2 q + c0 + rho (|x| + |y|))
@@ -234,7 +235,7 @@ def _polar(
         wt[0] = wt[nq] = 0.5
         c0 = -0.5 * (m1 * m1 / l1 + m2 * m2 / l2)
         total = 0.0
-        for q in range(edges.size - 1):
+        for q in range(n_edges - 1):
             length = edges[q + 1] - edges[q]
             if not length > 0.0:
                 continue
@@ -297,6 +298,7 @@ def _axis_cells(
     hi = max(min(R, mu + window * sigma), lo)
     e0, z0 = lo, (lo - mu) / sigma
     q0 = _tail_at(z0)
+    zl, ql = z0, q0  # the window's end tails serve the outside masses too
     for k in range(n):
         e1 = hi if k == n - 1 else lo + (hi - lo) * (k + 1) / n
         z1 = (e1 - mu) / sigma
@@ -304,10 +306,12 @@ def _axis_cells(
         mass[k] = _mass_between(z0, z1, q0, q1)
         low[k] = 0.0 if (e0 <= 0.0 <= e1) else min(abs(e0), abs(e1))
         e0, z0, q0 = e1, z1, q1
+    zh = (hi - mu) / sigma
+    qh = q0 if zh == z0 else _tail_at(zh)
     za, zb = (-R - mu) / sigma, (R - mu) / sigma
-    zl, zh = (lo - mu) / sigma, (hi - mu) / sigma
-    left = _mass_between(za, zl, _tail_at(za), _tail_at(zl))
-    return left + _mass_between(zh, zb, _tail_at(zh), _tail_at(zb))
+    qa = ql if za == zl else _tail_at(za)  # the window ends at -R: the same tail
+    qb = qh if zb == zh else _tail_at(zb)
+    return _mass_between(za, zl, qa, ql) + _mass_between(zh, zb, qh, qb)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -316,9 +320,14 @@ def _cell_sum(
     out: np.ndarray,
 ) -> None:  # fmt: skip
     mass0, low0, mass1, low1 = np.empty(cells), np.empty(cells), np.empty(cells), np.empty(cells)
+    low1_sq = np.empty(cells)
+    # per cell the slot of d_at its mass is multiplied by: 0 (0.0: outside the disc or
+    # massless), 1 (1.0: light, D <= 1) or 1 + t (D at level t); deciding first and summing
+    # after keeps the sum's loop free of unpredictable branches (x 1.0 and + 0.0 are exact)
+    slot = np.empty(cells * cells, np.int64)
     # D is increasing in h: D(h) <= D at the next of CELL_D_LEVELS levels of h^2 above it,
-    # each computed once per case, when first needed (-1: not yet)
-    d_at = np.empty(CELL_D_LEVELS + 1)
+    # each computed once per case if a cell needs it (-2: needed)
+    d_at = np.empty(CELL_D_LEVELS + 2)
     for c in range(r.size):
         R = r[c]
         if not (s[c, 0] > 0.0 and s[c, 1] > 0.0 and R > 0.0):
@@ -326,23 +335,34 @@ def _cell_sum(
             continue
         total = _axis_cells(m[c, 0], s[c, 0], R, window, mass0, low0)
         total += _axis_cells(m[c, 1], s[c, 1], R, window, mass1, low1)
-        for t in range(CELL_D_LEVELS + 1):
+        for j in range(cells):
+            low1_sq[j] = low1[j] * low1[j]
+        for t in range(CELL_D_LEVELS + 2):
             d_at[t] = -1.0
-        step = R * R / CELL_D_LEVELS
+        R2, light, m2, s2 = R * R, slack[c], m[c, 2], s[c, 2]
+        step = R2 / CELL_D_LEVELS
         for k in range(cells):
-            if not mass0[k] > 0.0:
+            mk = mass0[k]
+            row_h2 = R2 - low0[k] * low0[k]
+            for j in range(cells):
+                h2 = row_h2 - low1_sq[j]
+                mj = mass1[j]
+                valid = h2 > 0.0 and mj > 0.0
+                heavy = valid and not (mk * mj <= light)
+                t = 1 + min(int(math.ceil(h2 / step)), CELL_D_LEVELS) if heavy else int(valid)
+                slot[k * cells + j] = t
+                d_at[t] = -2.0
+        for t in range(2, CELL_D_LEVELS + 2):
+            if d_at[t] == -2.0:
+                d_at[t] = interval_mass_at(m2, s2, math.sqrt((t - 1) * step))
+        d_at[0], d_at[1] = 0.0, 1.0
+        for k in range(cells):
+            mk = mass0[k]
+            if not mk > 0.0:
                 continue
             row = 0.0
             for j in range(cells):
-                h2 = R * R - low0[k] * low0[k] - low1[j] * low1[j]
-                if not (h2 > 0.0 and mass1[j] > 0.0):
-                    continue
-                if mass0[k] * mass1[j] <= slack[c]:
-                    row += mass1[j]
-                    continue
-                t = min(int(math.ceil(h2 / step)), CELL_D_LEVELS)
-                if d_at[t] < 0.0:
-                    d_at[t] = interval_mass_at(m[c, 2], s[c, 2], math.sqrt(t * step))
-                row += mass1[j] * d_at[t]
-            total += mass0[k] * row
+                t = slot[k * cells + j]
+                row += (mass1[j] if t > 0 else 0.0) * d_at[t]
+            total += mk * row
         out[c] = total
