@@ -6,7 +6,7 @@ the thin-axis pole with many more psi nodes, on both sides of the switch between
 import numpy as np
 import pytest
 
-from rvops.safety import entry_rate as er
+from rvops.safety import entry_rate_split as er
 from rvops.safety.entry_rate import entry_rate
 from tests._support.oracles import thin_axis_entry_rate
 
