@@ -221,8 +221,6 @@ def expected_entries(
     relative accuracy of each epoch's Nc (absolute ``nc_floor`` below). The inside-at-start
     mass is the instantaneous Pc at tau_s[0] (``probability.pc_sphere``).
     """
-    from rvops.safety.probability import pc_sphere
-
     x0, P0, tau = _check(x0, P0, tau_s, radius_m)
     B = x0.shape[0]
     window = tau[-1] - tau[0]
@@ -230,8 +228,7 @@ def expected_entries(
     evaluate = lambda ep, t: _nodes(x0, P0, stm, ep, t, radius_m, floor_rate) | {"ep": ep, "tau": t}  # noqa: E731
     a, m, b, peak, peak_tau = _grid_intervals(evaluate, tau, B)
     n_evals = (2 * tau.size - 1) * B
-    start = _moments(x0, P0, stm(np.arange(B), np.full(B, tau[0])), np.arange(B))
-    p0 = pc_sphere(start[0][:, :3], start[1][:, :3, :3], radius_m)
+    p0 = _inside_at_start(x0, P0, stm, tau[0], radius_m)
     h = b["tau"] - a["tau"]
     nc, nc_err = np.zeros(B), np.zeros(B)
     estimate = np.maximum(np.bincount(a["ep"], h / 6 * (a["f"] + 4 * m["f"] + b["f"]), B), nc_floor)
@@ -240,35 +237,19 @@ def expected_entries(
     # per interval: its parent's S2 - S1 (NaN on the grid) and its pair of siblings
     parent_d, pair = np.full(h.size, np.nan), np.arange(h.size)
     for level in range(MAX_LEVELS + 1):
-        # intervals that see no rate at a, m, b and where what could hide between them is
-        # within their share of the tolerance are accepted (0, that bound as their error)
-        # without their quarter points (the test that stops refining them, one level early)
-        hidden = _hidden_mass(a, m, b)
-        drop = a["pruned"] & m["pruned"] & b["pruned"]
-        drop &= hidden <= share(a["ep"]) * (b["tau"] - a["tau"])
-        np.add.at(nc_err, a["ep"][drop], hidden[drop])
-        a, m, b = _take(a, ~drop), _take(m, ~drop), _take(b, ~drop)
-        parent_d, pair = parent_d[~drop], pair[~drop]
+        allowed = share(a["ep"]) * (b["tau"] - a["tau"])
+        a, m, b, parent_d, pair = _accept_unseen(a, m, b, parent_d, pair, allowed, nc_err)
         if a["ep"].size == 0:
             break
-        ni = a["ep"].size
-        both = evaluate(np.concatenate([a["ep"], a["ep"]]),
-                        np.concatenate([0.75 * a["tau"] + 0.25 * b["tau"], 0.25 * a["tau"] + 0.75 * b["tau"]]))  # fmt: skip
-        q1, q3 = _take(both, slice(0, ni)), _take(both, slice(ni, None))
-        n_evals += 2 * ni
-        _update_peak(peak, peak_tau, both)
-        h = b["tau"] - a["tau"]
-        s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
-        s2 = h / 12.0 * (a["f"] + 4.0 * q1["f"] + 2.0 * m["f"] + 4.0 * q3["f"] + b["f"])
+        q1, q3 = _quarter_points(evaluate, a, b, peak, peak_tau)
+        n_evals += 2 * a["ep"].size
+        h, s1, s2 = _simpson_pair(a, q1, m, q3, b, "f")
         # the tolerance's scale: what is accepted plus this level's estimate of the rest (the
         # smaller of the two rules: a peak on a node is over-weighted on a coarse interval)
         estimate = np.maximum(nc + np.bincount(a["ep"], np.minimum(s1, s2), B), nc_floor)
-        unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
         # Lyness 1969: the error of s2 for smooth rates, at the convergence ratio observed from
-        # the parent (``_simpson_error``); where all five nodes are screened out, the bound on
-        # what could hide between them
-        hidden = np.where(unseen, _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b), 0.0)
-        time_err = _simpson_error(s2 - s1, parent_d, pair) + hidden
+        # the parent (``_simpson_error``), plus what could hide between unseen nodes
+        time_err = _simpson_error(s2 - s1, parent_d, pair) + _hidden_unseen((a, q1, m, q3, b))
         # each interval may err by rtol of its own share, plus its share of a tenth of rtol
         # spread over the window: the total stays within 1.1 rtol Nc + nc_floor
         tol = rtol * np.abs(s2) + share(a["ep"]) * h
@@ -276,13 +257,79 @@ def expected_entries(
         done = ~split
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
         # the sphere rule's own error (its two embedded rules' difference), integrated alike
-        rule_err = h / 12.0 * (a["e"] + 4.0 * q1["e"] + 2.0 * m["e"] + 4.0 * q3["e"] + b["e"])
+        rule_err = _simpson_pair(a, q1, m, q3, b, "e")[2]
         np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
-        parent_d = np.tile((s2 - s1)[split], 2)
-        pair = np.tile(np.arange(np.count_nonzero(split)), 2)
-        left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
-        a, m, b = (_join(x, y) for x, y in zip(left, right))
+        a, m, b, parent_d, pair = _halves(split, (a, q1, m, q3, b), s2 - s1)
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
+
+
+def _inside_at_start(
+    x0: np.ndarray, P0: np.ndarray, stm: Stm, tau0: float, radius_m: float
+) -> np.ndarray:
+    """(B,) the instantaneous Pc at tau0: the mass inside the sphere, which has not entered."""
+    from rvops.safety.probability import pc_sphere
+
+    B = x0.shape[0]
+    start = _moments(x0, P0, stm(np.arange(B), np.full(B, tau0)), np.arange(B))
+    return pc_sphere(start[0][:, :3], start[1][:, :3, :3], radius_m)
+
+
+def _hidden_unseen(nodes: tuple[dict, dict, dict, dict, dict]) -> np.ndarray:
+    """(N,) where all five nodes of an interval are screened out, the bound on what could
+    hide between them (``_hidden_mass`` on each half); 0 elsewhere."""
+    a, q1, m, q3, b = nodes
+    unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
+    return np.where(unseen, _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b), 0.0)
+
+
+def _accept_unseen(
+    a: dict, m: dict, b: dict, parent_d: np.ndarray, pair: np.ndarray, allowed: np.ndarray,
+    nc_err: np.ndarray,
+) -> tuple[dict, dict, dict, np.ndarray, np.ndarray]:  # fmt: skip
+    """Accept the intervals that see no rate at a, m, b and where what could hide between
+    them is within ``allowed`` (their share of the tolerance): 0, with that bound added to
+    their epoch's ``nc_err`` (in place), and without their quarter points (the test that
+    would stop refining them, one level early). The rest is returned."""
+    hidden = _hidden_mass(a, m, b)
+    keep = ~(a["pruned"] & m["pruned"] & b["pruned"] & (hidden <= allowed))
+    np.add.at(nc_err, a["ep"][~keep], hidden[~keep])
+    return _take(a, keep), _take(m, keep), _take(b, keep), parent_d[keep], pair[keep]
+
+
+def _quarter_points(
+    evaluate: Callable, a: dict, b: dict, peak: np.ndarray, peak_tau: np.ndarray
+) -> tuple[dict, dict]:
+    """The nodes at the quarter points of every interval (a, b), evaluated in one call; the
+    epochs' peak rates updated in place."""
+    n = a["ep"].size
+    tau = np.concatenate([0.75 * a["tau"] + 0.25 * b["tau"], 0.25 * a["tau"] + 0.75 * b["tau"]])
+    both = evaluate(np.concatenate([a["ep"], a["ep"]]), tau)
+    _update_peak(peak, peak_tau, both)
+    return _take(both, slice(0, n)), _take(both, slice(n, None))
+
+
+def _simpson_pair(
+    a: dict, q1: dict, m: dict, q3: dict, b: dict, key: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(h, S1, S2) of the nodes' ``key`` over each interval: Simpson on a, m, b and the
+    composite Simpson on the five nodes."""
+    h = b["tau"] - a["tau"]
+    s1 = h / 6.0 * (a[key] + 4.0 * m[key] + b[key])
+    s2 = h / 12.0 * (a[key] + 4.0 * q1[key] + 2.0 * m[key] + 4.0 * q3[key] + b[key])
+    return h, s1, s2
+
+
+def _halves(
+    split: np.ndarray, nodes: tuple[dict, dict, dict, dict, dict], d: np.ndarray
+) -> tuple[dict, dict, dict, np.ndarray, np.ndarray]:
+    """The two halves (a, m, b) of every interval ``split`` (its five ``nodes``), each with
+    its parent's S2 - S1 ``d`` and the index of its pair of siblings."""
+    a, q1, m, q3, b = nodes
+    parent_d = np.tile(d[split], 2)
+    pair = np.tile(np.arange(np.count_nonzero(split)), 2)
+    left, right = (_take(x, split) for x in (a, q1, m)), (_take(x, split) for x in (m, q3, b))
+    a, m, b = (_join(x, y) for x, y in zip(left, right))
+    return a, m, b, parent_d, pair
 
 
 def _simpson_error(d: np.ndarray, parent_d: np.ndarray, pair: np.ndarray) -> np.ndarray:
