@@ -243,7 +243,7 @@ def expected_entries(
             break
         q1, q3 = _quarter_points(evaluate, a, b, peak, peak_tau)
         n_evals += 2 * a["ep"].size
-        h, s1, s2 = _simpson_pair(a, q1, m, q3, b, "f")
+        h, s1, s2 = _simpson_pair(a, q1, m, q3, b)
         # the tolerance's scale: what is accepted plus this level's estimate of the rest (the
         # smaller of the two rules: a peak on a node is over-weighted on a coarse interval)
         estimate = np.maximum(nc + np.bincount(a["ep"], np.minimum(s1, s2), B), nc_floor)
@@ -257,7 +257,7 @@ def expected_entries(
         done = ~split
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
         # the sphere rule's own error (its two embedded rules' difference), integrated alike
-        rule_err = _simpson_pair(a, q1, m, q3, b, "e")[2]
+        rule_err = _composite_simpson(h, (a, q1, m, q3, b), "e")
         np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
         a, m, b, parent_d, pair = _halves(split, (a, q1, m, q3, b), s2 - s1)
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
@@ -309,14 +309,21 @@ def _quarter_points(
 
 
 def _simpson_pair(
-    a: dict, q1: dict, m: dict, q3: dict, b: dict, key: str
+    a: dict, q1: dict, m: dict, q3: dict, b: dict
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(h, S1, S2) of the nodes' ``key`` over each interval: Simpson on a, m, b and the
-    composite Simpson on the five nodes."""
+    """(h, S1, S2) of the rate over each interval: Simpson on a, m, b and the composite
+    Simpson on the five nodes."""
     h = b["tau"] - a["tau"]
-    s1 = h / 6.0 * (a[key] + 4.0 * m[key] + b[key])
-    s2 = h / 12.0 * (a[key] + 4.0 * q1[key] + 2.0 * m[key] + 4.0 * q3[key] + b[key])
-    return h, s1, s2
+    s1 = h / 6.0 * (a["f"] + 4.0 * m["f"] + b["f"])
+    return h, s1, _composite_simpson(h, (a, q1, m, q3, b), "f")
+
+
+def _composite_simpson(
+    h: np.ndarray, nodes: tuple[dict, dict, dict, dict, dict], key: str
+) -> np.ndarray:
+    """The composite Simpson rule of the nodes' ``key`` over intervals of length ``h``."""
+    a, q1, m, q3, b = nodes
+    return h / 12.0 * (a[key] + 4.0 * q1[key] + 2.0 * m[key] + 4.0 * q3[key] + b[key])
 
 
 def _halves(
