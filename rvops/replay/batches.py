@@ -55,6 +55,7 @@ from rvops.replay.stages import (
     navigation_integrity_batch,
     risk,
 )
+from rvops.safety.states import after_capture
 
 # Epochs per batch of a streamed pass: a multiple of the assessment's block, so that every
 # block (and its Monte Carlo seed) is the whole pass's.
@@ -161,6 +162,7 @@ class PassBatches:
             estimates, options.config, self.integrity
         )
         assessment = assess(estimates, self.chief, cfg, first_epoch=start, bar=self._bar)
+        captured_before = self.monitor is not None and self.monitor.captured
         monitor_result, self.monitor = monitor_batch(
             estimates, assessment, self.chief, cfg, integrity, self.monitor
         )
@@ -170,10 +172,12 @@ class PassBatches:
         )  # fmt: skip
         total_risk = risk(instantaneous_pc(assessment.pc_max), exposure, self.risk_carry)
         self.risk_carry, self.exposure, self.total_risk = total_risk.carry, exposure, total_risk
-        horizon_result = horizon(estimates, self.chief, cfg, options.config, self._bar)
+        # the collision question ends at the capture: later epochs are not integrated
+        ended = after_capture(monitor_result.states, captured_before)
+        horizon_result = horizon(estimates, self.chief, cfg, options.config, self._bar, ended)
         self._horizon_risk(horizon_result, exposure)
         disagreement = model_disagreement(
-            estimates, self.chief, cfg, assessment, options.config, start
+            estimates, self.chief, cfg, assessment, options.config, start, ended
         )
         self.models = replace(self.models, compared=compared_models(disagreement))
         epochs = batch_epochs(

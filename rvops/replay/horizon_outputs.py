@@ -31,7 +31,8 @@ def horizon_summary(epochs: EpochArrays, horizon_risk, model: str, pc_floor: flo
         return None
     pc = epochs.pc_horizon_nc
     n = pc.size
-    peak = int(np.argmax(pc)) if n else None
+    # NaN after the capture (not integrated, ``states.after_capture``)
+    peak = int(np.nanargmax(pc)) if np.any(np.isfinite(pc)) else None
     rel, large = nc_err_flags(epochs, pc_floor)
     armed_rel = np.where(epochs.armed, rel, np.nan)
     worst = int(np.nanargmax(armed_rel)) if np.any(np.isfinite(armed_rel)) else None
@@ -42,7 +43,7 @@ def horizon_summary(epochs: EpochArrays, horizon_risk, model: str, pc_floor: flo
         "total_collision_probability_breger_eq21": horizon_risk.breger_exact,
         "peak_pc": None if peak is None else float(pc[peak]),
         "peak_pc_time_s": None if peak is None else float(epochs.t_s[peak]),
-        "peak_nc": None if peak is None else float(np.max(epochs.nc_entries)),
+        "peak_nc": None if peak is None else float(np.nanmax(epochs.nc_entries)),
         "nc_err_limit": NC_ERR_LIMIT,
         "nc_err_pc_floor": float(pc_floor),
         "epochs_nc_err_over_limit": int(np.count_nonzero(large)),

@@ -338,36 +338,48 @@ def _concatenate(parts: list):
     return EpochAssessment(**values)
 
 
-def horizon(estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig, bar=None):
+def horizon(
+    estimates: Estimates, chief, assessment_config, cfg: AnalysisConfig, bar=None, skip=None
+):
     """Hall's expected entries over the horizon at every epoch (``safety.horizon_pass``), or
     None when ``cfg.horizon_nc`` is off. HCW for cw/roe runs, two-body for kepler ones;
-    ``bar`` (a progress bar) advances by the epochs done."""
+    ``bar`` (a progress bar) advances by the epochs done. ``skip`` (N,) bool: epochs not
+    integrated, NaN in the result (after the capture, ``monitor.after_capture``)."""
     if not cfg.horizon_nc:
         return None
     from rvops.safety.horizon_pass import horizon_over_epochs
 
-    return horizon_over_epochs(
-        estimates.t_s, estimates.x, estimates.P, chief, assessment_config.horizon_revs,
+    e = estimates
+    keep = np.ones(e.t_s.size, bool) if skip is None else ~np.asarray(skip, bool)
+    result = horizon_over_epochs(
+        e.t_s[keep], e.x[keep], e.P[keep], chief, assessment_config.horizon_revs,
         assessment_config.hardbody_radius_m,
         "kepler" if assessment_config.model == "kepler" else "cw",
         progress=None if bar is None else bar.update,
     )  # fmt: skip
+    if keep.all():
+        return result
+    if bar is not None:
+        bar.update(int(np.count_nonzero(~keep)))
+    return result.placed(keep)
 
 
 def model_disagreement(
-    estimates: Estimates, chief, assessment_config, assessment, cfg, first_epoch: int = 0
-):
+    estimates: Estimates, chief, assessment_config, assessment, cfg, first_epoch: int = 0,
+    skip=None,
+):  # fmt: skip
     """The other predictor's peak Pc where the one in use gives >= the floor, and where they
     differ by more than the factor (``safety.model_disagreement``); None when off or for a
     kepler prediction (no counterpart). Compared in the assessment's blocks of the pass
     (``pass_blocks``; ``first_epoch`` as for ``assess``): the other model's integration of
     the epochs of a block is shared, so its bits are the whole pass's when batches start at
-    multiples of the block size."""
+    multiples of the block size. ``skip`` (N,) bool: epochs not compared (after the capture)."""
     if not cfg.model_disagreement:
         return None
     from rvops.safety.model_disagreement import compare_models, disagreement_of
 
     pc = instantaneous_pc(assessment.pc_max)
+    compared_pc = pc if skip is None else np.where(skip, 0.0, pc)
     e = estimates
     parts = [
         compare_models(
@@ -376,7 +388,7 @@ def model_disagreement(
             e.P[a:b],
             chief,
             assessment_config,
-            pc[a:b],
+            compared_pc[a:b],
             cfg.model_disagreement_factor,
             cfg.model_disagreement_floor,
         )  # fmt: skip

@@ -87,6 +87,20 @@ class HorizonNc:
     peak_rate_tau_s: np.ndarray
     n_rate_evals: int
 
+    def placed(self, at: np.ndarray) -> HorizonNc:
+        """These results (M,) at the True entries of ``at`` (N,) bool with M True; NaN at the
+        others (epochs not integrated)."""
+
+        def spread(v: np.ndarray) -> np.ndarray:
+            out = np.full(at.shape, np.nan)
+            out[at] = v
+            return out
+
+        return HorizonNc(
+            spread(self.nc), spread(self.nc_err), spread(self.p_inside_start),
+            spread(self.peak_rate_per_s), spread(self.peak_rate_tau_s), self.n_rate_evals,
+        )  # fmt: skip
+
     @property
     def pc_entries(self) -> np.ndarray:
         """min(1, Nc): CARA's 3D-Nc Pc, the probability of >= 1 entry when entries don't repeat."""

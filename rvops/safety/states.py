@@ -16,6 +16,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from enum import IntEnum
 
+import numpy as np
+
 
 class SafetyState(IntEnum):
     NOMINAL = 0
@@ -50,3 +52,14 @@ def worst_state(names: Iterable[str]) -> str | None:
     """The most severe of the state names (None for no epochs)."""
     names = list(dict.fromkeys(str(n) for n in names))
     return max(names, key=severity_rank) if names else None
+
+
+def after_capture(states: np.ndarray, captured_before: bool = False) -> np.ndarray:
+    """(N,) bool: the epochs after the capture (``states`` (N,) codes; ``captured_before``:
+    the pass was captured before the first). CAPTURED is terminal: the pass's collision
+    question has ended there, so the horizon Nc and the model comparison are not computed.
+    The capture epoch itself is not among them."""
+    captured = np.asarray(states) == SafetyState.CAPTURED
+    if captured.size == 0:
+        return captured
+    return captured & np.concatenate([[captured_before], captured[:-1]])

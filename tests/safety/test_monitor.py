@@ -153,3 +153,15 @@ def test_ei_separating_impulse_gives_parallel_ei_and_the_designed_separation(fra
             sep = np.hypot(after[:, 0], after[:, 2]).min()
             f = (0.5, 1.0)[fraction_index]
             assert sep == pytest.approx(f * c1, rel=EI_SEPARATION_REL)
+
+
+def test_after_capture_is_every_epoch_after_the_capture_epoch():
+    from rvops.safety.states import SafetyState as S
+    from rvops.safety.states import after_capture
+
+    states = np.array([S.NOMINAL, S.ABORT, S.CAPTURED, S.CAPTURED, S.CAPTURED], np.int8)
+    assert after_capture(states).tolist() == [False, False, False, True, True]
+    # a batch after a capture in an earlier one: every epoch
+    assert after_capture(states[2:], captured_before=True).tolist() == [True, True, True]
+    assert after_capture(states[:2], captured_before=False).tolist() == [False, False]
+    assert after_capture(np.zeros(0, np.int8), captured_before=True).size == 0
