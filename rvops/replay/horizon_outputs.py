@@ -44,6 +44,7 @@ def horizon_summary(epochs: EpochArrays, horizon_risk, model: str, pc_floor: flo
         "peak_pc": None if peak is None else float(pc[peak]),
         "peak_pc_time_s": None if peak is None else float(epochs.t_s[peak]),
         "peak_nc": None if peak is None else float(np.nanmax(epochs.nc_entries)),
+        "epochs_not_integrated": int(np.count_nonzero(np.isnan(pc))),
         "nc_err_limit": NC_ERR_LIMIT,
         "nc_err_pc_floor": float(pc_floor),
         "epochs_nc_err_over_limit": int(np.count_nonzero(large)),

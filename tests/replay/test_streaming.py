@@ -335,6 +335,7 @@ def test_the_epochs_after_the_capture_are_not_integrated_across_batches(sample, 
     horizon = summary(result)["horizon_probability"]
     assert horizon["peak_pc"] == np.nanmax(e.pc_horizon_nc)
     assert horizon["peak_nc"] == np.nanmax(e.nc_entries)
+    assert horizon["epochs_not_integrated"] == later.size
     # a batch that starts after the capture learns it from the carry
     out = tmp_path / "s.rrd"
     stream_outputs(sample, out, AnalysisOptions(), int(later[0]))
