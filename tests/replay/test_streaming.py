@@ -317,20 +317,25 @@ def test_scalars_with_a_column_missing_from_a_batch_are_refused(sample):
         scalars.result(batches)
 
 
-def test_the_epochs_after_the_capture_are_not_integrated_across_batches(sample, in_memory, tmp_path):
+def test_the_epochs_after_the_capture_are_not_integrated_across_batches(
+    sample, in_memory, tmp_path
+):
     from rvops.replay.tables import summary
 
     result = in_memory[0]
     e = result.epochs
     captured = np.flatnonzero(e.state == "CAPTURED")
-    assert captured.size >= 2 and captured[-1] == len(e) - 1
+    assert captured.size >= 2
+    assert captured[-1] == len(e) - 1
     first, later = captured[0], captured[1:]
     # the capture epoch keeps its horizon figures; the pass's question has ended after it
-    assert np.isfinite(e.nc_entries[first]) and np.isfinite(e.pc_horizon_nc[first])
+    assert np.isfinite(e.nc_entries[first])
+    assert np.isfinite(e.pc_horizon_nc[first])
     for column in (e.nc_entries, e.nc_entries_err, e.pc_inside_now, e.pc_horizon_nc):
         assert np.isnan(column[later]).all()
         assert np.isfinite(column[: first + 1]).all()
-    assert np.isnan(e.pc_other_model[later]).all() and np.isfinite(e.pc_other_model[first])
+    assert np.isnan(e.pc_other_model[later]).all()
+    assert np.isfinite(e.pc_other_model[first])
     assert np.isfinite(e.pc_max[later]).all()  # the instantaneous assessment still runs
     horizon = summary(result)["horizon_probability"]
     assert horizon["peak_pc"] == np.nanmax(e.pc_horizon_nc)
