@@ -344,7 +344,7 @@ def horizon(
     """Hall's expected entries over the horizon at every epoch (``safety.horizon_pass``), or
     None when ``cfg.horizon_nc`` is off. HCW for cw/roe runs, two-body for kepler ones;
     ``bar`` (a progress bar) advances by the epochs done. ``skip`` (N,) bool: epochs not
-    integrated, NaN in the result (after the capture, ``monitor.after_capture``)."""
+    integrated, NaN in the result (after the capture, ``states.after_capture``)."""
     if not cfg.horizon_nc:
         return None
     from rvops.safety.horizon_pass import horizon_over_epochs

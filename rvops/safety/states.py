@@ -9,6 +9,9 @@ Two orders matter and they are different things:
 - ``SEVERITY`` ranks the states from the best outcome to the worst, for a pass's
   ``worst_state`` (the nightly badge, the report's sort): CAPTURED < NOMINAL <
   FINAL_APPROACH < CAUTION < NAV_DEGRADED < WARNING < ABORT.
+
+CAPTURED is terminal, and the epochs after the capture epoch (``after_capture``) are where the
+pass's collision question has ended (docs/safety.md, "After the capture").
 """
 
 from __future__ import annotations
