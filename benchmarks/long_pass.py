@@ -5,7 +5,10 @@ every second, ``analyze.write_long_pass``) is written to a temporary MCAP, never
 and ``rvops analyze`` runs on it in a fresh subprocess: CPU seconds (``resource.getrusage``)
 and peak RSS of that process. Targets: <= 15 CPU-s and <= 450 MB for the 86,400-epoch pass;
 peak RSS independent of the pass length (100,000 epochs minus 1,000 epochs <= 50 MB).
-``--quick`` skips it (one "full run only" row).
+``--quick`` skips it (one "full run only" row). The capture comes at ~41 % of the day; after
+it the horizon Nc and the model comparison are not computed (docs/safety.md, "After the
+capture"), so most of the pass's CPU is the approach's horizon Nc and the assessment, reading,
+filtering and writing of every epoch.
 
 The growth row compares two passes with the same regimes at the same times
 (``write_transfer_pass``): a +50 m V-bar hold, at 300 s a transfer burn onto the target, the
