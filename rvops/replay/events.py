@@ -27,7 +27,10 @@ STATE_REASON = {
     "CAUTION": "the 3-sigma ellipsoid reaches the target",
     "WARNING": "Pc at or above the warning threshold",
     "ABORT": "Pc at or above the warning threshold on consecutive epochs",
-    "CAPTURED": "capture: the estimate (with its uncertainty) is inside the hard-body sphere",
+    "CAPTURED": (
+        "capture: the estimate (with its uncertainty) is inside the hard-body sphere and the "
+        "navigation is healthy"
+    ),
     "FINAL_APPROACH": "inside the planned capture corridor: collision course expected",
 }
 UNARMED_REASON = "alarm-level Pc before the monitor is armed (filter converging)"

@@ -21,11 +21,13 @@ row) to ``end_s`` (default: the last row). An estimate is inside when it is with
 radius of the planned position at its own time, both interpolated linearly between rows and
 held at the last row after it.
 
-CAPTURED (terminal) takes the estimate's uncertainty into account: the estimated range is below
-the hard-body radius R, or, inside the corridor with a healthy navigation filter, the range
-minus ``capture_sigma`` standard deviations along the line of sight, minus the closing
-distance until the next fix (range rate times the last fix interval), is below R, so a
-docking whose last fix comes 10 s before contact is CAPTURED and not left at 2.03 m.
+CAPTURED (terminal) needs a healthy navigation filter (an estimate that drifts into the sphere
+while the filter is not checked by its fixes is no capture: the epoch stays NAV_DEGRADED) and
+takes the estimate's uncertainty into account: the estimated range is below the hard-body
+radius R, or, inside the corridor, the range minus ``capture_sigma`` standard deviations along
+the line of sight, minus the closing distance until the next fix (range rate times the last
+fix interval), is below R, so a docking whose last fix comes 10 s before contact is CAPTURED
+and not left at 2.03 m.
 """
 
 from __future__ import annotations
@@ -211,6 +213,5 @@ def capture_flags(
     interval = np.diff(t, prepend=before) if t.size else t
     reach = rng - capture_sigma * sigma_r - closing * interval
     inside = rng < hardbody_radius_m
-    return inside | (
-        np.asarray(corridor_mask, bool) & np.asarray(healthy, bool) & (reach < hardbody_radius_m)
-    )
+    corridor = np.asarray(corridor_mask, bool) & (reach < hardbody_radius_m)
+    return np.asarray(healthy, bool) & (inside | corridor)

@@ -10,7 +10,8 @@ highest that applies):
 - ABORT: the n-th and later consecutive WARNING epochs (Posch sec. 4.3: "if a warning is
   triggered n consecutive times in a row the vehicle management commands a critical abort");
 - CAPTURED: the estimated range is below the combined hard-body radius (Goggin: the end of
-  the counted sequence). Terminal: every later epoch stays CAPTURED.
+  the counted sequence) while the navigation filter is healthy (``corridor.capture_flags``).
+  Terminal: every later epoch stays CAPTURED.
 
 With every transition into ABORT, ``recommend_abort`` searches a small family of impulsive
 manoeuvres (radial +-, in-track +-, fixed radial+cross-track combinations, over a geometric

@@ -122,9 +122,8 @@ def test_capture_uses_the_uncertainty_and_the_closing_distance_in_the_corridor()
         True,
         True,
     ]
-    # outside the corridor, or with unhealthy navigation, only the range counts
+    # outside the corridor only the range counts
     assert not capture_flags(t, x, P, R_M, ~inside, np.ones(3, bool), 3.0).any()
-    assert not capture_flags(t, x, P, R_M, inside, np.zeros(3, bool), 3.0).any()
     hold = x.copy()
     hold[:, 4] = 0.0  # a hold at 2.6 m is not a capture
     assert capture_flags(t, hold, P, R_M, inside, np.ones(3, bool), 3.0).tolist() == [
@@ -132,6 +131,26 @@ def test_capture_uses_the_uncertainty_and_the_closing_distance_in_the_corridor()
         False,
         True,
     ]
+
+
+def test_an_unhealthy_navigation_filter_captures_nothing():
+    # the estimate inside the sphere, in and out of the corridor: a capture only while the
+    # filter is healthy (an estimate that drifts into the sphere unchecked is no capture)
+    t = np.array([0.0, 10.0, 20.0])
+    x = np.array([[0.0, 2.6, 0.0, 0, -0.05, 0], [0.0, 1.5, 0.0, 0, -0.05, 0], [0.0, 0.5, 0.0, 0, -0.05, 0]])  # fmt: skip
+    P = np.tile(np.diag([0.04**2] * 3 + [1e-6] * 3), (3, 1, 1))
+    healthy = np.array([True, False, True])
+    for corridor in (np.ones(3, bool), np.zeros(3, bool)):
+        assert not capture_flags(t, x, P, R_M, corridor, np.zeros(3, bool), 3.0).any()
+        # 2.6 m is outside; 1.5 m is inside the 2 m sphere but unchecked; 0.5 m checked
+        assert capture_flags(t, x, P, R_M, corridor, healthy, 3.0).tolist() == [False, False, True]
+    # in the state machine: NAV_DEGRADED (not CAPTURED) while the estimate is unchecked
+    ones = np.ones(3)
+    capture = capture_flags(t, x, P, R_M, np.ones(3, bool), healthy, 3.0)
+    states = classify_states(ones, ones.astype(bool), np.linalg.norm(x[:, :3], axis=1), R_M,
+                             1e-5, 3, nav_degraded=~healthy, corridor=np.ones(3, bool),
+                             capture=capture)  # fmt: skip
+    assert [S(s).name for s in states] == ["FINAL_APPROACH", "NAV_DEGRADED", "CAPTURED"]
 
 
 def test_state_priorities():
