@@ -28,8 +28,8 @@ STATE_REASON = {
     "WARNING": "Pc at or above the warning threshold",
     "ABORT": "Pc at or above the warning threshold on consecutive epochs",
     "CAPTURED": (
-        "capture: the estimate (with its uncertainty) is inside the hard-body sphere and the "
-        "navigation is healthy"
+        "captured: the estimate (with its uncertainty) reached the hard-body sphere while the "
+        "navigation was healthy"
     ),
     "FINAL_APPROACH": "inside the planned capture corridor: collision course expected",
 }
