@@ -351,17 +351,15 @@ def horizon(
 
     e = estimates
     keep = np.ones(e.t_s.size, bool) if skip is None else ~np.asarray(skip, bool)
+    if bar is not None and not keep.all():
+        bar.update(int(np.count_nonzero(~keep)))  # first: the integration's updates end the bar
     result = horizon_over_epochs(
         e.t_s[keep], e.x[keep], e.P[keep], chief, assessment_config.horizon_revs,
         assessment_config.hardbody_radius_m,
         "kepler" if assessment_config.model == "kepler" else "cw",
         progress=None if bar is None else bar.update,
     )  # fmt: skip
-    if keep.all():
-        return result
-    if bar is not None:
-        bar.update(int(np.count_nonzero(~keep)))
-    return result.placed(keep)
+    return result if keep.all() else result.placed(keep)
 
 
 def model_disagreement(
