@@ -22,7 +22,8 @@ radius of the planned position at its own time, both interpolated linearly betwe
 held at the last row after it.
 
 CAPTURED (terminal) needs a healthy navigation filter (an estimate that drifts into the sphere
-while the filter is not checked by its fixes is no capture: the epoch stays NAV_DEGRADED) and
+while the filter is not checked by its fixes is no capture: the epoch keeps its other state,
+NAV_DEGRADED, WARNING or ABORT) and
 takes the estimate's uncertainty into account: the estimated range is below the hard-body
 radius R, or, inside the corridor, the range minus ``capture_sigma`` standard deviations along
 the line of sight, minus the closing distance until the next fix (range rate times the last
