@@ -377,7 +377,7 @@ def model_disagreement(
     from rvops.safety.model_disagreement import compare_models, disagreement_of
 
     pc = instantaneous_pc(assessment.pc_max)
-    compared_pc = pc if skip is None else np.where(skip, 0.0, pc)
+    compared_pc = pc if skip is None else np.where(skip, np.nan, pc)  # NaN: no Pc to compare
     e = estimates
     parts = [
         compare_models(
