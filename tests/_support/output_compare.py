@@ -72,10 +72,11 @@ def assert_same_recording(a: Path, b: Path, rtol: float = 0.0) -> None:
         for name in da.columns:
             x, y = _flat(da[name]), _flat(db[name])
             if x.dtype.is_float():
-                np.testing.assert_allclose(
-                    x.to_numpy(), y.to_numpy(), rtol=_rtol(key[0], rtol), atol=ATOL,
-                    err_msg=str(key),
-                )  # fmt: skip
+                x, y = x.to_numpy(), y.to_numpy()
+                tol, atol = _rtol(key[0], rtol), ATOL
+                if x.dtype == np.float32:
+                    tol, atol = _float32_tolerances(x, tol)
+                np.testing.assert_allclose(x, y, rtol=tol, atol=atol, err_msg=f"{key} {name}")
             else:
                 assert x.equals(y, null_equal=True), (key, name)
     ra, rb = RrdReader(str(a)), RrdReader(str(b))
@@ -83,6 +84,18 @@ def assert_same_recording(a: Path, b: Path, rtol: float = 0.0) -> None:
         s.application_id for s in rb.blueprints()
     ]
     assert len(ra.blueprints()) == 1
+
+
+def _float32_tolerances(x: np.ndarray, rtol: float) -> tuple[float, float]:
+    """(rtol, atol) for a float32 column (positions, half sizes, quaternions): its storage
+    resolution. A float64 rounding difference from regrouped epochs can move a value across a
+    float32 rounding boundary (one ulp, 1.2e-7 relative), and the components of a unit
+    quaternion near 0 are resolved only to that ulp of the column's scale (an ellipsoid with
+    two nearly equal axes turns by ~1e-10 rad under such rounding)."""
+    eps = float(np.finfo(np.float32).eps)
+    finite = np.abs(x[np.isfinite(x)])
+    scale = float(finite.max()) if finite.size else 0.0
+    return max(rtol, eps), max(ATOL, eps * scale)
 
 
 def _flat(series: pl.Series) -> pl.Series:
