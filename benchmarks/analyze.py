@@ -149,7 +149,7 @@ def _stage_timings(path: Path, model: str, repeat: int) -> tuple[int, dict[str, 
     def rest():
         meta, est, cfg, a = box["pass"].metadata, box["est"], box["cfg"], box["a"]
         m = monitor(est, a, meta.chief_orbit(), cfg)
-        ex = fault_exposure(est, meta, options, cfg.hardbody_radius_m)
+        ex = fault_exposure(est, meta, options, cfg)
         box["result"] = build_result(
             box["pass"], options, estimates=est, assessment_config=cfg, assessment=a,
             monitor_result=m, exposure=ex, total_risk=risk(instantaneous_pc(a.pc_max), ex),

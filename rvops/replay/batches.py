@@ -55,7 +55,7 @@ from rvops.replay.stages import (
     navigation_integrity_batch,
     risk,
 )
-from rvops.safety.states import after_capture
+from rvops.safety.states import SafetyState, after_capture
 
 # Epochs per batch of a streamed pass: a multiple of the assessment's block, so that every
 # block (and its Monte Carlo seed) is the whole pass's.
@@ -167,8 +167,8 @@ class PassBatches:
             estimates, assessment, self.chief, cfg, integrity, self.monitor
         )
         exposure, self.exposure_carry = fault_exposure_batch(
-            estimates, fp.pass_input.metadata, options, cfg.hardbody_radius_m,
-            self.exposure_carry,
+            estimates, fp.pass_input.metadata, options,
+            monitor_result.states == SafetyState.CAPTURED, self.exposure_carry,
         )  # fmt: skip
         total_risk = risk(instantaneous_pc(assessment.pc_max), exposure, self.risk_carry)
         self.risk_carry, self.exposure, self.total_risk = total_risk.carry, exposure, total_risk

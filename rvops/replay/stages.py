@@ -488,30 +488,38 @@ def exposure_start(maneuver_epochs_s: np.ndarray, t_last_s: float) -> ExposureCa
 
 
 def fault_exposure(
-    estimates: Estimates, meta: RunMetadata, options: AnalysisOptions, hardbody_radius_m: float
+    estimates: Estimates, meta: RunMetadata, options: AnalysisOptions, assessment_config
 ) -> FaultExposure:
-    """Manoeuvre epochs, fault probability per epoch and the risk window of a pass."""
+    """Manoeuvre epochs, fault probability per epoch and the risk window of a whole pass (the
+    window closes at the monitor's capture: ``safety.monitor.captured_epochs``)."""
+    from rvops.safety.monitor import captured_epochs
+
+    integrity = navigation_integrity(estimates, options.config)
+    captured = captured_epochs(
+        estimates.t_s, estimates.x, estimates.P, assessment_config, integrity.degraded
+    )
     t_last = float(estimates.t_s[-1]) if estimates.t_s.size else -np.inf
     carry = exposure_start(estimates.maneuver_epochs_s, t_last)
-    return fault_exposure_batch(estimates, meta, options, hardbody_radius_m, carry)[0]
+    return fault_exposure_batch(estimates, meta, options, captured, carry)[0]
 
 
 def fault_exposure_batch(
     estimates: Estimates,
     meta: RunMetadata,
     options: AnalysisOptions,
-    hardbody_radius_m: float,
+    captured: np.ndarray,
     carry: ExposureCarry,
 ) -> tuple[FaultExposure, ExposureCarry]:
     """``fault_exposure`` of the next batch of a pass (``estimates.maneuver_epochs_s``: all the
-    pass's burn times): (FaultExposure, ExposureCarry)."""
+    pass's burn times; ``captured`` (N,) bool: the batch's CAPTURED epochs, from its monitor):
+    (FaultExposure, ExposureCarry)."""
     from rvops.safety.risk import goggin_window_batch
 
     p_obs, p_man = fault_probabilities_for(meta, options)
     burns = np.asarray(estimates.maneuver_epochs_s, dtype=float)
     is_man = maneuver_epochs(estimates.t_s, burns[burns > carry.t_last_s])
     window, window_carry = goggin_window_batch(
-        estimates.range_m, hardbody_radius_m, is_man, carry.pass_has_maneuvers, carry.window
+        captured, is_man, carry.pass_has_maneuvers, carry.window
     )
     t_last = float(estimates.t_s[-1]) if estimates.t_s.size else carry.t_last_s
     exposure = FaultExposure(is_man, np.where(is_man, p_man, p_obs), window, p_obs, p_man)

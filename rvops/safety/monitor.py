@@ -417,10 +417,7 @@ def monitor_batch(
     t_first = float(t_s[0]) if c.t_first_s is None else c.t_first_s
     range_m = np.linalg.norm(x[:, :3], axis=1)
     degraded = np.zeros(t_s.size, bool) if nav_degraded is None else np.asarray(nav_degraded)
-    inside = in_corridor(t_s, x[:, :3], cfg.corridor, cfg.hardbody_radius_m)
-    capture = capture_flags(
-        t_s, x, P, cfg.hardbody_radius_m, inside, ~degraded, cfg.capture_sigma, c.t_last_s
-    )
+    inside, capture = capture_test(t_s, x, P, cfg, degraded, c.t_last_s)
     armed = armed_epochs(t_s, cfg.arm_after_s, t_first)
     states = classify_states(
         assessment.pc_max,
@@ -448,6 +445,36 @@ def monitor_batch(
         int(states[-1]),
     )
     return MonitorResult(states, transitions, aborts, inside), new_carry
+
+
+def capture_test(
+    t_s: np.ndarray, x: np.ndarray, P: np.ndarray, cfg: AssessmentConfig, nav_degraded: np.ndarray,
+    t_previous_s: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(N,) bool each: inside the planned capture corridor, and the capture test
+    (``corridor.in_corridor``, ``corridor.capture_flags``); ``t_previous_s`` the epoch before
+    t_s[0] in a pass read in batches."""
+    inside = in_corridor(t_s, x[:, :3], cfg.corridor, cfg.hardbody_radius_m)
+    capture = capture_flags(
+        t_s, x, P, cfg.hardbody_radius_m, inside, ~np.asarray(nav_degraded, bool),
+        cfg.capture_sigma, t_previous_s,
+    )  # fmt: skip
+    return inside, capture
+
+
+def captured_epochs(
+    t_s: ArrayLike, x: ArrayLike, P: ArrayLike, cfg: AssessmentConfig,
+    nav_degraded: ArrayLike | None = None,
+) -> np.ndarray:  # fmt: skip
+    """(N,) bool: the whole pass's CAPTURED epochs, as ``run_monitor`` finds them (CAPTURED
+    outranks every other state and depends on the estimates and the navigation's health
+    alone, not on the Pc)."""
+    t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+    x, P = np.asarray(x, dtype=float), np.asarray(P, dtype=float)
+    degraded = np.zeros(t_s.size, bool) if nav_degraded is None else np.asarray(nav_degraded)
+    if t_s.size == 0:
+        return np.zeros(0, bool)
+    return np.maximum.accumulate(capture_test(t_s, x, P, cfg, degraded)[1])
 
 
 def _recommend(

@@ -19,8 +19,9 @@ Breger's overbound eq. 22 replaces Pc_j by 1 on every epoch that is not guarante
 (here: Pc_j > ``safe_pc``); it bounds P_col from above when ``safe_pc`` = 0.
 
 Which epochs count: Goggin sums from the first manoeuvre of the rendezvous sequence until
-the estimated range drops below the combined hard-body radius; pass ``start``/``end`` indices
-or a boolean ``mask`` to select that window.
+the capture (his: the estimated range drops below the combined hard-body radius; here the
+monitor's CAPTURED, which also needs healthy navigation, ``corridor.capture_flags``); pass
+``start``/``end`` indices or a boolean ``mask`` to select that window.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class RiskCarry:
 @dataclass(frozen=True)
 class WindowCarry:
     """Goggin's window over a pass's earlier batches: opened (a manoeuvre epoch was seen, or
-    the pass has none) and closed (the range was below the CHR inside it)."""
+    the pass has none) and closed (the capture was seen)."""
 
     opened: bool = False
     closed: bool = False
@@ -88,24 +89,21 @@ def counting_window(
     return window
 
 
-def goggin_window(
-    range_m: ArrayLike, hardbody_radius_m: float, first_maneuver_index: int | None
-) -> np.ndarray:
-    """Goggin's window: from the first manoeuvre until the estimated range is below the CHR.
+def goggin_window(captured: ArrayLike, first_maneuver_index: int | None) -> np.ndarray:
+    """Goggin's window: from the first manoeuvre until the capture.
 
-    The epoch at which the range first drops below the CHR is the capture and is not counted.
+    ``captured`` (N,) bool: the epoch is CAPTURED (the monitor's terminal state). The capture
+    epoch is not counted; a capture before the first manoeuvre leaves nothing to count.
     """
-    range_m = np.asarray(range_m, dtype=float)
-    n = range_m.size
+    captured = np.asarray(captured, dtype=bool)
+    n = captured.size
     start = 0 if first_maneuver_index is None else int(first_maneuver_index)
-    inside = np.nonzero((range_m < hardbody_radius_m) & (np.arange(n) >= start))[0]
-    end = int(inside[0]) if inside.size else n
-    return counting_window(n, start, end)
+    at = np.flatnonzero(captured)
+    return counting_window(n, start, int(at[0]) if at.size else n)
 
 
 def goggin_window_batch(
-    range_m: ArrayLike,
-    hardbody_radius_m: float,
+    captured: ArrayLike,
     maneuver: ArrayLike,
     pass_has_maneuvers: bool,
     carry: WindowCarry | None = None,
@@ -113,16 +111,15 @@ def goggin_window_batch(
     """``goggin_window`` of one batch of a pass and the carry for the next: ``maneuver`` (N,)
     bool the batch's manoeuvre epochs; without any in the whole pass the window opens at the
     first epoch. Batch by batch equals ``goggin_window`` of the whole pass."""
-    range_m = np.asarray(range_m, dtype=float)
+    captured = np.asarray(captured, dtype=bool)
     c = carry or WindowCarry(opened=not pass_has_maneuvers)
-    n = range_m.size
+    n = captured.size
     if c.closed:
         return np.zeros(n, bool), c
     flags = np.asarray(maneuver, bool)
     start = 0 if c.opened else (int(np.argmax(flags)) if flags.any() else n)
-    window = goggin_window(range_m, hardbody_radius_m, start) if start < n else np.zeros(n, bool)
-    closed = start < n and bool(np.any((range_m < hardbody_radius_m) & (np.arange(n) >= start)))
-    return window, WindowCarry(opened=c.opened or start < n, closed=closed)
+    window = goggin_window(captured, start) if start < n else np.zeros(n, bool)
+    return window, WindowCarry(opened=c.opened or start < n, closed=bool(captured.any()))
 
 
 def _fault_probabilities(

@@ -1,7 +1,8 @@
 """Predicted Pc at ONE epoch of a simulated pass, for the fault Monte Carlo (fast path).
 
 The fault draw needs only the filter estimates (Goggin's window: from the first manoeuvre
-until the estimated range is below the CHR) and the per-epoch fault probabilities; the
+until the capture, which depends on the estimates and the navigation's health alone) and the
+per-epoch fault probabilities; the
 prediction needs the assessment of the drawn epoch alone. Assessing one epoch instead of the
 whole pass makes a fault run ~N times cheaper than a full ``rvops analyze``. Every piece is
 a stage of the replay pipeline (``rvops.replay.read.read_records``: the records' validation;
@@ -42,8 +43,7 @@ def pass_estimates(sim: SimulatedRun, options: AnalysisOptions) -> PassEstimates
     pass_input = read_records(sim.metadata, sim.records, options)
     estimates = estimate(pass_input, options)
     meta = pass_input.metadata
-    radius_m = assessment_config_for(meta, options).hardbody_radius_m
-    exposure = fault_exposure(estimates, meta, options, radius_m)
+    exposure = fault_exposure(estimates, meta, options, assessment_config_for(meta, options))
     return PassEstimates(
         estimates.t_s,
         estimates.x,

@@ -43,8 +43,10 @@ def test_final_approach_has_no_abort_and_a_docking_ends_captured(seed):
     docked = any(ev.kind == "capture" for ev in sim.events)
     if docked:
         assert state[-1] == "CAPTURED", (seed, e.range_m[-1])
-    # the total collision probability still counts the corridor epochs (Goggin)
+    # the total collision probability still counts the corridor epochs (Goggin), up to
+    # the capture and not beyond, even where the last estimate stays outside the sphere
     assert e.in_risk_window[corridor & (state == "FINAL_APPROACH")].all()
+    assert not e.in_risk_window[state == "CAPTURED"].any()
     assert e.p_ct[corridor].sum() > 0.0
 
 

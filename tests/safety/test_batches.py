@@ -62,16 +62,16 @@ def test_the_monitor_in_batches_equals_the_whole_pass(sizes):
 @pytest.mark.parametrize("first_maneuver", [None, 0, 17, 40])
 def test_the_risk_window_and_totals_in_batches_equal_the_whole_pass(sizes, first_maneuver):
     t, x, _, a = series(9)
-    range_m = np.linalg.norm(x[:, :3], axis=1)
+    captured = np.maximum.accumulate(np.linalg.norm(x[:, :3], axis=1) < 1.0)
     is_man = np.zeros(N, bool)
     if first_maneuver is not None:
         is_man[[first_maneuver, first_maneuver + 30]] = True
-    window = goggin_window(range_m, 1.0, first_maneuver)
+    window = goggin_window(captured, first_maneuver)
     whole = total_collision_probability(a.pc_max, 1e-3, is_man, 1e-2, mask=window)
     carry, wcarry, parts = None, None, []
     for sl in pieces(sizes):
         w, wcarry = goggin_window_batch(
-            range_m[sl], 1.0, is_man[sl], first_maneuver is not None, wcarry
+            captured[sl], is_man[sl], first_maneuver is not None, wcarry
         )
         r = total_collision_probability(a.pc_max[sl], 1e-3, is_man[sl], 1e-2, mask=w, carry=carry)
         carry = r.carry

@@ -1,10 +1,13 @@
 """The capture corridor, the capture test with uncertainty, the new states' priorities and the
 severity order (rvops.safety.corridor, monitor.classify_states, states)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from rvops.errors import ConfigError
+from rvops.safety.assess import AssessmentConfig
 from rvops.safety.corridor import (
     CaptureCorridor,
     capture_flags,
@@ -12,7 +15,8 @@ from rvops.safety.corridor import (
     corridor_problems,
     in_corridor,
 )
-from rvops.safety.monitor import classify_states
+from rvops.safety.monitor import captured_epochs, classify_states
+from rvops.safety.risk import goggin_window
 from rvops.safety.states import SEVERITY, STATE_NAMES, SafetyState, severity_rank, worst_state
 
 S = SafetyState
@@ -151,6 +155,27 @@ def test_an_unhealthy_navigation_filter_captures_nothing():
                              1e-5, 3, nav_degraded=~healthy, corridor=np.ones(3, bool),
                              capture=capture)  # fmt: skip
     assert [S(s).name for s in states] == ["FINAL_APPROACH", "NAV_DEGRADED", "CAPTURED"]
+
+
+def test_the_risk_window_closes_at_the_confirmed_capture():
+    # a coast into the sphere with lost navigation, then a healthy epoch: the counting goes
+    # on through the unchecked epochs and ends before the first CAPTURED one; a corridor
+    # capture at 2.03 m (outside the 2 m sphere) ends it too
+    t = np.arange(5) * 10.0
+    x = np.zeros((5, 6))
+    x[:, 1], x[:, 4] = [8.0, 5.0, 1.5, 0.5, 0.2], -0.01
+    P = np.tile(np.diag([0.04**2] * 3 + [1e-6] * 3), (5, 1, 1))
+    cfg = AssessmentConfig(hardbody_radius_m=R_M)
+    degraded = np.array([False, False, True, False, False])
+    captured = captured_epochs(t, x, P, cfg, degraded)
+    assert captured.tolist() == [False, False, False, True, True]
+    assert goggin_window(captured, 1).tolist() == [False, True, True, False, False]
+    x[:, 1] = [8.0, 5.0, 2.6, 2.03, 2.03]
+    corridor = replace(cfg, corridor=CaptureCorridor(length_m=12.5, start_s=0.0))
+    captured = captured_epochs(t, x, P, corridor, np.zeros(5, bool))
+    assert goggin_window(captured, 0).tolist() == [True, True, True, False, False]
+    # without the corridor 2.03 m is no capture: the window stays open to the end
+    assert goggin_window(captured_epochs(t, x, P, cfg), 0).all()
 
 
 def test_state_priorities():

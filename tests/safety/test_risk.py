@@ -58,7 +58,7 @@ def test_window_and_goggin_counting_rule():
     r = total_collision_probability(pc, 0.5, start=1, end=3)
     # counted epochs 1, 2: first fault 0.5, 0.25 -> P_ct 0.05, 0.05
     np.testing.assert_allclose(r.p_ct, [0, 0.05, 0.05, 0, 0], atol=HAND_TOL)
-    win = goggin_window([50.0, 40.0, 10.0, 1.5, 0.5], 2.0, first_maneuver_index=1)
+    win = goggin_window([False, False, False, True, True], first_maneuver_index=1)
     np.testing.assert_array_equal(win, [False, True, True, False, False])
     r2 = total_collision_probability(pc, 0.5, mask=win)
     np.testing.assert_allclose(r2.p_ct, r.p_ct, atol=HAND_TOL)
