@@ -187,7 +187,7 @@ run epoch {s.get("epoch_utc", "")} · {len(result.epochs):,} epochs
 | final state | **{s.get("final_state") or "–"}** |
 | first warning (Pc > {cfg["warning_threshold"]:g}) | {_t(frame, s.get("first_warning_time_s"))} |
 | abort | {_t(frame, s.get("abort_time_s"))} |
-| captured (range < R = {result.hardbody_radius_m:g} m) | {_t(frame, s.get("captured_time_s"))} |
+| captured (within R = {result.hardbody_radius_m:g} m; in the corridor with its uncertainty) | {_t(frame, s.get("captured_time_s"))} |
 | peak Pc | {_p(s.get("peak_pc"))} at {_t(frame, s.get("peak_pc_time_s"))} |
 | total collision probability (Goggin eq. 12) | {_p(s.get("total_collision_probability"))} |
 | burns executed · abort recommendations | {len(result.maneuvers)} · {len(recs)} |

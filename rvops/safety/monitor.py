@@ -9,9 +9,10 @@ highest that applies):
 - WARNING: Pc >= threshold (Posch sec. 4.3: 1e-5 by default);
 - ABORT: the n-th and later consecutive WARNING epochs (Posch sec. 4.3: "if a warning is
   triggered n consecutive times in a row the vehicle management commands a critical abort");
-- CAPTURED: the estimated range is below the combined hard-body radius (Goggin: the end of
-  the counted sequence) while the navigation filter is healthy (``corridor.capture_flags``).
-  Terminal: every later epoch stays CAPTURED.
+- CAPTURED: the estimated range is below the combined hard-body radius, or inside the
+  capture corridor the range less its uncertainty is, while the navigation filter is healthy
+  (``corridor.capture_flags``). Terminal: every later epoch stays CAPTURED. Goggin's counted
+  sequence ends there (``risk.goggin_window``).
 
 With every transition into ABORT, ``recommend_abort`` searches a small family of impulsive
 manoeuvres (radial +-, in-track +-, fixed radial+cross-track combinations, over a geometric
