@@ -1,8 +1,10 @@
 """The shipped sample recordings/sample_pass.mcap is what its documented command makes."""
 
+import json
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
@@ -12,6 +14,12 @@ from rvops.cli import app, main
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample_pass.mcap"
 MAX_SAMPLE_BYTES = 2 * 1024 * 1024  # the shipped sample stays under 2 MB
+# Each numeric field to 1e-5 of its largest value over the pass: numpy's SIMD loops and
+# OpenBLAS pick their kernels by CPU (AVX2 on one machine, AVX-512 on another) and differ in
+# the last bit, and the closed-loop guidance carries that to <= 3e-7 of a field's scale
+# over the pass (measured between two such CPUs); a changed scenario, seed or model moves
+# fields by O(1). Topics, schemas, times, sequence numbers and every other field: equal.
+PLATFORM_RTOL = 1e-5
 
 
 def documented_command() -> list[str]:
@@ -34,7 +42,30 @@ def _messages(path: Path):
     return meta, msgs
 
 
-def test_sample_pass_regenerates_identically_message_by_message(tmp_path):
+def _fields(messages) -> dict[str, list]:
+    """topic + JSON path -> the field's values over the pass, in message order."""
+    out: dict[str, list] = {}
+
+    def walk(value, name: str) -> None:
+        if isinstance(value, dict):
+            for key, v in value.items():
+                walk(v, f"{name}.{key}")
+        elif isinstance(value, list):
+            for i, v in enumerate(value):
+                walk(v, f"{name}[{i}]")
+        else:
+            out.setdefault(name, []).append(value)
+
+    for topic, *_, data in messages:
+        walk(json.loads(data), topic)
+    return out
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def test_sample_pass_regenerates_message_by_message(tmp_path):
     args = documented_command()
     out = tmp_path / "sample_pass.mcap"
     args[args.index("recordings/sample_pass.mcap")] = str(out)
@@ -48,7 +79,19 @@ def test_sample_pass_regenerates_identically_message_by_message(tmp_path):
     assert meta_new == meta_old
     assert len(new) == len(old) > 1000
     for k, (a, b) in enumerate(zip(new, old, strict=True)):
-        assert a == b, f"message #{k} differs: {a[:3]} vs {b[:3]}"
+        assert a[:5] == b[:5], f"message #{k} differs: {a[:3]} vs {b[:3]}"
+    fields_new, fields_old = _fields(new), _fields(old)
+    assert fields_new.keys() == fields_old.keys()
+    for name, values in fields_old.items():
+        got = fields_new[name]
+        if all(_is_number(v) for v in values + got):
+            ref = np.asarray(values, float)
+            tol = PLATFORM_RTOL * float(np.max(np.abs(ref)))
+            np.testing.assert_allclose(
+                np.asarray(got, float), ref, rtol=0.0, atol=tol, err_msg=name
+            )
+        else:
+            assert got == values, name
     topics = {m[0] for m in new}
     assert topics == {
         "/rvops/relative_position",
