@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 SUITES = (
+    "machine",
     "startup",
     "probability",
     "assessment",

@@ -28,7 +28,7 @@ def test_unknown_suite_is_a_usage_error_listing_the_suites(capsys):
         cli_main(["bench", "--only", "nope"])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "unknown benchmark suite nope (suites: startup, probability," in err
+    assert "unknown benchmark suite nope (suites: machine, startup, probability," in err
     assert len(err.strip().splitlines()) == 1
 
 
