@@ -6,7 +6,8 @@ Order of work, under the batch lock:
 3. skip keys already done (a complete marker in any night folder), analyse the rest in a
    spawned process pool (``pool``: a dying worker costs only its pass); a failure is
    recorded, never raised;
-4. append new runs to the history table, write the night's failures.json, build the report.
+4. append new runs to the history table, write the night's failures.json, build the report
+   (each pass's figures kept beside its outputs, ``report.figure_cache``, for the next batch).
 Every output is written under a temporary name and renamed, so a kill at any point leaves
 only complete files and the next batch finishes the work.
 """
@@ -241,5 +242,6 @@ def run_nightly(cfg: NightlyConfig, quiet: bool = True, force: bool = False) -> 
                 date=result.date,
                 executor=None if broken else ex,
                 figures=drawing.results(),
+                cache_figures=True,
             )
     return result

@@ -15,7 +15,6 @@ import re
 import shlex
 from collections.abc import Mapping
 from concurrent.futures import BrokenExecutor, Executor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,17 +30,11 @@ from rvops.report.collect import (
     default_history,
     nightly_trends,
 )
+from rvops.report.figure_cache import RunFigures, load_figures, save_figures
 
 REPORT_SCHEMA_VERSION = 1
 _DATE_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 _TRAJ_COLUMNS = ["t_s", "x_hat", "y_hat", "z_hat", "range_m", "pc_max", "state"]
-
-
-@dataclass
-class RunFigures:
-    risk_png: bytes
-    trajectory_png: bytes
-    note: str  # what the trajectory figure could not show, or ""
 
 
 def render_run_figures(parquet: Path, rrd: Path, summary: dict) -> RunFigures:
@@ -69,11 +62,22 @@ def render_run_figures(parquet: Path, rrd: Path, summary: dict) -> RunFigures:
 
 
 def render_all_figures(
-    runs: list[RunEntry], executor: Executor | None, ready: Mapping[Path, RunFigures] | None = None
+    runs: list[RunEntry],
+    executor: Executor | None,
+    ready: Mapping[Path, RunFigures] | None = None,
+    cache: bool = False,
 ) -> list[RunFigures]:
     """Every run's figures, in ``executor`` when given (drawn here if one of its workers dies);
-    ``ready``: figures already drawn, by the run's resolved parquet path (used as they are)."""
-    ready = ready or {}
+    ``ready``: figures already drawn, by the run's resolved parquet path (used as they are);
+    ``cache``: take unchanged runs' figures from beside their outputs and keep the others
+    there (``figure_cache``)."""
+    ready = dict(ready or {})
+    cached = set()
+    for r in runs if cache else []:
+        key = r.parquet.resolve()
+        if key not in ready and (kept := load_figures(r)) is not None:
+            ready[key] = kept
+            cached.add(key)
     todo = [r for r in runs if r.parquet.resolve() not in ready]
     args = [(r.parquet, r.rrd, r.summary) for r in todo]
     drawn: list[RunFigures] | None = None
@@ -82,8 +86,12 @@ def render_all_figures(
             drawn = list(executor.map(render_run_figures, *zip(*args, strict=True)))
     if drawn is None:
         drawn = list(map(render_run_figures, *zip(*args, strict=True))) if args else []
-    new = {r.parquet.resolve(): f for r, f in zip(todo, drawn, strict=True)}
-    return [ready.get(r.parquet.resolve()) or new[r.parquet.resolve()] for r in runs]
+    ready.update({r.parquet.resolve(): f for r, f in zip(todo, drawn, strict=True)})
+    figures = [ready[r.parquet.resolve()] for r in runs]
+    for r, f in zip(runs, figures, strict=True):
+        if cache and r.parquet.resolve() not in cached:
+            save_figures(r, f)
+    return figures
 
 
 def render_trends(trends: list[dict], executor: Executor | None) -> bytes:
@@ -205,13 +213,15 @@ def build_report(
     screenshots: bool = False,
     executor: Executor | None = None,
     figures: Mapping[Path, RunFigures] | None = None,
+    cache_figures: bool = False,
 ) -> dict:
     """Write OUT.html (self-contained) and OUT.json over the runs in ``directory``.
 
     ``history``: the nightly history parquet (default: history.parquet in the folder or its
     parent). ``screenshots``: render missing Rerun viewer screenshots at the peak-Pc instant.
     ``executor``: draw the per-run figures in parallel; ``figures``: those already drawn, by
-    resolved parquet path (``render_all_figures``). Returns the sidecar dict.
+    resolved parquet path; ``cache_figures``: use and keep each run's figures beside its
+    outputs (``render_all_figures``). Returns the sidecar dict.
     """
     from rvops.report.html import render_page
 
@@ -229,7 +239,7 @@ def build_report(
     hist = load_history(hist_path)
     trends = nightly_trends(hist) if hist is not None else []
     data = report_data(directory, runs, failures, trends, date)
-    run_figures = render_all_figures(runs, executor, figures)
+    run_figures = render_all_figures(runs, executor, figures, cache_figures)
     trend_png = render_trends(trends, executor) if trends else None
     shots = [screenshot_data_uri(r.screenshot) if r.screenshot else None for r in runs]
     notes = [r.screenshot_note for r in runs]
