@@ -134,6 +134,8 @@ def run(quick: bool) -> list[BenchRow]:
         make_passes(root / "incoming", count)
         progress(f"nightly: the batch of {count} passes on {workers} workers")
         m = _batch(root, count, workers)
+        progress("nightly: the same batch again (nothing new)")
+        again = _batch(root, count, workers)
     result = m["result"]
     analysed = len(result.analysed)
     per_worker = sorted(Counter(o.pid for o in result.analysed).values(), reverse=True)
@@ -160,5 +162,10 @@ def run(quick: bool) -> list[BenchRow]:
             f"{m['wall_s'] - m['pool_wall_s']:.2f} s: "
             + ", ".join(f"{k} {v:.2f} s" for k, v in m["phases"].items() if k != "run_jobs") + ")",
             value=100 * share, unit=" %",
+        ),
+        BenchRow(
+            "nightly", "the same batch again, nothing new", again["cpu_s"], again["wall_s"], 1,
+            note=f"{len(again['result'].already_done)} passes already done; the report from "
+            "the figures kept beside their outputs",
         ),
     ]  # fmt: skip
