@@ -39,8 +39,13 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    Mahalanobis distance on the band's circle (at most two) at multiples of its angular
    sigma, every 40 degrees, and at nu's kinks +-3 boundary-layer widths. The psi error
    estimate extrapolates the nested rules' (n = 6, 3, 2 intervals) differences assuming
-   geometric convergence, with one factor of the ratio as a margin; the z estimate is the
-   two orders' difference. Accepted when the estimate is <= BAND_AGREEMENT of the rate
+   geometric convergence, with one factor of the ratio as a margin; where a circle's
+   estimate is above BAND_PSI_TARGET x BAND_AGREEMENT of its integral and the surface gap
+   is within BAND_REFINE_GAP2, the pieces above their share are halved (at most three
+   times), each half's estimate then at least half its parent's change (the halves' nested
+   rules can agree by chance near an unresolved kink: 3x short on 1 of 12 measured cases
+   without it). The z estimate is the two orders'
+   difference. Accepted when the estimate is <= BAND_AGREEMENT of the rate
    (``entry_rate_band``).
 4. Split product rule (the rest; ``entry_rate_split``). Spherical coordinates (theta, psi) about a pole axis: the
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
@@ -104,6 +109,12 @@ BAND_THIN = 0.05  # sqrt(lam_3) / R at or below which the band rule is tried
 BAND_MARGIN = 6.0  # thin-axis sigmas between the band's edge and the pole
 BAND_ORDERS = (3, 5)  # Gauss-Hermite orders across the band
 BAND_AGREEMENT = 1e-4  # relative agreement of the band rule's lower rules to accept it
+BAND_PSI_TARGET = 0.5  # of BAND_AGREEMENT: the psi estimate per circle its halvings aim at
+# Surface gap (Mahalanobis^2) beyond which the band rule's psi pieces are not halved (the split
+# rule answers where the first pass is not tight): out there the circle integral varies
+# exponentially in z and the two z orders can agree while both miss (16x short measured at
+# gap2 = 55 once halvings had settled psi). Within it, 32 of 32 measured cases held.
+BAND_REFINE_GAP2 = 36.0
 _BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
 _CIRCLE_SAMPLES = 64
 # Mahalanobis^2 above the surface gap at which ``_local_bound`` splits the sphere into shells
@@ -368,8 +379,9 @@ def _band_rule(
     lam_p, m_p, mv_p = lam[:, perm], m[:, perm], mv[:, perm]
     Q1_p, Q2_p = Q1[:, perm][:, :, perm], Q2[:, perm][:, :, perm]
     ps = _circle_edges(lam_p, m_p, r)
+    target = np.where(gap2 <= BAND_REFINE_GAP2, BAND_PSI_TARGET * BAND_AGREEMENT, np.inf)
     out = band_rate(lam_p, m_p, mv_p, Q1_p, Q2_p, r, gap2, ps, _BAND_Z, _BAND_W_HI,
-                    _BAND_W_LO, *_BAND_CC)  # fmt: skip
+                    _BAND_W_LO, *_BAND_CC, target)  # fmt: skip
     return out[:, 0], np.abs(out[:, 0] - out[:, 1]) + out[:, 2]
 
 

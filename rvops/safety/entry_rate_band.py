@@ -11,9 +11,10 @@ an expectation over the thin axis of a function that varies on the scale of the 
 (and of R), not of sqrt(lam0): a Gauss-Hermite rule in z converges fast. Per z node the psi
 integral is split at the caller's edges (the density's patch on the circle) and where the
 mean radial velocity changes sign (nu's kink, ``entry_rate_kernel.kink_edges``), with the
-nested Clenshaw-Curtis pair on every piece; pieces whose density bound is negligible are
-skipped. The psi integral is smooth in z even where nu has a kink in psi (nu vanishes at
-the kink), which is what the z rule needs.
+nested Clenshaw-Curtis rules on every piece; pieces whose density bound is negligible are
+skipped, and while the circle's error estimate is above its target the pieces above their
+share of it are halved (``_circle_integral``). The psi integral is smooth in z even where nu
+has a kink in psi (nu vanishes at the kink), which is what the z rule needs.
 """
 
 from __future__ import annotations
@@ -32,9 +33,10 @@ from rvops.safety.entry_rate_kernel import (
     radial_moments,
     sort_edges,
 )
-from rvops.safety.jit import contiguous, helper
+from rvops.safety.jit import contiguous, helper, inlined_helper
 
 _KINK_SAMPLES = 4  # samples per live base piece of psi to bracket the roots of m(psi) = 0
+PSI_REFINEMENTS = 3  # halvings of the psi pieces whose error estimate is above their share
 _TWO_PI = 2.0 * math.pi
 
 
@@ -59,14 +61,57 @@ def _arc_qmin(rho: float, a: float, b: float, lam: np.ndarray, m: np.ndarray, c:
             + min_sq(rho * s_lo, rho * s_hi, m[c, 2]) / lam[c, 2])  # fmt: skip
 
 
+@inlined_helper
+def _integrand(
+    R: float, z: float, rho: float, t: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray,
+    Q1: np.ndarray, Q2: np.ndarray, log_n12: float, c: int,
+) -> float:  # fmt: skip
+    """R p12 nu at angle t on the circle of radius rho at height z."""
+    cp, sp = math.cos(t), math.sin(t)
+    d1 = rho * cp - m[c, 1]
+    d2 = rho * sp - m[c, 2]
+    dens = math.exp(-0.5 * (d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]) - log_n12)
+    if not dens > 0.0:
+        return 0.0
+    mean, var = radial_moments(z / R, rho * cp / R, rho * sp / R, z - m[c, 0], d1, d2, mv, Q1,
+                               Q2, c)  # fmt: skip
+    return R * dens * inward_speed(mean, var)
+
+
+@inlined_helper
+def _nested(
+    R: float, z: float, rho: float, a: float, width: float, f0: float, lam: np.ndarray,
+    m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
+    x: np.ndarray, w: np.ndarray, c: int,
+) -> tuple[float, float, float]:  # fmt: skip
+    """(value, error estimate, integrand at the end) of the nested rules on [a, a + width],
+    f0 the integrand at a (NaN: evaluate it)."""
+    hi = 0.0
+    mid = 0.0
+    lo = 0.0
+    f = 0.0
+    for k in range(x.size):
+        if k == 0 and f0 == f0:
+            f = f0
+        else:
+            f = _integrand(R, z, rho, a + width * x[k], lam, m, mv, Q1, Q2, log_n12, c)
+        hi += w[0, k] * f
+        mid += w[1, k] * f
+        lo += w[2, k] * f
+    return width * hi, width * _extrapolated_error(hi, mid, lo), f
+
+
 @helper
 def _circle_integral(
     R: float, z: float, rho: float, qz: float, q_floor: float, lam: np.ndarray,
     m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
     ps: np.ndarray, x: np.ndarray, w: np.ndarray, c: int, edges: np.ndarray,
+    pieces: np.ndarray, target: float,
 ) -> tuple[float, float]:  # fmt: skip
     """(value, error estimate) of R int p12 nu dpsi on the circle at height z (qz: its
-    Mahalanobis^2) by the nested rules (x, w (3, K): n = 6, 3, 2) on every piece."""
+    Mahalanobis^2) by the nested rules (x, w (3, K): n = 6, 3, 2) on every piece; while the
+    estimate is above ``target`` of the value, the pieces above their share of it are
+    halved (PSI_REFINEMENTS times at most; ``pieces`` (P, 4) the work space)."""
     o = (z / R, 0.0, 0.0)
     p = (0.0, rho / R, 0.0)
     q = (0.0, 0.0, rho / R)
@@ -81,36 +126,45 @@ def _circle_integral(
     sort_edges(edges, int(n))
     total = 0.0
     err = 0.0
+    count = 0
     last_t, last_f = -1e300, 0.0  # the previous piece's end node (Clenshaw-Curtis has both ends)
     for j in range(n - 1):
         a = edges[j]
         width = edges[j + 1] - a
         if width <= 1e-15 or qz + _arc_qmin(rho, a, a + width, lam, m, c) > q_floor:
             continue
-        hi = 0.0
-        mid = 0.0
-        lo = 0.0
-        f = 0.0
-        for k in range(x.size):
-            t = a + width * x[k]
-            if k == 0 and t == last_t:
-                f = last_f
-            else:
-                cp, sp = math.cos(t), math.sin(t)
-                d1 = rho * cp - m[c, 1]
-                d2 = rho * sp - m[c, 2]
-                dens = math.exp(-0.5 * (d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]) - log_n12)
-                f = 0.0
-                if dens > 0.0:
-                    mean, var = radial_moments(z / R, rho * cp / R, rho * sp / R, z - m[c, 0],
-                                               d1, d2, mv, Q1, Q2, c)  # fmt: skip
-                    f = R * dens * inward_speed(mean, var)
-            hi += w[0, k] * f
-            mid += w[1, k] * f
-            lo += w[2, k] * f
-        last_t, last_f = a + width, f
-        total += width * hi
-        err += width * _extrapolated_error(hi, mid, lo)
+        f0 = last_f if a == last_t else math.nan
+        value, e, last_f = _nested(R, z, rho, a, width, f0, lam, m, mv, Q1, Q2, log_n12, x, w, c)
+        last_t = a + width
+        pieces[count, 0], pieces[count, 1], pieces[count, 2], pieces[count, 3] = a, width, value, e
+        count += 1
+        total += value
+        err += e
+    for _ in range(PSI_REFINEMENTS):
+        if err <= target * total or count == 0:
+            break
+        share = target * total / count
+        live = count
+        for j in range(live):
+            if pieces[j, 3] <= share or count + 1 > pieces.shape[0]:
+                continue
+            a, half, parent = pieces[j, 0], 0.5 * pieces[j, 1], pieces[j, 2]
+            total -= parent
+            err -= pieces[j, 3]
+            v1, e1, _ = _nested(R, z, rho, a, half, math.nan, lam, m, mv, Q1, Q2, log_n12, x, w, c)
+            v2, e2, _ = _nested(R, z, rho, a + half, half, math.nan, lam, m, mv, Q1, Q2, log_n12,
+                                x, w, c)  # fmt: skip
+            # the halves' estimates can agree by chance where the parent's did not: each half
+            # keeps at least half the change from the parent (adaptive quadrature's estimate)
+            change = 0.5 * abs(v1 + v2 - parent)
+            e1, e2 = max(e1, change), max(e2, change)
+            pieces[j, 1], pieces[j, 2], pieces[j, 3] = half, v1, e1
+            pieces[count, 0], pieces[count, 1], pieces[count, 2], pieces[count, 3] = (
+                a + half, half, v2, e2,
+            )  # fmt: skip
+            total += v1 + v2
+            err += e1 + e2
+            count += 1
     return total, err
 
 
@@ -132,9 +186,10 @@ def _extrapolated_error(hi: float, mid: float, lo: float) -> float:
 def _band(
     lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     r: np.ndarray, gap2: np.ndarray, ps_edges: np.ndarray, z: np.ndarray, wz_hi: np.ndarray,
-    wz_lo: np.ndarray, x: np.ndarray, w: np.ndarray, out: np.ndarray,
+    wz_lo: np.ndarray, x: np.ndarray, w: np.ndarray, target: np.ndarray, out: np.ndarray,
 ) -> None:  # fmt: skip
     edges = np.empty(MAX_EDGES)
+    pieces = np.empty((8 * MAX_EDGES, 4))
     for c in range(r.size):
         R = r[c]
         s0 = math.sqrt(lam[c, 0])
@@ -147,7 +202,8 @@ def _band(
                 continue
             rho = math.sqrt(R * R - zk * zk)
             g, g_err = _circle_integral(R, zk, rho, z[k] * z[k], q_floor, lam, m, mv, Q1, Q2,
-                                        log_n12, ps_edges[c], x, w, c, edges)  # fmt: skip
+                                        log_n12, ps_edges[c], x, w, c, edges, pieces,
+                                        target[c])  # fmt: skip
             hi += wz_hi[k] * g
             lo_z += wz_lo[k] * g
             err_psi += wz_hi[k] * g_err
@@ -159,15 +215,16 @@ def _band(
 def band_rate(
     lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
     r: np.ndarray, gap2: np.ndarray, ps_edges: np.ndarray, z: np.ndarray, wz_hi: np.ndarray,
-    wz_lo: np.ndarray, x: np.ndarray, w: np.ndarray,
+    wz_lo: np.ndarray, x: np.ndarray, w: np.ndarray, psi_target: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
     """(N, 3): the band rule's rate (the z rule wz_hi), the same with the lower z rule wz_lo
     (nodes z: both rules' standard-normal nodes, each weight 0 on the other's), and the psi
     rule's error estimate (``_extrapolated_error``) summed alike; ps_edges (N, E) psi split
     points over one turn, x (K,) and w (3, K) the nested Clenshaw-Curtis rules on [0, 1]
-    (n = 6, 3, 2 intervals)."""
+    (n = 6, 3, 2 intervals); ``psi_target`` (N,): the relative error estimate per circle the
+    halvings of its pieces aim at (inf: none)."""
     out = np.empty((r.size, 3))
     c = contiguous
     _band(c(lam), c(m), c(mv), c(Q1), c(Q2), c(r), c(gap2), c(ps_edges), c(z), c(wz_hi),
-          c(wz_lo), c(x), c(w), out)  # fmt: skip
+          c(wz_lo), c(x), c(w), c(psi_target), out)  # fmt: skip
     return out

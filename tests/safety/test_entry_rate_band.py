@@ -4,10 +4,12 @@ brute-force quadrature, on real cases of the hold-then-hop long pass and on rand
 import numpy as np
 import pytest
 
+import rvops.safety.entry_rate as entry_rate_module
 from benchmarks.analyze import write_long_pass
 from rvops.bodies import MARS, ChiefOrbit
 from rvops.dynamics.cw import cw_stm
-from rvops.safety.entry_rate import entry_rate, screened_rate
+from rvops.safety.entry_rate import entry_rate, principal_blocks, screened_rate
+from rvops.safety.sphere_bounds import surface_dual
 from tests._support.oracles import inward_speed_reference
 
 # the brute-force reference: 800 Gauss-Legendre nodes over +-14 thin-axis sigmas x a
@@ -47,9 +49,9 @@ def _brute_force_band(mean, cov, radius, n_z=800, n_psi=16384):
 
 
 @pytest.fixture(scope="module")
-def long_pass_cases(tmp_path_factory):
-    """Predicted states (mean, cov) of the long pass's epochs after the hop onto the 1 m
-    sphere, at the horizon nodes where the rate is largest and the covariance is thin."""
+def long_pass_predictions(tmp_path_factory):
+    """Predicted states (mean (G, 6), cov (G, 6, 6)) over one revolution from the long pass's
+    epochs after the hop onto the 1 m sphere, where the covariance at the encounter is thin."""
     from rvops.replay.analyze import analyze_run
     from rvops.replay.config import AnalysisConfig
     from rvops.replay.options import AnalysisOptions
@@ -60,10 +62,17 @@ def long_pass_cases(tmp_path_factory):
     chief = ChiefOrbit.circular(MARS, 479e3, 0.0)
     tau = np.linspace(0.0, chief.period_s, 257)
     phi = cw_stm(chief.mean_motion_rad_s, tau)
+    return [
+        (np.einsum("gij,j->gi", phi, e.x[k]), phi @ e.P[k] @ np.swapaxes(phi, -1, -2))
+        for k in np.searchsorted(e.t_s, [450.0, 480.0, 520.0, 700.0])
+    ]
+
+
+@pytest.fixture(scope="module")
+def long_pass_cases(long_pass_predictions):
+    """At the horizon nodes where the rate is largest and the covariance is thin."""
     cases = []
-    for k in np.searchsorted(e.t_s, [450.0, 480.0, 520.0, 700.0]):
-        mean = np.einsum("gij,j->gi", phi, e.x[k])
-        cov = phi @ e.P[k] @ np.swapaxes(phi, -1, -2)
+    for mean, cov in long_pass_predictions:
         rate = screened_rate(mean, cov, 1.0, 1e-15)["rate"]
         thin = np.linalg.eigvalsh(cov[:, :3, :3])[:, 0] < (0.05 * 1.0) ** 2
         best = np.argsort(np.where(thin, rate, 0.0))[::-1][:2]
@@ -80,6 +89,42 @@ def test_band_rule_matches_brute_force_on_the_long_pass(long_pass_cases):
         assert rate == pytest.approx(reference, rel=REF_REL)
         assert err <= TIGHT * rate  # a tight estimate: no false alarm downstream
         assert err + REF_REL * reference >= abs(rate - reference)
+
+
+def _band_tight(mean, cov, monkeypatch) -> tuple[np.ndarray, np.ndarray]:
+    """(G,) bool each: the band rule is tight without halving psi pieces, and with them."""
+    r = np.ones(len(mean))
+    (lam, m, mv, Q1, Q2), _ = principal_blocks(mean, cov, r)
+    gap2, _ = surface_dual(m, lam, r)
+    tight = []
+    for limit in (-1.0, entry_rate_module.BAND_REFINE_GAP2):  # -1: no circle is halved
+        with monkeypatch.context() as mp:
+            mp.setattr(entry_rate_module, "BAND_REFINE_GAP2", limit)
+            rate, err = entry_rate_module._band_rule(lam, m, mv, Q1, Q2, r, gap2)
+        tight.append(err <= entry_rate_module.BAND_AGREEMENT * rate)
+    return tight[0], tight[1]
+
+
+@pytest.mark.slow
+def test_halved_psi_pieces_make_the_band_rule_tight_where_its_first_pass_is_not(
+    long_pass_predictions, monkeypatch
+):
+    # after the hop ~1/3 of the thin nodes' first passes are not tight (the split rule would
+    # answer at ~3x the cost); halving the psi pieces makes them tight, and the estimate still
+    # covers the error against the brute-force quadrature
+    rescued = []
+    for mean, cov in long_pass_predictions:
+        live = screened_rate(mean, cov, 1.0, 1e-15)["rate"] > 0
+        thin = np.linalg.eigvalsh(cov[:, :3, :3])[:, 0] < (0.05 * 1.0) ** 2
+        idx = np.flatnonzero(live & thin)
+        first, halved = _band_tight(mean[idx], cov[idx], monkeypatch)
+        rescued += [(mean[g], cov[g]) for g in idx[~first & halved]]
+    assert len(rescued) >= 8
+    for mean, cov in rescued[:: max(1, len(rescued) // 4)][:4]:
+        rate, err = entry_rate(mean, cov, 1.0)
+        reference = _brute_force_band(mean, cov, 1.0)
+        assert err + REF_REL * reference >= abs(rate - reference)
+        assert err <= 1e-4 * rate
 
 
 def _thin_case(rng, radius, speed_sigma):
