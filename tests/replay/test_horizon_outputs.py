@@ -35,8 +35,9 @@ def test_flagged_runs_closer_than_the_gap_are_one_stretch():
 
 FLOOR = 1e-8  # the check floor: 1e-3 x the default warning threshold
 # the limit for these tests: the pass's estimates are below the default 10 %, so the mechanism
-# is exercised at a limit the band rule's tight estimates still reach after the hop
-LIMIT = 1e-3
+# is exercised at a limit the band rule's tight estimates still reach after the hop (they
+# peak at ~7.5e-4 of the Pc on the armed epochs)
+LIMIT = 3e-4
 EVENT = "horizon Pc (Hall Nc) uncertain"
 
 
