@@ -44,9 +44,8 @@ The sphere integral, in the principal frame of A (eigenvalues l1 >= l2 >= l3, me
    is within BAND_REFINE_GAP2, the pieces above their share are halved (at most three
    times), each half's estimate then at least half its parent's change (the halves' nested
    rules can agree by chance near an unresolved kink: 3x short on 1 of 12 measured cases
-   without it). The z estimate is the two orders'
-   difference. Accepted when the estimate is <= BAND_AGREEMENT of the rate
-   (``entry_rate_band``).
+   without it). The z estimate is the two orders' difference. Accepted when the estimate is
+   <= BAND_AGREEMENT of the rate (``entry_rate_band``).
 4. Split product rule (the rest; ``entry_rate_split``). Spherical coordinates (theta, psi) about a pole axis: the
    long axis when the transverse blob is compact (sigma_2 < POLE_SWITCH R), else the thin
    axis (pancakes: the sharp factor is then p3 along the pole), or, where no axis is sharp

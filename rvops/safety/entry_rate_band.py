@@ -151,19 +151,21 @@ def _circle_integral(
             a, half, parent = pieces[j, 0], 0.5 * pieces[j, 1], pieces[j, 2]
             total -= parent
             err -= pieces[j, 3]
-            v1, e1, _ = _nested(R, z, rho, a, half, math.nan, lam, m, mv, Q1, Q2, log_n12, x, w, c)
-            v2, e2, _ = _nested(R, z, rho, a + half, half, math.nan, lam, m, mv, Q1, Q2, log_n12,
-                                x, w, c)  # fmt: skip
+            halves = 0.0
+            for h, slot in ((0, j), (1, count)):
+                v, e, _ = _nested(R, z, rho, a + h * half, half, math.nan, lam, m, mv, Q1, Q2,
+                                  log_n12, x, w, c)  # fmt: skip
+                pieces[slot, 0], pieces[slot, 1], pieces[slot, 2], pieces[slot, 3] = (
+                    a + h * half, half, v, e,
+                )  # fmt: skip
+                halves += v
             # the halves' estimates can agree by chance where the parent's did not: each half
             # keeps at least half the change from the parent (adaptive quadrature's estimate)
-            change = 0.5 * abs(v1 + v2 - parent)
-            e1, e2 = max(e1, change), max(e2, change)
-            pieces[j, 1], pieces[j, 2], pieces[j, 3] = half, v1, e1
-            pieces[count, 0], pieces[count, 1], pieces[count, 2], pieces[count, 3] = (
-                a + half, half, v2, e2,
-            )  # fmt: skip
-            total += v1 + v2
-            err += e1 + e2
+            change = 0.5 * abs(halves - parent)
+            for slot in (j, count):
+                pieces[slot, 3] = max(pieces[slot, 3], change)
+                total += pieces[slot, 2]
+                err += pieces[slot, 3]
             count += 1
     return total, err
 
