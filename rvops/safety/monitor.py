@@ -141,7 +141,7 @@ def classify_states(
     states = np.where(warn & (run >= n_consecutive), SafetyState.ABORT, states)
     if capture is None:
         capture = np.asarray(range_m, dtype=float) < hardbody_radius_m
-    captured = np.maximum.accumulate(np.asarray(capture, bool)) | captured0
+    captured = latched(capture, captured0)
     return np.where(captured, SafetyState.CAPTURED, states).astype(np.int8)
 
 
@@ -475,7 +475,13 @@ def captured_epochs(
     degraded = np.zeros(t_s.size, bool) if nav_degraded is None else np.asarray(nav_degraded)
     if t_s.size == 0:
         return np.zeros(0, bool)
-    return np.maximum.accumulate(capture_test(t_s, x, P, cfg, degraded)[1])
+    return latched(capture_test(t_s, x, P, cfg, degraded)[1])
+
+
+def latched(capture: ArrayLike, captured0: bool = False) -> np.ndarray:
+    """(N,) bool: CAPTURED at each epoch, from the capture test's flags (terminal: from the
+    first flag on; ``captured0``: the pass was captured before the first epoch)."""
+    return np.maximum.accumulate(np.asarray(capture, bool)) | captured0
 
 
 def _recommend(
