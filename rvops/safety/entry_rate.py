@@ -85,6 +85,7 @@ from rvops.safety import entry_rate_kernel as kernel
 from rvops.safety.entry_rate_band import band_rate
 from rvops.safety.entry_rate_patch import Q_PATCH, patch_gate, patch_rate
 from rvops.safety.entry_rate_split import CC, CC_ORDER, clenshaw_curtis, split_rule
+from rvops.safety.flow_bound import flow_bound, worth_trying
 from rvops.safety.sphere_bounds import (
     box_area_bound,
     inward_speed_bound,
@@ -114,6 +115,9 @@ BAND_PSI_TARGET = 0.5  # of BAND_AGREEMENT: the psi estimate per circle its halv
 # exponentially in z and the two z orders can agree while both miss (16x short measured at
 # gap2 = 55 once halvings had settled psi). Within it, 32 of 32 measured cases held.
 BAND_REFINE_GAP2 = 36.0
+# Above this x the floor on its coarse rungs, ``flow_bound`` stops: the fine rungs improve it
+# by at most ~1e2 on the measured approach cases (1e20 and more where it cannot prune)
+FLOW_GIVE_UP = 1e12
 _BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
 _CIRCLE_SAMPLES = 64
 # Mahalanobis^2 above the surface gap at which ``_local_bound`` splits the sphere into shells
@@ -258,12 +262,13 @@ def _local_bound(
 
 def rate_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike) -> np.ndarray:
     """A rigorous upper bound on the entry rate (...): area x peak surface density x max nu,
-    localised (``_local_bound``)."""
+    localised (``_local_bound``), or where the flow is outward the bound of ``flow_bound``."""
     mean, cov, r, shape = _check(mean, cov, radius_m)
     blocks, _ = principal_blocks(mean, cov, r)
     gap2, t = surface_dual(blocks.m, blocks.lam, r)
     loose = _bound(*blocks, r, gap2)[0]
-    return _local_bound(*blocks, r, gap2, t, loose).reshape(shape)
+    local = _local_bound(*blocks, r, gap2, t, loose)
+    return np.minimum(local, flow_bound(*blocks, r)).reshape(shape)
 
 
 def _clip_err(
@@ -293,9 +298,10 @@ def screened_rate(
     form bound of ``_bound`` below the floor and no clip error (``_clip_err``) reaching it;
     ``err`` includes that error), ``gap2`` (surface gap), ``log_c`` (that bound
     = exp(log_c - gap2 / 2)), and the position covariance's ``lam`` (N, 3) and axes ``V``
-    (N, 3, 3). Where only the localised bound (``_local_bound``) is below the floor the rate
-    is 0 too, but the point is not ``pruned``: its closed-form bound is what the
-    integration's test for crossings between points extrapolates."""
+    (N, 3, 3). Where only the localised bound (``_local_bound``) or the outflow bound
+    (``flow_bound``, tried where ``worth_trying``) is below the floor the rate is 0 too, but
+    the point is not ``pruned``: its closed-form bound is what the integration's test for
+    crossings between points extrapolates."""
     mean, cov, r, _ = _check(mean, cov, radius_m)
     (lam, m, mv, Q1, Q2), V = principal_blocks(mean, cov, r)
     gap2, t = surface_dual(m, lam, r)
@@ -304,7 +310,13 @@ def screened_rate(
     idx = np.nonzero(live)[0]
     if idx.size:
         sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx], gap2[idx], t[idx])
-        idx = idx[_local_bound(*sub, bound[idx]) >= floor_rate]
+        local = _local_bound(*sub, bound[idx])
+        idx, local = idx[local >= floor_rate], local[local >= floor_rate]
+        sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx])
+        tried = np.nonzero(worth_trying(*sub, t[idx], local, floor_rate))[0]
+        if tried.size:
+            outflow = flow_bound(*(a[tried] for a in sub), FLOW_GIVE_UP * floor_rate) < floor_rate
+            idx = np.delete(idx, tried[outflow])
     rate, err = np.zeros(r.size), np.zeros(r.size)
     if idx.size:
         blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])

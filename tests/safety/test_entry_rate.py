@@ -197,6 +197,108 @@ def test_localised_bound_sees_a_receding_drift():
     assert b_out < 1e-10 * rate_in
 
 
+def _outflow_case(rng, radius, k0):
+    """Mean within 40 % of the surface, moving radially out at k0 conditional speed sigmas
+    (1 mm/s), with a random position-velocity correlation (``_random_case``'s model)."""
+    rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    A = rot @ np.diag(np.exp(rng.uniform(np.log(0.1), np.log(0.8), 3)) ** 2) @ rot.T
+    K = rng.normal(size=(3, 3)) * 2e-3
+    cov = np.zeros((6, 6))
+    cov[:3, :3], cov[3:, :3] = A, K @ A
+    cov[:3, 3:] = cov[3:, :3].T
+    cov[3:, 3:] = K @ A @ K.T + 1e-3**2 * np.eye(3)
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)
+    return np.r_[radius * u * rng.uniform(0.6, 1.4), u * k0 * 1e-3], cov
+
+
+def _blocks(mean, cov, radius):
+    from rvops.safety.entry_rate import principal_blocks
+
+    r = np.full(len(mean), radius)
+    return principal_blocks(np.asarray(mean), np.asarray(cov), r)[0], r
+
+
+def test_the_speed_inequalities_behind_the_outflow_bound():
+    # nu(mu, s) <= (-mu)^+ + S phi(mu / S) for s <= S, and phi(k) <= phi(0) exp(b^2/2 - b k)
+    mu = np.linspace(-0.05, 0.05, 2001)[:, None]
+    s, S = np.array([1e-4, 1e-3, 5e-3])[None, :], 5e-3
+    phi = lambda k: np.exp(-0.5 * k * k) / np.sqrt(2 * np.pi)  # noqa: E731
+    bound = np.maximum(-mu, 0) + S * phi(mu / S)
+    assert np.all(inward_speed_reference(mu, s**2) <= bound * (1 + 1e-12))
+    k = np.linspace(0.0, 40.0, 4001)
+    for b in (0.1, 1.0, 7.0, 30.0):
+        assert np.all(phi(k) <= phi(0.0) * np.exp(0.5 * b * b - b * k) * (1 + 1e-12))
+
+
+@pytest.mark.slow
+def test_outflow_bound_is_above_the_brute_force_rate_and_below_the_localised_one():
+    from rvops.safety.entry_rate import _bound, _local_bound
+    from rvops.safety.flow_bound import flow_bound
+    from rvops.safety.sphere_bounds import surface_dual
+
+    rng = np.random.default_rng(11)
+    cases = [_outflow_case(rng, 2.0, k0) for k0 in (3.0, 10.0, 30.0, 3.0, 10.0, 30.0)]
+    mean, cov = np.stack([c[0] for c in cases]), np.stack([c[1] for c in cases])
+    blocks, r = _blocks(mean, cov, 2.0)
+    flow = flow_bound(*blocks, r)
+    gap2, t = surface_dual(blocks.m, blocks.lam, r)
+    local = _local_bound(*blocks, r, gap2, t, _bound(*blocks, r, gap2)[0])
+    for i, (m, c) in enumerate(cases):
+        assert flow[i] >= _brute_force(m, c, 2.0, n_theta=600, n_psi=1200) * (1 - 1e-6)
+    # where the flow leaves at >= 10 sigmas the bound is decades below the localised one
+    # (measured: 1e-12 against 2e-4, 1e-22 against 4e-9, 2e-19 against 3e-8)
+    assert np.sum(flow < 1e-3 * local) >= 3
+    assert np.all(rate_upper_bound(mean, cov, 2.0) <= np.minimum(flow, local))
+
+
+# A predicted state of the long pass's approach (``benchmarks.analyze.write_long_pass``,
+# 10,000 epochs, ~4,500 s in, 1 m sphere): the chaser's long along-track tail crosses the
+# sphere where its flow is outward by ~1,200 conditional sigmas.
+APPROACH_MEAN = [-7.1948183924999221e-01, -1.1664280230340296e-01, 2.2997546581307766e-04,
+                 -1.0691047749397282e-02, 1.2537651350641495e-03, 2.2900872706881452e-05]  # fmt: skip
+APPROACH_COV = [
+    [2.2305489402565885e-03, -4.6161015962768743e-03, -1.6311014365992108e-12,
+     1.7590768515728228e-07, -3.3380987153964546e-06, 1.8673891798267026e-15],
+    [-4.6161015962768743e-03, 1.1193757741416309e-02, 2.4304375268701831e-12,
+     1.3716448587920803e-08, 6.9160528121423982e-06, 1.4021745025683107e-14],
+    [-1.6311014365992108e-12, 2.4304375268701831e-12, 3.9630567421515226e-06,
+     -3.9755489591289205e-16, 2.4202882286443564e-15, -2.6502550362013006e-09],
+    [1.7590768515728228e-07, 1.3716448587920803e-08, -3.9755489591289205e-16,
+     1.0267439462717753e-10, -2.6082854530883982e-10, 5.3075643818682071e-18],
+    [-3.3380987153964546e-06, 6.9160528121423982e-06, 2.4202882286443564e-15,
+     -2.6082854530883982e-10, 4.9958596489791090e-09, -2.1272647514301803e-18],
+    [1.8673891798267026e-15, 1.4021745025683107e-14, -2.6502550362013006e-09,
+     5.3075643818682071e-18, -2.1272647514301803e-18, 7.5019721561937424e-11],
+]  # fmt: skip
+
+
+def test_screening_drops_an_outward_tail_that_only_the_outflow_bound_sees():
+    from rvops.safety.flow_bound import flow_bound
+    from tests._support.oracles import thin_axis_entry_rate
+
+    mean, cov = np.array(APPROACH_MEAN), np.array(APPROACH_COV)
+    floor = 1e-12 / 5700.0  # the horizon's: nc_floor over one revolution
+    reference = thin_axis_entry_rate(mean, cov, 1.0)
+    blocks, r = _blocks(mean[None], cov[None], 1.0)
+    flow = flow_bound(*blocks, r)[0]
+    assert reference <= flow < 1e-60
+    sr = screened_rate(mean[None], cov[None], 1.0, floor)
+    # the closed-form bound is above the floor (not pruned), the rules are not run: rate 0
+    assert not sr["pruned"][0]
+    assert sr["rate"][0] == 0.0
+    assert sr["err"][0] == 0.0
+    assert entry_rate(mean, cov, 1.0)[0] < floor
+
+
+def test_outflow_bound_is_infinite_for_a_deterministic_velocity():
+    from rvops.safety.flow_bound import flow_bound
+
+    cov = np.diag([0.3, 0.3, 0.3, 0.0, 0.0, 0.0]) ** 2
+    blocks, r = _blocks(np.array([[2.5, 0, 0, 0.1, 0, 0]]), cov[None], 2.0)
+    assert flow_bound(*blocks, r)[0] == np.inf
+
+
 def test_zero_radius_and_bad_input():
     cov = np.eye(6)
     assert entry_rate(np.zeros(6), cov, 0.0)[0] == 0.0

@@ -1,0 +1,120 @@
+"""A rigorous entry-rate bound for flows that leave the sphere where the density meets it.
+
+``entry_rate``'s rate is R^2 \\oint N3(x) nu(x) dOmega with nu = E[(-u.v)^+ | r = x] the mean
+inward speed, u = x / R. In its principal frame (``entry_rate.Blocks``) the conditional mean
+of u.v is mu(x) = (x.b + x^T Q1 x) / R, b = mv - Q1 m, and its variance u^T Q2 u <= S^2,
+S^2 = lambda_max(Q2). Where the surface density is not small (a chaser's tail through the
+sphere) but the flow there is outward with little spread (mu / S in the hundreds behind the
+target on a collision course), the rate is tiny while the density-and-speed bounds of
+``entry_rate._local_bound`` are not, and the rules spend most of a pass's time integrating
+zeros. This bound separates the two signs of mu:
+
+- nu(mu, s) grows with s, and with f(k) = phi(k) - k Phi(-k) (nu = s f(mu / s)),
+  f(k) = (-k)^+ + f(|k|) and f(|k|) <= phi(k) (Coppola 2012a eq. 37), so
+  nu <= (-mu)^+ + S phi(mu / S): at most |mu|_max + S phi(0) where mu <= 0, and
+  S phi(0) exp(beta^2 / 2 - beta mu / S) for any beta where mu >= 0 ((mu / S - beta)^2 >= 0).
+- For gamma >= 0, G(gamma) = min over |x| = R of q(x) + gamma mu(x), q the position's
+  Mahalanobis^2, bounds q below on {mu <= 0}, and q + (2 beta / S) mu below on {mu >= 0} for
+  beta = gamma S / 2. So, Z the Gaussian's normalisation,
+
+      Ndot <= 4 pi R^2 Z [(|mu|_max + S phi(0)) exp(-max_g G / 2)
+                          + S phi(0) exp(min_g ((gamma S)^2 / 8 - G / 2))].
+
+- G is a trust-region subproblem: with H = Lambda^-1 + (gamma / R) sym(Q1) = U diag(h) U^T,
+  shifted by tau I (|x|^2 = R^2 on the sphere) to be positive definite, it is the Mahalanobis
+  distance^2 of a point to the sphere plus a constant, bounded below by its Lagrange dual
+  (``sphere_bounds.surface_dual``), less a margin for the rounding.
+
+gamma runs over GAMMA_COARSE / S, then GAMMA_FINE / S where the bound is below a caller's
+``give_up``: G(gamma) is concave, and on the measured approach passes its maximum lies within
+0.3-3 / S. Only cases whose flow at the density's peak on the sphere is outward enough to
+matter are tried (``worth_trying``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rvops.safety.sphere_bounds import max_eig_sym3, surface_dual
+
+# x 1 / S: the coarse rungs first; the fine ones only where the coarse bound is within reach
+GAMMA_COARSE = np.array([0.25, 1.0, 4.0])
+GAMMA_FINE = np.array([0.125, 0.5, 2.0, 8.0, 16.0])
+_ROUNDING = 1e-9  # relative margin on G for the eigendecomposition's and the sums' rounding
+_PHI0 = 1.0 / np.sqrt(2.0 * np.pi)
+
+
+def _min_on_sphere(
+    lam: np.ndarray, m: np.ndarray, b: np.ndarray, sym: np.ndarray, r: np.ndarray,
+    gamma: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """(N,) a lower bound on min over |x| = R of (x - m)^T Lambda^-1 (x - m) + gamma (x.b +
+    x^T sym x) / R."""
+    H = (gamma / r)[:, None, None] * sym
+    H[:, [0, 1, 2], [0, 1, 2]] += 1.0 / lam
+    c = -m / lam + 0.5 * (gamma / r)[:, None] * b
+    k0 = np.sum(m * m / lam, 1)
+    h, U = np.linalg.eigh(H)
+    cp = np.einsum("nji,nj->ni", U, c)
+    tau = np.maximum(0.0, -h[:, 0]) + 1e-3 * (h[:, 2] - h[:, 0]) + 1e-300
+    hp = h + tau[:, None]
+    # on the sphere: sum hp (y + cp / hp)^2 + k0 - tau R^2 - sum cp^2 / hp
+    gap, _ = surface_dual(-cp / hp, 1.0 / hp, r)
+    square = np.sum(cp * cp / hp, 1)
+    scale = gap + k0 + tau * r**2 + square + np.abs(h).max(1) * r**2
+    return gap + k0 - tau * r**2 - square - _ROUNDING * scale
+
+
+def _mean_radial_speed(x: np.ndarray, b: np.ndarray, Q1: np.ndarray, r: np.ndarray) -> np.ndarray:
+    return (np.sum(x * b, 1) + np.einsum("ni,nij,nj->n", x, Q1, x)) / r
+
+
+def worth_trying(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, t: np.ndarray, bound: np.ndarray, floor_rate: float,
+) -> np.ndarray:  # fmt: skip
+    """(N,) bool: the flow at the density's peak on the sphere x_t = m / (1 + t lam) is
+    outward by k0 = mu / S conditional sigmas, enough that exp(-k0^2 / 2) times the speed
+    bound's ratio could take ``bound`` below ``floor_rate`` (with a margin of e^5). A
+    selection for the cost only: the bound is valid wherever it is computed."""
+    S = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
+    b = mv - np.einsum("nij,nj->ni", Q1, m)
+    k0 = _mean_radial_speed(m / (1.0 + t[:, None] * lam), b, Q1, r) / np.where(S > 0, S, 1.0)
+    q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
+    nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + S
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = 0.5 * k0**2 + np.log(nu_max / S) + 5.0
+        need = np.log(bound / floor_rate)
+    return (S > 0) & (k0 > 0) & (gain > need)
+
+
+def flow_bound(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, give_up: float = np.inf,
+) -> np.ndarray:  # fmt: skip
+    """(N,) a rigorous upper bound on the entry rate (module docstring) for N cases in the
+    principal frame of A (``entry_rate.Blocks``); inf where the velocity is exactly
+    determined by the position (S = 0). Cases whose bound on the coarse rungs is above
+    ``give_up`` keep it (valid, not the ladder's best)."""
+    S = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
+    ok = S > 0
+    b = mv - np.einsum("nij,nj->ni", Q1, m)
+    sym = 0.5 * (Q1 + np.swapaxes(Q1, -1, -2))
+    q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
+    mu_max = np.linalg.norm(b, axis=1) + q1 * r  # |mu| on the sphere
+    log_area_z = np.log(4.0 * np.pi * r**2) - 0.5 * np.log((2.0 * np.pi) ** 3 * lam.prod(1))
+    inflow_gap = np.full(r.size, -np.inf)  # max over gamma of G: q on {mu <= 0}
+    outflow_exp = np.full(r.size, np.inf)  # min over gamma of (gamma S)^2 / 8 - G / 2
+    inv_s = 1.0 / np.where(ok, S, 1.0)
+    idx = np.arange(r.size)
+    for rungs in (GAMMA_COARSE, GAMMA_FINE):
+        for g in rungs:
+            G = _min_on_sphere(lam[idx], m[idx], b[idx], sym[idx], r[idx], g * inv_s[idx])
+            inflow_gap[idx] = np.maximum(inflow_gap[idx], G)
+            outflow_exp[idx] = np.minimum(outflow_exp[idx], g * g / 8.0 - 0.5 * G)
+        with np.errstate(over="ignore", invalid="ignore"):
+            inflow = (mu_max + _PHI0 * S) * np.exp(np.minimum(log_area_z - 0.5 * inflow_gap, 700.0))
+            outflow = _PHI0 * S * np.exp(np.minimum(log_area_z + outflow_exp, 700.0))
+            bound = (inflow + outflow) * (1.0 + 1e-9)
+        idx = idx[bound[idx] < give_up]
+    return np.where(ok & np.isfinite(bound), bound, np.inf)
