@@ -312,10 +312,11 @@ def screened_rate(
         sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx], gap2[idx], t[idx])
         local = _local_bound(*sub, bound[idx])
         idx, local = idx[local >= floor_rate], local[local >= floor_rate]
-        sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx])
-        tried = np.nonzero(worth_trying(*sub, t[idx], local, floor_rate))[0]
+        kept = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
+        tried = np.nonzero(worth_trying(*kept, r[idx], t[idx], local, floor_rate))[0]
         if tried.size:
-            outflow = flow_bound(*(a[tried] for a in sub), FLOW_GIVE_UP * floor_rate) < floor_rate
+            few = Blocks(*(b[tried] for b in kept))
+            outflow = flow_bound(*few, r[idx[tried]], FLOW_GIVE_UP * floor_rate) < floor_rate
             idx = np.delete(idx, tried[outflow])
     rate, err = np.zeros(r.size), np.zeros(r.size)
     if idx.size:
