@@ -299,9 +299,9 @@ def screened_rate(
     ``err`` includes that error), ``gap2`` (surface gap), ``log_c`` (that bound
     = exp(log_c - gap2 / 2)), and the position covariance's ``lam`` (N, 3) and axes ``V``
     (N, 3, 3). Where only the localised bound (``_local_bound``) or the outflow bound
-    (``flow_bound``, tried where ``worth_trying``) is below the floor the rate is 0 too, but
-    the point is not ``pruned``: its closed-form bound is what the integration's test for
-    crossings between points extrapolates."""
+    (``flow_bound``, tried before the costly rules, ``_rate``) is below the floor the rate is
+    0 too, but the point is not ``pruned``: its closed-form bound is what the integration's
+    test for crossings between points extrapolates."""
     mean, cov, r, _ = _check(mean, cov, radius_m)
     (lam, m, mv, Q1, Q2), V = principal_blocks(mean, cov, r)
     gap2, t = surface_dual(m, lam, r)
@@ -312,16 +312,10 @@ def screened_rate(
         sub = (lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx], r[idx], gap2[idx], t[idx])
         local = _local_bound(*sub, bound[idx])
         idx, local = idx[local >= floor_rate], local[local >= floor_rate]
-        kept = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
-        tried = np.nonzero(worth_trying(*kept, r[idx], t[idx], local, floor_rate))[0]
-        if tried.size:
-            few = Blocks(*(b[tried] for b in kept))
-            outflow = flow_bound(*few, r[idx[tried]], FLOW_GIVE_UP * floor_rate) < floor_rate
-            idx = np.delete(idx, tried[outflow])
     rate, err = np.zeros(r.size), np.zeros(r.size)
     if idx.size:
         blocks = Blocks(lam[idx], m[idx], mv[idx], Q1[idx], Q2[idx])
-        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx], t[idx])
+        rate[idx], err[idx] = _rate(blocks, r[idx], gap2[idx], t[idx], (floor_rate, local))
     clip_err = _clip_err(mean, cov, r, lam, rate, err)
     err = np.maximum(err, clip_err)
     live |= (clip_err > 0) & (clip_err >= floor_rate)  # integrated even where the rate is 0
@@ -418,13 +412,26 @@ def _patch(
 
 
 def _rate(
-    blocks: Blocks, r: np.ndarray, gap2: np.ndarray, t: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    blocks: Blocks, r: np.ndarray, gap2: np.ndarray, t: np.ndarray,
+    screen: tuple[float, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(rate, err) from the principal-frame blocks: Gauss-Hermite where accepted, else the
     patch rule where the patch is small and the rule accepted, else the band rule where the
-    covariance is thin and the rule accepted, else split."""
+    covariance is thin and the rule accepted, else split. ``screen`` (floor rate, each
+    case's best rate bound so far): before the band and split rules, 0 (no error) where the
+    outflow bound (``flow_bound``, where ``worth_trying``) is below the floor."""
     rate, err, ok = _hermite(*blocks, r)
     _patch(blocks, r, gap2, t, ok, rate, err)
+    if screen is not None:
+        floor_rate, bound = screen
+        idx = np.nonzero(~ok)[0]
+        sub = Blocks(*(b[idx] for b in blocks))
+        tried = np.nonzero(worth_trying(*sub, r[idx], t[idx], bound[idx], floor_rate))[0]
+        if tried.size:
+            few = Blocks(*(b[tried] for b in sub))
+            give_up = FLOW_GIVE_UP * floor_rate
+            drop = idx[tried[flow_bound(*few, r[idx[tried]], give_up) < floor_rate]]
+            rate[drop], err[drop], ok[drop] = 0.0, 0.0, True
     s3 = np.sqrt(blocks.lam[:, 2])
     thin = ~ok & (s3 <= BAND_THIN * r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
     idx = np.nonzero(thin)[0]

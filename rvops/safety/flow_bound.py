@@ -75,17 +75,25 @@ def worth_trying(
 ) -> np.ndarray:  # fmt: skip
     """(N,) bool: the flow at the density's peak on the sphere x_t = m / (1 + t lam) is
     outward by k0 = mu / S conditional sigmas, enough that exp(-k0^2 / 2) times the speed
-    bound's ratio could take ``bound`` below ``floor_rate`` (with a margin of e^5). A
+    bound's ratio could take ``bound`` below ``floor_rate`` (with a margin of e^5); and the
+    density is not so broad that the inflow term cannot get there: where mu < 0 somewhere
+    on the sphere (|b| > R |Q1|, at -R b / |b|), max G <= q there <= gap2 + dq, dq = 4 R^2 /
+    lam_min + 4 R |Lambda^-1 (x_t - m)| the range of q over the sphere, so the inflow term
+    is at least exp(-dq / 2) of ``bound`` (a blob much larger than R: conjunctions). A
     selection for the cost only: the bound is valid wherever it is computed."""
     S = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
     b = mv - np.einsum("nij,nj->ni", Q1, m)
-    k0 = _mean_radial_speed(m / (1.0 + t[:, None] * lam), b, Q1, r) / np.where(S > 0, S, 1.0)
+    x_t = m / (1.0 + t[:, None] * lam)
+    k0 = _mean_radial_speed(x_t, b, Q1, r) / np.where(S > 0, S, 1.0)
     q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
     nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + S
+    dq = 4.0 * r**2 / lam.min(1) + 4.0 * r * np.linalg.norm((x_t - m) / lam, axis=1)
+    inflow_somewhere = np.linalg.norm(b, axis=1) > r * q1
     with np.errstate(divide="ignore", invalid="ignore"):
         gain = 0.5 * k0**2 + np.log(nu_max / S) + 5.0
         need = np.log(bound / floor_rate)
-    return (S > 0) & (k0 > 0) & (gain > need)
+    broad = inflow_somewhere & (0.5 * dq + 5.0 < need)
+    return (S > 0) & (k0 > 0) & (gain > need) & ~broad
 
 
 def flow_bound(
@@ -107,11 +115,16 @@ def flow_bound(
     outflow_exp = np.full(r.size, np.inf)  # min over gamma of (gamma S)^2 / 8 - G / 2
     inv_s = 1.0 / np.where(ok, S, 1.0)
     idx = np.arange(r.size)
+    bound = np.full(r.size, np.inf)
     for rungs in (GAMMA_COARSE, GAMMA_FINE):
-        for g in rungs:
-            G = _min_on_sphere(lam[idx], m[idx], b[idx], sym[idx], r[idx], g * inv_s[idx])
-            inflow_gap[idx] = np.maximum(inflow_gap[idx], G)
-            outflow_exp[idx] = np.minimum(outflow_exp[idx], g * g / 8.0 - 0.5 * G)
+        if idx.size == 0:
+            break
+        # every rung of every case in one call: its cost is mostly per call on small batches
+        rep, g = np.tile(idx, rungs.size), np.repeat(rungs, idx.size)
+        G = _min_on_sphere(lam[rep], m[rep], b[rep], sym[rep], r[rep], g * inv_s[rep])
+        G = G.reshape(rungs.size, idx.size)
+        inflow_gap[idx] = np.maximum(inflow_gap[idx], G.max(0))
+        outflow_exp[idx] = np.minimum(outflow_exp[idx], (rungs[:, None] ** 2 / 8 - 0.5 * G).min(0))
         with np.errstate(over="ignore", invalid="ignore"):
             inflow = (mu_max + _PHI0 * S) * np.exp(np.minimum(log_area_z - 0.5 * inflow_gap, 700.0))
             outflow = _PHI0 * S * np.exp(np.minimum(log_area_z + outflow_exp, 700.0))
