@@ -79,7 +79,8 @@ def worth_trying(
     density is not so broad that the inflow term cannot get there: where mu < 0 somewhere
     on the sphere (|b| > R |Q1|, at -R b / |b|), max G <= q there <= gap2 + dq, dq = 4 R^2 /
     lam_min + 4 R |Lambda^-1 (x_t - m)| the range of q over the sphere, so the inflow term
-    is at least exp(-dq / 2) of ``bound`` (a blob much larger than R: conjunctions). A
+    is at least exp(-dq / 2) (|mu|_max + S phi(0)) / nu_max of the closed-form bound, taken
+    as exp(-dq / 2) within the margin (a blob much larger than R: conjunctions). A
     selection for the cost only: the bound is valid wherever it is computed."""
     S = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
     b = mv - np.einsum("nij,nj->ni", Q1, m)
