@@ -252,6 +252,42 @@ def test_outflow_bound_is_above_the_brute_force_rate_and_below_the_localised_one
     assert np.all(rate_upper_bound(mean, cov, 2.0) <= np.minimum(flow, local))
 
 
+def test_outflow_bound_is_above_the_rules_rate_on_random_flows():
+    # 400 random states (sigma 1e-3..2 R, means 0..2 R from the centre, radial flows -3..+30
+    # conditional sigmas, correlations 1e-5..1e-1 /s): the rules' rate less its error estimate
+    # never exceeds the bound (the brute-force checks above are the independent ones; this one
+    # covers the geometries, measured smallest ratio bound / rate ~12 on 3,000 such cases)
+    from rvops.safety.flow_bound import flow_bound
+
+    rng = np.random.default_rng(3)
+    means, covs = [], []
+    for _ in range(400):
+        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        A = rot @ np.diag(np.exp(rng.uniform(np.log(1e-3), np.log(2.0), 3)) ** 2) @ rot.T
+        K = rng.normal(size=(3, 3)) * 10 ** rng.uniform(-5, -1)
+        s = 10 ** rng.uniform(-6, -1)
+        cov = np.zeros((6, 6))
+        cov[:3, :3], cov[3:, :3] = A, K @ A
+        cov[:3, 3:] = cov[3:, :3].T
+        cov[3:, 3:] = K @ A @ K.T + s**2 * np.eye(3)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        v = u * rng.uniform(-3, 30) * s + rng.normal(size=3) * s * rng.uniform(0, 3)
+        means.append(np.r_[u * rng.uniform(0.0, 2.0), v])
+        covs.append(cov)
+    rate, err = entry_rate(np.array(means), np.array(covs), 1.0)
+    blocks, r = _blocks(np.array(means), np.array(covs), 1.0)
+    bound = flow_bound(*blocks, r)
+    assert np.all(bound >= (rate - err) * (1 - 1e-9))
+    # the bound is the binding one on a share of them (receding and outward-tail states)
+    from rvops.safety.entry_rate import _bound, _local_bound
+    from rvops.safety.sphere_bounds import surface_dual
+
+    gap2, t = surface_dual(blocks.m, blocks.lam, r)
+    local = _local_bound(*blocks, r, gap2, t, _bound(*blocks, r, gap2)[0])
+    assert np.mean(bound < 1e-3 * local) > 0.1  # measured: 17 % of them
+
+
 # A predicted state of the long pass's approach (``benchmarks.analyze.write_long_pass``,
 # 10,000 epochs, ~4,500 s in, 1 m sphere): the chaser's long along-track tail crosses the
 # sphere where its flow is outward by ~1,200 conditional sigmas.
