@@ -87,7 +87,8 @@ from rvops.safety.entry_rate_patch import Q_PATCH, patch_gate, patch_rate
 from rvops.safety.entry_rate_split import CC, CC_ORDER, clenshaw_curtis, split_rule
 from rvops.safety.flow_bound import flow_bound, worth_trying
 from rvops.safety.sphere_bounds import (
-    box_area_bound,
+    SHELLS,
+    ellipsoid_areas,
     inward_speed_bound,
     max_eig_sym3,
     surface_dual,
@@ -120,8 +121,6 @@ BAND_REFINE_GAP2 = 36.0
 FLOW_GIVE_UP = 1e12
 _BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
 _CIRCLE_SAMPLES = 64
-# Mahalanobis^2 above the surface gap at which ``_local_bound`` splits the sphere into shells
-_SHELLS = 0.5 * np.arange(1.0, 15.0) ** 2
 
 
 def _gauss_hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -246,16 +245,15 @@ def _local_bound(
     s2_max = np.maximum(max_eig_sym3(Q2), 0.0)
     q1 = np.sqrt(np.maximum(max_eig_sym3(np.swapaxes(Q1, -1, -2) @ Q1), 0.0))
     nu_max = np.linalg.norm(mv, axis=1) + q1 * (np.linalg.norm(m, axis=1) + r) + np.sqrt(s2_max)
-    k_eff = _SHELLS[None, :] + extra[:, None]  # (N, K)
+    k_eff = SHELLS[None, :] + extra[:, None]  # (N, K)
     z = np.sqrt(k_eff)
     mu_lo = mu0[:, None] - z * c_lin[:, None] - k_eff * c_quad[:, None]
     nu = np.minimum(inward_speed_bound(mu_lo, s2_max[:, None]), nu_max[:, None])
-    half = z[:, :, None] * dh[:, None, :]  # (N, K, 3)
-    area = box_area_bound(x_t[:, None, :] - half, x_t[:, None, :] + half, r[:, None])
+    area = ellipsoid_areas(x_t, D, r, k_eff)
     sphere = 4.0 * np.pi * r**2
-    inner_k = np.exp(-0.5 * np.r_[0.0, _SHELLS[:-1]]) * np.minimum(area, sphere[:, None]) * nu
+    inner_k = np.exp(-0.5 * np.r_[0.0, SHELLS[:-1]]) * area * nu
     with np.errstate(divide="ignore", invalid="ignore"):
-        factor = inner_k.sum(1) / (sphere * nu_max) + np.exp(-0.5 * _SHELLS[-1])
+        factor = inner_k.sum(1) / (sphere * nu_max) + np.exp(-0.5 * SHELLS[-1])
     factor = np.where(ok & np.isfinite(factor), factor * (1.0 + 1e-9), 1.0)
     return loose * np.minimum(factor, 1.0)
 

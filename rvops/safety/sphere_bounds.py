@@ -88,6 +88,14 @@ def surface_dual(
     return np.maximum(g, 0.0) * (1.0 - _DUAL_MARGIN), t
 
 
+def dual_value(t: np.ndarray, m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """(N,) the dual function g(t) of ``surface_dual`` at t (> -1 / lam_max): on the sphere,
+    (x - m)^T diag(lam)^-1 (x - m) = g(t) + (x - x_t)^T (diag(lam)^-1 + t I) (x - x_t),
+    x_t = m / (1 + t lam), exactly."""
+    r2 = np.broadcast_to(np.asarray(radius_m, dtype=float) ** 2, m.shape[:1])
+    return _g_and_slope(t, m * m, lam, r2)[0]
+
+
 def _newton_step(
     t: np.ndarray, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, d_norm2: np.ndarray,
     r2: np.ndarray,
@@ -165,3 +173,31 @@ def box_area_bound(lo: np.ndarray, hi: np.ndarray, radius_m: np.ndarray) -> np.n
     with np.errstate(divide="ignore", invalid="ignore"):
         proj = np.where(h > 0, r * rect / np.where(h > 0, h, 1.0), np.inf)
     return np.min(np.minimum(slabs, proj), -1)
+
+
+# Mahalanobis^2 levels of the shells of ``ellipsoid_areas`` / ``surface_gaussian_integral``
+SHELLS = 0.5 * np.arange(1.0, 15.0) ** 2
+
+
+def ellipsoid_areas(
+    centre: np.ndarray, D: np.ndarray, radius_m: np.ndarray, levels: np.ndarray
+) -> np.ndarray:
+    """(N, K) upper bounds on the area of |x| = R inside each ellipsoid (x - c)^T diag(D)
+    (x - c) <= levels[:, k] (D > 0, N x 3): the sphere inside the ellipsoid's bounding box
+    (``box_area_bound``), at most the whole sphere."""
+    half = np.sqrt(levels)[:, :, None] / np.sqrt(D)[:, None, :]
+    area = box_area_bound(centre[:, None, :] - half, centre[:, None, :] + half, radius_m[:, None])
+    return np.minimum(area, 4.0 * np.pi * radius_m[:, None] ** 2)
+
+
+def surface_gaussian_integral(
+    centre: np.ndarray, D: np.ndarray, radius_m: np.ndarray
+) -> np.ndarray:
+    """(N,) an upper bound on the integral over |x| = R of exp(-s / 2), s = (x - c)^T diag(D)
+    (x - c) (D > 0): the shells K_(k-1) < s <= K_k (SHELLS, K_0 = 0) each at most
+    exp(-K_(k-1) / 2) times their ellipsoid's area (``ellipsoid_areas``), the rest of the
+    sphere exp(-K_last / 2) times its area."""
+    levels = np.broadcast_to(SHELLS, (radius_m.size, SHELLS.size))
+    areas = ellipsoid_areas(centre, D, radius_m, levels)
+    inner = (np.exp(-0.5 * np.r_[0.0, SHELLS[:-1]]) * areas).sum(1)
+    return (inner + np.exp(-0.5 * SHELLS[-1]) * 4.0 * np.pi * radius_m**2) * (1.0 + 1e-9)

@@ -247,7 +247,7 @@ def test_outflow_bound_is_above_the_brute_force_rate_and_below_the_localised_one
     for i, (m, c) in enumerate(cases):
         assert flow[i] >= _brute_force(m, c, 2.0, n_theta=600, n_psi=1200) * (1 - 1e-6)
     # where the flow leaves at >= 10 sigmas the bound is decades below the localised one
-    # (measured: 1e-12 against 2e-4, 1e-22 against 4e-9, 2e-19 against 3e-8)
+    # (measured: 2e-13 against 2e-4, 1e-24 against 4e-9, 6e-21 against 3e-8)
     assert np.sum(flow < 1e-3 * local) >= 3
     assert np.all(rate_upper_bound(mean, cov, 2.0) <= np.minimum(flow, local))
 
@@ -256,7 +256,7 @@ def test_outflow_bound_is_above_the_rules_rate_on_random_flows():
     # 400 random states (sigma 1e-3..2 R, means 0..2 R from the centre, radial flows -3..+30
     # conditional sigmas, correlations 1e-5..1e-1 /s): the rules' rate less its error estimate
     # never exceeds the bound (the brute-force checks above are the independent ones; this one
-    # covers the geometries, measured smallest ratio bound / rate ~12 on 3,000 such cases)
+    # covers the geometries, measured smallest ratio bound / rate ~6 on 3,000 such cases)
     from rvops.safety.flow_bound import flow_bound
 
     rng = np.random.default_rng(3)
