@@ -23,7 +23,10 @@ through Gordon's inequality on the Mills ratio where the closed form cancels.
 ``slab_area``: the area of the sphere |x| = R inside a slab lo <= x_i <= hi, 2 pi R (hi - lo)
 clipped to [-R, R] (Archimedes' hat-box theorem). ``box_area_bound``: an upper bound on the
 sphere's area inside a box, the least of its three slabs' areas and of its projections onto
-the three coordinate planes.
+the three coordinate planes. ``ellipsoid_areas``: that of the boxes bounding ellipsoids;
+``surface_gaussian_integral``: the integral of a Gaussian-shaped exp(-s / 2) over the sphere,
+by shells of s. ``dual_value``: g(t) of the dual above, with which (x - m)^T diag(lam)^-1
+(x - m) = g(t) + (x - x_t)^T (diag(lam)^-1 + t I) (x - x_t) on the sphere exactly.
 """
 
 from __future__ import annotations

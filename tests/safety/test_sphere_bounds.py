@@ -1,7 +1,8 @@
 """The entry-rate screen's bounds against independent computations: the surface gap (dual
 lower bound) against a direct minimisation over the sphere, the largest-eigenvalue bound
 against LAPACK's eigvalsh, the inward-speed bound against numerical integration, the slab
-and box areas against Monte Carlo on the sphere."""
+and box areas against Monte Carlo on the sphere, the dual's identity on sampled sphere
+points, the surface Gaussian integral against a dense quadrature."""
 
 import numpy as np
 import pytest
@@ -10,10 +11,12 @@ from scipy.optimize import minimize
 
 from rvops.safety.sphere_bounds import (
     box_area_bound,
+    dual_value,
     inward_speed_bound,
     max_eig_sym3,
     slab_area,
     surface_dual,
+    surface_gaussian_integral,
 )
 
 # The minimum of a quadratic over a sphere has no duality gap (S-lemma; the trust-region
@@ -158,3 +161,43 @@ def test_box_area_bound_against_monte_carlo_on_the_sphere():
         bound = box_area_bound(lo, hi, np.array(r))
         assert bound >= area - 5 * se
         assert bound <= ratio * (area + 5 * se)
+
+
+def test_dual_identity_holds_on_the_sphere():
+    # q(x) = g(t) + (x - x_t)^T (Lambda^-1 + t I) (x - x_t) for |x| = R and any t in the domain
+    rng = np.random.default_rng(21)
+    u = rng.normal(size=(50, 3))
+    x = 1.7 * u / np.linalg.norm(u, axis=1)[:, None]
+    for _ in range(20):
+        lam, m = np.exp(rng.uniform(-4, 2, 3)), rng.normal(size=3) * 2
+        t = rng.uniform(-0.99 / lam.max(), 5.0)
+        g = dual_value(np.array([t]), m[None], lam[None], np.array([1.7]))[0]
+        x_t = m / (1 + t * lam)
+        q = np.sum((x - m) ** 2 / lam, 1)
+        rhs = g + np.sum((x - x_t) ** 2 * (1 / lam + t), 1)
+        np.testing.assert_allclose(rhs, q, rtol=1e-10, atol=1e-10 * np.abs(q).max())
+
+
+def test_surface_gaussian_integral_is_above_a_dense_quadrature():
+    # Gauss-Legendre in cos(theta) x trapezoid in psi (600 x 1200 nodes) over the sphere,
+    # Gaussians 0.05-3 R wide, centred inside, on and outside the sphere
+    rng = np.random.default_rng(8)
+    radius = 2.0
+    x, w = np.polynomial.legendre.leggauss(600)
+    psi = np.arange(1200) * 2 * np.pi / 1200
+    ct, st = x[:, None], np.sqrt(1 - x[:, None] ** 2)
+    pts = radius * np.stack([st * np.cos(psi), st * np.sin(psi), ct + 0 * psi], -1)
+    near = []
+    for k in range(24):
+        D = 1.0 / (np.exp(rng.uniform(np.log(0.05), np.log(3.0), 3)) * radius) ** 2
+        u = rng.normal(size=3)
+        # the second half on the sphere, as the dual's centre lies where the bound uses it
+        centre = rng.normal(size=3) * radius if k < 12 else radius * u / np.linalg.norm(u)
+        s = np.sum((pts - centre) ** 2 * D, -1)
+        reference = radius**2 * np.sum(np.exp(-0.5 * s).sum(1) * w) * 2 * np.pi / 1200
+        bound = surface_gaussian_integral(centre[None], D[None], np.array([radius]))[0]
+        assert bound >= reference * (1 - 1e-6)
+        if k >= 12:
+            near.append(bound / reference)
+    # centred on the sphere it is within a small factor (measured 2.6-7.2 x the quadrature)
+    assert max(near) < 10
