@@ -49,6 +49,7 @@ from rvops.safety.sphere_bounds import (
 # x 1 / S: the coarse rungs first; the fine ones only where the coarse bound is within reach
 GAMMA_COARSE = np.array([0.25, 1.0, 4.0])
 GAMMA_FINE = np.array([0.125, 0.5, 2.0, 8.0, 16.0])
+_CHUNK = 512  # cases per call of the rungs (a chunk's temporaries ~10 MB)
 _ROUNDING = 1e-9  # relative margin on G for the eigendecomposition's and the sums' rounding
 _PHI0 = 1.0 / np.sqrt(2.0 * np.pi)
 
@@ -124,7 +125,19 @@ def flow_bound(
     """(N,) a rigorous upper bound on the entry rate (module docstring) for N cases in the
     principal frame of A (``entry_rate.Blocks``); inf where the velocity is exactly
     determined by the position (S = 0). Cases whose bound on the coarse rungs is above
-    ``give_up`` keep it (valid, not the ladder's best)."""
+    ``give_up`` keep it (valid, not the ladder's best). In chunks of _CHUNK cases: the
+    rungs and shells multiply a batch's temporaries by ~100."""
+    parts = []
+    for s in range(0, r.size, _CHUNK):
+        c = slice(s, s + _CHUNK)
+        parts.append(_flow_bound(lam[c], m[c], mv[c], Q1[c], Q2[c], r[c], give_up))
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _flow_bound(
+    lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    r: np.ndarray, give_up: float,
+) -> np.ndarray:  # fmt: skip
     S = np.sqrt(np.maximum(max_eig_sym3(Q2), 0.0))
     ok = S > 0
     b = mv - np.einsum("nij,nj->ni", Q1, m)
