@@ -116,8 +116,9 @@ BAND_PSI_TARGET = 0.5  # of BAND_AGREEMENT: the psi estimate per circle its halv
 # exponentially in z and the two z orders can agree while both miss (16x short measured at
 # gap2 = 55 once halvings had settled psi). Within it, 32 of 32 measured cases held.
 BAND_REFINE_GAP2 = 36.0
-# Above this x the floor on its coarse rungs, ``flow_bound`` stops: the fine rungs improve it
-# by at most ~1e2 on the measured approach cases (1e20 and more where it cannot prune)
+# Above this x the floor on its coarse rungs, ``flow_bound`` stops: the fine rungs took it from
+# at most ~40x the floor to below it on the measured approach cases (1e17x and more after the
+# burn, where it drops nothing)
 FLOW_GIVE_UP = 1e12
 _BAND_PSI_WIDTHS = (-6.0, -4.0, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 4.0, 6.0)
 _CIRCLE_SAMPLES = 64
