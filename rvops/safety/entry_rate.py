@@ -261,13 +261,23 @@ def _local_bound(
 
 def rate_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: ArrayLike) -> np.ndarray:
     """A rigorous upper bound on the entry rate (...): area x peak surface density x max nu,
-    localised (``_local_bound``), or where the flow is outward the bound of ``flow_bound``."""
+    localised (``_local_bound``), or for thin covariances (``_thin``) ``flow_bound``'s where
+    it is smaller (the screen's bounds)."""
     mean, cov, r, shape = _check(mean, cov, radius_m)
     blocks, _ = principal_blocks(mean, cov, r)
     gap2, t = surface_dual(blocks.m, blocks.lam, r)
     loose = _bound(*blocks, r, gap2)[0]
-    local = _local_bound(*blocks, r, gap2, t, loose)
-    return np.minimum(local, flow_bound(*blocks, r)).reshape(shape)
+    bound = _local_bound(*blocks, r, gap2, t, loose)
+    thin = np.nonzero(_thin(blocks.lam, r))[0]
+    few = Blocks(*(b[thin] for b in blocks))
+    bound[thin] = np.minimum(bound[thin], flow_bound(*few, r[thin]))
+    return bound.reshape(shape)
+
+
+def _thin(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """(N,) bool: sqrt(lam_3) <= BAND_THIN R, the covariances the band rule and the outflow
+    bound are tried on."""
+    return np.sqrt(lam[:, 2]) <= BAND_THIN * r
 
 
 def _clip_err(
@@ -418,12 +428,13 @@ def _rate(
     patch rule where the patch is small and the rule accepted, else the band rule where the
     covariance is thin and the rule accepted, else split. ``screen`` (floor rate, each
     case's best rate bound so far): before the band and split rules, 0 (no error) where the
-    outflow bound (``flow_bound``, where ``worth_trying``) is below the floor."""
+    outflow bound (``flow_bound``, on thin covariances where ``worth_trying``: on the thick
+    ones of conjunctions it dropped 26 of 278 at ~18 % of their cost) is below the floor."""
     rate, err, ok = _hermite(*blocks, r)
     _patch(blocks, r, gap2, t, ok, rate, err)
     if screen is not None:
         floor_rate, bound = screen
-        idx = np.nonzero(~ok)[0]
+        idx = np.nonzero(~ok & _thin(blocks.lam, r))[0]
         sub = Blocks(*(b[idx] for b in blocks))
         tried = np.nonzero(worth_trying(*sub, r[idx], t[idx], bound[idx], floor_rate))[0]
         if tried.size:
@@ -432,7 +443,7 @@ def _rate(
             drop = idx[tried[flow_bound(*few, r[idx[tried]], give_up) < floor_rate]]
             rate[drop], err[drop], ok[drop] = 0.0, 0.0, True
     s3 = np.sqrt(blocks.lam[:, 2])
-    thin = ~ok & (s3 <= BAND_THIN * r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
+    thin = ~ok & _thin(blocks.lam, r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
     idx = np.nonzero(thin)[0]
     if idx.size:
         sub = Blocks(*(b[idx] for b in blocks))

@@ -249,7 +249,8 @@ def test_outflow_bound_is_above_the_brute_force_rate_and_below_the_localised_one
     # where the flow leaves at >= 10 sigmas the bound is decades below the localised one
     # (measured: 2e-13 against 2e-4, 1e-24 against 4e-9, 6e-21 against 3e-8)
     assert np.sum(flow < 1e-3 * local) >= 3
-    assert np.all(rate_upper_bound(mean, cov, 2.0) <= np.minimum(flow, local))
+    # the screen's bound: these covariances are not thin (sigma_3 > 0.05 R), so the localised one
+    np.testing.assert_array_equal(rate_upper_bound(mean, cov, 2.0), local)
 
 
 def test_outflow_bound_is_above_the_rules_rate_on_random_flows():
