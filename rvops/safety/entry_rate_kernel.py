@@ -53,7 +53,8 @@ def inward_speed(mean: float, var: float) -> float:
     s = math.sqrt(var)
     k = mean / s
     if k > _CF_FROM:
-        return s * _INV_SQRT2PI * math.exp(-0.5 * k * k) * _mills_tail(k)
+        tail = math.exp(-0.5 * k * k)
+        return s * _INV_SQRT2PI * tail * _mills_tail(k) if tail > 0.0 else 0.0
     if k < -40.0:  # phi(k) underflows and Phi(-k) = 1 in double (k may be -inf)
         return -mean
     return s * (_INV_SQRT2PI * math.exp(-0.5 * k * k) - 0.5 * k * math.erfc(k * _INV_SQRT2))

@@ -55,3 +55,12 @@ def test_the_deterministic_limit():
     got = _compiled(mean, var)
     np.testing.assert_allclose(got, [0.3, 0.3, 0.0, 0.0, 2.0, 0.0], rtol=1e-14, atol=0)
     assert np.all(np.isfinite(_compiled(np.array([1e300, -1e300]), np.array([1e-300, 1e-300]))))
+
+
+def test_zero_where_the_gaussian_tail_underflows():
+    """k beyond ~38.6: exp(-k^2 / 2) is 0 in double, so is the outward-flow rate (to all digits
+    the reference has: its value is below the smallest subnormal)."""
+    k = np.array([38.7, 50.0, 1e4, np.inf])
+    assert math.exp(-0.5 * 38.7**2) == 0.0
+    np.testing.assert_array_equal(_compiled(k * 2.0, np.full(k.size, 4.0)), 0.0)
+    assert _compiled(np.array([37.0 * 2.0]), np.array([4.0]))[0] > 0.0  # a number below it
