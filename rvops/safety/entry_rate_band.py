@@ -184,6 +184,15 @@ def _extrapolated_error(hi: float, mid: float, lo: float) -> float:
     return e_mid * ratio * ratio
 
 
+@helper
+def _earlier_node(z: np.ndarray, k: int) -> int:
+    """The first index before k with the node z[k], or -1."""
+    for j in range(k):
+        if z[j] == z[k]:
+            return j
+    return -1
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _band(
     lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
@@ -192,6 +201,7 @@ def _band(
 ) -> None:  # fmt: skip
     edges = np.empty(MAX_EDGES)
     pieces = np.empty((8 * MAX_EDGES, 4))
+    circle = np.empty((z.size, 2))  # (value, error estimate) per z node
     for c in range(r.size):
         R = r[c]
         s0 = math.sqrt(lam[c, 0])
@@ -202,10 +212,15 @@ def _band(
             zk = m[c, 0] + s0 * z[k]
             if abs(zk) >= R:
                 continue
-            rho = math.sqrt(R * R - zk * zk)
-            g, g_err = _circle_integral(R, zk, rho, z[k] * z[k], q_floor, lam, m, mv, Q1, Q2,
-                                        log_n12, ps_edges[c], x, w, c, edges, pieces,
-                                        target[c])  # fmt: skip
+            shared = _earlier_node(z, k)  # the two z rules share the node 0: one circle
+            if shared >= 0:
+                g, g_err = circle[shared, 0], circle[shared, 1]
+            else:
+                rho = math.sqrt(R * R - zk * zk)
+                g, g_err = _circle_integral(R, zk, rho, z[k] * z[k], q_floor, lam, m, mv, Q1,
+                                            Q2, log_n12, ps_edges[c], x, w, c, edges, pieces,
+                                            target[c])  # fmt: skip
+            circle[k, 0], circle[k, 1] = g, g_err
             hi += wz_hi[k] * g
             lo_z += wz_lo[k] * g
             err_psi += wz_hi[k] * g_err
