@@ -28,9 +28,10 @@ from rvops.safety.entry_rate_kernel import (
     MAX_EDGES,
     Q_SKIP,
     inward_speed,
-    kink_edges,
     min_sq,
+    radial_at,
     radial_moments,
+    root_edges,
     sort_edges,
 )
 from rvops.safety.jit import contiguous, helper, inlined_helper
@@ -38,6 +39,9 @@ from rvops.safety.jit import contiguous, helper, inlined_helper
 _KINK_SAMPLES = 4  # samples per live base piece of psi to bracket the roots of m(psi) = 0
 PSI_REFINEMENTS = 3  # halvings of the psi pieces whose error estimate is above their share
 _TWO_PI = 2.0 * math.pi
+# Per case, of each base piece: the trig ranges of [a, b] and of [a, a + (b - a)] (the same
+# but for rounding; each loop keeps its own), the samples' and the nodes' cosines and sines
+BasePieces = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @helper
@@ -53,21 +57,26 @@ def _cos_range(a: float, b: float) -> tuple[float, float]:
 
 
 @helper
-def _arc_qmin(rho: float, a: float, b: float, lam: np.ndarray, m: np.ndarray, c: int) -> float:
-    """A lower bound on the transverse Mahalanobis q12 over psi in [a, b] on the circle rho."""
-    c_lo, c_hi = _cos_range(a, b)
-    s_lo, s_hi = _cos_range(a - 0.5 * math.pi, b - 0.5 * math.pi)
-    return (min_sq(rho * c_lo, rho * c_hi, m[c, 1]) / lam[c, 1]
-            + min_sq(rho * s_lo, rho * s_hi, m[c, 2]) / lam[c, 2])  # fmt: skip
+def _trig_ranges(a: float, b: float, out: np.ndarray) -> None:
+    """out[:] = (min, max) of cos and of sin over [a, b]."""
+    out[0], out[1] = _cos_range(a, b)
+    out[2], out[3] = _cos_range(a - 0.5 * math.pi, b - 0.5 * math.pi)
+
+
+@helper
+def _arc_qmin(rho: float, rng: np.ndarray, lam: np.ndarray, m: np.ndarray, c: int) -> float:
+    """A lower bound on the transverse Mahalanobis q12 over an arc of the circle rho (rng: its
+    ``_trig_ranges``)."""
+    return (min_sq(rho * rng[0], rho * rng[1], m[c, 1]) / lam[c, 1]
+            + min_sq(rho * rng[2], rho * rng[3], m[c, 2]) / lam[c, 2])  # fmt: skip
 
 
 @inlined_helper
 def _integrand(
-    R: float, z: float, rho: float, t: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray,
-    Q1: np.ndarray, Q2: np.ndarray, log_n12: float, c: int,
+    R: float, z: float, rho: float, cp: float, sp: float, lam: np.ndarray, m: np.ndarray,
+    mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float, c: int,
 ) -> float:  # fmt: skip
-    """R p12 nu at angle t on the circle of radius rho at height z."""
-    cp, sp = math.cos(t), math.sin(t)
+    """R p12 nu at the angle of cosine cp and sine sp on the circle of radius rho at height z."""
     d1 = rho * cp - m[c, 1]
     d2 = rho * sp - m[c, 2]
     dens = math.exp(-0.5 * (d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]) - log_n12)
@@ -82,10 +91,11 @@ def _integrand(
 def _nested(
     R: float, z: float, rho: float, a: float, width: float, f0: float, lam: np.ndarray,
     m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
-    x: np.ndarray, w: np.ndarray, c: int,
+    x: np.ndarray, w: np.ndarray, c: int, trig: np.ndarray, cached: bool,
 ) -> tuple[float, float, float]:  # fmt: skip
     """(value, error estimate, integrand at the end) of the nested rules on [a, a + width],
-    f0 the integrand at a (NaN: evaluate it)."""
+    f0 the integrand at a (NaN: evaluate it); ``cached``: trig (K, 2) holds the cosines and
+    sines of the nodes a + width x."""
     hi = 0.0
     mid = 0.0
     lo = 0.0
@@ -94,7 +104,12 @@ def _nested(
         if k == 0 and f0 == f0:
             f = f0
         else:
-            f = _integrand(R, z, rho, a + width * x[k], lam, m, mv, Q1, Q2, log_n12, c)
+            if cached:
+                cp, sp = trig[k, 0], trig[k, 1]
+            else:
+                t = a + width * x[k]
+                cp, sp = math.cos(t), math.sin(t)
+            f = _integrand(R, z, rho, cp, sp, lam, m, mv, Q1, Q2, log_n12, c)
         hi += w[0, k] * f
         mid += w[1, k] * f
         lo += w[2, k] * f
@@ -102,16 +117,59 @@ def _nested(
 
 
 @helper
+def _base_pieces(ps: np.ndarray, x: np.ndarray, cache: BasePieces) -> None:
+    """Fill ``cache`` for the base pieces [ps[j], ps[j + 1]] of one case: what every circle
+    of the band computes again at the same angles (``_circle_integral``)."""
+    kink_rng, piece_rng, kink_trig, node_trig = cache
+    samples = kink_trig.shape[1] - 1
+    for j in range(ps.size - 1):
+        a, b = ps[j], ps[j + 1]
+        _trig_ranges(a, b, kink_rng[j])
+        width = b - a
+        _trig_ranges(a, a + width, piece_rng[j])
+        step = (b - a) / samples
+        for k in range(samples + 1):
+            t = a if k == 0 else a + k * step
+            kink_trig[j, k, 0], kink_trig[j, k, 1] = math.cos(t), math.sin(t)
+        for k in range(x.size):
+            t = a + width * x[k]
+            node_trig[j, k, 0], node_trig[j, k, 1] = math.cos(t), math.sin(t)
+
+
+@helper
+def _kink_edges(
+    R: float, o: tuple[float, float, float], p: tuple[float, float, float],
+    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int, t_lo: float, t_hi: float, trig: np.ndarray, edges: np.ndarray,
+    n: int,
+) -> int:  # fmt: skip
+    """``entry_rate_kernel.kink_edges`` on [t_lo, t_hi] with the cosines and sines of its
+    samples given (trig (S + 1, 2))."""
+    samples = trig.shape[0] - 1
+    step = (t_hi - t_lo) / samples
+    prev, _ = radial_at(R, trig[0, 0], trig[0, 1], o, p, q, mv, Q1, Q2, m, c)
+    for k in range(1, samples + 1):
+        cur, _ = radial_at(R, trig[k, 0], trig[k, 1], o, p, q, mv, Q1, Q2, m, c)
+        if (prev < 0.0) != (cur < 0.0) and n + 3 <= MAX_EDGES:
+            th = t_lo + k * step
+            n = root_edges(R, o, p, q, mv, Q1, Q2, m, c, th, step, prev, cur, t_lo, t_hi, edges, n)
+        prev = cur
+    return n
+
+
+@helper
 def _circle_integral(
     R: float, z: float, rho: float, qz: float, q_floor: float, lam: np.ndarray,
     m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
-    ps: np.ndarray, x: np.ndarray, w: np.ndarray, c: int, edges: np.ndarray,
-    pieces: np.ndarray, target: float,
+    ps: np.ndarray, cache: BasePieces, x: np.ndarray, w: np.ndarray, c: int,
+    edges: np.ndarray, pieces: np.ndarray, rng: np.ndarray, target: float,
 ) -> tuple[float, float]:  # fmt: skip
     """(value, error estimate) of R int p12 nu dpsi on the circle at height z (qz: its
     Mahalanobis^2) by the nested rules (x, w (3, K): n = 6, 3, 2) on every piece; while the
     estimate is above ``target`` of the value, the pieces above their share of it are
-    halved (PSI_REFINEMENTS times at most; ``pieces`` (P, 4) the work space)."""
+    halved (PSI_REFINEMENTS times at most; ``pieces`` (P, 4), ``rng`` (4,) work space). The
+    base pieces' trigonometry comes from ``cache`` (``_base_pieces``)."""
+    kink_rng, piece_rng, kink_trig, node_trig = cache
     o = (z / R, 0.0, 0.0)
     p = (0.0, rho / R, 0.0)
     q = (0.0, 0.0, rho / R)
@@ -120,21 +178,33 @@ def _circle_integral(
         edges[n] = ps[k]
         n += 1
     for k in range(ps.size - 1):
-        if ps[k + 1] > ps[k] and qz + _arc_qmin(rho, ps[k], ps[k + 1], lam, m, c) <= q_floor:
-            n = kink_edges(R, o, p, q, mv, Q1, Q2, m, c, ps[k], ps[k + 1],
-                           int(_KINK_SAMPLES), edges, int(n))  # fmt: skip
+        if ps[k + 1] > ps[k] and qz + _arc_qmin(rho, kink_rng[k], lam, m, c) <= q_floor:
+            n = _kink_edges(R, o, p, q, mv, Q1, Q2, m, c, ps[k], ps[k + 1], kink_trig[k],
+                            edges, int(n))  # fmt: skip
     sort_edges(edges, int(n))
     total = 0.0
     err = 0.0
     count = 0
     last_t, last_f = -1e300, 0.0  # the previous piece's end node (Clenshaw-Curtis has both ends)
+    base = 0  # the last base piece starting at or before the piece
     for j in range(n - 1):
         a = edges[j]
         width = edges[j + 1] - a
-        if width <= 1e-15 or qz + _arc_qmin(rho, a, a + width, lam, m, c) > q_floor:
+        if width <= 1e-15:
+            continue
+        while base < ps.size - 2 and ps[base + 1] <= a:
+            base += 1
+        whole = ps[base] == a and ps[base + 1] == edges[j + 1]  # not split at a kink
+        if whole:
+            arc = piece_rng[base]
+        else:
+            _trig_ranges(a, a + width, rng)
+            arc = rng
+        if qz + _arc_qmin(rho, arc, lam, m, c) > q_floor:
             continue
         f0 = last_f if a == last_t else math.nan
-        value, e, last_f = _nested(R, z, rho, a, width, f0, lam, m, mv, Q1, Q2, log_n12, x, w, c)
+        value, e, last_f = _nested(R, z, rho, a, width, f0, lam, m, mv, Q1, Q2, log_n12, x, w,
+                                   c, node_trig[base], whole)  # fmt: skip
         last_t = a + width
         pieces[count, 0], pieces[count, 1], pieces[count, 2], pieces[count, 3] = a, width, value, e
         count += 1
@@ -154,7 +224,7 @@ def _circle_integral(
             halves = 0.0
             for h, slot in ((0, j), (1, count)):
                 v, e, _ = _nested(R, z, rho, a + h * half, half, math.nan, lam, m, mv, Q1, Q2,
-                                  log_n12, x, w, c)  # fmt: skip
+                                  log_n12, x, w, c, node_trig[0], False)  # fmt: skip
                 pieces[slot, 0], pieces[slot, 1], pieces[slot, 2], pieces[slot, 3] = (
                     a + h * half, half, v, e,
                 )  # fmt: skip
@@ -201,9 +271,14 @@ def _band(
 ) -> None:  # fmt: skip
     edges = np.empty(MAX_EDGES)
     pieces = np.empty((8 * MAX_EDGES, 4))
+    rng = np.empty(4)
     circle = np.empty((z.size, 2))  # (value, error estimate) per z node
+    n_base = ps_edges.shape[1] - 1
+    cache = (np.empty((n_base, 4)), np.empty((n_base, 4)),
+             np.empty((n_base, _KINK_SAMPLES + 1, 2)), np.empty((n_base, x.size, 2)))  # fmt: skip
     for c in range(r.size):
         R = r[c]
+        _base_pieces(ps_edges[c], x, cache)
         s0 = math.sqrt(lam[c, 0])
         q_floor = gap2[c] + Q_SKIP
         log_n12 = math.log(2.0 * math.pi * math.sqrt(lam[c, 1] * lam[c, 2]))
@@ -218,8 +293,8 @@ def _band(
             else:
                 rho = math.sqrt(R * R - zk * zk)
                 g, g_err = _circle_integral(R, zk, rho, z[k] * z[k], q_floor, lam, m, mv, Q1,
-                                            Q2, log_n12, ps_edges[c], x, w, c, edges, pieces,
-                                            target[c])  # fmt: skip
+                                            Q2, log_n12, ps_edges[c], cache, x, w, c, edges,
+                                            pieces, rng, target[c])  # fmt: skip
             circle[k, 0], circle[k, 1] = g, g_err
             hi += wz_hi[k] * g
             lo_z += wz_lo[k] * g

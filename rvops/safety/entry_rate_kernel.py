@@ -235,8 +235,16 @@ def radial_on_circle(
     m: np.ndarray, c: int,
 ) -> tuple[float, float]:  # fmt: skip
     """``radial_moments`` at u = o + p cos t + q sin t on the sphere (a circle of it)."""
-    ct = math.cos(t)
-    st = math.sin(t)
+    return radial_at(R, math.cos(t), math.sin(t), o, p, q, mv, Q1, Q2, m, c)
+
+
+@helper
+def radial_at(
+    R: float, ct: float, st: float, o: tuple[float, float, float], p: tuple[float, float, float],
+    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int,
+) -> tuple[float, float]:  # fmt: skip
+    """``radial_on_circle`` at the angle whose cosine and sine are ct, st."""
     u0 = o[0] + p[0] * ct + q[0] * st
     u1 = o[1] + p[1] * ct + q[1] * st
     u2 = o[2] + p[2] * ct + q[2] * st
@@ -313,16 +321,28 @@ def kink_edges(
         th = t_lo + k * step
         cur, _ = radial_on_circle(R, th, o, p, q, mv, Q1, Q2, m, c)
         if (prev < 0.0) != (cur < 0.0) and n + 3 <= MAX_EDGES:
-            root = _illinois(R, o, p, q, mv, Q1, Q2, m, c, th - step, th, prev, cur)
-            _, var = radial_on_circle(R, root, o, p, q, mv, Q1, Q2, m, c)
-            slope = abs(cur - prev) / step
-            layer = _KINK_LAYER * math.sqrt(max(var, 0.0)) / slope if slope > 0.0 else 0.0
-            edges[n] = root
-            edges[n + 1] = min(max(root - layer, t_lo), t_hi)
-            edges[n + 2] = min(max(root + layer, t_lo), t_hi)
-            n += 3
+            n = root_edges(R, o, p, q, mv, Q1, Q2, m, c, th, step, prev, cur, t_lo, t_hi, edges, n)
         prev = cur
     return n
+
+
+@helper
+def root_edges(
+    R: float, o: tuple[float, float, float], p: tuple[float, float, float],
+    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
+    m: np.ndarray, c: int, th: float, step: float, prev: float, cur: float, t_lo: float,
+    t_hi: float, edges: np.ndarray, n: int,
+) -> int:  # fmt: skip
+    """Append to edges[:n] the root of m(t) in [th - step, th] (m there: prev, cur, of
+    opposite signs) and its boundary layer's bounds, clipped to [t_lo, t_hi]; returns n + 3."""
+    root = _illinois(R, o, p, q, mv, Q1, Q2, m, c, th - step, th, prev, cur)
+    _, var = radial_on_circle(R, root, o, p, q, mv, Q1, Q2, m, c)
+    slope = abs(cur - prev) / step
+    layer = _KINK_LAYER * math.sqrt(max(var, 0.0)) / slope if slope > 0.0 else 0.0
+    edges[n] = root
+    edges[n + 1] = min(max(root - layer, t_lo), t_hi)
+    edges[n + 2] = min(max(root + layer, t_lo), t_hi)
+    return n + 3
 
 
 @helper
