@@ -81,8 +81,11 @@ def _patch_sum(
                 x2 = E[c, 2, 0] * s0 + E[c, 2, 1] * s1 + sign * h * n[c, 2]
                 d0, d1, d2 = x0 - m[c, 0], x1 - m[c, 1], x2 - m[c, 2]
                 q = d0 * d0 / lam[c, 0] + d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]
+                dens = math.exp(log_inv_w - 0.5 * q)
+                if not dens > 0.0:  # the far hemisphere, mostly: its term is exactly 0
+                    continue
                 mean, var = radial_moments(x0 / R, x1 / R, x2 / R, d0, d1, d2, mv, Q1, Q2, c)
-                g += math.exp(log_inv_w - 0.5 * q) * inward_speed(mean, var)
+                g += dens * inward_speed(mean, var)
             total += w[i] * w[j] * g * R / h
     return total
 
