@@ -360,12 +360,13 @@ def sort_edges(edges: np.ndarray, n: int) -> None:
 def _theta_integral(
     R: float, ps: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray,
     Q2: np.ndarray, log_z: np.ndarray, th: np.ndarray, cth: np.ndarray, sth: np.ndarray,
-    q_floor: float, x: np.ndarray, w_hi: np.ndarray, w_lo: np.ndarray, c: int,
-    edges: np.ndarray,
+    node_trig: np.ndarray, q_floor: float, x: np.ndarray, w_hi: np.ndarray, w_lo: np.ndarray,
+    c: int, edges: np.ndarray,
 ) -> tuple[float, float]:  # fmt: skip
     """(hi, lo) int over theta at fixed psi by the nested rule (x, w_hi, w_lo) on pieces split
-    at the density features th (cos cth, sin sth) and at the kink of nu; pieces with a
-    negligible density bound (``Q_SKIP``) are skipped."""
+    at the density features th (cos cth, sin sth; node_trig (n_th - 1, K, 2): the cosines and
+    sines of the nodes of [th_j, th_j+1], the same at every psi) and at the kink of nu;
+    pieces with a negligible density bound (``Q_SKIP``) are skipped."""
     cp = math.cos(ps)
     sp = math.sin(ps)
     n = th.size
@@ -388,10 +389,17 @@ def _theta_integral(
     lo = 0.0
     ca, sa = math.cos(edges[0]), math.sin(edges[0])
     last_t, last_f = -1.0, 0.0  # the previous piece's end node (Clenshaw-Curtis has both ends)
+    base = 0  # the last density-feature piece starting at or before the piece
     for p in range(n - 1):
         a = edges[p]
         width = edges[p + 1] - a
-        cb, sb = math.cos(edges[p + 1]), math.sin(edges[p + 1])
+        while base < th.size - 2 and th[base + 1] <= a:
+            base += 1
+        whole = th[base] == a and th[base + 1] == edges[p + 1]  # not split at a kink
+        if whole:
+            cb, sb = cth[base + 1], sth[base + 1]
+        else:
+            cb, sb = math.cos(edges[p + 1]), math.sin(edges[p + 1])
         live = (
             width > 1e-15
             and _piece_qmin(R, a, a + width, ca, cb, sa, sb, cp, sp, lam, m, c) <= q_floor
@@ -405,7 +413,11 @@ def _theta_integral(
             if k == 0 and t == last_t:
                 f = last_f
             else:
-                f = _surface(R, math.cos(t), math.sin(t), cp, sp, lam, m, mv, Q1, Q2, log_z, c)
+                if whole:
+                    ct, st = node_trig[base, k, 0], node_trig[base, k, 1]
+                else:
+                    ct, st = math.cos(t), math.sin(t)
+                f = _surface(R, ct, st, cp, sp, lam, m, mv, Q1, Q2, log_z, c)
             hi += width * w_hi[k] * f
             lo += width * w_lo[k] * f
         last_t, last_f = a + width, f
@@ -423,6 +435,7 @@ def _split(
     n_th = th_edges.shape[1]
     cth = np.empty(n_th)
     sth = np.empty(n_th)
+    node_trig = np.empty((n_th - 1, x.size, 2))
     for c in range(r.size):
         R = r[c]
         q_floor = gap2[c] + Q_SKIP
@@ -430,6 +443,11 @@ def _split(
         for k in range(n_th):
             cth[k] = math.cos(th[k])
             sth[k] = math.sin(th[k])
+        for j in range(n_th - 1):
+            width = th[j + 1] - th[j]
+            for k in range(x.size):
+                t = th[j] + width * x[k]
+                node_trig[j, k, 0], node_trig[j, k, 1] = math.cos(t), math.sin(t)
         acc_hi = 0.0
         acc_mid = 0.0  # the fine theta rule on the coarse psi rule's nodes
         acc_lo = 0.0
@@ -437,7 +455,8 @@ def _split(
             step = 2.0 * math.pi / n_periodic
             for k in range(n_periodic):
                 f_hi, f_lo = _theta_integral(R, k * step, lam, m, mv, Q1, Q2, log_z, th, cth,
-                                             sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
+                                             sth, node_trig, q_floor, x, w_hi, w_lo, c,
+                                             edges)  # fmt: skip
                 acc_hi += step * f_hi
                 if k % 2 == 0:
                     acc_mid += 2.0 * step * f_hi
@@ -455,8 +474,9 @@ def _split(
                     if k == 0 and psi == last_p:
                         f_hi, f_lo = last_hi, last_lo
                     else:
-                        f_hi, f_lo = _theta_integral(R, psi, lam, m, mv, Q1, Q2, log_z, th, cth,
-                                                     sth, q_floor, x, w_hi, w_lo, c, edges)  # fmt: skip
+                        f_hi, f_lo = _theta_integral(R, psi, lam, m, mv, Q1, Q2, log_z, th,
+                                                     cth, sth, node_trig, q_floor, x, w_hi,
+                                                     w_lo, c, edges)  # fmt: skip
                     acc_hi += width * w_hi[k] * f_hi
                     acc_mid += width * w_lo[k] * f_hi
                     acc_lo += width * w_lo[k] * f_lo
