@@ -91,11 +91,11 @@ def _integrand(
 def _nested(
     R: float, z: float, rho: float, a: float, width: float, f0: float, lam: np.ndarray,
     m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
-    x: np.ndarray, w: np.ndarray, c: int, trig: np.ndarray, cached: bool,
+    x: np.ndarray, w: np.ndarray, c: int, trig: np.ndarray,
 ) -> tuple[float, float, float]:  # fmt: skip
     """(value, error estimate, integrand at the end) of the nested rules on [a, a + width],
-    f0 the integrand at a (NaN: evaluate it); ``cached``: trig (K, 2) holds the cosines and
-    sines of the nodes a + width x."""
+    f0 the integrand at a (NaN: evaluate it); trig (K, 2): the cosines and sines of the nodes
+    a + width x (``_node_trig``)."""
     hi = 0.0
     mid = 0.0
     lo = 0.0
@@ -104,16 +104,20 @@ def _nested(
         if k == 0 and f0 == f0:
             f = f0
         else:
-            if cached:
-                cp, sp = trig[k, 0], trig[k, 1]
-            else:
-                t = a + width * x[k]
-                cp, sp = math.cos(t), math.sin(t)
-            f = _integrand(R, z, rho, cp, sp, lam, m, mv, Q1, Q2, log_n12, c)
+            f = _integrand(R, z, rho, trig[k, 0], trig[k, 1], lam, m, mv, Q1, Q2, log_n12, c)
         hi += w[0, k] * f
         mid += w[1, k] * f
         lo += w[2, k] * f
     return width * hi, width * _extrapolated_error(hi, mid, lo), f
+
+
+@helper
+def _node_trig(a: float, width: float, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out (K, 2) = the cosines and sines of the nodes a + width x; returns out."""
+    for k in range(x.size):
+        t = a + width * x[k]
+        out[k, 0], out[k, 1] = math.cos(t), math.sin(t)
+    return out
 
 
 @helper
@@ -131,9 +135,7 @@ def _base_pieces(ps: np.ndarray, x: np.ndarray, cache: BasePieces) -> None:
         for k in range(samples + 1):
             t = a if k == 0 else a + k * step
             kink_trig[j, k, 0], kink_trig[j, k, 1] = math.cos(t), math.sin(t)
-        for k in range(x.size):
-            t = a + width * x[k]
-            node_trig[j, k, 0], node_trig[j, k, 1] = math.cos(t), math.sin(t)
+        _node_trig(a, width, x, node_trig[j])
 
 
 @helper
@@ -162,13 +164,14 @@ def _circle_integral(
     R: float, z: float, rho: float, qz: float, q_floor: float, lam: np.ndarray,
     m: np.ndarray, mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray, log_n12: float,
     ps: np.ndarray, cache: BasePieces, x: np.ndarray, w: np.ndarray, c: int,
-    edges: np.ndarray, pieces: np.ndarray, rng: np.ndarray, target: float,
+    edges: np.ndarray, pieces: np.ndarray, rng: np.ndarray, scratch: np.ndarray, target: float,
 ) -> tuple[float, float]:  # fmt: skip
     """(value, error estimate) of R int p12 nu dpsi on the circle at height z (qz: its
     Mahalanobis^2) by the nested rules (x, w (3, K): n = 6, 3, 2) on every piece; while the
     estimate is above ``target`` of the value, the pieces above their share of it are
-    halved (PSI_REFINEMENTS times at most; ``pieces`` (P, 4), ``rng`` (4,) work space). The
-    base pieces' trigonometry comes from ``cache`` (``_base_pieces``)."""
+    halved (PSI_REFINEMENTS times at most; work space: ``pieces`` (P, 4), ``rng`` (4,),
+    ``scratch`` (K, 2)). The base pieces' trigonometry comes from ``cache``
+    (``_base_pieces``)."""
     kink_rng, piece_rng, kink_trig, node_trig = cache
     o = (z / R, 0.0, 0.0)
     p = (0.0, rho / R, 0.0)
@@ -203,8 +206,9 @@ def _circle_integral(
         if qz + _arc_qmin(rho, arc, lam, m, c) > q_floor:
             continue
         f0 = last_f if a == last_t else math.nan
+        trig = node_trig[base] if whole else _node_trig(a, width, x, scratch)
         value, e, last_f = _nested(R, z, rho, a, width, f0, lam, m, mv, Q1, Q2, log_n12, x, w,
-                                   c, node_trig[base], whole)  # fmt: skip
+                                   c, trig)  # fmt: skip
         last_t = a + width
         pieces[count, 0], pieces[count, 1], pieces[count, 2], pieces[count, 3] = a, width, value, e
         count += 1
@@ -223,8 +227,9 @@ def _circle_integral(
             err -= pieces[j, 3]
             halves = 0.0
             for h, slot in ((0, j), (1, count)):
+                trig = _node_trig(a + h * half, half, x, scratch)
                 v, e, _ = _nested(R, z, rho, a + h * half, half, math.nan, lam, m, mv, Q1, Q2,
-                                  log_n12, x, w, c, node_trig[0], False)  # fmt: skip
+                                  log_n12, x, w, c, trig)  # fmt: skip
                 pieces[slot, 0], pieces[slot, 1], pieces[slot, 2], pieces[slot, 3] = (
                     a + h * half, half, v, e,
                 )  # fmt: skip
@@ -272,6 +277,7 @@ def _band(
     edges = np.empty(MAX_EDGES)
     pieces = np.empty((8 * MAX_EDGES, 4))
     rng = np.empty(4)
+    scratch = np.empty((x.size, 2))
     circle = np.empty((z.size, 2))  # (value, error estimate) per z node
     n_base = ps_edges.shape[1] - 1
     cache = (np.empty((n_base, 4)), np.empty((n_base, 4)),
@@ -294,7 +300,7 @@ def _band(
                 rho = math.sqrt(R * R - zk * zk)
                 g, g_err = _circle_integral(R, zk, rho, z[k] * z[k], q_floor, lam, m, mv, Q1,
                                             Q2, log_n12, ps_edges[c], cache, x, w, c, edges,
-                                            pieces, rng, target[c])  # fmt: skip
+                                            pieces, rng, scratch, target[c])  # fmt: skip
             circle[k, 0], circle[k, 1] = g, g_err
             hi += wz_hi[k] * g
             lo_z += wz_lo[k] * g
