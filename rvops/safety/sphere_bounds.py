@@ -1,4 +1,4 @@
-"""Cheap rigorous bounds for the sphere-entry rate's screen (``entry_rate``), vectorised over N.
+"""Cheap rigorous bounds for the sphere-entry rate's screen (``entry_rate``), for N cases at once.
 
 ``surface_dual``: the Mahalanobis distance^2 from a Gaussian's mean m (principal frame, variances
 lam) to the sphere |x| = R is bounded below by the Lagrange dual of
@@ -10,7 +10,9 @@ minimum for every such t; minimiser x_i(t) = m_i / (1 + t lam_i)). g is concave 
 with g'(t) = |x(t)|^2 - R^2 strictly decreasing, so its maximum is the root of the secular
 equation |x(t)| = R (the trust-region subproblem's, More & Sorensen 1983). It is found by Newton
 on phi(t) = 1/|x(t)| - 1/R, safeguarded by bisection of a bracket on which g' changes sign;
-whatever t the iteration stops at, g(t) is a valid lower bound.
+whatever t the iteration stops at, g(t) is a valid lower bound. Each case iterates on its own
+(a compiled loop over the cases: the screen calls it on batches of a dozen as often as on
+thousands, where numpy's per-call cost of the iteration dominated).
 
 ``max_eig_sym3``: an upper bound on the largest eigenvalue of symmetric 3x3 matrices from the
 trigonometric closed form (Smith, "Eigenvalues of a symmetric 3x3 matrix", CACM 4(4) 1961):
@@ -31,8 +33,13 @@ by shells of s. ``dual_value``: g(t) of the dual above, with which (x - m)^T dia
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from scipy.special import erfc
+
+from rvops.safety.jit import contiguous
 
 _DUAL_ITERATIONS = 60  # bisection alone halves the bracket 60 times; Newton ends in ~5-8
 _EDGE = 2.0**-40  # closest approach to the dual domain's edge t = -1 / lam_max, relative
@@ -55,40 +62,52 @@ def surface_dual(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(a lower bound >= 0 on min over |x| = R of (x - m)^T diag(lam)^-1 (x - m), the dual
     multiplier t at which it is attained) for N cases: m (N, 3), lam (N, 3) > 0, R (N,)."""
-    m2 = m * m
     r2 = np.broadcast_to(np.asarray(radius_m, dtype=float) ** 2, m.shape[:1])
-    norm2 = m2.sum(1)
-    # g'(0) = |m|^2 - R^2 fixes the root's side. Outside: g'(t) <= |m|^2 / (1 + t lam_min)^2
-    # - R^2, <= 0 at t = (|m|/R - 1) / lam_min. Inside: the root lies in (edge, 0), unless
-    # g' <= 0 already at the edge (the mean has ~no component on the long axis): g is then
-    # largest at the edge.
-    outside = norm2 > r2
-    edge = -(1.0 - _EDGE) / lam.max(1)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        far = (np.sqrt(norm2 / r2) - 1.0) / lam.min(1)
-        lo = np.where(outside, 0.0, edge)
-        hi = np.where(outside, np.where(np.isfinite(far), far, 0.0), 0.0)
-        t = np.where(outside, hi, edge)  # Newton from the right end (below)
-        _, slope, d_norm2 = _g_and_slope(t, m2, lam, r2)
-        idx = np.nonzero(outside & (hi > 0) | ~outside & (slope > 0))[0]
-        # the active cases' arrays, compressed as cases converge; the slope at each iterate
-        # serves both the bracket update and the next Newton step
-        act = [t[idx], lo[idx], hi[idx], m2[idx], lam[idx], r2[idx], slope[idx], d_norm2[idx]]
-        for _ in range(_DUAL_ITERATIONS):
-            if idx.size == 0:
-                break
-            ta, la, ha, m2a, lama, r2a, sl, dn = act
-            ta = _newton_step(ta, la, ha, sl, dn, r2a)
-            _, sl, dn = _g_and_slope(ta, m2a, lama, r2a)
-            la, ha = np.where(sl > 0, ta, la), np.where(sl > 0, ha, ta)
-            t[idx] = ta
-            keep = ~((np.abs(sl) <= _SLOPE_TOL * r2a)
-                     | (ha - la <= 1e-15 * np.maximum(np.abs(ta), 1e-300)))  # fmt: skip
-            idx = idx[keep]
-            act = [x[keep] for x in (ta, la, ha, m2a, lama, r2a, sl, dn)]
-        g = _g_and_slope(t, m2, lam, r2)[0]
+    g, t = np.empty(m.shape[0]), np.empty(m.shape[0])
+    _dual(contiguous(m * m), contiguous(lam), contiguous(r2), g, t)
     g = np.where(np.isfinite(g), g, 0.0)
     return np.maximum(g, 0.0) * (1.0 - _DUAL_MARGIN), t
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _dual(m2: np.ndarray, lam: np.ndarray, r2: np.ndarray, g: np.ndarray, t: np.ndarray) -> None:
+    """g (N,) and t (N,) of ``surface_dual`` before its clip, case by case (``_g_and_slope``
+    of one case: the same operations in the same order)."""
+    for c in range(r2.size):
+        R2 = r2[c]
+        l0, l1, l2 = lam[c, 0], lam[c, 1], lam[c, 2]
+        q0, q1, q2 = m2[c, 0], m2[c, 1], m2[c, 2]
+        # g'(0) = |m|^2 - R^2 fixes the root's side. Outside: g'(t) <= |m|^2 / (1 + t
+        # lam_min)^2 - R^2, <= 0 at t = (|m|/R - 1) / lam_min. Inside: the root lies in (edge,
+        # 0), unless g' <= 0 already at the edge (the mean has ~no component on the long axis):
+        # g is then largest at the edge.
+        outside = q0 + q1 + q2 > R2
+        edge = -(1.0 - _EDGE) / max(l0, l1, l2)
+        far = (math.sqrt((q0 + q1 + q2) / R2) - 1.0) / min(l0, l1, l2)
+        lo = 0.0 if outside else edge
+        hi = (far if math.isfinite(far) else 0.0) if outside else 0.0
+        tc = hi if outside else edge  # Newton from the right end
+        for step in range(_DUAL_ITERATIONS + 1):
+            i0, i1, i2 = 1.0 / (1.0 + tc * l0), 1.0 / (1.0 + tc * l1), 1.0 / (1.0 + tc * l2)
+            x0, x1, x2 = q0 * i0 * i0, q1 * i1 * i1, q2 * i2 * i2
+            g[c] = tc * (q0 * i0 + q1 * i1 + q2 * i2 - R2)
+            slope = x0 + x1 + x2 - R2
+            d_norm2 = -2.0 * (x0 * l0 * i0 + x1 * l1 * i1 + x2 * l2 * i2)
+            if step == 0:
+                if not ((outside and hi > 0.0) or (not outside and slope > 0.0)):
+                    break
+            else:
+                lo, hi = (tc, hi) if slope > 0.0 else (lo, tc)
+                if abs(slope) <= _SLOPE_TOL * R2 or hi - lo <= 1e-15 * max(abs(tc), 1e-300):
+                    break
+                if step == _DUAL_ITERATIONS:
+                    break
+            # Newton on phi(t) = 1/|x(t)| - 1/R, bisecting (lo, hi) where it leaves it
+            s = slope + R2
+            norm = math.sqrt(s if not s < 1e-300 else 1e-300)
+            new = tc - (1.0 / norm - 1.0 / math.sqrt(R2)) * (-2.0 * math.pow(norm, 3.0) / d_norm2)
+            tc = new if math.isfinite(new) and lo < new < hi else 0.5 * (lo + hi)
+        t[c] = tc
 
 
 def dual_value(t: np.ndarray, m: np.ndarray, lam: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
@@ -97,19 +116,6 @@ def dual_value(t: np.ndarray, m: np.ndarray, lam: np.ndarray, radius_m: np.ndarr
     x_t = m / (1 + t lam), exactly."""
     r2 = np.broadcast_to(np.asarray(radius_m, dtype=float) ** 2, m.shape[:1])
     return _g_and_slope(t, m * m, lam, r2)[0]
-
-
-def _newton_step(
-    t: np.ndarray, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, d_norm2: np.ndarray,
-    r2: np.ndarray,
-) -> np.ndarray:  # fmt: skip
-    """One Newton step on phi(t) = 1/|x(t)| - 1/R (nearly linear in t, as for the
-    trust-region secular equation) from g'(t) and d|x|^2/dt at t (``_g_and_slope``),
-    bisecting (lo, hi) where it leaves the bracket."""
-    norm = np.sqrt(np.maximum(slope + r2, 1e-300))
-    new = t - (1.0 / norm - 1.0 / np.sqrt(r2)) * (-2.0 * norm**3 / d_norm2)
-    ok = np.isfinite(new) & (new > lo) & (new < hi)
-    return np.where(ok, new, 0.5 * (lo + hi))
 
 
 def max_eig_sym3(M: np.ndarray) -> np.ndarray:
