@@ -28,10 +28,10 @@ from rvops.safety.entry_rate_kernel import (
     MAX_EDGES,
     Q_SKIP,
     inward_speed,
+    kink_edges,
     min_sq,
-    radial_at,
     radial_moments,
-    root_edges,
+    sample_trig,
     sort_edges,
 )
 from rvops.safety.jit import contiguous, helper, inlined_helper
@@ -125,38 +125,13 @@ def _base_pieces(ps: np.ndarray, x: np.ndarray, cache: BasePieces) -> None:
     """Fill ``cache`` for the base pieces [ps[j], ps[j + 1]] of one case: what every circle
     of the band computes again at the same angles (``_circle_integral``)."""
     kink_rng, piece_rng, kink_trig, node_trig = cache
-    samples = kink_trig.shape[1] - 1
     for j in range(ps.size - 1):
         a, b = ps[j], ps[j + 1]
         _trig_ranges(a, b, kink_rng[j])
         width = b - a
         _trig_ranges(a, a + width, piece_rng[j])
-        step = (b - a) / samples
-        for k in range(samples + 1):
-            t = a if k == 0 else a + k * step
-            kink_trig[j, k, 0], kink_trig[j, k, 1] = math.cos(t), math.sin(t)
+        sample_trig(a, b, kink_trig[j])
         _node_trig(a, width, x, node_trig[j])
-
-
-@helper
-def _kink_edges(
-    R: float, o: tuple[float, float, float], p: tuple[float, float, float],
-    q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
-    m: np.ndarray, c: int, t_lo: float, t_hi: float, trig: np.ndarray, edges: np.ndarray,
-    n: int,
-) -> int:  # fmt: skip
-    """``entry_rate_kernel.kink_edges`` on [t_lo, t_hi] with the cosines and sines of its
-    samples given (trig (S + 1, 2))."""
-    samples = trig.shape[0] - 1
-    step = (t_hi - t_lo) / samples
-    prev, _ = radial_at(R, trig[0, 0], trig[0, 1], o, p, q, mv, Q1, Q2, m, c)
-    for k in range(1, samples + 1):
-        cur, _ = radial_at(R, trig[k, 0], trig[k, 1], o, p, q, mv, Q1, Q2, m, c)
-        if (prev < 0.0) != (cur < 0.0) and n + 3 <= MAX_EDGES:
-            th = t_lo + k * step
-            n = root_edges(R, o, p, q, mv, Q1, Q2, m, c, th, step, prev, cur, t_lo, t_hi, edges, n)
-        prev = cur
-    return n
 
 
 @helper
@@ -182,8 +157,8 @@ def _circle_integral(
         n += 1
     for k in range(ps.size - 1):
         if ps[k + 1] > ps[k] and qz + _arc_qmin(rho, kink_rng[k], lam, m, c) <= q_floor:
-            n = _kink_edges(R, o, p, q, mv, Q1, Q2, m, c, ps[k], ps[k + 1], kink_trig[k],
-                            edges, int(n))  # fmt: skip
+            n = kink_edges(R, o, p, q, mv, Q1, Q2, m, c, ps[k], ps[k + 1], kink_trig[k], edges,
+                           int(n))  # fmt: skip
     sort_edges(edges, int(n))
     total = 0.0
     err = 0.0

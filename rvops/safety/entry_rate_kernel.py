@@ -307,20 +307,34 @@ def _illinois(
 
 
 @helper
+def sample_trig(t_lo: float, t_hi: float, out: np.ndarray) -> None:
+    """out (S + 1, 2) = the cosines and sines of ``kink_edges``' samples t_lo + k (t_hi -
+    t_lo) / S, k = 0..S."""
+    samples = out.shape[0] - 1
+    step = (t_hi - t_lo) / samples
+    for k in range(samples + 1):
+        t = t_lo if k == 0 else t_lo + k * step
+        out[k, 0], out[k, 1] = math.cos(t), math.sin(t)
+
+
+@helper
 def kink_edges(
     R: float, o: tuple[float, float, float], p: tuple[float, float, float],
     q: tuple[float, float, float], mv: np.ndarray, Q1: np.ndarray, Q2: np.ndarray,
-    m: np.ndarray, c: int, t_lo: float, t_hi: float, samples: int, edges: np.ndarray, n: int,
+    m: np.ndarray, c: int, t_lo: float, t_hi: float, trig: np.ndarray, edges: np.ndarray,
+    n: int,
 ) -> int:  # fmt: skip
     """Append to edges[:n] the roots of m(t) (``radial_on_circle``) in [t_lo, t_hi], bracketed
-    by ``samples`` steps, and their boundary layers' bounds; returns the new count. Callers
-    pass the counts through int(): a literal argument compiles a specialisation of its own."""
+    by S steps (trig (S + 1, 2): ``sample_trig`` of them), and their boundary layers' bounds;
+    returns the new count. Callers pass the count through int(): a literal argument compiles
+    a specialisation of its own."""
+    samples = trig.shape[0] - 1
     step = (t_hi - t_lo) / samples
-    prev, _ = radial_on_circle(R, t_lo, o, p, q, mv, Q1, Q2, m, c)
+    prev, _ = radial_at(R, trig[0, 0], trig[0, 1], o, p, q, mv, Q1, Q2, m, c)
     for k in range(1, samples + 1):
-        th = t_lo + k * step
-        cur, _ = radial_on_circle(R, th, o, p, q, mv, Q1, Q2, m, c)
+        cur, _ = radial_at(R, trig[k, 0], trig[k, 1], o, p, q, mv, Q1, Q2, m, c)
         if (prev < 0.0) != (cur < 0.0) and n + 3 <= MAX_EDGES:
+            th = t_lo + k * step
             n = root_edges(R, o, p, q, mv, Q1, Q2, m, c, th, step, prev, cur, t_lo, t_hi, edges, n)
         prev = cur
     return n
@@ -360,13 +374,15 @@ def sort_edges(edges: np.ndarray, n: int) -> None:
 def _theta_integral(
     R: float, ps: float, lam: np.ndarray, m: np.ndarray, mv: np.ndarray, Q1: np.ndarray,
     Q2: np.ndarray, log_z: np.ndarray, th: np.ndarray, cth: np.ndarray, sth: np.ndarray,
-    node_trig: np.ndarray, q_floor: float, x: np.ndarray, w_hi: np.ndarray, w_lo: np.ndarray,
-    c: int, edges: np.ndarray,
+    node_trig: np.ndarray, kink_trig: np.ndarray, kink_range: np.ndarray, q_floor: float,
+    x: np.ndarray, w_hi: np.ndarray, w_lo: np.ndarray, c: int, edges: np.ndarray,
 ) -> tuple[float, float]:  # fmt: skip
     """(hi, lo) int over theta at fixed psi by the nested rule (x, w_hi, w_lo) on pieces split
     at the density features th (cos cth, sin sth; node_trig (n_th - 1, K, 2): the cosines and
-    sines of the nodes of [th_j, th_j+1], the same at every psi) and at the kink of nu;
-    pieces with a negligible density bound (``Q_SKIP``) are skipped."""
+    sines of the nodes of [th_j, th_j+1], the same at every psi) and at the kink of nu (its
+    samples' ``sample_trig`` kept in kink_trig for the theta range kink_range (2,), mostly
+    the same at the next psi); pieces with a negligible density bound (``Q_SKIP``) are
+    skipped."""
     cp = math.cos(ps)
     sp = math.sin(ps)
     n = th.size
@@ -381,9 +397,10 @@ def _theta_integral(
     for k in range(n):
         edges[k] = th[k]
     o, pole = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)  # u(theta) = pole cos theta + (0, cp, sp) sin theta
-    n = kink_edges(
-        R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, int(_KINK_SAMPLES), edges, n
-    )
+    if not (kink_range[0] == t_lo and kink_range[1] == t_hi):
+        sample_trig(t_lo, t_hi, kink_trig)
+        kink_range[0], kink_range[1] = t_lo, t_hi
+    n = kink_edges(R, o, pole, (0.0, cp, sp), mv, Q1, Q2, m, c, t_lo, t_hi, kink_trig, edges, n)
     sort_edges(edges, int(n))
     hi = 0.0
     lo = 0.0
@@ -436,6 +453,8 @@ def _split(
     cth = np.empty(n_th)
     sth = np.empty(n_th)
     node_trig = np.empty((n_th - 1, x.size, 2))
+    kink_trig = np.empty((_KINK_SAMPLES + 1, 2))
+    kink_range = np.full(2, np.nan)
     for c in range(r.size):
         R = r[c]
         q_floor = gap2[c] + Q_SKIP
@@ -455,8 +474,8 @@ def _split(
             step = 2.0 * math.pi / n_periodic
             for k in range(n_periodic):
                 f_hi, f_lo = _theta_integral(R, k * step, lam, m, mv, Q1, Q2, log_z, th, cth,
-                                             sth, node_trig, q_floor, x, w_hi, w_lo, c,
-                                             edges)  # fmt: skip
+                                             sth, node_trig, kink_trig, kink_range, q_floor, x,
+                                             w_hi, w_lo, c, edges)  # fmt: skip
                 acc_hi += step * f_hi
                 if k % 2 == 0:
                     acc_mid += 2.0 * step * f_hi
@@ -475,8 +494,9 @@ def _split(
                         f_hi, f_lo = last_hi, last_lo
                     else:
                         f_hi, f_lo = _theta_integral(R, psi, lam, m, mv, Q1, Q2, log_z, th,
-                                                     cth, sth, node_trig, q_floor, x, w_hi,
-                                                     w_lo, c, edges)  # fmt: skip
+                                                     cth, sth, node_trig, kink_trig, kink_range,
+                                                     q_floor, x, w_hi, w_lo, c,
+                                                     edges)  # fmt: skip
                     acc_hi += width * w_hi[k] * f_hi
                     acc_mid += width * w_lo[k] * f_hi
                     acc_lo += width * w_lo[k] * f_lo
