@@ -12,7 +12,7 @@ equation |x(t)| = R (the trust-region subproblem's, More & Sorensen 1983). It is
 on phi(t) = 1/|x(t)| - 1/R, safeguarded by bisection of a bracket on which g' changes sign;
 whatever t the iteration stops at, g(t) is a valid lower bound. Each case iterates on its own
 (a compiled loop over the cases: the screen calls it on batches of a dozen as often as on
-thousands, where numpy's per-call cost of the iteration dominated).
+thousands, and on a dozen a vectorised iteration would be all per-call overhead).
 
 ``max_eig_sym3``: an upper bound on the largest eigenvalue of symmetric 3x3 matrices from the
 trigonometric closed form (Smith, "Eigenvalues of a symmetric 3x3 matrix", CACM 4(4) 1961):
