@@ -429,7 +429,7 @@ def _rate(
     covariance is thin and the rule accepted, else split. ``screen`` (floor rate, each
     case's best rate bound so far): before the band and split rules, 0 (no error) where the
     outflow bound (``flow_bound``, on thin covariances where ``worth_trying``: on the thick
-    ones of conjunctions it dropped 26 of 278 at ~18 % of their cost) is below the floor."""
+    ones of conjunctions it dropped 26 of 278 for 7-9 % more CPU) is below the floor."""
     rate, err, ok = _hermite(*blocks, r)
     _patch(blocks, r, gap2, t, ok, rate, err)
     if screen is not None:
