@@ -30,6 +30,7 @@ from rvops.safety.entry_rate_kernel import (
     inward_speed,
     kink_edges,
     min_sq,
+    node_trig_at,
     radial_moments,
     sample_trig,
     sort_edges,
@@ -95,7 +96,7 @@ def _nested(
 ) -> tuple[float, float, float]:  # fmt: skip
     """(value, error estimate, integrand at the end) of the nested rules on [a, a + width],
     f0 the integrand at a (NaN: evaluate it); trig (K, 2): the cosines and sines of the nodes
-    a + width x (``_node_trig``)."""
+    a + width x (``node_trig_at``)."""
     hi = 0.0
     mid = 0.0
     lo = 0.0
@@ -112,15 +113,6 @@ def _nested(
 
 
 @helper
-def _node_trig(a: float, width: float, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """out (K, 2) = the cosines and sines of the nodes a + width x; returns out."""
-    for k in range(x.size):
-        t = a + width * x[k]
-        out[k, 0], out[k, 1] = math.cos(t), math.sin(t)
-    return out
-
-
-@helper
 def _base_pieces(ps: np.ndarray, x: np.ndarray, cache: BasePieces) -> None:
     """Fill ``cache`` for the base pieces [ps[j], ps[j + 1]] of one case: what every circle
     of the band computes again at the same angles (``_circle_integral``)."""
@@ -131,7 +123,7 @@ def _base_pieces(ps: np.ndarray, x: np.ndarray, cache: BasePieces) -> None:
         width = b - a
         _trig_ranges(a, a + width, piece_rng[j])
         sample_trig(a, b, kink_trig[j])
-        _node_trig(a, width, x, node_trig[j])
+        node_trig_at(a, width, x, node_trig[j])
 
 
 @helper
@@ -181,7 +173,7 @@ def _circle_integral(
         if qz + _arc_qmin(rho, arc, lam, m, c) > q_floor:
             continue
         f0 = last_f if a == last_t else math.nan
-        trig = node_trig[base] if whole else _node_trig(a, width, x, scratch)
+        trig = node_trig[base] if whole else node_trig_at(a, width, x, scratch)
         value, e, last_f = _nested(R, z, rho, a, width, f0, lam, m, mv, Q1, Q2, log_n12, x, w,
                                    c, trig)  # fmt: skip
         last_t = a + width
@@ -202,7 +194,7 @@ def _circle_integral(
             err -= pieces[j, 3]
             halves = 0.0
             for h, slot in ((0, j), (1, count)):
-                trig = _node_trig(a + h * half, half, x, scratch)
+                trig = node_trig_at(a + h * half, half, x, scratch)
                 v, e, _ = _nested(R, z, rho, a + h * half, half, math.nan, lam, m, mv, Q1, Q2,
                                   log_n12, x, w, c, trig)  # fmt: skip
                 pieces[slot, 0], pieces[slot, 1], pieces[slot, 2], pieces[slot, 3] = (

@@ -307,6 +307,15 @@ def _illinois(
 
 
 @helper
+def node_trig_at(a: float, width: float, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out (K, 2) = the cosines and sines of the nodes a + width x; returns out."""
+    for k in range(x.size):
+        t = a + width * x[k]
+        out[k, 0], out[k, 1] = math.cos(t), math.sin(t)
+    return out
+
+
+@helper
 def sample_trig(t_lo: float, t_hi: float, out: np.ndarray) -> None:
     """out (S + 1, 2) = the cosines and sines of ``kink_edges``' samples t_lo + k (t_hi -
     t_lo) / S, k = 0..S."""
@@ -380,7 +389,7 @@ def _theta_integral(
     """(hi, lo) int over theta at fixed psi by the nested rule (x, w_hi, w_lo) on pieces split
     at the density features th (cos cth, sin sth; node_trig (n_th - 1, K, 2): the cosines and
     sines of the nodes of [th_j, th_j+1], the same at every psi) and at the kink of nu (its
-    samples' ``sample_trig`` kept in kink_trig for the theta range kink_range (2,), mostly
+    samples' ``sample_trig`` kept in kink_trig for the theta range kink_range (2,), often
     the same at the next psi); pieces with a negligible density bound (``Q_SKIP``) are
     skipped."""
     cp = math.cos(ps)
@@ -463,10 +472,7 @@ def _split(
             cth[k] = math.cos(th[k])
             sth[k] = math.sin(th[k])
         for j in range(n_th - 1):
-            width = th[j + 1] - th[j]
-            for k in range(x.size):
-                t = th[j] + width * x[k]
-                node_trig[j, k, 0], node_trig[j, k, 1] = math.cos(t), math.sin(t)
+            node_trig_at(th[j], th[j + 1] - th[j], x, node_trig[j])
         acc_hi = 0.0
         acc_mid = 0.0  # the fine theta rule on the coarse psi rule's nodes
         acc_lo = 0.0
