@@ -432,9 +432,10 @@ def _rate(
     ones of conjunctions it dropped 26 of 278 for 7-9 % more CPU) is below the floor."""
     rate, err, ok = _hermite(*blocks, r)
     _patch(blocks, r, gap2, t, ok, rate, err)
+    thin_cov = _thin(blocks.lam, r)
     if screen is not None:
         floor_rate, bound = screen
-        idx = np.nonzero(~ok & _thin(blocks.lam, r))[0]
+        idx = np.nonzero(~ok & thin_cov)[0]
         sub = Blocks(*(b[idx] for b in blocks))
         tried = np.nonzero(worth_trying(*sub, r[idx], t[idx], bound[idx], floor_rate))[0]
         if tried.size:
@@ -443,7 +444,7 @@ def _rate(
             drop = idx[tried[flow_bound(*few, r[idx[tried]], give_up) < floor_rate]]
             rate[drop], err[drop], ok[drop] = 0.0, 0.0, True
     s3 = np.sqrt(blocks.lam[:, 2])
-    thin = ~ok & _thin(blocks.lam, r) & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
+    thin = ~ok & thin_cov & (np.abs(blocks.m[:, 2]) + BAND_MARGIN * s3 < r)
     idx = np.nonzero(thin)[0]
     if idx.size:
         sub = Blocks(*(b[idx] for b in blocks))

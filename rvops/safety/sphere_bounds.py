@@ -81,9 +81,10 @@ def _dual(m2: np.ndarray, lam: np.ndarray, r2: np.ndarray, g: np.ndarray, t: np.
         # lam_min)^2 - R^2, <= 0 at t = (|m|/R - 1) / lam_min. Inside: the root lies in (edge,
         # 0), unless g' <= 0 already at the edge (the mean has ~no component on the long axis):
         # g is then largest at the edge.
-        outside = q0 + q1 + q2 > R2
+        norm2 = q0 + q1 + q2
+        outside = norm2 > R2
         edge = -(1.0 - _EDGE) / max(l0, l1, l2)
-        far = (math.sqrt((q0 + q1 + q2) / R2) - 1.0) / min(l0, l1, l2)
+        far = (math.sqrt(norm2 / R2) - 1.0) / min(l0, l1, l2)
         lo = 0.0 if outside else edge
         hi = (far if math.isfinite(far) else 0.0) if outside else 0.0
         tc = hi if outside else edge  # Newton from the right end
