@@ -29,10 +29,10 @@ from rvops.telemetry import schema as sch
 from rvops.telemetry.mcap_bytes import write_data_section_crc
 from rvops.telemetry.mcap_source import LossReport, McapSource, topic_counts
 from rvops.telemetry.messages import (
+    batched_records,
     decode_json,
     label,
     log_time_ns,
-    messages_to_records,
     record_to_message,
     record_topic,
 )
@@ -43,9 +43,6 @@ from rvops.telemetry.records import (
 
 T_S_TOLERANCE_S = 1e-6  # |t_s - (log_time - epoch)/1e9| allowed: float t_s vs integer-ns log_time
 LIBRARY = "rvops"
-
-
-READ_BATCH = 512  # messages converted (and their covariances checked) together
 
 
 # ---------------------------------------------------------------- writer
@@ -256,22 +253,11 @@ class RunReader:
 
         Exact duplicates are dropped and counted in ``skipped['duplicate']``; conflicting
         records at one instant raise TimeOrderError; unknown topics are counted in
-        ``skipped_topics`` (when ``topics`` is None). Messages are converted READ_BATCH at a
-        time (``messages_to_records``: the covariances of a batch checked in one call); the
-        error raised is still the one of the first bad message in log-time order.
+        ``skipped_topics`` (when ``topics`` is None). Messages are converted in batches
+        (``batched_records``: the covariances of a batch checked in one call); the error raised
+        is still the one of the first bad message in log-time order.
         """
-        pending: list = []
-        try:
-            for item in self._iter_messages(topics):
-                pending.append(item)
-                if len(pending) >= READ_BATCH:
-                    batch, pending = pending, []
-                    yield from messages_to_records(batch)
-        except Exception:
-            batch, pending = pending, []
-            yield from messages_to_records(batch)  # an earlier bad record is reported first
-            raise
-        yield from messages_to_records(pending)
+        return batched_records(self._iter_messages(topics))
 
     def _iter_messages(self, topics: Iterable[str] | None) -> Iterator[tuple]:
         """(topic, msg, t_s, index, where) of every decoded, schema-valid, non-duplicate

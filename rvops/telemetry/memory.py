@@ -27,8 +27,9 @@ class RecordStream:
     file policy: there is no index to merge by, and silently reordering would hide a producer
     bug); one older than its predecessor -> TimeOrderError. The metadata gets the reader's
     checks too (round trip through the ``rvops.run`` map). Iterating yields records equal to
-    what ``open_run`` yields for the same pass written with ``RunWriter``; ``sha256()`` is then
-    the hash of the metadata map and of the validated messages.
+    what ``open_run`` yields for the same pass written with ``RunWriter``, converted in batches
+    as the reader converts them (``batched_records``); once iterated, ``sha256()`` is the hash
+    of the metadata map and of the validated messages.
     """
 
     def __init__(self, metadata, records: Iterable, source: str = MEMORY_SOURCE):
@@ -47,12 +48,18 @@ class RecordStream:
         self._hash = hashlib.sha256(json.dumps(run_map, sort_keys=True).encode())
 
     def sha256(self) -> str:
-        """Hash of the metadata and of every record yielded so far (hex)."""
+        """Hash of the metadata and of every record validated so far (hex)."""
         return self._hash.hexdigest()
 
     def __iter__(self) -> Iterator:
+        from rvops.telemetry.messages import batched_records
+
+        return batched_records(self._messages())
+
+    def _messages(self) -> Iterator[tuple]:
+        """(topic, msg, t_s, index, where) of every validated, non-duplicate record."""
         from rvops.telemetry.mcap_io import Deduplicator
-        from rvops.telemetry.messages import label, message_to_record
+        from rvops.telemetry.messages import label
 
         epoch_ns = self.metadata.epoch_ns
         index: Counter = Counter()
@@ -75,7 +82,7 @@ class RecordStream:
                 self.skipped["duplicate"] += 1
                 continue
             self._hash.update(f"{topic} {log_time} ".encode() + data + b"\n")
-            yield message_to_record(topic, msg, t_s, index[topic] - 1, where)
+            yield topic, msg, t_s, index[topic] - 1, where
 
     def _message(self, topic: str, rec, t_s: float, where: str) -> tuple[dict, bytes]:
         """The validated message of ``rec`` and its JSON bytes (as RunWriter writes them)."""

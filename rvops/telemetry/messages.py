@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,8 @@ from rvops.telemetry.records import (
     Record,
     TruthRecord,
 )
+
+READ_BATCH = 512  # messages converted (and their covariances checked) together
 
 
 def label(path: Path | str, topic: str, index: int) -> str:
@@ -171,6 +174,25 @@ def _check_sizes(covs: np.ndarray, dim: int) -> None:
     variances = np.diagonal(covs, axis1=1, axis2=2)
     if not (np.all(variances <= limits) and np.all(np.abs(covs) <= limits.max())):
         raise CovarianceError("reader batch: a covariance beyond its physical bounds")
+
+
+def batched_records(items: Iterable[tuple[str, dict, float, int, str]]) -> Iterator[Record]:
+    """``messages_to_records`` of a stream of (topic, msg, t_s, index, where) items, READ_BATCH
+    at a time (the covariances of a batch checked in one call). Whatever fails first in the
+    stream's order is what raises: an error producing an item comes after the bad covariance
+    of an earlier item still pending."""
+    pending: list = []
+    try:
+        for item in items:
+            pending.append(item)
+            if len(pending) >= READ_BATCH:
+                batch, pending = pending, []
+                yield from messages_to_records(batch)
+    except Exception:
+        batch, pending = pending, []
+        yield from messages_to_records(batch)  # an earlier bad record is reported first
+        raise
+    yield from messages_to_records(pending)
 
 
 def messages_to_records(items: list[tuple[str, dict, float, int, str]]) -> list[Record]:
