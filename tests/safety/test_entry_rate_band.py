@@ -12,13 +12,15 @@ from rvops.safety.entry_rate import entry_rate, principal_blocks, screened_rate
 from rvops.safety.sphere_bounds import surface_dual
 from tests._support.oracles import inward_speed_reference
 
-# the brute-force reference: 800 Gauss-Legendre nodes over +-14 thin-axis sigmas x a
-# 16,384-node trapezoid in psi (nu's kink costs it O(h^2) ~ 1e-8 relative here)
+# the brute-force reference: 400 Gauss-Legendre nodes over +-14 thin-axis sigmas (within 3e-8
+# relative of 800 on every case below) x a 16,384-node trapezoid in psi (nu's kink costs it
+# O(h^2): ~1e-8 relative, and up to ~3e-7 on the cases whose psi pieces are halved, where
+# 8,192 nodes differ from it by up to 9e-7)
 REF_REL = 1e-6
 TIGHT = 1e-3  # the band rule's error estimate, relative, where it is accepted
 
 
-def _brute_force_band(mean, cov, radius, n_z=800, n_psi=16384):
+def _brute_force_band(mean, cov, radius, n_z=400, n_psi=16384):
     """Gauss-Legendre in z along the thinnest axis (over +-14 sigmas, clipped to the sphere) x
     trapezoid in psi about it, area element R dz dpsi: no Hermite rule, no split points, no
     kink handling, no skipping, just many nodes."""
