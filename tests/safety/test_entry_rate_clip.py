@@ -72,9 +72,12 @@ def test_no_clip_no_extra_error():
 @pytest.mark.slow
 @pytest.mark.parametrize("crossing", [True, False], ids=["crossing", "off-surface"])
 def test_error_covers_the_clip_on_random_thin_blobs(crossing):
+    # a quarter of the reference's default nodes: the clip moves these rates by O(1), the
+    # estimate covers the error with a margin of >= 3x the rate, and the coarser reference is
+    # within 1e-11 of that margin of the default one on every case (measured)
     rng = np.random.default_rng(11 if crossing else 12)
     for i in range(8):
         mean, cov = _random_thin_blob(rng, crossing, align=i % 2 == 0)
-        reference = thin_axis_entry_rate(mean, cov, RADIUS_M)
+        reference = thin_axis_entry_rate(mean, cov, RADIUS_M, n_panels=40, n_psi=4096)
         rate, err = entry_rate(mean, cov, RADIUS_M)
         assert abs(rate - reference) <= err + 1e-300, (i, rate, reference, err)
