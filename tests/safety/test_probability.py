@@ -656,8 +656,7 @@ def _hermite_region_cases(rng, count: int):
 def test_hermite_branch_against_adaptive_oracles():
     # The fast branch must be the one answering (accepted), and agree with the adaptive
     # oracles: the needle oracle where the long axis is >~ R, the nested one for small blobs.
-    # Measured: <= 5e-12 relative against both (the old split rules were up to 5e-4 off on
-    # thin pancakes of this region).
+    # Measured: <= 5e-12 relative against both, thin pancakes of this region included.
     means, covs = _hermite_region_cases(np.random.default_rng(2026), 24)
     m, lam = principal(means, covs)
     _, accepted = transverse_hermite(m, lam, np.ones(len(m)))
@@ -726,10 +725,10 @@ def test_needle_hermite_on_silhouette_needles_against_needle_oracle():
 
 @pytest.mark.slow
 def test_split_needle_rule_on_tilted_silhouette_needles():
-    # Regression: blobs tilted against the radial direction and straddling the silhouette
-    # circle, mean often just outside it (P from the conditional tail at the chord end). The
-    # split rule was up to 1.7e-4 off here before its inner tail cuts and 16 outer nodes
-    # (measured now <= 1.1e-8 on 80 such cases); checked directly, without the Hermite path.
+    # Blobs tilted against the radial direction and straddling the silhouette circle, mean
+    # often just outside it (P from the conditional tail at the chord end): the cases the split
+    # rule's inner tail cuts and 16 outer nodes are for (measured <= 1.1e-8 on 80 such cases);
+    # checked directly, without the Hermite path.
     m, lam = _silhouette_needles(np.random.default_rng(7), 20, thinness=1.5, offsets=(-5, 4))
     ref = [needle_quad_pc(mu, np.diag(li), 1.0) for mu, li in zip(m, lam, strict=True)]
     _check(needle_split(m, lam, np.ones(len(m))), ref)
@@ -737,10 +736,10 @@ def test_split_needle_rule_on_tilted_silhouette_needles():
 
 @pytest.mark.slow
 def test_thin_pancakes_near_the_surface_against_nested_oracle():
-    # Regression: small thin pancakes (sigma_3 = 1e-3 R and <= 0.2 sigma_2, sigma_2 < 0.1 R,
-    # sigma_1 < R/3) whose mean is near the sphere surface. The Cartesian rule was off by up to
-    # 3.4e-4 here (a 150-case stress over the specified sigma range found them); they now go to
-    # the needle rule, measured <= 2.6e-9 against the nested oracle.
+    # Small thin pancakes (sigma_3 = 1e-3 R and <= 0.2 sigma_2, sigma_2 < 0.1 R, sigma_1 < R/3)
+    # whose mean is near the sphere surface: a Cartesian product rule is off by up to 3.4e-4
+    # on such cases, the needle rule answers them (measured <= 2.6e-9 against the nested
+    # oracle).
     rng = np.random.default_rng(99)
     means, covs = [], []
     while len(means) < 12:
@@ -762,9 +761,9 @@ def test_thin_pancakes_near_the_surface_against_nested_oracle():
 
 @pytest.mark.slow
 def test_small_anisotropic_blobs_near_the_surface_against_oracles():
-    # Regression: small blobs (sigma 1e-3..0.2 R) within 6 sigma of the surface. The Cartesian
-    # rule was up to 1.7e-4 off on 2 of 40 such cases; the needle rule answers the anisotropic
-    # ones now (measured <= 1.4e-8 against the closer of the nested and needle oracles, which
+    # Small blobs (sigma 1e-3..0.2 R) within 6 sigma of the surface: a Cartesian product rule
+    # is off by up to 1.7e-4 on 2 of 40 such cases, the needle rule answers the anisotropic
+    # ones (measured <= 1.4e-8 against the closer of the nested and needle oracles, which
     # agree with each other to 3e-12 here).
     rng = np.random.default_rng(1)
     means, covs = [], []
