@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import erfc
 
-from rvops.safety.jit import compiled_on_first_call, helper
+from rvops.safety.jit import EXP_ZERO_BELOW, compiled_on_first_call, helper
 
 _MAX_FLOAT = float(np.finfo(float).max)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
@@ -195,7 +195,11 @@ def _scan(
             # Pc bound, stage 0 of indicators.grid_bounds
             wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
             z = M - R * wn / M
-            bound = (0.5 * np.exp(-0.5 * z * z) if z > 0 else 1.0) * inflation + 1e-300
+            tail = -0.5 * z * z
+            if z > 0 and tail < EXP_ZERO_BELOW:
+                bound = 1e-300  # 0.5 exp(tail) = 0
+            else:
+                bound = (0.5 * np.exp(tail) if z > 0 else 1.0) * inflation + 1e-300
             out[6, bi, gi] = bound if abs(bound) <= _MAX_FLOAT else 1.0
 
 

@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from rvops.safety.jit import contiguous, helper, inlined_helper
+from rvops.safety.jit import EXP_ZERO_BELOW, contiguous, helper, inlined_helper
 
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -221,7 +221,10 @@ def _surface(
     d1 = R * u1 - m[c, 1]
     d2 = R * u2 - m[c, 2]
     q = d0 * d0 / lam[c, 0] + d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]
-    dens = math.exp(-0.5 * q - log_z[c])
+    log_dens = -0.5 * q - log_z[c]
+    if log_dens < EXP_ZERO_BELOW:
+        return 0.0
+    dens = math.exp(log_dens)
     if dens == 0.0:
         return 0.0
     mean, var = radial_moments(ct, u1, u2, d0, d1, d2, mv, Q1, Q2, c)

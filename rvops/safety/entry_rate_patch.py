@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from rvops.safety.entry_rate_kernel import inward_speed, radial_moments
-from rvops.safety.jit import contiguous, helper
+from rvops.safety.jit import EXP_ZERO_BELOW, contiguous, helper
 
 Q_PATCH = 76.0  # Mahalanobis^2 above the gap beyond which the sphere's density is ignored
 PATCH_CAP = 0.5  # the patch's radius (at Q_PATCH) as a fraction of R at most
@@ -81,8 +81,11 @@ def _patch_sum(
                 x2 = E[c, 2, 0] * s0 + E[c, 2, 1] * s1 + sign * h * n[c, 2]
                 d0, d1, d2 = x0 - m[c, 0], x1 - m[c, 1], x2 - m[c, 2]
                 q = d0 * d0 / lam[c, 0] + d1 * d1 / lam[c, 1] + d2 * d2 / lam[c, 2]
-                dens = math.exp(log_inv_w - 0.5 * q)
-                if not dens > 0.0:  # the far hemisphere, mostly: its term is exactly 0
+                log_dens = log_inv_w - 0.5 * q
+                if not log_dens >= EXP_ZERO_BELOW:  # the far hemisphere, mostly: adds 0
+                    continue
+                dens = math.exp(log_dens)
+                if not dens > 0.0:
                     continue
                 mean, var = radial_moments(x0 / R, x1 / R, x2 / R, d0, d1, d2, mv, Q1, Q2, c)
                 g += dens * inward_speed(mean, var)
