@@ -53,7 +53,10 @@ def inward_speed(mean: float, var: float) -> float:
     s = math.sqrt(var)
     k = mean / s
     if k > _CF_FROM:
-        tail = math.exp(-0.5 * k * k)
+        log_tail = -0.5 * k * k
+        if log_tail < EXP_ZERO_BELOW:
+            return 0.0
+        tail = math.exp(log_tail)
         return s * _INV_SQRT2PI * tail * _mills_tail(k) if tail > 0.0 else 0.0
     if k < -40.0:  # phi(k) underflows and Phi(-k) = 1 in double (k may be -inf)
         return -mean
@@ -103,7 +106,10 @@ def _hermite(
                 for sign in (1.0, -1.0):
                     x0 = sign * h
                     dx0 = x0 - m[c, 0]
-                    p0 = norm0 * math.exp(-0.5 * (dx0 * dx0) / lam[c, 0])
+                    log_p = -0.5 * (dx0 * dx0) / lam[c, 0]
+                    if log_p < EXP_ZERO_BELOW:  # p0 = 0: the term adds 0
+                        continue
+                    p0 = norm0 * math.exp(log_p)
                     mean, var = radial_moments(x0 / R, x1 / R, x2 / R, x0 - m[c, 0], x1 - m[c, 1],
                                         x2 - m[c, 2], mv, Q1, Q2, c)  # fmt: skip
                     g += p0 * inward_speed(mean, var)
