@@ -18,8 +18,8 @@ from numpy.typing import ArrayLike, DTypeLike
 
 F = TypeVar("F", bound=Callable[..., Any])
 # exp(x) is +0 for x below ln(2^-1075) ~ -745.13. libm gets there through its underflow
-# path, which the hardware makes slow (~50 ns a call here, measured): a kernel tests x against
-# this first and has the same bits.
+# path, ~4x the cost of an ordinary exp (29 against 7 ns a call here, measured): a kernel
+# tests x against this first, skips the work the 0 multiplies, and has the same bits.
 EXP_ZERO_BELOW = -746.0
 _HELPER: dict[str, Any] = {
     "error_model": "numpy",
