@@ -337,22 +337,6 @@ def propagate_relative(
     return rel[0] if single else rel
 
 
-def _epochs_rhs(body: Body, E: int, K: int, j2: bool) -> Callable[[float, np.ndarray], np.ndarray]:
-    """RHS of E stacked [chief, K deputy - chief differences] systems (``_stacked_rhs`` for
-    several epochs): one acceleration call for all E (K + 1) bodies."""
-
-    def rhs(_t: float, y: np.ndarray) -> np.ndarray:
-        c = y[: 6 * E].reshape(E, 1, 6)
-        d = y[6 * E :].reshape(E, K, 6)
-        s = np.concatenate([c, c + d], axis=1)  # (E, K + 1, 6)
-        acc = acceleration(body, s[..., :3], s[..., 3:], j2, None, None)
-        out_c = np.concatenate([c[..., 3:], acc[:, :1]], axis=-1)
-        out_d = np.concatenate([d[..., 3:], acc[:, 1:] - acc[:, :1]], axis=-1)
-        return np.concatenate([out_c.ravel(), out_d.ravel()])
-
-    return rhs
-
-
 def propagate_relative_epochs(
     chief: ChiefOrbit, rel0_ric: ArrayLike, t0_s: ArrayLike, tau_s: ArrayLike, j2: bool = True
 ) -> np.ndarray:
@@ -362,6 +346,8 @@ def propagate_relative_epochs(
     ``propagate_relative`` (no drag, no impulses) for several epochs at once: the dynamics
     are autonomous, so every epoch's chief (``chief_state_at``) and deputy differences are
     integrated in relative time as ONE stacked ODE system (DOP853, the same tolerances)."""
+    from rvops.dynamics.epochs_rhs import epochs_rhs  # numba, imported where it is used
+
     rel0 = np.asarray(rel0_ric, dtype=float)
     t0 = np.atleast_1d(np.asarray(t0_s, dtype=float))
     if rel0.ndim != 3 or rel0.shape[-1] != 6 or rel0.shape[0] != t0.size:
@@ -378,7 +364,7 @@ def propagate_relative_epochs(
         np.tile([ATOL_REL_POS_M] * 3 + [ATOL_REL_VEL_MPS] * 3, E * K),
     ])  # fmt: skip
     y0 = np.concatenate([c0.ravel(), d0.ravel()])
-    rhs = _epochs_rhs(chief.body, E, K, j2)
+    rhs = epochs_rhs(chief.body, E, K, j2)  # compiled: numpy's overhead would dominate
     _, Y = _integrate(rhs, y0, 0.0, float(tau[-1]), tau, atol, FIRST_STEP_FRAC * chief.period_s)
     chiefs = Y[:, : 6 * E].reshape(tau.size, E, 6).transpose(1, 0, 2)  # (E, T, 6)
     deltas = Y[:, 6 * E :].reshape(tau.size, E, K, 6).transpose(1, 2, 0, 3)  # (E, K, T, 6)
