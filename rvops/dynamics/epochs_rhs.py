@@ -42,10 +42,11 @@ def _rhs(y: np.ndarray, E: int, K: int, mu: float, k_j2: float, j2: bool, out: n
             if b > 0:
                 p0, p1, p2 = p0 + y[o], p1 + y[o + 1], p2 + y[o + 2]
             rn2 = (p0 * p0 + p2 * p2) + p1 * p1  # numpy.einsum's order of this sum
-            den = rn2 * math.sqrt(rn2)
+            rn = math.sqrt(rn2)
+            den = rn2 * rn
             a0, a1, a2 = (-mu * p0) / den, (-mu * p1) / den, (-mu * p2) / den
             if j2:
-                k = k_j2 / (rn2 * rn2 * math.sqrt(rn2))
+                k = k_j2 / (rn2 * rn2 * rn)
                 kf = k * (1.0 - 5.0 * (p2 * p2) / rn2)
                 a0, a1, a2 = a0 + kf * p0, a1 + kf * p1, a2 + (kf * p2 + 2.0 * k * p2)
             out[o], out[o + 1], out[o + 2] = y[o + 3], y[o + 4], y[o + 5]
