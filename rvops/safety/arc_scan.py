@@ -4,8 +4,9 @@ The indicators (``indicators.projection_from``, the Mahalanobis distance, ``mad_
 range, the cheap rigorous ellipsoid-distance bounds (``ellipsoid_bounds.ellipsoid_bounds_from``)
 and the first-stage Pc upper bound of the whole-grid check (``indicators.grid_bounds``) all
 derive from the same closed-form 3x3 invariants of (rho, C). In numpy each is a chain of ~150 whole-array
-temporaries over B x G points, bound by memory traffic; here one compiled loop computes them
-point by point in registers (the numpy functions stay the reference implementations, and
+temporaries over B x G points, bound by memory traffic; here one compiled pass computes them
+row by row, the arithmetic vectorised over the row's points and only the cube root and exp
+point by point (the numpy functions stay the reference implementations, and
 tests/safety/test_arc_scan.py checks the two agree). Same formulas, same NaN conventions:
 the paper references are in those functions.
 """
@@ -136,7 +137,70 @@ def _invariants(
 _ARC = "float64[:, :, :], float64[:, :, :]"
 
 
-@compiled_on_first_call(f"void({_ARC}, float64, float64, float64, boolean, float64[:, :, :])")
+@helper
+def _row_arithmetic(
+    point: np.ndarray, R: float, k: float, sk: float, projection: np.ndarray,
+    mahalanobis2: np.ndarray, range_m: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    cube: np.ndarray, dof: np.ndarray, z: np.ndarray,
+) -> None:  # fmt: skip
+    """Every output of one arc row that needs no libm call, from its unit-stride ``point``
+    (9, G) (mean and ``COV_PAIRS`` entries per point), and the arguments of the ones that do:
+    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``). Branch-free
+    arithmetic on unit-stride arrays: LLVM vectorises it (four points per AVX2 instruction,
+    the same IEEE operations, so the same bits as point by point)."""
+    for gi in range(point.shape[1]):
+        m0, m1, m2 = point[0, gi], point[1, gi], point[2, gi]
+        a, b, c, d, e, f = (
+            point[3, gi],
+            point[4, gi],
+            point[5, gi],
+            point[6, gi],
+            point[7, gi],
+            point[8, gi],
+        )
+        # invariants (invariants.ArcInvariants.build)
+        A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad = _invariants(
+            m0, m1, m2, a, b, c, d, e, f
+        )
+        tr = a + d + f
+        tr_adj = A00 + A11 + A22
+        rho = np.sqrt(rho2)
+        M = np.sqrt(M2)
+        # projection (indicators.projection_from)
+        projection[gi] = rho2 / np.sqrt(quad) if rho2 > 0 else 0.0
+        mahalanobis2[gi] = M2
+        range_m[gi] = rho
+        # MAD (indicators.mad_from; Goggin eq. 3-9) up to its cube root
+        s00, s11, s22 = a * a + b * b + c * c, b * b + d * d + e * e, c * c + e * e + f * f
+        s01, s02, s12 = a * b + b * d + c * e, a * c + b * e + c * f, b * c + d * e + e * f
+        tr2 = s00 + s11 + s22
+        tr3 = a * s00 + d * s11 + f * s22 + 2.0 * (b * s01 + c * s02 + e * s12)
+        mu = tr + rho2
+        mu2 = 2.0 * (tr2 + 2.0 * quad)
+        mu3 = 8.0 * (tr3 + 3.0 * (u0 * u0 + u1 * u1 + u2 * u2))
+        n_dof = 8.0 * mu2**3 / (mu3 * mu3)
+        chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
+        cube[gi] = chi2 / n_dof
+        dof[gi] = n_dof
+        # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
+        sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
+        ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
+        inside_lower = _nan_max(ray, -np.sqrt(k * _nan_min(_nan_min(a, d), f)))
+        slack = k - M2
+        slack = slack if not (slack < 0.0) else 0.0
+        inside_lower = _nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
+        inside_lower = _nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
+        inside_lower = _nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
+        outside = sk < M
+        inner = (M - sk) * sqrt_lam_min if outside else inside_lower
+        lower[gi] = _nan_max(rho - np.sqrt(k * tr), inner)
+        upper[gi] = _nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
+        # Pc bound (stage 0 of indicators.grid_bounds) up to its exp
+        wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
+        z[gi] = M - R * wn / M
+
+
+@compiled_on_first_call(f"void({_ARC}, float64, float64, float64, boolean, float64[:, :, ::1])")
 def _scan(
     means: np.ndarray,
     cov6: np.ndarray,
@@ -148,58 +212,30 @@ def _scan(
 ) -> None:
     B, G = means.shape[0], means.shape[1]
     sk = np.sqrt(k)
+    point = np.empty((9, G))
+    cube, dof, z = np.empty(G), np.empty(G), np.empty(G)
     for bi in range(B):
+        for gi in range(G):  # the row at unit stride, whatever the layout of the inputs
+            for q in range(3):
+                point[q, gi] = means[bi, gi, q]
+            for q in range(6):
+                point[3 + q, gi] = cov6[bi, q, gi]
+        _row_arithmetic(
+            point, R, k, sk, out[0, bi], out[1, bi], out[3, bi], out[4, bi], out[5, bi], cube,
+            dof, z,
+        )  # fmt: skip
         for gi in range(G):
-            m0, m1, m2, a, b, c, d, e, f = _point(means, cov6, bi, gi)
-            # invariants (invariants.ArcInvariants.build)
-            A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad = _invariants(
-                m0, m1, m2, a, b, c, d, e, f
-            )
-            tr = a + d + f
-            tr_adj = A00 + A11 + A22
-            rho = np.sqrt(rho2)
-            M = np.sqrt(M2)
-            # projection (indicators.projection_from)
-            out[0, bi, gi] = rho2 / np.sqrt(quad) if rho2 > 0 else 0.0
-            out[1, bi, gi] = M2
-            out[3, bi, gi] = rho
-            # MAD (indicators.mad_from; Goggin eq. 3-9)
-            s00, s11, s22 = a * a + b * b + c * c, b * b + d * d + e * e, c * c + e * e + f * f
-            s01, s02, s12 = a * b + b * d + c * e, a * c + b * e + c * f, b * c + d * e + e * f
-            tr2 = s00 + s11 + s22
-            tr3 = a * s00 + d * s11 + f * s22 + 2.0 * (b * s01 + c * s02 + e * s12)
-            mu = tr + rho2
-            mu2 = 2.0 * (tr2 + 2.0 * quad)
-            mu3 = 8.0 * (tr3 + 3.0 * (u0 * u0 + u1 * u1 + u2 * u2))
-            n_dof = 8.0 * mu2**3 / (mu3 * mu3)
-            chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
-            t = (np.cbrt(chi2 / n_dof) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
+            n_dof = dof[gi]
+            t = (np.cbrt(cube[gi]) - (1.0 - 2.0 / (9.0 * n_dof))) / np.sqrt(2.0 / (9.0 * n_dof))
             out[2, bi, gi] = t if t == t else -math.inf
-            # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
-            sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
-            ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
-            inside_lower = _nan_max(ray, -np.sqrt(k * _nan_min(_nan_min(a, d), f)))
-            slack = k - M2
-            slack = slack if not (slack < 0.0) else 0.0
-            inside_lower = _nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
-            inside_lower = _nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
-            inside_lower = _nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
-            outside = sk < M
-            inner = (M - sk) * sqrt_lam_min if outside else inside_lower
-            out[4, bi, gi] = _nan_max(rho - np.sqrt(k * tr), inner)
-            out[5, bi, gi] = _nan_min(
-                ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min
-            )
-            if not with_bound:
-                continue
-            # Pc bound, stage 0 of indicators.grid_bounds
-            wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
-            z = M - R * wn / M
-            tail = -0.5 * z * z
-            if z > 0 and tail < EXP_ZERO_BELOW:
+        if not with_bound:
+            continue
+        for gi in range(G):
+            tail = -0.5 * z[gi] * z[gi]
+            if z[gi] > 0 and tail < EXP_ZERO_BELOW:
                 bound = 1e-300  # 0.5 exp(tail) = 0
             else:
-                bound = (0.5 * np.exp(tail) if z > 0 else 1.0) * inflation + 1e-300
+                bound = (0.5 * np.exp(tail) if z[gi] > 0 else 1.0) * inflation + 1e-300
             out[6, bi, gi] = bound if abs(bound) <= _MAX_FLOAT else 1.0
 
 
