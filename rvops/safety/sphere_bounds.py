@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from scipy.special import erfc
 
-from rvops.safety.jit import contiguous
+from rvops.safety.jit import contiguous, helper
 
 _DUAL_ITERATIONS = 60  # bisection alone halves the bracket 60 times; Newton ends in ~5-8
 _EDGE = 2.0**-40  # closest approach to the dual domain's edge t = -1 / lam_max, relative
@@ -128,19 +128,35 @@ def max_eig_sym3(M: np.ndarray) -> np.ndarray:
     eps_r <~ 1e-14; d cos(arccos(r)/3) / dr is largest at r -> -1 (a double largest
     eigenvalue), where the change is <= 0.41 sqrt(eps_r) < 1e-7: a margin of 1e-6 p covers it,
     and 1e-12 (|q| + p) covers the rounding of q and p. b_max <= 2 always (sum b = 0, sum b^2 = 6).
+    A compiled loop, the formula's operations in the order of its numpy form (the tests check
+    the bits agree): as whole-array numpy its ~30 temporaries cost ~5x the arithmetic.
     """
-    q = np.trace(M, axis1=1, axis2=2) / 3.0
-    off2 = M[:, 0, 1] ** 2 + M[:, 0, 2] ** 2 + M[:, 1, 2] ** 2
-    diag2 = (M[:, 0, 0] - q) ** 2 + (M[:, 1, 1] - q) ** 2 + (M[:, 2, 2] - q) ** 2
-    p = np.sqrt((diag2 + 2.0 * off2) / 6.0)
-    safe = np.where(p > 0, p, 1.0)
-    B = (M - q[:, None, None] * np.eye(3)) / safe[:, None, None]
-    det = (B[:, 0, 0] * (B[:, 1, 1] * B[:, 2, 2] - B[:, 1, 2] * B[:, 2, 1])
-           - B[:, 0, 1] * (B[:, 1, 0] * B[:, 2, 2] - B[:, 1, 2] * B[:, 2, 0])
-           + B[:, 0, 2] * (B[:, 1, 0] * B[:, 2, 1] - B[:, 1, 1] * B[:, 2, 0]))  # fmt: skip
-    r = np.clip(0.5 * det, -1.0, 1.0)
-    b_max = np.minimum(2.0 * np.cos(np.arccos(r) / 3.0) + 1e-6, 2.0)
-    return q + p * b_max + 1e-12 * (np.abs(q) + p)
+    out = np.empty(M.shape[0])
+    if out.size:
+        _max_eig(contiguous(M), out)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _max_eig(M: np.ndarray, out: np.ndarray) -> None:
+    for n in range(M.shape[0]):
+        a00, a01, a02 = M[n, 0, 0], M[n, 0, 1], M[n, 0, 2]
+        a10, a11, a12 = M[n, 1, 0], M[n, 1, 1], M[n, 1, 2]
+        a20, a21, a22 = M[n, 2, 0], M[n, 2, 1], M[n, 2, 2]
+        q = (a00 + a11 + a22) / 3.0
+        d0, d1, d2 = a00 - q, a11 - q, a22 - q
+        p = math.sqrt(
+            (d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0
+        )
+        safe = p if p > 0 else 1.0
+        z = q * 0.0  # what M - q I subtracts off the diagonal: NaN where q is not finite
+        b00, b11, b22 = d0 / safe, d1 / safe, d2 / safe
+        b01, b02, b10 = (a01 - z) / safe, (a02 - z) / safe, (a10 - z) / safe
+        b12, b20, b21 = (a12 - z) / safe, (a20 - z) / safe, (a21 - z) / safe
+        det = (b00 * (b11 * b22 - b12 * b21) - b01 * (b10 * b22 - b12 * b20)
+               + b02 * (b10 * b21 - b11 * b20))  # fmt: skip
+        b_max = 2.0 * math.cos(math.acos(_clip(0.5 * det, -1.0, 1.0)) / 3.0) + 1e-6
+        out[n] = q + p * _nan_min(b_max, 2.0) + 1e-12 * (abs(q) + p)
 
 
 def inward_speed_bound(mean: np.ndarray, var: np.ndarray) -> np.ndarray:
@@ -194,10 +210,62 @@ def ellipsoid_areas(
 ) -> np.ndarray:
     """(N, K) upper bounds on the area of |x| = R inside each ellipsoid (x - c)^T diag(D)
     (x - c) <= levels[:, k] (D > 0, N x 3): the sphere inside the ellipsoid's bounding box
-    (``box_area_bound``), at most the whole sphere."""
-    half = np.sqrt(levels)[:, :, None] / np.sqrt(D)[:, None, :]
-    area = box_area_bound(centre[:, None, :] - half, centre[:, None, :] + half, radius_m[:, None])
-    return np.minimum(area, 4.0 * np.pi * radius_m[:, None] ** 2)
+    (``box_area_bound``), at most the whole sphere. A compiled loop with ``box_area_bound``'s
+    operations in its order (tests/safety/test_sphere_bounds.py checks the bits agree): in
+    numpy the (N, K, 3) temporaries cost ~5x the arithmetic."""
+    c = contiguous
+    out = np.empty(np.shape(levels))
+    if out.size:
+        _areas(c(centre), c(D), c(radius_m), c(levels), out)
+    return out
+
+
+_TWO_PI, _FOUR_PI = 2.0 * np.pi, 4.0 * np.pi
+
+
+@helper
+def _nan_max(a: float, b: float) -> float:
+    """np.maximum for scalars (NaN if either is)."""
+    return a if (a >= b or a != a) else b
+
+
+@helper
+def _nan_min(a: float, b: float) -> float:
+    """np.minimum for scalars (NaN if either is)."""
+    return a if (a <= b or a != a) else b
+
+
+@helper
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for scalars (numpy's order: the lower limit first, NaN kept)."""
+    y = x if (x != x or x > lo) else lo
+    return y if (y != y or y < hi) else hi
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _areas(
+    centre: np.ndarray, D: np.ndarray, R: np.ndarray, levels: np.ndarray, out: np.ndarray
+) -> None:
+    slab, width, h = np.empty(3), np.empty(3), np.empty(3)
+    for n in range(R.size):
+        r = R[n]
+        r_safe = r if r > 0 else 1.0
+        sphere = _FOUR_PI * (r * r)
+        for k in range(levels.shape[1]):
+            sqrt_level = math.sqrt(levels[n, k])
+            for i in range(3):  # box_area_bound's slabs (slab_area) and heights
+                half = sqrt_level / math.sqrt(D[n, i])
+                lo, hi = centre[n, i] - half, centre[n, i] + half
+                slab[i] = (_TWO_PI * r) * _nan_max(_clip(hi, -r, r) - _clip(lo, -r, r), 0.0)
+                width[i] = slab[i] / (_TWO_PI * r_safe)
+                h[i] = lo if lo > 0 else (-hi if hi < 0 else 0.0)
+            area = 0.0
+            for i in range(3):  # the least of each axis' slab and projection
+                j, l = (1, 2) if i == 0 else ((0, 2) if i == 1 else (0, 1))
+                proj = r * (width[j] * width[l]) / h[i] if h[i] > 0 else math.inf
+                least = _nan_min(slab[i], proj)
+                area = least if i == 0 else _nan_min(area, least)
+            out[n, k] = _nan_min(area, sphere)
 
 
 def surface_gaussian_integral(

@@ -2,7 +2,8 @@
 lower bound) against a direct minimisation over the sphere, the largest-eigenvalue bound
 against LAPACK's eigvalsh, the inward-speed bound against numerical integration, the slab
 and box areas against Monte Carlo on the sphere, the dual's identity on sampled sphere
-points, the surface Gaussian integral against a dense quadrature."""
+points, the surface Gaussian integral against a dense quadrature; the compiled loops against
+the same formulas in numpy, bit for bit."""
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from scipy.optimize import minimize
 from rvops.safety.sphere_bounds import (
     box_area_bound,
     dual_value,
+    ellipsoid_areas,
     inward_speed_bound,
     max_eig_sym3,
     slab_area,
@@ -101,6 +103,57 @@ def test_largest_eigenvalue_bound_against_eigvalsh():
         spread = exact[:, -1] - exact[:, 0] + np.abs(exact).max(1)
         assert np.all(bound >= exact[:, -1])
         assert np.all(bound <= exact[:, -1] + 2e-6 * spread + 1e-300)
+
+
+def _smith_in_numpy(M):
+    """max_eig_sym3's closed form (Smith 1961) and margins, as whole-array numpy."""
+    q = np.trace(M, axis1=1, axis2=2) / 3.0
+    off2 = M[:, 0, 1] ** 2 + M[:, 0, 2] ** 2 + M[:, 1, 2] ** 2
+    diag2 = (M[:, 0, 0] - q) ** 2 + (M[:, 1, 1] - q) ** 2 + (M[:, 2, 2] - q) ** 2
+    p = np.sqrt((diag2 + 2.0 * off2) / 6.0)
+    B = (M - q[:, None, None] * np.eye(3)) / np.where(p > 0, p, 1.0)[:, None, None]
+    det = (B[:, 0, 0] * (B[:, 1, 1] * B[:, 2, 2] - B[:, 1, 2] * B[:, 2, 1])
+           - B[:, 0, 1] * (B[:, 1, 0] * B[:, 2, 2] - B[:, 1, 2] * B[:, 2, 0])
+           + B[:, 0, 2] * (B[:, 1, 0] * B[:, 2, 1] - B[:, 1, 1] * B[:, 2, 0]))  # fmt: skip
+    b_max = np.minimum(2.0 * np.cos(np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0) + 1e-6, 2.0)
+    return q + p * b_max + 1e-12 * (np.abs(q) + p)
+
+
+def _awkward_matrices(rng):
+    """Random 3x3 matrices over 400 decades, asymmetric ones, and NaN, inf, 0 and -0 entries."""
+    X = rng.normal(size=(4000, 3, 3)) * 10.0 ** rng.uniform(-200, 200, (4000, 1, 1))
+    X[:50] = np.nan
+    X[50:100, 0, 1] = np.inf
+    X[100:150] = 0.0
+    X[150:200] = -0.0
+    X[200:250, 2, 2] = -np.inf
+    return [X, -X, X @ np.swapaxes(X, 1, 2), 0.5 * (X + np.swapaxes(X, 1, 2))]
+
+
+def test_largest_eigenvalue_bound_is_the_numpy_closed_form_bit_for_bit():
+    with np.errstate(all="ignore"):
+        for M in _awkward_matrices(np.random.default_rng(5)):
+            np.testing.assert_array_equal(max_eig_sym3(M), _smith_in_numpy(M))
+    assert max_eig_sym3(np.zeros((0, 3, 3))).shape == (0,)
+
+
+def test_ellipsoid_areas_are_box_area_bound_bit_for_bit():
+    # the boxes bounding the ellipsoids, through box_area_bound in numpy, capped at the sphere
+    rng = np.random.default_rng(6)
+    n = 3000
+    centre = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3, 3, (n, 1))
+    D = np.abs(rng.normal(size=(n, 3))) * 10.0 ** rng.uniform(-6, 6, (n, 1))
+    radius = np.abs(rng.normal(size=n)) + 0.1
+    levels = np.abs(rng.normal(size=(n, 14))) * 30.0
+    centre[:30], D[30:60, 1], radius[60:90] = np.nan, 0.0, 0.0
+    levels[90:120], D[120:150], centre[150:180, 0] = np.inf, np.inf, 0.0
+    with np.errstate(all="ignore"):
+        half = np.sqrt(levels)[:, :, None] / np.sqrt(D)[:, None, :]
+        box = box_area_bound(centre[:, None] - half, centre[:, None] + half, radius[:, None])
+        expected = np.minimum(box, 4.0 * np.pi * radius[:, None] ** 2)
+        np.testing.assert_array_equal(ellipsoid_areas(centre, D, radius, levels), expected)
+    assert np.isnan(expected).any()  # the awkward cases are there
+    assert np.isinf(half).any()
 
 
 def test_inward_speed_bound_against_numerical_integration():
