@@ -80,16 +80,28 @@ def to_ric_cov(P: ArrayLike, frame: str) -> np.ndarray:
     raise ConfigError(f"unknown frame {frame!r}; expected 'RIC' or 'LVLH'")
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of (..., 3) vectors (broadcast): the same products in the same order, so the
+    same bits, without np.cross's axis handling (~15 us a call, most of a small frame change)."""
+    if a.ndim == 1 and b.ndim == 1:
+        return np.array(
+            [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        )
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def ric_basis(chief_state: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Rotation matrix C (..., 3, 3) whose rows are the RIC axes in inertial coordinates, and
     the frame's angular velocity magnitude h / r^2 (...) about its z axis (rad/s)."""
     chief_state = np.asarray(chief_state, dtype=float)
     r, v = chief_state[..., :3], chief_state[..., 3:]
-    h = np.cross(r, v)
+    h = cross3(r, v)
     rn = np.linalg.norm(r, axis=-1, keepdims=True)
     x_hat = r / rn
     z_hat = h / np.linalg.norm(h, axis=-1, keepdims=True)
-    y_hat = np.cross(z_hat, x_hat)
+    y_hat = cross3(z_hat, x_hat)
     C = np.stack([x_hat, y_hat, z_hat], axis=-2)
     omega = np.linalg.norm(h, axis=-1) / rn[..., 0] ** 2
     return C, omega
@@ -109,7 +121,7 @@ def ric_angular_velocity(
         chief_state = np.asarray(chief_state, dtype=float)
         a_h = np.einsum("...j,...j->...", C[..., 2, :], np.asarray(chief_accel, dtype=float))
         rn = np.linalg.norm(chief_state[..., :3], axis=-1)
-        h = np.linalg.norm(np.cross(chief_state[..., :3], chief_state[..., 3:]), axis=-1)
+        h = np.linalg.norm(cross3(chief_state[..., :3], chief_state[..., 3:]), axis=-1)
         w[..., 0] = rn * a_h / h
     return C, w
 
@@ -125,7 +137,7 @@ def inertial_delta_to_ric(
     C, w = ric_angular_velocity(chief_state, chief_accel)
     delta_state = np.asarray(delta_state, dtype=float)
     rho = np.einsum("...ij,...j->...i", C, delta_state[..., :3])
-    rho_dot = np.einsum("...ij,...j->...i", C, delta_state[..., 3:]) - np.cross(w, rho)
+    rho_dot = np.einsum("...ij,...j->...i", C, delta_state[..., 3:]) - cross3(w, rho)
     return np.concatenate([rho, rho_dot], axis=-1)
 
 
@@ -138,7 +150,7 @@ def ric_to_inertial_delta(
     rho, rho_dot = rel_state[..., :3], rel_state[..., 3:]
     Ct = np.swapaxes(C, -1, -2)
     dr = np.einsum("...ij,...j->...i", Ct, rho)
-    dv = np.einsum("...ij,...j->...i", Ct, rho_dot + np.cross(w, rho))
+    dv = np.einsum("...ij,...j->...i", Ct, rho_dot + cross3(w, rho))
     return np.concatenate([dr, dv], axis=-1)
 
 
@@ -215,9 +227,9 @@ def inertial_to_kepler(mu: float, state: ArrayLike) -> dict[str, np.ndarray]:
     r, v = state[..., :3], state[..., 3:]
     rn = np.linalg.norm(r, axis=-1)
     vn2 = np.sum(v * v, axis=-1)
-    h = np.cross(r, v)
+    h = cross3(r, v)
     hn = np.linalg.norm(h, axis=-1)
-    node = np.cross(np.array([0.0, 0.0, 1.0]), h)
+    node = cross3(np.array([0.0, 0.0, 1.0]), h)
     nn = np.linalg.norm(node, axis=-1)
     e_vec = ((vn2 - mu / rn)[..., None] * r - np.sum(r * v, -1)[..., None] * v) / mu
     e = np.linalg.norm(e_vec, axis=-1)
@@ -235,7 +247,7 @@ def inertial_to_kepler(mu: float, state: ArrayLike) -> dict[str, np.ndarray]:
         node / np.where(nn > 0, nn, 1.0)[..., None],
     )
     h_hat = h / hn[..., None]
-    m_hat = np.cross(h_hat, n_hat)
+    m_hat = cross3(h_hat, n_hat)
 
     def angle_in_plane(vec: np.ndarray) -> np.ndarray:
         return np.arctan2(np.sum(vec * m_hat, -1), np.sum(vec * n_hat, -1)) % (2 * np.pi)

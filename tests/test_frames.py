@@ -1,4 +1,5 @@
-"""Frame conversions: RIC <-> Posch's LVLH, inertial <-> RIC, Keplerian <-> inertial."""
+"""Frame conversions: RIC <-> Posch's LVLH, inertial <-> RIC, Keplerian <-> inertial; the cross
+product against numpy's."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from rvops.bodies import EARTH, MARS
 from rvops.errors import ConfigError, InputError
 from rvops.frames import (
     R_LVLH_FROM_RIC,
+    cross3,
     inertial_delta_to_ric,
     inertial_to_kepler,
     inertial_to_ric,
@@ -197,3 +199,25 @@ def test_ric_velocity_with_j2_chief_uses_radial_frame_rate():
     np.testing.assert_allclose(rel[2, 3:], fd, atol=FD_VEL_MPS)
     keplerian_frame = inertial_to_ric(states[0], states[1])
     assert np.max(np.abs(keplerian_frame[2, 3:] - fd)) > 1e-3  # the term matters (~1 cm/s)
+
+
+def test_cross3_is_numpy_cross_bit_for_bit():
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(5, 7, 3)) * 10.0 ** rng.uniform(-100, 100, (5, 7, 1))
+    b = rng.normal(size=(7, 3)) * 10.0 ** rng.uniform(-100, 100, (7, 1))
+    a[0, 0], b[1] = np.nan, np.inf
+    c = a + 1j * rng.normal(size=a.shape)  # complex, as in complex-step differentiation
+    with np.errstate(invalid="ignore", over="ignore"):
+        for x, y in (
+            (a, b),
+            (b, a),
+            (a[0], b),
+            (a[2, 3], b[4]),
+            (c, b),
+            (np.array([0.0, 0.0, 1.0]), a),
+        ):
+            expected = np.cross(x, y)
+            got = cross3(x, y)
+            assert got.shape == expected.shape
+            np.testing.assert_array_equal(got, expected)
+            assert np.array_equal(np.signbit(got.real), np.signbit(expected.real))

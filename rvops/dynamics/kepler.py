@@ -60,7 +60,11 @@ def _real_delta_e(
     m = M - 2 * np.pi * turns
     E = m + 0.85 * e * np.sign(np.sin(m))  # Danby 1988, eq. 6.6.7
     for _ in range(_NEWTON_STEPS):
-        E = E - (E - e * np.sin(E) - m) / (1.0 - e * np.cos(E))
+        step = E - (E - e * np.sin(E) - m) / (1.0 - e * np.cos(E))
+        # a step that changes no bit is a fixed point: the remaining steps would repeat it
+        if np.array_equal(step.view(np.int64), E.view(np.int64)):
+            break
+        E = step
     return E + 2 * np.pi * turns - E0
 
 

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 
 from rvops.bodies import Body
 from rvops.dynamics.orbit import DragModel, acceleration
+from rvops.frames import cross3
 
 DEFAULT_MAX_STEP_S = 20.0
 
@@ -156,18 +157,12 @@ def _parameters(body: Body, j2: bool, drag: DragModel | None) -> np.ndarray:
     return _cached_parameters(body, bool(j2), drag)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def ric_rotation(chief_state: np.ndarray) -> np.ndarray:
     """RIC rotation C (3, 3) (rows = axes) of a chief state (6,)."""
     r, v = chief_state[:3], chief_state[3:]
-    h = _cross(r, v)
+    h = cross3(r, v)
     x_hat, z_hat = r / np.sqrt(r @ r), h / np.sqrt(h @ h)
-    return np.stack([x_hat, _cross(z_hat, x_hat), z_hat])
+    return np.stack([x_hat, cross3(z_hat, x_hat), z_hat])
 
 
 def chief_frame(
@@ -177,10 +172,10 @@ def chief_frame(
     rate w = [r a_h / h, 0, h / r^2], so that cross(w, rho) = rho @ Wt.
 
     Same definition as rvops.frames.ric_angular_velocity, written for one chief state with
-    scalar cross products (np.cross costs ~50 us per call; tests compare the two).
+    scalar products (``frames.cross3``; tests compare the two).
     """
     r, v = chief_state[:3], chief_state[3:]
-    h = _cross(r, v)
+    h = cross3(r, v)
     rn, hn = np.sqrt(r @ r), np.sqrt(h @ h)
     z_hat = h / hn
     C = ric_rotation(chief_state)

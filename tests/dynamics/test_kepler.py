@@ -1,13 +1,19 @@
 """Two-body propagation and the linearised relative STM on eccentric chiefs, against the HCW
 closed form (e = 0), scipy's DOP853 integration of the nonlinear two-body relative motion
-(``orbit.propagate_relative``) and conservation laws."""
+(``orbit.propagate_relative``) and conservation laws; the Kepler solve's early stop at a fixed
+point against every Newton step taken."""
 
 import numpy as np
 import pytest
 
 from rvops.bodies import EARTH, ChiefOrbit
 from rvops.dynamics.cw import cw_stm
-from rvops.dynamics.kepler import kepler_propagate, kepler_relative_stm
+from rvops.dynamics.kepler import (
+    _NEWTON_STEPS,
+    _real_delta_e,
+    kepler_propagate,
+    kepler_relative_stm,
+)
 from rvops.dynamics.orbit import propagate_inertial, propagate_relative
 from rvops.errors import InputError
 
@@ -69,3 +75,28 @@ def test_hyperbolic_state_is_rejected():
     s0 = np.array([7e6, 0.0, 0.0, 0.0, 11_000.0, 0.0])
     with pytest.raises(InputError, match="not elliptic"):
         kepler_propagate(MU, s0, 100.0)
+
+
+def test_kepler_solve_stops_at_a_fixed_point_with_the_bits_of_every_step():
+    # _real_delta_e stops once a Newton step changes no bit; the full _NEWTON_STEPS steps
+    # from Danby's start must give the same bits, for e from 0 to 0.99 and several revolutions
+    rng = np.random.default_rng(9)
+    n = 4000
+    a = 7e6 * 10.0 ** rng.uniform(0, 1, n)
+    e = np.concatenate([np.zeros(10), rng.uniform(0, 0.99, n - 10)])
+    E0 = rng.uniform(-np.pi, np.pi, n)
+    rn = a * (1 - e * np.cos(E0))
+    sigma0 = e * np.sin(E0) * np.sqrt(a)
+    dt = rng.uniform(-5, 5, n) * 2 * np.pi * np.sqrt(a**3 / MU)
+    ecos0, esin0 = 1.0 - rn / a, sigma0 / np.sqrt(a)
+    ecc, E_start = np.hypot(ecos0, esin0), np.arctan2(esin0, ecos0)
+    M = E_start - esin0 + np.sqrt(MU / a**3) * dt
+    turns = np.floor(M / (2 * np.pi))
+    m = M - 2 * np.pi * turns
+    E = m + 0.85 * ecc * np.sign(np.sin(m))
+    for _ in range(_NEWTON_STEPS):
+        E = E - (E - ecc * np.sin(E) - m) / (1.0 - ecc * np.cos(E))
+    expected = E + 2 * np.pi * turns - E_start
+    for k in (slice(None), slice(0, 1), slice(20, 21)):  # all at once and one at a time
+        got = _real_delta_e(MU, a[k], rn[k], sigma0[k], dt[k])
+        np.testing.assert_array_equal(got, expected[k])
