@@ -320,8 +320,10 @@ def roe_predict(
     j2: bool = True,
     drag: DragModel | None = None,
     mapping: str = "linear",
+    position_block: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted RIC means (T, 6) and covariances (T, 6, 6) on t_grid (T,) s since the epoch.
+    """Predicted RIC means (T, 6) and covariances (T, 6, 6) on t_grid (T,) s since the epoch;
+    ``position_block``: the covariances' position block (T, 3, 3) only (a quarter of the products).
 
     Linear mapping (Posch eq. 1-4): x(t) = M(t) x0 + J(u(t)) d_drag(t) with
     M(t) = J(u(t)) Phi_roe(t - t0) T(u(t0)). For a circular Keplerian chief this is exactly
@@ -346,7 +348,8 @@ def roe_predict(
     J = roe_to_ric_matrix(a, u, n)
     Phi = roe_stm(chief, dt, j2)
     M = _stack_times(J @ Phi, ric_to_roe_matrix(a, u0, n))
-    covs = _stack_times(M, P0) @ np.swapaxes(M, -1, -2)
+    rows = np.ascontiguousarray(M[..., :3, :]) if position_block else M
+    covs = _stack_times(rows, P0) @ np.swapaxes(rows, -1, -2)
     rho = None if drag is None else chief_mean_density(chief, j2, drag)
     offset = drag_offset(chief, dt, drag, j2, rho)
     if mapping == "linear":

@@ -175,9 +175,11 @@ def predict_roe(
     means = np.empty((B, G, 6))
     cov = np.empty((B, G, 3, 3))
     for b in range(B):
-        m, c = roe_predict(x[b], P[b], chief, t0_s[b] + grid.tau_s, t0_s[b], **roe_kwargs)
+        m, c = roe_predict(
+            x[b], P[b], chief, t0_s[b] + grid.tau_s, t0_s[b], position_block=True, **roe_kwargs
+        )
         means[b] = m
-        cov[b] = c[:, :3, :3]
+        cov[b] = c
     return means, cov
 
 

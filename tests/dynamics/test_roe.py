@@ -211,6 +211,19 @@ def test_roe_covariance_to_10000_grid_times_is_one_vectorised_call():
         np.testing.assert_allclose(covs[k], one[0], rtol=1e-12, atol=1e-15)
 
 
+def test_position_block_is_the_full_covariance_block():
+    # the position rows' products only, to the bit of the full covariance's block
+    A = np.random.default_rng(6).standard_normal((6, 6)) * [10, 10, 10, 0.01, 0.01, 0.01]
+    P0 = A @ A.T
+    x0 = np.array([3.0, -500.0, 20.0, 0.01, 0.0, -0.02])
+    t = np.linspace(1000.0, 1000.0 + MARS_LOW.period_s, 777)
+    means, covs = roe_predict(x0, P0, MARS_LOW, t, 1000.0, j2=True)
+    m3, c3 = roe_predict(x0, P0, MARS_LOW, t, 1000.0, j2=True, position_block=True)
+    np.testing.assert_array_equal(m3, means)
+    assert c3.shape == (777, 3, 3)
+    np.testing.assert_array_equal(c3, covs[:, :3, :3])
+
+
 def test_bad_inputs_raise():
     with pytest.raises(InputError, match=r"expected x0 \(6,\) and P0 \(6, 6\)"):
         roe_predict(np.zeros(5), np.eye(6), LEO_85, [0.0], 0.0)
