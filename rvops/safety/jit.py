@@ -4,7 +4,9 @@ Compile time on an empty cache is set by the size of the numba IR each kernel pr
 helpers are separate functions (LLVM inlines the small ones; numba-level ``inline="always"``
 types the IR twice and copies it to every call site), without the Python and C-callable
 wrappers a helper never needs, and with numpy's error model (no division-by-zero branches).
-Kernels are compiled on first call and cached beside the source (``cache=True``).
+Kernels are compiled on first call and cached beside the source (``cache=True``), stamped
+with every source they may compile from (``rvops.safety.kernel_cache``): every kernel module
+imports this one before it defines a kernel, which installs that stamp.
 """
 
 from __future__ import annotations
@@ -15,6 +17,10 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike
+
+from rvops.safety import kernel_cache
+
+kernel_cache.install()
 
 F = TypeVar("F", bound=Callable[..., Any])
 # exp(x) is +0 for x below ln(2^-1075) ~ -745.13. libm gets there through its underflow
