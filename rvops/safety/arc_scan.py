@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import erfc
 
-from rvops.safety.jit import EXP_ZERO_BELOW, compiled_on_first_call, helper
+from rvops.safety.jit import EXP_ZERO_BELOW, compiled_on_first_call, helper, nan_max, nan_min
 
 _MAX_FLOAT = float(np.finfo(float).max)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
@@ -66,21 +66,6 @@ def scan_arc(
         float(radius_m), float(k), out[0], out[1], out[2], out[3], out[4], out[5],
         out[6] if with_bound else None,
     )  # fmt: skip
-
-
-@helper
-def _nan_max(x: float, y: float) -> float:
-    """np.maximum for scalars: NaN if either is NaN."""
-    if x != x or y != y:
-        return math.nan
-    return x if x >= y else y
-
-
-@helper
-def _nan_min(x: float, y: float) -> float:
-    if x != x or y != y:
-        return math.nan
-    return x if x <= y else y
 
 
 @helper
@@ -145,9 +130,9 @@ def _row_arithmetic(
 ) -> None:  # fmt: skip
     """Every output of one arc row that needs no libm call, from its unit-stride ``point``
     (9, G) (mean and ``COV_PAIRS`` entries per point), and the arguments of the ones that do:
-    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``). Branch-free
-    arithmetic on unit-stride arrays: LLVM vectorises it (four points per AVX2 instruction,
-    the same IEEE operations, so the same bits as point by point)."""
+    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``). Arithmetic and
+    selects only, on unit-stride arrays: LLVM vectorises it (four points per AVX2
+    instruction, the same IEEE operations, so the same bits as point by point)."""
     for gi in range(point.shape[1]):
         m0, m1, m2 = point[0, gi], point[1, gi], point[2, gi]
         a, b, c, d, e, f = (
@@ -185,16 +170,16 @@ def _row_arithmetic(
         # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
         sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
         ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
-        inside_lower = _nan_max(ray, -np.sqrt(k * _nan_min(_nan_min(a, d), f)))
+        inside_lower = nan_max(ray, -np.sqrt(k * nan_min(nan_min(a, d), f)))
         slack = k - M2
         slack = slack if not (slack < 0.0) else 0.0
-        inside_lower = _nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
-        inside_lower = _nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
-        inside_lower = _nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
+        inside_lower = nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
+        inside_lower = nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
+        inside_lower = nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
         outside = sk < M
         inner = (M - sk) * sqrt_lam_min if outside else inside_lower
-        lower[gi] = _nan_max(rho - np.sqrt(k * tr), inner)
-        upper[gi] = _nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
+        lower[gi] = nan_max(rho - np.sqrt(k * tr), inner)
+        upper[gi] = nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
         # Pc bound (stage 0 of indicators.grid_bounds) up to its exp
         wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
         z[gi] = M - R * wn / M
@@ -381,26 +366,26 @@ def _cascade(
         fisher = _slab(M2 / wn, M / wn, R)
         fisher = fisher if (M2 > 0.0 and abs(fisher) <= _MAX_FLOAT) else 1.0
         fisher = min(max(fisher * infl + 1e-300, 0.0), 1.0)  # NaN-free here
-        bound = _nan_min(first[n], fisher)
+        bound = nan_min(first[n], fisher)
         if not bound > above[n]:
             out[n] = bound
             continue
         # pc_bounds.pc_upper_bound
         bound = fisher / infl
         slab0, slab1 = _slab(m0, math.sqrt(a), R), _slab(m1, math.sqrt(d), R)
-        bound = _nan_min(bound, slab0)
-        bound = _nan_min(bound, slab1)
-        bound = _nan_min(bound, _slab(m2, math.sqrt(f), R))
+        bound = nan_min(bound, slab0)
+        bound = nan_min(bound, slab1)
+        bound = nan_min(bound, _slab(m2, math.sqrt(f), R))
         rho = math.sqrt(rho2)
-        bound = _nan_min(bound, _slab(rho, math.sqrt(quad) / rho, R) if rho > 0.0 else 1.0)
+        bound = nan_min(bound, _slab(rho, math.sqrt(quad) / rho, R) if rho > 0.0 else 1.0)
         A01, A02, A12 = c * e - b * f, b * e - c * d, b * c - a * e
         lam_min = max(_nan_to_num(det / (A00 + A11 + A22), 0.0), 1e-300)
-        mm = _nan_max(_clip0(rho - R) / math.sqrt(a + d + f), M - R / math.sqrt(lam_min))
+        mm = nan_max(_clip0(rho - R) / math.sqrt(a + d + f), M - R / math.sqrt(lam_min))
         density = (4.0 / 3.0) * math.pi * R**3 * (2.0 * math.pi) ** -1.5 / math.sqrt(det)
         density = density * math.exp(-0.5 * mm * mm)
-        bound = _nan_min(bound, density if det > 0.0 else 1.0)
+        bound = nan_min(bound, density if det > 0.0 else 1.0)
         # axis orders (0, 2, 1) and (1, 0, 2)
-        bound = _nan_min(bound, _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R, slab0))
-        bound = _nan_min(bound, _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R, slab1))
+        bound = nan_min(bound, _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R, slab0))
+        bound = nan_min(bound, _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R, slab1))
         bound = bound * infl + 1e-300
         out[n] = bound if bound != bound else min(max(bound, 0.0), 1.0)

@@ -11,6 +11,7 @@ imports this one before it defines a kernel, which installs that stamp.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
@@ -43,6 +44,22 @@ def contiguous(a: ArrayLike, dtype: DTypeLike = float) -> np.ndarray:
 def helper(py_func: F) -> F:
     """A function called only from compiled kernels."""
     return cast(F, numba.njit(**_HELPER)(py_func))
+
+
+@helper
+def nan_max(x: float, y: float) -> float:
+    """np.maximum for scalars in a kernel: NaN if either is NaN."""
+    if x != x or y != y:
+        return math.nan
+    return x if x >= y else y
+
+
+@helper
+def nan_min(x: float, y: float) -> float:
+    """np.minimum for scalars in a kernel: NaN if either is NaN."""
+    if x != x or y != y:
+        return math.nan
+    return x if x <= y else y
 
 
 def inlined_helper(py_func: F) -> F:

@@ -37,11 +37,11 @@ def _module_file(name: str) -> Path | None:
     return None
 
 
-def kernel_sources(package_dir: Path = PACKAGE_DIR) -> list[Path]:
-    """The modules a kernel may compile code or constants from: every module that compiles,
-    and the rvops modules it imports (sorted)."""
+def kernel_sources() -> list[Path]:
+    """The modules a kernel may compile code or constants from: every rvops module that
+    compiles, and the rvops modules it imports (sorted)."""
     found: set[Path] = set()
-    for path in package_dir.rglob("*.py"):
+    for path in PACKAGE_DIR.rglob("*.py"):
         text = path.read_text(encoding="utf-8")
         if any(marker in text for marker in _COMPILES):
             found.add(path)

@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from scipy.special import erfc
 
-from rvops.safety.jit import contiguous, helper
+from rvops.safety.jit import contiguous, helper, nan_max, nan_min
 
 _DUAL_ITERATIONS = 60  # bisection alone halves the bracket 60 times; Newton ends in ~5-8
 _EDGE = 2.0**-40  # closest approach to the dual domain's edge t = -1 / lam_max, relative
@@ -156,7 +156,7 @@ def _max_eig(M: np.ndarray, out: np.ndarray) -> None:
         det = (b00 * (b11 * b22 - b12 * b21) - b01 * (b10 * b22 - b12 * b20)
                + b02 * (b10 * b21 - b11 * b20))  # fmt: skip
         b_max = 2.0 * math.cos(math.acos(_clip(0.5 * det, -1.0, 1.0)) / 3.0) + 1e-6
-        out[n] = q + p * _nan_min(b_max, 2.0) + 1e-12 * (abs(q) + p)
+        out[n] = q + p * nan_min(b_max, 2.0) + 1e-12 * (abs(q) + p)
 
 
 def inward_speed_bound(mean: np.ndarray, var: np.ndarray) -> np.ndarray:
@@ -224,18 +224,6 @@ _TWO_PI, _FOUR_PI = 2.0 * np.pi, 4.0 * np.pi
 
 
 @helper
-def _nan_max(a: float, b: float) -> float:
-    """np.maximum for scalars (NaN if either is)."""
-    return a if (a >= b or a != a) else b
-
-
-@helper
-def _nan_min(a: float, b: float) -> float:
-    """np.minimum for scalars (NaN if either is)."""
-    return a if (a <= b or a != a) else b
-
-
-@helper
 def _clip(x: float, lo: float, hi: float) -> float:
     """np.clip for scalars (numpy's order: the lower limit first, NaN kept)."""
     y = x if (x != x or x > lo) else lo
@@ -256,16 +244,16 @@ def _areas(
             for i in range(3):  # box_area_bound's slabs (slab_area) and heights
                 half = sqrt_level / math.sqrt(D[n, i])
                 lo, hi = centre[n, i] - half, centre[n, i] + half
-                slab[i] = (_TWO_PI * r) * _nan_max(_clip(hi, -r, r) - _clip(lo, -r, r), 0.0)
+                slab[i] = (_TWO_PI * r) * nan_max(_clip(hi, -r, r) - _clip(lo, -r, r), 0.0)
                 width[i] = slab[i] / (_TWO_PI * r_safe)
                 h[i] = lo if lo > 0 else (-hi if hi < 0 else 0.0)
             area = 0.0
             for i in range(3):  # the least of each axis' slab and projection
                 j, l = (1, 2) if i == 0 else ((0, 2) if i == 1 else (0, 1))
                 proj = r * (width[j] * width[l]) / h[i] if h[i] > 0 else math.inf
-                least = _nan_min(slab[i], proj)
-                area = least if i == 0 else _nan_min(area, least)
-            out[n, k] = _nan_min(area, sphere)
+                least = nan_min(slab[i], proj)
+                area = least if i == 0 else nan_min(area, least)
+            out[n, k] = nan_min(area, sphere)
 
 
 def surface_gaussian_integral(
