@@ -133,7 +133,7 @@ def validate_message(topic: str, message: object, record: str) -> None:
 
 def check_version(version: object, record: str) -> None:
     """Raise SchemaError unless ``version`` is a schema version this rvops reads."""
-    if version not in SUPPORTED_VERSIONS:
+    if not isinstance(version, str) or version not in SUPPORTED_VERSIONS:  # a list is unhashable
         raise SchemaError(
             f"{record}: unknown schema_version {version!r}; this rvops reads "
             f"{', '.join(sorted(SUPPORTED_VERSIONS))}"

@@ -135,3 +135,20 @@ def fast_config(folder: Path) -> Path:
     p = folder / "fast.toml"
     p.write_text(FAST_CONFIG)
     return p
+
+
+# The output set of `rvops analyze in.mcap`, the input included (the fuzz tests).
+FUZZ_OUTPUTS = ["in.epochs.parquet", "in.mcap", "in.rrd", "in.summary.json"]
+# The fuzz tests' pass: a 150 s V-bar hold and a radial hop at 0.1 Hz (16 fixes, a burn,
+# truth, events).
+FUZZ_SCENARIO = {
+    "run": {"name": "fuzz", "seed": 3, "model": "cw", "end": "duration", "duration_s": 150.0},
+    "chief": {"body": "earth", "mean_motion_rad_s": 0.001},
+    "chaser": {"type": "ric", "position_m": [0.0, 20.0, 0.0]},
+    "sensor": {"rate_hz": 0.1, "sigma_m": 0.1},
+    "safety": {"hardbody_radius_m": 2.0, "p_fault_per_observation": 0.001},
+    "phase": [
+        {"name": "wait", "type": "hold", "duration_s": 20.0},
+        {"name": "hop", "type": "radial_hop", "to_m": 5.0},
+    ],
+}

@@ -25,26 +25,13 @@ pytestmark = pytest.mark.slow
 
 SEED = 20260101
 N_MUTATIONS = 240
-OUTPUTS = ["in.epochs.parquet", "in.mcap", "in.rrd", "in.summary.json"]
-# A 150 s V-bar hold and a radial hop at 0.1 Hz: 16 fixes, a burn, truth, events.
-SCENARIO = {
-    "run": {"name": "fuzz", "seed": 3, "model": "cw", "end": "duration", "duration_s": 150.0},
-    "chief": {"body": "earth", "mean_motion_rad_s": 0.001},
-    "chaser": {"type": "ric", "position_m": [0.0, 20.0, 0.0]},
-    "sensor": {"rate_hz": 0.1, "sigma_m": 0.1},
-    "safety": {"hardbody_radius_m": 2.0, "p_fault_per_observation": 0.001},
-    "phase": [
-        {"name": "wait", "type": "hold", "duration_s": 20.0},
-        {"name": "hop", "type": "radial_hop", "to_m": 5.0},
-    ],
-}
 
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
     """(MCAP bytes in 2 KiB chunks, measurements in it, the fast analysis config)."""
     folder = tmp_path_factory.mktemp("fuzz")
-    sim = simulate(scenario_from_dict(SCENARIO, "fuzz.toml"))
+    sim = simulate(scenario_from_dict(passes.FUZZ_SCENARIO, "fuzz.toml"))
     path = folder / "pass.mcap"
     with RunWriter(path, sim.metadata, chunk_size=2048) as w:
         for record in sim.records:
@@ -61,7 +48,7 @@ def sha256(path) -> str:
 def check_success(folder, run, n_measurements: int, recover: bool) -> bool:
     """Checks an exit-0 run; returns whether it lost measurements (and said so)."""
     names = sorted(p.name for p in folder.iterdir())
-    assert names == OUTPUTS, f"not one complete output set: {names}"
+    assert names == passes.FUZZ_OUTPUTS, f"not one complete output set: {names}"
     summary = json.loads((folder / "in.summary.json").read_text())
     for entry in summary["outputs"].values():
         assert sha256(folder / entry["file"]) == entry["sha256"]

@@ -309,12 +309,13 @@ def test_schema_violation_names_topic_index_and_path(tmp_path, run_metadata):
         read_all(plain_file(tmp_path / "v.mcap", run_metadata, m))
 
 
-def test_unknown_message_version(tmp_path, run_metadata):
+@pytest.mark.parametrize("version, shown", [("2.0", r"'2\.0'"), (["1.0"], r"\['1\.0'\]")])
+def test_unknown_message_version(tmp_path, run_metadata, version, shown):
     m = measurements(2) + [
-        (sch.TOPIC_RELATIVE_POSITION, 2 * 10**9, meas_msg(2.0, schema_version="2.0"))
+        (sch.TOPIC_RELATIVE_POSITION, 2 * 10**9, meas_msg(2.0, schema_version=version))
     ]
     with pytest.raises(
-        SchemaError, match=r"/rvops/relative_position #2: unknown schema_version '2\.0'"
+        SchemaError, match=rf"/rvops/relative_position #2: unknown schema_version {shown}"
     ):
         read_all(plain_file(tmp_path / "v.mcap", run_metadata, m))
 

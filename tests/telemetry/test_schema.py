@@ -119,3 +119,9 @@ def test_unknown_version_is_named():
         SchemaError, match=r"rec: unknown schema_version '2\.0'; this rvops reads 1\.0"
     ):
         sch.check_version("2.0", "rec")
+
+
+@pytest.mark.parametrize("version", [["1.0"], {"v": "1.0"}, 1.0, None, True])
+def test_a_version_of_another_json_type_is_named_not_a_crash(version):
+    with pytest.raises(SchemaError, match=r"rec: unknown schema_version .*; this rvops reads 1\.0"):
+        sch.check_version(version, "rec")
