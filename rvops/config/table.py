@@ -112,17 +112,19 @@ def expect_string(value, choices=None, *, nonempty=False) -> str:
     return canon[value.lower()]
 
 
-def expect_vector(value, size: int, *, scalar_ok=False, low=None, low_open=False) -> tuple:
+def expect_vector(
+    value, size: int, *, scalar_ok=False, low=None, low_open=False, high=None
+) -> tuple:
     """``size`` finite floats (a single number repeated when ``scalar_ok``), each within bounds."""
     if scalar_ok and _is_number(value):
         value = [value] * size
-    bounds = _bounds_text(low, None, low_open, False, integer=False)
+    bounds = _bounds_text(low, high, low_open, False, integer=False)
     wanted = f"a number{bounds} or a list of {size}" if scalar_ok else f"a list of {size}"
     wanted += f" numbers{bounds}"
     if not isinstance(value, list | tuple) or len(value) != size:
         raise Problem(f"expected {wanted}, got {show(value)}")
     try:
-        return tuple(expect_number(v, low=low, low_open=low_open) for v in value)
+        return tuple(expect_number(v, low=low, low_open=low_open, high=high) for v in value)
     except Problem:
         raise Problem(f"expected {wanted}, got {show(value)}") from None
 
@@ -196,15 +198,16 @@ class TableReader:
         return self.get(key, expect_string, default, choices, nonempty=nonempty)
 
     def vector(
-        self, key, size, default=REQUIRED, *, scalar_ok=False, positive=False, min_value=None
-    ):
+        self, key, size, default=REQUIRED, *, scalar_ok=False, positive=False, min_value=None,
+        max_value=None,
+    ):  # fmt: skip
         """A float array (size,); numpy is imported here, not with the module (start-up time)."""
         import numpy as np
 
         low, low_open = (0.0, True) if positive else (min_value, False)
         if key not in self.data:
             return np.array(self.raw(key, default), dtype=float)
-        bounds = {"scalar_ok": scalar_ok, "low": low, "low_open": low_open}
+        bounds = {"scalar_ok": scalar_ok, "low": low, "low_open": low_open, "high": max_value}
         return np.array(self.get(key, expect_vector, default, size, **bounds), dtype=float)
 
     def child(self, key: str, default=REQUIRED) -> TableReader:

@@ -38,8 +38,11 @@ from rvops.config.toml_file import read_toml
 from rvops.dynamics.relative_models import MODEL_REQUESTS
 from rvops.errors import ConfigError
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, corridor_problems
-from rvops.safety.ellipsoid import K_3SIGMA_3D
+from rvops.safety.ellipsoid import K_3SIGMA_3D, MAX_ELLIPSOID_K
+from rvops.telemetry import bounds
 
+# The velocity prior's sigma: its square stays a normal double; no prior is tighter than 1 nm/s.
+MIN_VELOCITY_SIGMA_MPS = 1e-9
 # detect_maneuvers: "auto" = on when the pass carries no manoeuvres (a ROS 2 bag without a
 # manoeuvre topic or --maneuvers file), "on", "off".
 DETECT_MANEUVERS = ("auto", "on", "off")
@@ -169,16 +172,16 @@ def _table(value) -> dict[str, Any]:
     return dict(value)
 
 
-def _triple(value) -> tuple[float, float, float]:
-    return expect_vector(value, 3, low=0.0, low_open=True)
+def _box(value) -> tuple[float, float, float]:
+    return expect_vector(value, 3, low=0.0, low_open=True, high=bounds.MAX_DISTANCE_M)
 
 
-def _nonnegative_triple(value) -> tuple[float, float, float]:
-    return expect_vector(value, 3, scalar_ok=True, low=0.0)
+def _accelerations(value) -> tuple[float, float, float]:
+    return expect_vector(value, 3, scalar_ok=True, low=0.0, high=bounds.MAX_ACCEL_MPS2)
 
 
 def _point_sigma(value) -> tuple[float, float, float]:
-    return expect_vector(value, 3, scalar_ok=True, low=0.0, low_open=True)
+    return expect_vector(value, 3, scalar_ok=True, low=0.0, low_open=True, high=bounds.MAX_SIGMA_M)
 
 
 def _corridor_table(reader: TableReader) -> dict[str, Any]:
@@ -230,27 +233,39 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
         partial(expect_integer, low=1, high=MAX_CONSECUTIVE_WARNINGS),
     ),
     "arm_after_revs": ("monitor", partial(expect_number, low=0.0)),
-    "ellipsoid_k": ("monitor", _POSITIVE),
+    "ellipsoid_k": ("monitor", partial(_POSITIVE, high=MAX_ELLIPSOID_K)),
     "collision_trajectory_pc": ("monitor", _OPEN_PROBABILITY),
     "p_fault_per_observation": ("risk", _optional(_PROBABILITY)),
     "p_fault_per_maneuver": ("risk", _optional(_PROBABILITY)),
-    "hardbody_radius_m": ("target", _optional(_POSITIVE)),
-    "box_half_extents_m": ("target", _optional(_triple)),
+    "hardbody_radius_m": ("target", _optional(partial(_POSITIVE, high=bounds.MAX_DISTANCE_M))),
+    "box_half_extents_m": ("target", _optional(_box)),
     "gate_probability": (
         "filter",
         _optional(partial(expect_number, low=0.0, high=1.0, low_open=True, high_open=True)),
     ),
-    "q_m2_s3": ("filter", _optional(partial(expect_number, low=0.0))),
-    "unmodelled_accel_mps2": ("filter", _nonnegative_triple),
+    "q_m2_s3": (
+        "filter",
+        _optional(partial(expect_number, low=0.0, high=bounds.MAX_ACCEL_PSD_M2_S3)),
+    ),
+    "unmodelled_accel_mps2": ("filter", _accelerations),
     "model_compensation": ("filter", partial(expect_string, choices=MODEL_COMPENSATIONS)),
     "time_update": ("filter", partial(expect_string, choices=TIME_UPDATES)),
-    "initial_velocity_sigma_mps": ("filter", _POSITIVE),
+    "initial_velocity_sigma_mps": (
+        "filter",
+        partial(expect_number, low=MIN_VELOCITY_SIGMA_MPS, high=bounds.MAX_SIGMA_MPS),
+    ),
     "topic": ("ros2", _optional(partial(expect_string, nonempty=True))),
     "frame": ("ros2", _optional(partial(expect_string, choices=("RIC", "LVLH")))),
     "point_sigma_m": ("ros2", _optional(_point_sigma)),
     "maneuver_topic": ("ros2", _optional(partial(expect_string, nonempty=True))),
-    "maneuver_magnitude_sigma_frac": ("ros2", partial(expect_number, low=0.0)),
-    "maneuver_pointing_sigma_rad": ("ros2", partial(expect_number, low=0.0)),
+    "maneuver_magnitude_sigma_frac": (
+        "ros2",
+        partial(expect_number, low=0.0, high=bounds.MAX_MAGNITUDE_SIGMA_FRAC),
+    ),
+    "maneuver_pointing_sigma_rad": (
+        "ros2",
+        partial(expect_number, low=0.0, high=bounds.MAX_POINTING_SIGMA_RAD),
+    ),
     "nis_window_fixes": ("navigation", partial(expect_integer, low=1, high=MAX_NAV_WINDOW_FIXES)),
     "nis_false_alarm_probability": (
         "navigation",

@@ -1,7 +1,7 @@
 """``rvops analyze BAG.mcap --maneuvers FILE.toml``: the burns of an input that carries none.
 
 The file holds the ``/rvops/maneuver`` records of docs/mcap-schema.md §3 as an array of
-tables, same field names and units (docs/mcap-schema.md §7):
+tables, same field names, units and bounds (docs/mcap-schema.md §7):
 
     [[maneuver]]
     t_s = 3662.0                     # s since the run epoch
@@ -22,6 +22,13 @@ from rvops.config.limits import MAX_FILE_MANEUVERS
 from rvops.config.table import TableReader
 from rvops.config.toml_file import read_toml
 from rvops.replay.config import AnalysisConfig
+from rvops.telemetry.bounds import (
+    MAX_AFTER_EPOCH_S,
+    MAX_BEFORE_EPOCH_S,
+    MAX_DV_MPS,
+    MAX_MAGNITUDE_SIGMA_FRAC,
+    MAX_POINTING_SIGMA_RAD,
+)
 from rvops.telemetry.records import ManeuverRecord
 from rvops.telemetry.schema import FRAMES
 
@@ -42,14 +49,20 @@ def load_maneuvers(path: str | Path, cfg: AnalysisConfig) -> list[ManeuverRecord
             r.fail("kind", f"expected {KIND_PATTERN}, got {kind!r}")
         out.append(
             ManeuverRecord(
-                t_s=r.number("t_s"),
-                dv_mps=r.vector("dv_mps", 3),
+                t_s=r.number("t_s", min_value=-MAX_BEFORE_EPOCH_S, max_value=MAX_AFTER_EPOCH_S),
+                dv_mps=r.vector("dv_mps", 3, min_value=-MAX_DV_MPS, max_value=MAX_DV_MPS),
                 frame=r.string("frame", "RIC", choices=FRAMES),
                 magnitude_sigma_frac=r.number(
-                    "magnitude_sigma_frac", cfg.maneuver_magnitude_sigma_frac, min_value=0.0
+                    "magnitude_sigma_frac",
+                    cfg.maneuver_magnitude_sigma_frac,
+                    min_value=0.0,
+                    max_value=MAX_MAGNITUDE_SIGMA_FRAC,
                 ),
                 pointing_sigma_rad=r.number(
-                    "pointing_sigma_rad", cfg.maneuver_pointing_sigma_rad, min_value=0.0
+                    "pointing_sigma_rad",
+                    cfg.maneuver_pointing_sigma_rad,
+                    min_value=0.0,
+                    max_value=MAX_POINTING_SIGMA_RAD,
                 ),
                 kind=kind,
                 executed=r.boolean("executed", True),

@@ -23,6 +23,7 @@ from rvops.linalg import check_covariance
 # k of the "3-sigma" ellipsoid in 3D: the chi-square(3) quantile at 99.73 % (Posch §4.2.1, from
 # Maybeck 1979). The one definition of the default everywhere (assessment, config, report).
 K_3SIGMA_3D = 14.157
+MAX_ELLIPSOID_K = 1e4  # a 100-sigma ellipsoid: the largest k a config may ask for
 # Geometric bisection steps on u (each halves log(u_hi/u_lo); 12 steps cover 1e300 -> 1.2x),
 # then Newton steps (quadratic from a start within a factor 1.2 of the root).
 BISECTION_STEPS = 12

@@ -31,7 +31,13 @@ from rvops.frames import to_ric
 from rvops.guidance.approach import ei_orbit_state
 from rvops.sim.overrides import apply_overrides
 from rvops.sim.phases import EiSpiralPhase, Phase, duration, read_phases
-from rvops.telemetry.bounds import EARLIEST_UTC, LATEST_UTC, parse_utc_ns, utc_problem
+from rvops.telemetry.bounds import (
+    EARLIEST_UTC,
+    LATEST_UTC,
+    MAX_DISTANCE_M,
+    parse_utc_ns,
+    utc_problem,
+)
 
 DEFAULT_EPOCH_UTC = "2030-01-01T00:00:00Z"
 # Truth models of the simulator: nonlinear two-body + J2 [+ drag], or closed-form HCW.
@@ -399,8 +405,11 @@ def _drag(r: TableReader) -> DragModel:
 
 
 def _safety(r: TableReader) -> SafetyConfig:
-    radius = r.number("hardbody_radius_m", positive=True)
-    box = r.vector("box_half_extents_m", 3, [radius] * 3, scalar_ok=True, positive=True)
+    radius = r.number("hardbody_radius_m", positive=True, max_value=MAX_DISTANCE_M)
+    box = r.vector(
+        "box_half_extents_m", 3, [radius] * 3, scalar_ok=True, positive=True,
+        max_value=MAX_DISTANCE_M,
+    )  # fmt: skip
     p_obs = r.number("p_fault_per_observation", 0.0, min_value=0.0, max_value=1.0)
     p_man = r.number("p_fault_per_maneuver", p_obs, min_value=0.0, max_value=1.0)
     r.finish()

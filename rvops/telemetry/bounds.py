@@ -30,7 +30,10 @@ MAX_SPEED_MPS = 1e5  # |velocity component|: beyond any relative speed of two or
 MAX_SIGMA_M = 1e8  # a position sigma larger than any orbit says nothing
 MAX_SIGMA_MPS = 1e5
 MAX_DV_MPS = 1e4  # one impulsive manoeuvre: beyond any chemical stage
-# and a magnitude_sigma_frac above 1 (a 100 % 1-sigma error), a pointing_sigma_rad above pi
+MAX_MAGNITUDE_SIGMA_FRAC = 1.0  # a burn's 1-sigma magnitude error of 100 %
+MAX_POINTING_SIGMA_RAD = math.pi
+MAX_ACCEL_MPS2 = 1e3  # an unmodelled acceleration of 100 g: beyond any spacecraft's thrust
+MAX_ACCEL_PSD_M2_S3 = MAX_ACCEL_MPS2**2  # white acceleration of that RMS over one second
 WARN_SIGMA_M = 1e4  # a fix with a 10 km sigma is odd for proximity operations, not impossible
 
 _UTC_RE = re.compile(r"^(\d{4})-(\d{2})-(\d{2})T(\d{2}):(\d{2}):(\d{2})(?:\.(\d{1,9}))?Z$")
@@ -121,8 +124,12 @@ def message_problem(topic: str, msg: dict) -> str | None:
             if key in msg
         ]
         checks += [
-            vector_problem("magnitude_sigma_frac", [msg["magnitude_sigma_frac"]], 1.0, ""),
-            vector_problem("pointing_sigma_rad", [msg["pointing_sigma_rad"]], math.pi, "rad"),
+            vector_problem(
+                "magnitude_sigma_frac", [msg["magnitude_sigma_frac"]], MAX_MAGNITUDE_SIGMA_FRAC, ""
+            ),
+            vector_problem(
+                "pointing_sigma_rad", [msg["pointing_sigma_rad"]], MAX_POINTING_SIGMA_RAD, "rad"
+            ),
         ]
     elif topic in (sch.TOPIC_TRUTH, sch.TOPIC_ONBOARD_ESTIMATE):
         state = msg["state"] if topic == sch.TOPIC_TRUTH else msg["x"]

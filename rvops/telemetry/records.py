@@ -16,7 +16,7 @@ import numpy as np
 
 from rvops.bodies import ELEMENT_NAMES, ChiefOrbit, chief_orbit_problems, get_body
 from rvops.errors import ConfigError, SchemaError
-from rvops.telemetry.bounds import parse_utc_ns, utc_problem
+from rvops.telemetry.bounds import MAX_DISTANCE_M, parse_utc_ns, utc_problem
 from rvops.telemetry.schema import SCHEMA_VERSION, check_version
 
 
@@ -295,11 +295,14 @@ class RunMetadata:
 def _check_ranges(v: dict, where: str) -> None:
     """Physically meaningful values only (SchemaError naming the key)."""
     problems = []
-    if not v["hardbody_radius_m"] > 0:
-        problems.append(f"hardbody_radius_m = {v['hardbody_radius_m']} must be > 0")
-    if any(h < 0 for h in v["target_box_half_extents_m"]):
+    if not 0 < v["hardbody_radius_m"] <= MAX_DISTANCE_M:
         problems.append(
-            f"target_box_half_extents_m = {v['target_box_half_extents_m']} must be >= 0"
+            f"hardbody_radius_m = {v['hardbody_radius_m']} must be in (0, {MAX_DISTANCE_M:g}]"
+        )
+    if not all(0 <= h <= MAX_DISTANCE_M for h in v["target_box_half_extents_m"]):
+        problems.append(
+            f"target_box_half_extents_m = {v['target_box_half_extents_m']} must be in "
+            f"[0, {MAX_DISTANCE_M:g}]"
         )
     for key in ("p_fault_per_observation", "p_fault_per_maneuver"):
         if not 0.0 <= v[key] <= 1.0:

@@ -221,7 +221,7 @@ def test_not_a_record_and_bad_metadata_are_schema_errors():
     with pytest.raises(SchemaError, match=r"^<memory> record #2: a dict is not an rvops record$"):
         _analyze([*_small_pass()[:2], {"t_s": 1.0}])
     meta = dataclasses.replace(passes.metadata(), hardbody_radius_m=-1.0)
-    with pytest.raises(SchemaError, match=r"hardbody_radius_m = -1\.0 must be > 0"):
+    with pytest.raises(SchemaError, match=r"hardbody_radius_m = -1\.0 must be in \(0, 1e\+08\]"):
         analyze_records(meta, _small_pass())
     with pytest.raises(SchemaError, match=r"metadata is a dict, expected a RunMetadata"):
         analyze_records({}, _small_pass())

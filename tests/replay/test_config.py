@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 
 from rvops.errors import ConfigError
@@ -12,6 +14,8 @@ from rvops.replay.config import AnalysisConfig, load_config
 from rvops.replay.stages import integrity_config, recovery_config
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA
 from rvops.telemetry.ros2 import DEFAULT_MANEUVER_SIGMAS
+from tests._support import passes
+from tests._support.cli import run_cli
 
 
 def write(tmp_path, text: str):
@@ -84,7 +88,36 @@ central_body = "mars"
         ),
         (
             "[target]\nhardbody_radius_m = 0",
-            r"\[target\] hardbody_radius_m: expected a number > 0, got 0",
+            r"\[target\] hardbody_radius_m: expected a number in \(0, 1e\+08\], got 0",
+        ),
+        # physical bounds (rvops.telemetry.bounds): past them the arithmetic overflows
+        (
+            "[target]\nhardbody_radius_m = 1e300",
+            r"\[target\] hardbody_radius_m: expected a number in \(0, 1e\+08\], got 1e\+300",
+        ),
+        (
+            "[target]\nbox_half_extents_m = [1, 1e9, 1]",
+            r"\[target\] box_half_extents_m: expected a list of 3 numbers in \(0, 1e\+08\]",
+        ),
+        (
+            "[filter]\nunmodelled_accel_mps2 = [0, 0, 1e300]",
+            r"\[filter\] unmodelled_accel_mps2: expected a number in \[0, 1000\] or a list",
+        ),
+        ("[filter]\nq_m2_s3 = 1e300", r"\[filter\] q_m2_s3: expected a number in \[0, 1e\+06\]"),
+        (
+            "[filter]\ninitial_velocity_sigma_mps = 1e300",
+            r"initial_velocity_sigma_mps: expected a number in \[1e-09, 100000\], got 1e\+300",
+        ),
+        (
+            "[filter]\ninitial_velocity_sigma_mps = 1e-300",
+            r"initial_velocity_sigma_mps: expected a number in \[1e-09, 100000\], got 1e-300",
+        ),
+        ("[monitor]\nellipsoid_k = 1e300", r"ellipsoid_k: expected a number in \(0, 10000\]"),
+        ("[ros2]\nmaneuver_magnitude_sigma_frac = 2", r"expected a number in \[0, 1\], got 2"),
+        ("[ros2]\nmaneuver_pointing_sigma_rad = 4", r"expected a number in \[0, 3\.14159\]"),
+        (
+            "[ros2]\npoint_sigma_m = 1e9",
+            r"\[ros2\] point_sigma_m: expected a number in \(0, 1e\+08\]",
         ),
         (
             "[target]\nbox_half_extents_m = [1, 2]",
@@ -231,3 +264,30 @@ def test_time_update_round_trips_and_reaches_the_filter(tmp_path):
         assert f.world is not None
         assert f.world.world == CW
         assert make_filter(model, chief, AnalysisConfig(time_update="model"), CW).world is None
+
+
+# Every physical bound of the config at its limit, a few keys at a time (the limits are far
+# from real values, and together they would only test the first one that bites).
+AT_THE_BOUNDS = [
+    "[target]\nhardbody_radius_m = 1e8\nbox_half_extents_m = [1e8, 1e8, 1e8]\n"
+    "[monitor]\nellipsoid_k = 1e4",
+    "[filter]\nq_m2_s3 = 1e6\ninitial_velocity_sigma_mps = 1e5",
+    "[filter]\nunmodelled_accel_mps2 = 1e3\ninitial_velocity_sigma_mps = 1e-9",
+    '[filter]\nunmodelled_accel_mps2 = [1e3, 0, 1e3]\ntime_update = "world"',
+]
+
+
+@pytest.mark.parametrize("text", AT_THE_BOUNDS)
+def test_a_config_at_its_physical_bounds_analyses_without_overflow(tmp_path, text):
+    """Within the bounds the arithmetic stays finite: no numpy warning, at most a one-line
+    error; past them (the ConfigErrors above) 1e300 overflowed into warnings and tracebacks."""
+    mcap = passes.write_pass(tmp_path / "p.mcap", n=30)
+    cfg = write(tmp_path, passes.FAST_CONFIG + text)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run = run_cli(["analyze", mcap, "-q", "--config", cfg])
+    assert [str(w.message) for w in caught] == []
+    assert run.code in (0, 1), run.err
+    assert all(line.startswith("rvops: ") for line in run.err_lines), run.err
+    if run.code:
+        assert len(run.err_lines) == 1, run.err

@@ -6,6 +6,7 @@ pass whose navigation never became healthy."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import pytest
 from mcap_ros2.writer import Writer as Ros2Writer
@@ -17,6 +18,7 @@ from rvops.replay.maneuver_file import load_maneuvers
 from rvops.telemetry.mcap_io import open_run
 from rvops.telemetry.records import RunMetadata
 from tests._support import passes, ros2_bag
+from tests._support.cli import run_cli
 from tests._support.ros2_msgdefs import POINT_MSGDEF
 
 FILE = """
@@ -62,6 +64,25 @@ def test_maneuvers_file_reads_the_maneuver_records_in_time_order(tmp_path):
         ('[[maneuver]]\nt_s = 1\ndv_mps = [0, 0, 0]\nkind = "Hop!"', r"kind: expected"),
         ("[[maneuver]]\nt_s = 1\ndv_mps = [0, 0, 0]\ndvv = 1", r"dvv: unknown key"),
         ("[burns]\nx = 1", r"\[burns\]: unknown table"),
+        # the bounds of the /rvops/maneuver records (rvops.telemetry.bounds); past them the
+        # arithmetic overflowed into tracebacks
+        (
+            "[[maneuver]]\nt_s = 1e300\ndv_mps = [0, 0, 0]",
+            r"#1 t_s: expected a number in \[-86400, ",
+        ),
+        (
+            "[[maneuver]]\nt_s = -1e12\ndv_mps = [0, 0, 0]",
+            r"#1 t_s: expected a number in \[-86400, ",
+        ),
+        ("[[maneuver]]\nt_s = 1\ndv_mps = [0, 1e300, 0]", r"dv_mps: .* in \[-10000, 10000\]"),
+        (
+            "[[maneuver]]\nt_s = 1\ndv_mps = [0, 0, 0]\nmagnitude_sigma_frac = 1e300",
+            r"magnitude_sigma_frac: expected a number in \[0, 1\], got 1e\+300",
+        ),
+        (
+            "[[maneuver]]\nt_s = 1\ndv_mps = [0, 0, 0]\npointing_sigma_rad = 4",
+            r"pointing_sigma_rad: expected a number in \[0, 3\.14159\], got 4",
+        ),
     ],
 )
 def test_bad_maneuvers_file_is_one_config_error_naming_the_entry(tmp_path, text, match):
@@ -69,6 +90,29 @@ def test_bad_maneuvers_file_is_one_config_error_naming_the_entry(tmp_path, text,
     path.write_text(text)
     with pytest.raises(ConfigError, match=match):
         load_maneuvers(path, AnalysisConfig())
+
+
+def test_a_burn_at_the_bounds_of_a_maneuvers_file_analyses_without_overflow(tmp_path):
+    """The largest burn, execution errors and burn time a file may hold keep the arithmetic
+    finite: no numpy warning, at most a one-line error."""
+    src = passes.write_pass(tmp_path / "run.mcap", n=30)
+    meta = ros2_bag.convert(src, tmp_path / "bag.mcap")
+    burns = tmp_path / "burns.toml"
+    burns.write_text(
+        "[[maneuver]]\nt_s = 100\ndv_mps = [1e4, -1e4, 1e4]\nmagnitude_sigma_frac = 1\n"
+        "pointing_sigma_rad = 3.14159\n[[maneuver]]\nt_s = 31622400\ndv_mps = [1, 0, 0]\n"
+    )
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(
+        ros2_bag.analysis_config(meta, prediction={"horizon_revs": 0.05, "grid_points": 16})
+    )
+    args = [tmp_path / "bag.mcap", "--topic", ros2_bag.POSE_TOPIC, "--config", cfg]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run = run_cli(["analyze", *args, "-q", "--maneuvers", burns])
+    assert [str(w.message) for w in caught] == []
+    assert run.code in (0, 1), run.err
+    assert all(line.startswith("rvops: ") for line in run.err_lines), run.err
 
 
 def test_maneuvers_file_for_a_pass_that_has_its_own_is_a_usage_error(tmp_path, capsys):

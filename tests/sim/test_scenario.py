@@ -177,7 +177,14 @@ def test_bad_override_paths(overrides, match):
             {"chaser.position_m": [0, "a", 0]},
             r'\[chaser\] position_m: expected a list of 3 numbers, got \[0, "a", 0\]',
         ),
-        ({"safety.hardbody_radius_m": 0.0}, r"\[safety\] hardbody_radius_m: expected a number > 0"),
+        (
+            {"safety.hardbody_radius_m": 0.0},
+            r"\[safety\] hardbody_radius_m: expected a number in \(0, 1e\+08\]",
+        ),
+        (
+            {"safety.box_half_extents_m": [1.0, 1e300, 1.0]},
+            r"\[safety\] box_half_extents_m: expected a number in \(0, 1e\+08\] or a list of 3",
+        ),
         (
             {"safety.p_fault_per_maneuver": 2.0},
             r"\[safety\] p_fault_per_maneuver: expected a number in \[0, 1\], got 2\.0",

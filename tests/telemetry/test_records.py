@@ -64,7 +64,13 @@ def test_epoch_must_be_utc():
     [
         ("hardbody_radius_m", "abc", r"hardbody_radius_m='abc' is not a number"),
         ("hardbody_radius_m", "NaN", r"hardbody_radius_m='NaN' is not finite"),
-        ("hardbody_radius_m", "-1.0", r"hardbody_radius_m = -1\.0 must be > 0"),
+        ("hardbody_radius_m", "-1.0", r"hardbody_radius_m = -1\.0 must be in \(0, 1e\+08\]"),
+        ("hardbody_radius_m", "1e300", r"hardbody_radius_m = 1e\+300 must be in \(0, 1e\+08\]"),
+        (
+            "target_box_half_extents_m",
+            "[1.0, 1e300, 1.0]",
+            r"target_box_half_extents_m = \(1\.0, 1e\+300, 1\.0\) must be in \[0, 1e\+08\]",
+        ),
         ("p_fault_per_maneuver", "1.5", r"p_fault_per_maneuver = 1\.5 must be in \[0, 1\]"),
         (
             "chief_orbit",
