@@ -65,12 +65,15 @@ def get_body(name: str) -> Body:
 
 # Keplerian elements of a chief orbit, in the order of ChiefOrbit's fields after the body.
 ELEMENT_NAMES = ("a_m", "e", "i_rad", "raan_rad", "argp_rad", "nu0_rad")
+# Beyond the Moon's orbit (3.8e8 m): a period of ~115 days about Earth, no chief rvops models.
+MAX_SEMI_MAJOR_AXIS_M = 1e9
 
 
 def chief_orbit_problems(body: Body, elements: Mapping[str, float]) -> list[tuple[str, str]]:
     """Why ``elements`` (ELEMENT_NAMES) cannot be a chief orbit about ``body``, as (element,
     problem) pairs; empty when they can. The one list of bounds every input format applies:
-    finite elements, a closed orbit (0 <= e < 1), a perigee a (1 - e) above the surface."""
+    finite elements, a closed orbit (0 <= e < 1), a perigee a (1 - e) above the surface,
+    a <= MAX_SEMI_MAJOR_AXIS_M."""
     bad = [
         (k, f"expected a finite number, got {elements[k]!r}")
         for k in ELEMENT_NAMES
@@ -81,6 +84,8 @@ def chief_orbit_problems(body: Body, elements: Mapping[str, float]) -> list[tupl
     a_m, e = float(elements["a_m"]), float(elements["e"])
     if not 0.0 <= e < 1.0:
         return [("e", f"expected a number in [0, 1) (a closed orbit), got {e!r}")]
+    if not a_m <= MAX_SEMI_MAJOR_AXIS_M:
+        return [("a_m", f"a = {a_m:.6g} m is beyond {MAX_SEMI_MAJOR_AXIS_M:g} m")]
     perigee_m = a_m * (1.0 - e)
     if not perigee_m > body.radius_m:
         return [

@@ -116,17 +116,18 @@ def expect_vector(
     value, size: int, *, scalar_ok=False, low=None, low_open=False, high=None
 ) -> tuple:
     """``size`` finite floats (a single number repeated when ``scalar_ok``), each within bounds."""
+    given = value  # shown in a problem as the file has it
     if scalar_ok and _is_number(value):
         value = [value] * size
     bounds = _bounds_text(low, high, low_open, False, integer=False)
     wanted = f"a number{bounds} or a list of {size}" if scalar_ok else f"a list of {size}"
     wanted += f" numbers{bounds}"
     if not isinstance(value, list | tuple) or len(value) != size:
-        raise Problem(f"expected {wanted}, got {show(value)}")
+        raise Problem(f"expected {wanted}, got {show(given)}")
     try:
         return tuple(expect_number(v, low=low, low_open=low_open, high=high) for v in value)
     except Problem:
-        raise Problem(f"expected {wanted}, got {show(value)}") from None
+        raise Problem(f"expected {wanted}, got {show(given)}") from None
 
 
 def did_you_mean(word: str, known) -> str:

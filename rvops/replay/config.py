@@ -41,8 +41,6 @@ from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, corridor_problems
 from rvops.safety.ellipsoid import K_3SIGMA_3D, MAX_ELLIPSOID_K
 from rvops.telemetry import bounds
 
-# The velocity prior's sigma: its square stays a normal double; no prior is tighter than 1 nm/s.
-MIN_VELOCITY_SIGMA_MPS = 1e-9
 # detect_maneuvers: "auto" = on when the pass carries no manoeuvres (a ROS 2 bag without a
 # manoeuvre topic or --maneuvers file), "on", "off".
 DETECT_MANEUVERS = ("auto", "on", "off")
@@ -252,7 +250,7 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
     "time_update": ("filter", partial(expect_string, choices=TIME_UPDATES)),
     "initial_velocity_sigma_mps": (
         "filter",
-        partial(expect_number, low=MIN_VELOCITY_SIGMA_MPS, high=bounds.MAX_SIGMA_MPS),
+        partial(expect_number, low=bounds.MIN_VELOCITY_SIGMA_MPS, high=bounds.MAX_SIGMA_MPS),
     ),
     "topic": ("ros2", _optional(partial(expect_string, nonempty=True))),
     "frame": ("ros2", _optional(partial(expect_string, choices=("RIC", "LVLH")))),

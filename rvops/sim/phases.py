@@ -9,8 +9,13 @@ import numpy as np
 
 from rvops.config.limits import MAX_PHASE_BURNS
 from rvops.config.table import TableReader
+from rvops.telemetry.bounds import MAX_AFTER_EPOCH_S, MAX_DISTANCE_M, MAX_SPEED_MPS
 
 PHASE_TYPES = ("hold", "radial_hop", "vbar_hops", "straight_line", "two_impulse", "ei_spiral")
+
+# Relative positions and velocities of a scenario: the bounds of the records it writes.
+DISTANCE = {"min_value": -MAX_DISTANCE_M, "max_value": MAX_DISTANCE_M}
+SPEED = {"min_value": -MAX_SPEED_MPS, "max_value": MAX_SPEED_MPS}
 
 
 @dataclass(frozen=True)
@@ -69,11 +74,13 @@ Phase = (
 
 
 def duration(r: TableReader, seconds: str, revs: str, period_s: float, required=True):
-    """The one of ``seconds`` / ``revs`` given, in seconds (None when neither and optional)."""
+    """The one of ``seconds`` / ``revs`` given, in seconds (None when neither and optional),
+    at most the span of a pass (MAX_AFTER_EPOCH_S)."""
     key = r.one_of((seconds, revs), required=required)
     if key is None:
         return None
-    value = r.number(key, positive=True)
+    limit = MAX_AFTER_EPOCH_S if key == seconds else MAX_AFTER_EPOCH_S / period_s
+    value = r.number(key, positive=True, max_value=limit)
     return value * period_s if key == revs else value
 
 
@@ -96,15 +103,15 @@ def _hold(r, name, period_s):
 
 
 def _radial_hop(r, name, period_s):
-    return RadialHopPhase(name, r.number("to_m", 0.0))
+    return RadialHopPhase(name, r.number("to_m", 0.0, **DISTANCE))
 
 
 def _vbar_hops(r, name, period_s):
     return VbarHopsPhase(
         name,
         r.integer("n", min_value=1, max_value=MAX_PHASE_BURNS),
-        r.number("to_m", 0.0),
-        r.number("from_m", None),
+        r.number("to_m", 0.0, **DISTANCE),
+        r.number("from_m", None, **DISTANCE),
         duration(r, "hop_duration_s", "hop_duration_revs", period_s, False),
     )
 
@@ -114,8 +121,8 @@ def _straight_line(r, name, period_s):
     speed = r.number(key, positive=True)
     return StraightLinePhase(
         name,
-        r.number("to_m", 0.0),
-        r.number("from_m", None),
+        r.number("to_m", 0.0, **DISTANCE),
+        r.number("from_m", None, **DISTANCE),
         speed if key == "speed_mps" else None,
         speed if key == "duration_s" else None,
         r.number("impulse_spacing_s", 10.0, positive=True),
@@ -126,18 +133,18 @@ def _straight_line(r, name, period_s):
 def _two_impulse(r, name, period_s):
     return TwoImpulsePhase(
         name,
-        r.vector("to_ric_m", 3),
+        r.vector("to_ric_m", 3, **DISTANCE),
         duration(r, "duration_s", "duration_revs", period_s),
-        r.vector("arrive_velocity_mps", 3, [0.0, 0.0, 0.0]),
+        r.vector("arrive_velocity_mps", 3, [0.0, 0.0, 0.0], **SPEED),
     )
 
 
 def _ei_spiral(r, name, period_s):
     return EiSpiralPhase(
         name,
-        r.number("to_along_track_m"),
-        r.number("to_radial_amplitude_m", min_value=0.0),
-        r.number("to_cross_track_amplitude_m", min_value=0.0),
+        r.number("to_along_track_m", **DISTANCE),
+        r.number("to_radial_amplitude_m", min_value=0.0, max_value=MAX_DISTANCE_M),
+        r.number("to_cross_track_amplitude_m", min_value=0.0, max_value=MAX_DISTANCE_M),
         duration(r, "duration_s", "duration_revs", period_s),
         r.integer("n_maneuvers", min_value=1, max_value=MAX_PHASE_BURNS),
     )

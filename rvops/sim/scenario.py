@@ -16,7 +16,14 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from rvops.bodies import ELEMENT_NAMES, ChiefOrbit, chief_orbit_problems, get_body
+from rvops.bodies import (
+    ELEMENT_NAMES,
+    MAX_SEMI_MAJOR_AXIS_M,
+    ChiefOrbit,
+    chief_orbit_problems,
+    get_body,
+    mean_motion,
+)
 from rvops.config.limits import MAX_SEED
 from rvops.config.table import TableReader, show
 from rvops.config.toml_file import read_toml
@@ -30,11 +37,20 @@ from rvops.errors import ConfigError, RvopsError
 from rvops.frames import to_ric
 from rvops.guidance.approach import ei_orbit_state
 from rvops.sim.overrides import apply_overrides
-from rvops.sim.phases import EiSpiralPhase, Phase, duration, read_phases
+from rvops.sim.phases import DISTANCE, SPEED, EiSpiralPhase, Phase, duration, read_phases
 from rvops.telemetry.bounds import (
     EARLIEST_UTC,
     LATEST_UTC,
+    MAX_ACCEL_MPS2,
+    MAX_ACCEL_PSD_M2_S3,
+    MAX_AFTER_EPOCH_S,
     MAX_DISTANCE_M,
+    MAX_DV_MPS,
+    MAX_MAGNITUDE_SIGMA_FRAC,
+    MAX_POINTING_SIGMA_RAD,
+    MAX_SIGMA_M,
+    MAX_SIGMA_MPS,
+    MIN_VELOCITY_SIGMA_MPS,
     parse_utc_ns,
     utc_problem,
 )
@@ -259,7 +275,10 @@ def _check_epoch(r: TableReader, epoch: str) -> None:
 def _chief(r: TableReader, model: str) -> ChiefOrbit:
     body = get_body_checked(r)
     key = r.one_of(("altitude_m", "a_m", "mean_motion_rad_s"))
-    value = r.number(key, positive=True)
+    if key == "mean_motion_rad_s":  # bounded so that a = (mu / n^2)^(1/3) is too
+        value = r.number(key, min_value=float(mean_motion(body.mu_m3_s2, MAX_SEMI_MAJOR_AXIS_M)))
+    else:
+        value = r.number(key, positive=True, max_value=MAX_SEMI_MAJOR_AXIS_M)
     if key == "altitude_m":
         a_m = body.radius_m + value
     elif key == "a_m":
@@ -294,23 +313,23 @@ def _chaser(r: TableReader, chief: ChiefOrbit) -> tuple[np.ndarray, EiOrbit | No
     n = chief.mean_motion_rad_s
     if kind == "ric":
         frame = r.string("frame", "RIC", FRAMES)
-        pos = r.vector("position_m", 3)
-        vel = r.vector("velocity_mps", 3, [0.0, 0.0, 0.0])
+        pos = r.vector("position_m", 3, **DISTANCE)
+        vel = r.vector("velocity_mps", 3, [0.0, 0.0, 0.0], **SPEED)
         r.finish()
         return to_ric(np.concatenate([pos, vel]), frame), None
     if kind == "safety_circle":
-        radius = r.number("radius_m", positive=True)
+        radius = r.number("radius_m", positive=True, max_value=MAX_DISTANCE_M)
         orbit = EiOrbit(
-            r.number("along_track_m", 0.0),
+            r.number("along_track_m", 0.0, **DISTANCE),
             radius,
             radius,
             float(np.radians(r.number("phase_deg", 0.0))),
         )
     else:
         orbit = EiOrbit(
-            r.number("along_track_m"),
-            r.number("radial_amplitude_m", min_value=0.0),
-            r.number("cross_track_amplitude_m", min_value=0.0),
+            r.number("along_track_m", **DISTANCE),
+            r.number("radial_amplitude_m", min_value=0.0, max_value=MAX_DISTANCE_M),
+            r.number("cross_track_amplitude_m", min_value=0.0, max_value=MAX_DISTANCE_M),
             float(np.radians(r.number("phase_deg", 0.0))),
         )
     r.finish()
@@ -326,7 +345,7 @@ def _chaser(r: TableReader, chief: ChiefOrbit) -> tuple[np.ndarray, EiOrbit | No
 
 def _sensor(r: TableReader) -> SensorConfig:
     rate = r.number("rate_hz", positive=True)
-    sigma = r.vector("sigma_m", 3, scalar_ok=True, positive=True)
+    sigma = r.vector("sigma_m", 3, scalar_ok=True, positive=True, max_value=MAX_SIGMA_M)
     windows = r.raw("dropouts_s", [])
     if not isinstance(windows, list):
         r.fail("dropouts_s", f"expected a list of [t_start, t_end] pairs, got {show(windows)}")
@@ -343,11 +362,11 @@ def _sensor(r: TableReader) -> SensorConfig:
             )
         dropouts.append((float(w[0]), float(w[1])))
     p_out = r.number("outlier_probability", 0.0, min_value=0.0, max_value=1.0)
-    s_out = r.number("outlier_sigma_m", 0.0, min_value=0.0)
+    s_out = r.number("outlier_sigma_m", 0.0, min_value=0.0, max_value=MAX_SIGMA_M)
     if p_out > 0.0 and s_out <= 0.0:
         r.fail("outlier_sigma_m", "expected a number > 0 when outlier_probability > 0, got 0")
     bias_t = r.number("bias_step_t_s", None, min_value=0.0)
-    bias = r.vector("bias_step_m", 3, None) if r.has("bias_step_m") else None
+    bias = r.vector("bias_step_m", 3, None, **DISTANCE) if r.has("bias_step_m") else None
     if (bias_t is None) != (bias is None):
         r.fail("bias_step_t_s" if bias_t is None else "bias_step_m",
                "give both bias_step_t_s and bias_step_m")  # fmt: skip
@@ -374,10 +393,24 @@ def _onboard(r: TableReader, model: str) -> OnboardConfig:
     gate = r.number("gate_probability", 0.999, positive=True, max_value=1.0)
     cfg = OnboardConfig(
         kind,
-        r.number("q_m2_s3", None, min_value=0.0),
-        tuple(r.vector("unmodelled_accel_mps2", 3, [0.0] * 3, scalar_ok=True, min_value=0.0)),
+        r.number("q_m2_s3", None, min_value=0.0, max_value=MAX_ACCEL_PSD_M2_S3),
+        tuple(
+            r.vector(
+                "unmodelled_accel_mps2",
+                3,
+                [0.0] * 3,
+                scalar_ok=True,
+                min_value=0.0,
+                max_value=MAX_ACCEL_MPS2,
+            )
+        ),
         None if gate >= 1.0 else gate,
-        r.number("initial_velocity_sigma_mps", 0.01, positive=True),
+        r.number(
+            "initial_velocity_sigma_mps",
+            0.01,
+            min_value=MIN_VELOCITY_SIGMA_MPS,
+            max_value=MAX_SIGMA_MPS,
+        ),
     )
     r.finish()
     return cfg
@@ -385,8 +418,18 @@ def _onboard(r: TableReader, model: str) -> OnboardConfig:
 
 def _execution(r: TableReader) -> ExecutionConfig:
     cfg = ExecutionConfig(
-        r.number("magnitude_sigma_frac", DEFAULT_MAGNITUDE_SIGMA_FRAC, min_value=0.0),
-        r.number("pointing_sigma_rad", DEFAULT_POINTING_SIGMA_RAD, min_value=0.0),
+        r.number(
+            "magnitude_sigma_frac",
+            DEFAULT_MAGNITUDE_SIGMA_FRAC,
+            min_value=0.0,
+            max_value=MAX_MAGNITUDE_SIGMA_FRAC,
+        ),
+        r.number(
+            "pointing_sigma_rad",
+            DEFAULT_POINTING_SIGMA_RAD,
+            min_value=0.0,
+            max_value=MAX_POINTING_SIGMA_RAD,
+        ),
     )
     r.finish()
     return cfg
@@ -428,8 +471,8 @@ def _fault(r: TableReader) -> FaultConfig:
 def _maneuvers(top: TableReader, execution: ExecutionConfig) -> tuple[ImpulsiveManeuver, ...]:
     out = []
     for r in top.elements("maneuver"):
-        t_s = r.number("t_s", min_value=0.0)
-        dv = r.vector("dv_ric_mps", 3)
+        t_s = r.number("t_s", min_value=0.0, max_value=MAX_AFTER_EPOCH_S)
+        dv = r.vector("dv_ric_mps", 3, min_value=-MAX_DV_MPS, max_value=MAX_DV_MPS)
         r.finish()
         out.append(
             ImpulsiveManeuver(t_s, dv, execution.magnitude_sigma_frac, execution.pointing_sigma_rad)

@@ -29,6 +29,7 @@ MAX_DISTANCE_M = 1e8  # |position component|: beyond any orbit of Earth or Mars 
 MAX_SPEED_MPS = 1e5  # |velocity component|: beyond any relative speed of two orbiting bodies
 MAX_SIGMA_M = 1e8  # a position sigma larger than any orbit says nothing
 MAX_SIGMA_MPS = 1e5
+MIN_VELOCITY_SIGMA_MPS = 1e-9  # a velocity prior's sigma: no prior is tighter than 1 nm/s
 MAX_DV_MPS = 1e4  # one impulsive manoeuvre: beyond any chemical stage
 MAX_MAGNITUDE_SIGMA_FRAC = 1.0  # a burn's 1-sigma magnitude error of 100 %
 MAX_POINTING_SIGMA_RAD = math.pi

@@ -79,6 +79,10 @@ CASES = {
     "S-unknown-body": ("S", ('body = "earth"', 'body = "venus"'), "[chief] body: unknown central body 'venus'; known bodies: earth, mars"),
     "S-hyperbolic-chief": ("S", ("i_deg = 0.0", "i_deg = 0.0\ne = 1.5"), "[chief] e: expected a number in [0, 0.99], got 1.5"),
     "S-measurements-limit": ("S", ("rate_hz = 0.1", "rate_hz = 1e4"), "[sensor] rate_hz: 10000 Hz over a 12566.4 s run is 1.26e+08 measurements, more than the limit of 2000000"),
+    # physical bounds (rvops.bodies, rvops.telemetry.bounds): past them the arithmetic overflowed
+    "S-chief-beyond-the-moon": ("S", ("mean_motion_rad_s = 0.001", "mean_motion_rad_s = 1e-300"), "[chief] mean_motion_rad_s: expected a number >= 6.31348e-07, got 1e-300"),
+    "S-chief-altitude-overflow": ("S", ("mean_motion_rad_s = 0.001", "altitude_m = 1e300"), "[chief] altitude_m: expected a number in (0, 1e+09], got 1e+300"),
+    "S-safety-circle-overflow": ("S", ("radius_m = 20.0", "radius_m = 1e300"), "[chaser] radius_m: expected a number in (0, 1e+08], got 1e+300"),
     "S-hops-limit": ("S", ('type = "hold"\nduration_revs = 2.0', 'type = "vbar_hops"\nn = 1e9'), "[[phase]] #1 (hold) n: expected an integer from 1 to 10000, got 1000000000.0"),
     # plan
     "P-steps-per-orbit-0": ("P", ("steps_per_orbit = 20", "steps_per_orbit = 0"), "[plan] steps_per_orbit: expected an integer from 1 to 1000, got 0"),
@@ -93,7 +97,7 @@ CASES = {
     "T-seeds-limit": ("T", ("seeds = 1", "seeds = 1e9"), "[trade] seeds: expected an integer from 1 to 1000000, got 1000000000.0"),
     "T-grid-limit": ("T", ("grid_points = 50", "grid_points = 1e8"), "[analysis] grid_points: expected an integer from 2 to 100000, got 100000000.0"),
     "T-range-limit": ("T", ('[0.1]', "{start = 0.1, stop = 1.0, num = 100000000}"), '[sweep] "sensor.sigma_m": range num: expected an integer from 2 to 1000000'),
-    "T-bad-swept-value": ("T", ('[0.1]', "[-0.1]"), '[sweep] "sensor.sigma_m" = -0.1: S.toml: [sensor] sigma_m: expected a number > 0'),
+    "T-bad-swept-value": ("T", ('[0.1]', "[-0.1]"), '[sweep] "sensor.sigma_m" = -0.1: S.toml: [sensor] sigma_m: expected a number in (0, 1e+08] or a list of 3 numbers in (0, 1e+08], got -0.1'),
     # nightly
     "N-empty-glob": ("N", ('glob = "*.mcap"', 'glob = ""'), '[nightly] glob: expected a non-empty string, got ""'),
     "N-absolute-glob": ("N", ('glob = "*.mcap"', 'glob = "/srv/*.mcap"'), '[nightly] glob: expected a pattern inside the incoming folder (relative, no ..), got "/srv/*.mcap"'),
@@ -107,6 +111,8 @@ CASES = {
     "C-mc-samples-limit": ("C", ("grid_points = 100", "horizon_mc_samples = 1e12"), "[prediction] horizon_mc_samples: expected an integer from 0 to 1000000, got 1000000000000.0"),
     "C-wrong-type": ("C", ("grid_points = 100", 'grid_points = "abc"'), '[prediction] grid_points: expected an integer from 2 to 100000, got "abc"'),
     "C-unknown-key": ("C", ("grid_points = 100", "grid_pionts = 100"), "[prediction] grid_pionts: unknown key; did you mean 'grid_points'?"),
+    "C-hardbody-overflow": ("C", ("grid_points = 100", "grid_points = 100\n[target]\nhardbody_radius_m = 1e300"), "[target] hardbody_radius_m: expected a number in (0, 1e+08], got 1e+300"),
+    "C-accel-overflow": ("C", ("grid_points = 100", "grid_points = 100\n[filter]\nunmodelled_accel_mps2 = 1e300"), "[filter] unmodelled_accel_mps2: expected a number in [0, 1000] or a list of 3 numbers in [0, 1000], got 1e+300"),
     "C-unknown-table": ("C", ("[prediction]", "[predictions]"), "[predictions]: unknown table; did you mean 'prediction'?"),
 }  # fmt: skip
 

@@ -155,7 +155,7 @@ def test_bad_override_paths(overrides, match):
         ({"sensor.rate_hz": "fast"}, r'\[sensor\] rate_hz: expected a number > 0, got "fast"'),
         (
             {"sensor.sigma_m": [0.1, 0.2]},
-            r"\[sensor\] sigma_m: expected a number > 0 or a list of 3",
+            r"\[sensor\] sigma_m: expected a number in \(0, 1e\+08\] or a list of 3",
         ),
         ({"sensor.rate_hx": 1.0}, r"\[sensor\] rate_hx: unknown key; did you mean 'rate_hz'\?"),
         ({"sensor.frame": "ECI"}, r'\[sensor\] frame: expected one of "RIC", "LVLH", got "ECI"'),
@@ -171,16 +171,36 @@ def test_bad_override_paths(overrides, match):
         ({"chief.body": "pluto"}, r"\[chief\] body: unknown central body 'pluto'"),
         ({"chief.a_m": 7e6}, r"\[chief\]: give exactly one of altitude_m, a_m, mean_motion_rad_s"),
         ({"chief.e": 0.1}, r"\[chief\] e: the cw model needs a circular chief"),
-        ({"chief.altitude_m": -4e6}, r"\[chief\] altitude_m: expected a number > 0"),
+        ({"chief.altitude_m": -4e6}, r"\[chief\] altitude_m: expected a number in \(0, 1e\+09\]"),
         ({"chaser.type": "halo"}, r"\[chaser\] type: expected one of"),
         (
             {"chaser.position_m": [0, "a", 0]},
-            r'\[chaser\] position_m: expected a list of 3 numbers, got \[0, "a", 0\]',
+            r'\[chaser\] position_m: expected a list of 3 numbers in .*, got \[0, "a", 0\]',
         ),
         (
             {"safety.hardbody_radius_m": 0.0},
             r"\[safety\] hardbody_radius_m: expected a number in \(0, 1e\+08\]",
         ),
+        # the bounds of the records a scenario writes (rvops.telemetry.bounds)
+        (
+            {"chaser.position_m": [0.0, 1e300, 0.0]},
+            r"\[chaser\] position_m: expected a list of 3 numbers in \[-1e\+08, 1e\+08\]",
+        ),
+        ({"chaser.velocity_mps": [1e6, 0, 0]}, r"velocity_mps: .* in \[-100000, 100000\]"),
+        ({"sensor.sigma_m": 1e300}, r"\[sensor\] sigma_m: expected a number in \(0, 1e\+08\]"),
+        (
+            {"maneuver": [{"t_s": 5.0, "dv_ric_mps": [0.0, 1e300, 0.0]}]},
+            r"\[\[maneuver\]\] #1 dv_ric_mps: .* in \[-10000, 10000\]",
+        ),
+        (
+            {"onboard": {"initial_velocity_sigma_mps": 1e300}},
+            r"\[onboard\] initial_velocity_sigma_mps: expected a number in \[1e-09, 100000\]",
+        ),
+        (
+            {"run.duration_s": 1e300},
+            r"\[run\] duration_s: expected a number in \(0, 3\.16224e\+07\]",
+        ),
+        ({"phase.hop.to_m": -1e300}, r"\[\[phase\]\] #2 \(hop\) to_m: expected a number in"),
         (
             {"safety.box_half_extents_m": [1.0, 1e300, 1.0]},
             r"\[safety\] box_half_extents_m: expected a number in \(0, 1e\+08\] or a list of 3",

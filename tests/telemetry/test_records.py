@@ -87,6 +87,11 @@ def test_epoch_must_be_utc():
             '{"a_m": 7e6, "e": 0.6, "i_rad": 0, "raan_rad": 0, "argp_rad": 0, "nu0_rad": 0}',
             r"chief_orbit\.a_m: perigee a \(1 - e\) = 2\.8e\+06 m is not above the surface",
         ),
+        (
+            "chief_orbit",
+            '{"a_m": 1e300, "e": 0, "i_rad": 0, "raan_rad": 0, "argp_rad": 0, "nu0_rad": 0}',
+            r"chief_orbit\.a_m: a = 1e\+300 m is beyond 1e\+09 m",
+        ),
         ("chief_orbit", '{"a_m": 1}', r"chief_orbit lacks e, i_rad"),
         (
             "target_box_half_extents_m",
