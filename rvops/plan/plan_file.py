@@ -203,7 +203,7 @@ def _active(r: TableReader, per_orbit: int, dt_s: float) -> dict:
 
 
 def _axis(value) -> str:
-    if value not in AXES:
+    if not isinstance(value, str) or value not in AXES:  # a TOML table is unhashable
         raise Problem(f'expected "x", "y" or "z", got {show(value)}')
     return value
 

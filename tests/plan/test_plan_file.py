@@ -58,6 +58,7 @@ def test_shipped_plans_load_with_their_export_options():
         ({"los.axis": [0, 0, 0]}, r"\[los\] axis: expected a non-zero direction"),
         ({"los.half_angle_deg": 120.0}, r"\[los\] half_angle_deg: expected a number in \(0, 90\]"),
         ({"active.thruster_directions": ["x", "w"]}, r'\[active\] thruster_directions: expected "x", "y" or "z", got "w"'),
+        ({"active.thruster_directions": ["x", {}]}, r'\[active\] thruster_directions: expected "x", "y" or "z", got \{\}'),
         ({"docking": 3}, r"\[docking\]: expected a table, got 3"),
     ],
 )  # fmt: skip
