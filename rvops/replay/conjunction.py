@@ -18,6 +18,7 @@ from rvops.bodies import get_body
 from rvops.errors import ConfigError, InputError
 from rvops.safety.conjunction import rtn_to_inertial_cov
 from rvops.safety.conjunction_assess import ConjunctionAssessment, assess_conjunction
+from rvops.telemetry.bounds import MAX_DISTANCE_M
 from rvops.telemetry.ccsds import read_cdm
 
 
@@ -52,6 +53,9 @@ def assess_cdm(
     radius = cdm.hardbody_radius_m if hbr_m is None else float(hbr_m)
     if not np.isfinite(radius):
         raise ConfigError(f"{path}: no hard-body radius (comment 'HBR = R' absent): give --hbr-m")
+    if not 0.0 < radius <= MAX_DISTANCE_M:
+        source = "--hbr-m" if hbr_m is not None else f"{path}: HBR"
+        raise ConfigError(f"{source} must be in (0, {MAX_DISTANCE_M:g}] m, got {radius!r}")
     if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
         raise ConfigError(f"--window-s must be > 0, got {window_s!r}")
     if mc_samples < 0:

@@ -20,7 +20,9 @@ import ccsds_ndm
 import numpy as np
 
 from rvops.atomic import atomic_path
-from rvops.errors import InputError
+from rvops.errors import CovarianceError, InputError
+from rvops.linalg import check_covariance
+from rvops.telemetry import bounds
 
 KM = 1000.0
 # CCSDS epochs (UTC, no zone suffix), to the microsecond.
@@ -293,11 +295,17 @@ def read_cdm(path: Path) -> Conjunction:
     objects = [_cdm_object(s) for s in cdm.body.segments]
     if len(objects) != 2:
         raise InputError(f"{path}: a CDM with {len(objects)} object segments, expected 2")
+    for obj in objects:
+        _check_object(obj, f"{path} {obj.which}")
     (tca,) = parse_ccsds_epochs([rel.tca], str(path))
+    relative = _relative_state(rel.relative_state_vector)
+    problem = _state_problem("relative", relative)
+    if problem:
+        raise InputError(f"{path}: {problem}")
     return Conjunction(
         message_id=str(cdm.header.message_id),
         tca_ns=int(tca),
-        relative_state_m=_relative_state(rel.relative_state_vector),
+        relative_state_m=relative,
         collision_probability=_optional_float(rel.collision_probability),  # optional keys
         method=""
         if rel.collision_probability_method is None
@@ -308,6 +316,27 @@ def read_cdm(path: Path) -> Conjunction:
         chaser=objects[1],
         comments=tuple(rel.comment),
     )
+
+
+def _state_problem(name: str, state: np.ndarray) -> str | None:
+    """Why a state (m, m/s) is no spacecraft's (``bounds``; NaN included), or None."""
+    return bounds.vector_problem(
+        f"{name} position", state[:3], bounds.MAX_DISTANCE_M, "m"
+    ) or bounds.vector_problem(f"{name} velocity", state[3:], bounds.MAX_SPEED_MPS, "m/s")
+
+
+def _check_object(obj: CdmObject, where: str) -> None:
+    """InputError (CovarianceError) naming ``where`` unless the object's state is physical and
+    its RTN covariance of physical size and positive semi-definite (what Pc needs)."""
+    problem = _state_problem("state", obj.state_m)
+    if problem:
+        raise InputError(f"{where}: {problem}")
+    cov_problem = bounds.covariance_problem(
+        "RTN covariance", obj.cov_rtn.ravel().tolist(), 6, bounds.state_limits(6)
+    )
+    if cov_problem:
+        raise CovarianceError(f"{where}: {cov_problem}")
+    check_covariance(obj.cov_rtn, where, "RTN covariance", dim=6, require="semidefinite")
 
 
 def _optional_float(value) -> float:

@@ -123,3 +123,36 @@ def test_a_nan_in_a_mandatory_field_is_still_refused(tmp_path, capsys):
     code, _, err = _cli(["conjunction", str(cdm)], capsys)
     assert code == 1
     assert "not a valid CCSDS message" in err
+
+
+def _with(key: str, value: str) -> str:
+    """Case 5's CDM with the first line of ``key`` set to ``value`` (OBJECT1's, for a
+    per-object key)."""
+    lines = (DATA / "AlfanoTestCase05.cdm").read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if line.split("=")[0].strip() == key)
+    lines[i] = f"{key} = {value}"
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize(
+    "key, value, code_expected, text",
+    [
+        # pc_sphere refused them with a line naming neither file nor object, or numpy's
+        # eigensolver failed to converge (a traceback)
+        ("CN_T", "1e4 [m**2]", 1, "OBJECT1: RTN covariance is not positive semi-definite"),
+        ("CN_N", "1e400 [m**2]", 1, "OBJECT1: RTN covariance[2][2] = inf is a sigma beyond"),
+        ("CTDOT_TDOT", "1e300 [m**2/s**2]", 1, "OBJECT1: RTN covariance[4][4] = 1e+300"),
+        ("X", "1e300 [km]", 1, "OBJECT1: state position has a component of 1e+303 m"),
+        ("COMMENT HBR", "-15.0", 2, "HBR must be in (0, 1e+08] m, got -15.0"),
+    ],
+)
+def test_a_cdm_without_a_usable_object_is_one_line_naming_file_and_object(
+    tmp_path, capsys, key, value, code_expected, text
+):
+    cdm = tmp_path / "bad.cdm"
+    cdm.write_text(_with(key, value))
+    code, _, err = _cli(["conjunction", str(cdm), "--mc-samples", "0"], capsys)
+    assert code == code_expected, err
+    assert err.startswith(f"rvops: error: {cdm}"), err
+    assert text in err
+    assert len(err.strip().splitlines()) == 1, err
