@@ -5,7 +5,9 @@ The summary is written and renamed last (``rvops.atomic.atomic_group``) and its 
 field records the name, size and sha256 of the other two as they were written. A reader
 (``rvops report``, ``rvops nightly``) accepts a set only when the files beside the summary
 still match: a kill between the renames, two analyses writing the same OUT at once, or a
-partial copy shows up as a named mismatch instead of a recording beside someone else's table.
+partial copy shows up as a named mismatch instead of a recording beside someone else's table;
+a summary edited since it was written shows up when a field no longer matches its JSON Schema
+(a field missing or unknown is no mismatch: summaries of older and newer rvops are read).
 Writers that stream (write a file in batches) keep this: they hash what they wrote before the
 summary is written.
 """
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from rvops.atomic import sibling_outputs
 from rvops.replay.read import sha256_file
+from rvops.replay.summary_schema import summary_field_errors
 
 ROLES = ("recording", "epoch_table")
 
@@ -65,4 +68,10 @@ def output_set_problem(summary_path: Path, summary: dict, full: bool = True) -> 
                 f"{summary_path}: its {role} {name} is not the file it was written with (a "
                 "mixed or damaged output set); analyse the pass again"
             )
+    errors = summary_field_errors(summary)  # edited since it was written: readers trust its types
+    if errors:
+        return (
+            f"{summary_path}: does not match the summary schema ({'; '.join(errors[:2])}); "
+            "analyse the pass again"
+        )
     return None

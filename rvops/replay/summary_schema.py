@@ -17,6 +17,7 @@ import jsonschema
 from rvops.errors import RvopsError
 
 SCHEMA_FILE = "schemas/summary.schema.json"
+_JSON_TYPES = {bool: "boolean", int: "integer", float: "number", str: "string"}
 
 
 class SummarySchemaError(RvopsError):
@@ -39,8 +40,43 @@ def _validator() -> jsonschema.protocols.Validator:
 
 def summary_errors(doc: dict[str, Any]) -> list[str]:
     """Every way ``doc`` departs from the schema, as 'path: message' lines ([] if none)."""
-    errors = sorted(_validator().iter_errors(doc), key=lambda e: list(e.absolute_path))
+    return _messages(_validator(), doc)
+
+
+def summary_field_errors(doc: Any) -> list[str]:
+    """The fields of ``doc`` whose values depart from the schema: a reader's check, for which
+    a missing or an unknown field is no error (the summary of an older or newer rvops)."""
+    return _messages(_reader_validator(), doc)
+
+
+def _messages(validator: jsonschema.protocols.Validator, doc: Any) -> list[str]:
+    errors = sorted(validator.iter_errors(doc), key=lambda e: list(e.absolute_path))
     return [f"{'/'.join(map(str, e.absolute_path)) or '(top)'}: {e.message}" for e in errors]
+
+
+@functools.cache
+def _reader_validator() -> jsonschema.protocols.Validator:
+    schema = _open(summary_schema())
+    return jsonschema.validators.validator_for(schema)(schema)
+
+
+def _open(node: Any) -> Any:
+    """``node`` without its lists of required keys and closed objects, and a constant (the
+    layout version) relaxed to its type."""
+    if isinstance(node, dict):
+        out = {
+            k: _open(v)
+            for k, v in node.items()
+            if not (k == "required" and isinstance(v, list))
+            and not (k == "additionalProperties" and v is False)
+            and k != "const"
+        }
+        if "const" in node:
+            out.setdefault("type", _JSON_TYPES[type(node["const"])])
+        return out
+    if isinstance(node, list):
+        return [_open(v) for v in node]
+    return node
 
 
 def validate_summary(doc: dict[str, Any], where: str) -> None:

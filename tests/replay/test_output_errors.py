@@ -267,6 +267,34 @@ def test_report_refuses_a_mixed_output_set(tmp_path, pass_and_cfg):
     assert "its recording b.rrd is not the file it was written with" in refused["error"]
 
 
+@pytest.mark.parametrize(
+    "edit, problem",
+    [
+        (lambda s: s["total_collision_probability_formulas"].update(goggin_eq12={}), "not of type"),
+        (lambda s: s.update(schema_version=float("nan")), "schema_version"),
+        (lambda s: s.update(peak_pc="high"), "peak_pc: 'high' is not of type"),
+    ],
+)
+def test_report_refuses_a_summary_edited_out_of_its_schema(tmp_path, pass_and_cfg, edit, problem):
+    """The sha256 manifest covers the recording and the table, not the summary itself: an
+    edited summary is caught by its schema (a dict for a Pc was a TypeError traceback)."""
+    mcap, cfg = pass_and_cfg
+    runs = tmp_path / "runs"
+    for name in ("a", "b"):
+        out = runs / f"{name}.rrd"
+        assert run_cli(["analyze", mcap, "-q", "--config", cfg, "-o", out]).code == 0
+    summary = json.loads((runs / "b.summary.json").read_text())
+    edit(summary)
+    (runs / "b.summary.json").write_text(json.dumps(summary))
+    run = run_cli(["report", runs, "-o", tmp_path / "report.html"])
+    assert run.code == 0, run.err
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert [r["name"] for r in report["runs"]] == ["a"]
+    [refused] = report["failures"]
+    assert "does not match the summary schema" in refused["error"]
+    assert problem in refused["error"]
+
+
 @pytest.mark.slow
 def test_sigterm_while_writing_exits_143_in_one_line_and_leaves_nothing(tmp_path, pass_and_cfg):
     mcap, cfg = pass_and_cfg

@@ -16,6 +16,7 @@ from rvops.replay.summary_schema import (
     SCHEMA_FILE,
     SummarySchemaError,
     summary_errors,
+    summary_field_errors,
     summary_schema,
     validate_summary,
 )
@@ -63,6 +64,22 @@ def test_a_summary_that_departs_from_the_schema_is_refused(synth, tmp_path, chan
     change(doc)
     with pytest.raises(SummarySchemaError, match=message):
         validate_summary(doc, "x.summary.json")
+
+
+def test_a_reader_checks_the_fields_a_summary_has_not_the_ones_it_lacks(synth):
+    doc = copy.deepcopy(tables.summary(synth))
+    assert summary_field_errors(doc) == []
+    # an older or newer rvops: fields missing or unknown, another layout version
+    for key in ("worst_state", "abort_recommendation_count", "time_in_state_s"):
+        doc.pop(key)
+    doc["chief_orbit"].pop("e")
+    doc.update(schema_version=2, a_later_field=1)
+    assert summary_field_errors(doc) == []
+    doc.update(peak_pc={}, final_state="nominal")
+    assert summary_field_errors(doc) == [
+        "final_state: 'nominal' does not match '^[A-Z][A-Z_]*$'",
+        "peak_pc: {} is not of type 'number', 'null'",
+    ]
 
 
 def test_write_summary_checks_the_schema_before_writing(synth, tmp_path, monkeypatch):
