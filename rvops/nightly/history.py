@@ -14,36 +14,7 @@ import polars as pl
 
 from rvops.atomic import atomic_path
 from rvops.report.collect import RunEntry, badge_state
-
-SCHEMA = {
-    "date": pl.Utf8,
-    "key": pl.Utf8,
-    "name": pl.Utf8,
-    "input": pl.Utf8,
-    "input_sha256": pl.Utf8,
-    "config_sha256": pl.Utf8,
-    "analysed_utc": pl.Utf8,
-    "run_id": pl.Utf8,
-    "scenario": pl.Utf8,
-    "model": pl.Utf8,
-    "epochs": pl.Int64,
-    "total_collision_probability": pl.Float64,
-    "goggin_eq12": pl.Float64,
-    "breger_eq21_exact": pl.Float64,
-    "breger_eq22_overbound": pl.Float64,
-    "peak_pc": pl.Float64,
-    "peak_pc_time_s": pl.Float64,
-    "time_on_collision_trajectory_s": pl.Float64,
-    "first_warning_time_s": pl.Float64,
-    "abort_time_s": pl.Float64,
-    "captured_time_s": pl.Float64,
-    "final_state": pl.Utf8,
-    "nis_fraction_inside": pl.Float64,
-    "worst_state": pl.Utf8,
-    "abort_recommendation_count": pl.Int64,
-    "nav_degraded_time_s": pl.Float64,
-    "rejected_fix_fraction": pl.Float64,
-}
+from rvops.report.history_table import SCHEMA, read_history
 
 
 def history_row(run: RunEntry) -> dict:
@@ -89,17 +60,6 @@ def history_row(run: RunEntry) -> dict:
     }
 
 
-def read_history(path: Path) -> pl.DataFrame:
-    """The table, or an empty one with the schema if it does not exist yet."""
-    if not path.is_file():
-        return pl.DataFrame(schema=SCHEMA)
-    table = pl.read_parquet(path)
-    missing = [
-        pl.lit(None, dtype).alias(k) for k, dtype in SCHEMA.items() if k not in table.columns
-    ]
-    return table.with_columns(missing) if missing else table  # a table from an older rvops
-
-
 def append_history(path: Path, rows: list[dict]) -> int:
     """Append rows whose key is not in the table yet; returns how many were appended."""
     old = read_history(path)
@@ -108,7 +68,7 @@ def append_history(path: Path, rows: list[dict]) -> int:
     if not fresh:
         return 0
     new = pl.DataFrame(fresh, schema=SCHEMA)
-    table = pl.concat([old.select(list(SCHEMA)).cast(SCHEMA), new], how="vertical")
+    table = pl.concat([old, new], how="vertical")
     buffer = io.BytesIO()  # encoded in memory, written by Python: a full disk is an OSError
     table.write_parquet(buffer)
     with atomic_path(path) as tmp:

@@ -31,6 +31,7 @@ from rvops.report.collect import (
     nightly_trends,
 )
 from rvops.report.figure_cache import RunFigures, load_figures, save_figures
+from rvops.report.history_table import read_history
 
 REPORT_SCHEMA_VERSION = 1
 _DATE_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
@@ -195,14 +196,7 @@ def report_data(
 
 
 def load_history(path: Path | None) -> pl.DataFrame | None:
-    if path is None or not path.is_file():
-        return None
-    try:
-        return pl.read_parquet(path)
-    except Exception as exc:  # a damaged history must not cost the night's report
-        raise InputError(
-            f"{path}: unreadable history table ({' '.join(str(exc).split())})"
-        ) from None
+    return None if path is None or not path.is_file() else read_history(path)
 
 
 def build_report(

@@ -12,9 +12,11 @@ import polars as pl
 import pytest
 
 from rvops.atomic import TMP_MARK
-from rvops.errors import LockError
-from rvops.nightly.history import SCHEMA, append_history
+from rvops.errors import InputError, LockError
+from rvops.nightly.history import append_history
 from rvops.nightly.lock import batch_lock
+from rvops.report.history_table import SCHEMA, read_history
+from tests._support.cli import run_cli
 
 HOLDER_START_TIMEOUT_S = 60.0
 
@@ -79,3 +81,34 @@ def test_history_appends_new_keys_only_and_leaves_no_temporaries(tmp_path):
     assert table.schema == pl.Schema(SCHEMA)
     assert append_history(path, [_row("a", 1.0)]) == 0
     assert [p.name for p in tmp_path.iterdir() if TMP_MARK in p.name] == []
+
+
+def test_a_history_of_an_older_rvops_is_read_with_its_missing_columns_null(tmp_path):
+    path = tmp_path / "history.parquet"
+    old = {k: v for k, v in _row("a", 1e-5).items() if k not in ("worst_state", "peak_pc")}
+    pl.DataFrame([old | {"a_column_since_dropped": 1}]).write_parquet(path)
+    table = read_history(path)
+    assert table.schema == pl.Schema(SCHEMA)
+    assert table["worst_state"].to_list() == [None]
+    assert table["total_collision_probability"].to_list() == [1e-5]
+
+
+@pytest.mark.parametrize(
+    "write",
+    [
+        lambda p: p.write_bytes(b"PAR1 not a parquet file"),
+        lambda p: pl.DataFrame({"total_collision_probability": ["high"]}).write_parquet(p),
+    ],
+)
+def test_a_damaged_history_is_one_input_error_for_the_nightly_and_the_report(tmp_path, write):
+    """Its columns were used unchecked: a table of other types ended in a polars traceback."""
+    path = tmp_path / "history.parquet"
+    write(path)
+    with pytest.raises(InputError, match=r"history\.parquet: unreadable history table"):
+        read_history(path)
+    with pytest.raises(InputError, match=r"history\.parquet: unreadable history table"):
+        append_history(path, [_row("b", 1e-3)])
+    run = run_cli(["report", tmp_path, "-o", tmp_path / "r.html", "--history", path])
+    assert run.code == 1, run.err
+    assert len(run.err_lines) == 1, run.err
+    assert run.err_lines[0].startswith(f"rvops: error: {path}: unreadable history table ("), run.err

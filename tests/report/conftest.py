@@ -9,10 +9,10 @@ from pathlib import Path
 import polars as pl
 import pytest
 
-from rvops.nightly.history import SCHEMA
 from rvops.replay.analyze import analyze_run, write_outputs
 from rvops.replay.config import AnalysisConfig
 from rvops.replay.options import AnalysisOptions
+from rvops.report.history_table import SCHEMA
 from rvops.sim.scenario import load_scenario
 from rvops.sim.simulate import simulate, write_run
 
