@@ -171,6 +171,7 @@ def read_oem(path: Path) -> list[Ephemeris]:
             if n_cov
             else np.zeros((0, 6, 6))
         )
+        _check_ephemeris(states, covs, where)
         out.append(
             Ephemeris(
                 object_name=md.object_name,
@@ -316,6 +317,20 @@ def read_cdm(path: Path) -> Conjunction:
         chaser=objects[1],
         comments=tuple(rel.comment),
     )
+
+
+def _check_ephemeris(states: np.ndarray, covs: np.ndarray, where: str) -> None:
+    """InputError naming the first state (or CovarianceError the first covariance) of an OEM
+    segment beyond the physical bounds (NaN included), before any frame arithmetic."""
+    for i, state in enumerate(states):
+        problem = _state_problem("state", state)
+        if problem:
+            raise InputError(f"{where} state #{i + 1}: {problem}")
+    limits = bounds.state_limits(6)
+    for i, cov in enumerate(covs):
+        problem = bounds.covariance_problem("covariance", cov.ravel().tolist(), 6, limits)
+        if problem:
+            raise CovarianceError(f"{where} covariance #{i + 1}: {problem}")
 
 
 def _state_problem(name: str, state: np.ndarray) -> str | None:

@@ -166,3 +166,31 @@ def test_a_relative_frame_oem_is_not_an_observation_source(tmp_path):
     )
     with pytest.raises(InputError, match=r"rel.oem: REF_FRAME RTN: expected an inertial frame"):
         read_oem_pair(rel, rel, options(tmp_path))
+
+
+def _edit_state_line(path, k: int, column: int, value: str) -> None:
+    """Set column ``column`` of the k-th state line (epoch, x, y, z, vx, vy, vz) of an OEM."""
+    lines = path.read_text().splitlines()
+    states = [i for i, line in enumerate(lines) if line[:4].isdigit() and len(line.split()) == 7]
+    tokens = lines[states[k]].split()
+    tokens[column] = value
+    lines[states[k]] = " ".join(tokens)
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize(
+    "column, value, match",
+    [
+        (2, "1e400", r"chief\.oem segment 1 state #3: state position has a component of inf m"),
+        (5, "1e300", r"chief\.oem segment 1 state #3: state velocity has a component of 1e\+303"),
+    ],
+)
+def test_a_state_no_spacecraft_has_is_named_before_any_frame_arithmetic(
+    tmp_path, column, value, match
+):
+    """Checked when read: an infinite state went through the RIC frames into NaN warnings and
+    an error naming a derived fix instead of the state."""
+    d, c, *_ = pair(tmp_path, n=6)
+    _edit_state_line(c, 2, column, value)
+    with pytest.raises(InputError, match=match):
+        read_oem_pair(d, c, options(tmp_path))
