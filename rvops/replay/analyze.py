@@ -168,10 +168,10 @@ def stream_outputs(
     from rvops.replay.tables import summary as pass_summary
 
     fp = stream_filtered_pass(path, options, batch_epochs)
-    finals = output_paths(Path(out_rrd))
-    batches = PassBatches(fp, options, options.quiet)
-    scalars = PassScalars(batches.n)
     try:
+        finals = output_paths(Path(out_rrd))
+        batches = PassBatches(fp, options, options.quiet)
+        scalars = PassScalars(batches.n)
         with atomic_group(list(finals)) as written:
             with OutputWriters(*written[:2]) as writers:
                 batches.run([writers, scalars], batch_epochs)

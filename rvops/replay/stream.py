@@ -55,8 +55,6 @@ class _StreamFilter:
 
         self.options, self.batch_epochs = options, batch_epochs
         self.reprocess = options.estimates == "reprocess"
-        self.epochs = ColumnStore(EPOCH_COLUMNS, spill=True)
-        self.measurements = ColumnStore(MEASUREMENT_COLUMNS, spill=True)
         self.pending: list = []
         self.onboard_fixes: list = []  # fixes not yet tested against an onboard estimate
         self.applied: list[np.ndarray] = []
@@ -67,6 +65,13 @@ class _StreamFilter:
             telemetry, cfg = pass_input.telemetry, options.config
             recovery = recovery_config(cfg, detect=detects_maneuvers(telemetry, cfg))
             self.loop = FilterLoop(filter_for(pass_input, options), telemetry.maneuvers, recovery)
+        self.epochs = ColumnStore(EPOCH_COLUMNS, spill=True)  # last: nothing after can fail
+        self.measurements = ColumnStore(MEASUREMENT_COLUMNS, spill=True)
+
+    def close(self) -> None:
+        """Close the stores' files (a pass that failed: the FilteredPass never owns them)."""
+        self.epochs.close()
+        self.measurements.close()
 
     def due(self, t_s: float | None) -> bool:
         """A full batch is pending and the stream has passed its last fix."""
@@ -134,30 +139,40 @@ def stream_filtered_pass(
 ) -> FilteredPass:
     """Read and filter one MCAP pass as a stream (module doc); raises the reader's error (one
     line naming file and record) on bad input, as ``read_file`` + ``estimate`` do."""
-    from rvops.progress import progress_bar
-
     path = Path(path)
     with open_reader(path, options) as reader:
-        total = sum(reader.summary.message_counts.values()) or None
         telemetry = Telemetry(maneuvers_given=maneuver_source_given(options))
         if options.maneuvers is not None:
             add_maneuver_file(telemetry, options, path)
         provisional = PassInput(reader.metadata, telemetry, Origin(path, "", path.stem, {}))
         stream = _StreamFilter(provisional, options, batch_epochs)
-        truth = (array("d"), array("d"))  # t_s, x: seven numbers per sample
-        with progress_bar(total, "read", options.quiet, unit="msg") as bar:
-            for rec in reader.iter_records():
-                bar.update(1)
-                t_s = getattr(rec, "t_s", None)
-                if stream.due(t_s):
-                    stream.flush()
-                _take(rec, telemetry, stream, truth, options, path)
-        if truth[0]:
-            telemetry.truth_t = np.frombuffer(truth[0], dtype=float).copy()
-            telemetry.truth_x = np.frombuffer(truth[1], dtype=float).reshape(-1, 6).copy()
-        pass_input = PassInput(reader.metadata, telemetry, reader_origin(reader, path))
-    require_data(pass_input, options)
-    return stream.finish(pass_input)
+        try:
+            pass_input = _read_into(reader, stream, telemetry, options, path)
+            require_data(pass_input, options)
+            return stream.finish(pass_input)
+        except BaseException:
+            stream.close()
+            raise
+
+
+def _read_into(reader, stream: _StreamFilter, telemetry: Telemetry, options, path: Path):
+    """Every record of ``reader`` into the stream (fixes and estimates, filtered batch by
+    batch) and the telemetry kept (burns, truth, events); the PassInput read."""
+    from rvops.progress import progress_bar
+
+    total = sum(reader.summary.message_counts.values()) or None
+    truth = (array("d"), array("d"))  # t_s, x: seven numbers per sample
+    with progress_bar(total, "read", options.quiet, unit="msg") as bar:
+        for rec in reader.iter_records():
+            bar.update(1)
+            t_s = getattr(rec, "t_s", None)
+            if stream.due(t_s):
+                stream.flush()
+            _take(rec, telemetry, stream, truth, options, path)
+    if truth[0]:
+        telemetry.truth_t = np.frombuffer(truth[0], dtype=float).copy()
+        telemetry.truth_x = np.frombuffer(truth[1], dtype=float).reshape(-1, 6).copy()
+    return PassInput(reader.metadata, telemetry, reader_origin(reader, path))
 
 
 def _take(rec, telemetry: Telemetry, stream: _StreamFilter, truth: tuple, options, path) -> None:

@@ -1,9 +1,10 @@
 """Seeded fuzzing of ``rvops analyze`` (in-process, the real CLI): a small simulated pass
 damaged 240 ways (byte flips, truncations, chunk swaps, length-field edits), analysed with or
 without ``--recover``; half the damaged files start from a copy without a data section CRC
-(as files from other writers come), so that the structural checks face them alone. Whatever the damage: the exit code is 0, 1 or 2; a failure is
-one ``rvops: error:`` line and leaves only the input; a success leaves the input and one
-complete output set; and a success that lost messages says so and counts them.
+(as files from other writers come), so that the structural checks face them alone. Whatever
+the damage: the exit code is 0, 1 or 2, with no traceback and no numpy or resource warning; a
+failure is one ``rvops: error:`` line and leaves only the input; a success leaves the input
+and one complete output set; and a success that lost messages says so and counts them.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import random
+import warnings
 from collections import Counter
 
 import pytest
@@ -82,10 +84,13 @@ def test_damaged_passes_never_crash_leave_debris_or_lose_messages_silently(tmp_p
         folder.mkdir()
         (folder / "in.mcap").write_bytes(damaged)
         args = ["analyze", folder / "in.mcap", "-q", "--config", cfg]
-        run = run_cli([*args, "--recover"] if recover else args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            run = run_cli([*args, "--recover"] if recover else args)
         context = f"mutation #{k} ({kind}, {base}, recover={recover}): {run.err}"
         assert run.code in (0, 1, 2), context
         assert "Traceback" not in run.err, context
+        assert [str(w.message) for w in caught] == [], context
         if run.code == 0:
             if check_success(folder, run, n_measurements, recover):
                 outcomes["exit 0 with measurements lost (each counted)"] += 1

@@ -2,7 +2,7 @@
 of the byte fuzz test, written as a valid MCAP file with bad content in one to three places
 (``mcap_values``: wrong values and types, missing and extra keys, other schema versions,
 shifted times, duplicates, unparsable bodies, broken covariances, dropped topics). Whatever
-the content: the exit code is 0, 1 or 2, with no traceback; a failure is one ``rvops: error:``
+the content: the exit code is 0, 1 or 2, with no traceback and no numpy warning; a failure is one ``rvops: error:``
 line naming the file and leaves only the input; a success leaves one complete output set,
 writes only warnings, and a fix it did not use is one it said it skipped.
 """
@@ -13,6 +13,7 @@ import copy
 import hashlib
 import json
 import random
+import warnings
 from collections import Counter
 
 import pytest
@@ -65,10 +66,13 @@ def test_bad_message_content_never_crashes_leaves_debris_or_drops_fixes_silently
         path = mcap_values.write(folder / "in.mcap", metadata, messages)
         args = ["analyze", path, "-q", "--config", cfg]
         recover = rng.random() < 0.3
-        run = run_cli([*args, "--recover"] if recover else args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            run = run_cli([*args, "--recover"] if recover else args)
         context = f"pass #{k} ({', '.join(kinds)}, recover={recover}): {run.err}"
         assert run.code in (0, 1, 2), context
         assert "Traceback" not in run.err, context
+        assert [str(w.message) for w in caught] == [], context
         names = sorted(p.name for p in folder.iterdir())
         if run.code == 0:
             assert names == passes.FUZZ_OUTPUTS, context
