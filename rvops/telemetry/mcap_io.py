@@ -105,7 +105,8 @@ class RunWriter:
         return self._channels[topic]
 
     def write(self, record: Record) -> None:
-        """Write any rvops record on its topic (validated against the schema first)."""
+        """Write any rvops record on its topic (validated against the schema and the physical
+        bounds first: a file the reader would refuse is not written)."""
         if self._writer is None:
             raise RuntimeError("RunWriter must be used as a context manager (with RunWriter(...))")
         topic = record_topic(record)
@@ -124,6 +125,9 @@ class RunWriter:
         except ValueError:
             raise MeasurementError(f"{where}: non-finite value, not written") from None
         sch.validate_message(topic, msg, where)
+        problem = bounds.message_problem(topic, msg)  # what the reader would refuse
+        if problem:
+            raise MeasurementError(f"{where}: {problem}, not written")
         seq = self._sequence[topic]
         self._sequence[topic] += 1
         self._writer.add_message(

@@ -142,6 +142,15 @@ def test_writer_rejects_nan_and_leaves_nothing(tmp_path, run_metadata):
     assert os.listdir(tmp_path) == []
 
 
+def test_writer_refuses_what_the_reader_would_and_leaves_nothing(tmp_path, run_metadata):
+    """A simulated chaser drifting past the distance bound was written, then refused when read."""
+    final = tmp_path / "run.mcap"
+    beyond = r"t = 2\.0 s: position_m has a component of 200000000 m, beyond 1e\+08 m, not written"
+    with pytest.raises(MeasurementError, match=beyond), RunWriter(final, run_metadata) as w:
+        w.write(MeasurementRecord(2.0, [0.0, 2e8, 0.0], np.eye(3)))
+    assert os.listdir(tmp_path) == []
+
+
 # ---------------------------------------------------------------- order and duplicates
 
 
