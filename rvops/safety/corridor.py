@@ -70,8 +70,8 @@ class CaptureCorridor:
         problems = corridor_problems({k: v for k, v in mapping.items() if v is not None})
         if problems:
             raise ConfigError("capture corridor: " + "; ".join(f"{k}: {p}" for k, p in problems))
-        axis = np.asarray(self.axis_ric, dtype=float)
-        object.__setattr__(self, "axis_ric", tuple(float(v) for v in axis / np.linalg.norm(axis)))
+        axis = _unit(self.axis_ric)
+        object.__setattr__(self, "axis_ric", tuple(float(v) for v in axis))
         if self.planned_arc is not None:
             rows = tuple(tuple(float(v) for v in row) for row in self.planned_arc)
             object.__setattr__(self, "planned_arc", rows)
@@ -91,6 +91,11 @@ def _number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
+# Lengths of a corridor: the records' distance bound (rvops.telemetry.bounds.MAX_DISTANCE_M,
+# which this layer does not import; a test keeps the two equal).
+MAX_CORRIDOR_M = 1e8
+
+
 def corridor_problems(mapping: dict[str, Any]) -> list[tuple[str, str]]:
     """(key, problem) for every bad entry of a corridor mapping (metadata or config)."""
     problems = [(k, "unknown key") for k in mapping if k not in CORRIDOR_KEYS]
@@ -100,9 +105,9 @@ def corridor_problems(mapping: dict[str, Any]) -> list[tuple[str, str]]:
     elif mapping.get("length_m") is None:
         problems.append(("length_m", "required (a cone), or give planned_arc (a tube)"))
     for key, low, high in (
-        ("length_m", 0.0, None),
+        ("length_m", 0.0, MAX_CORRIDOR_M),
         ("half_angle_deg", 0.0, 89.0),
-        ("radius_m", 0.0, None),
+        ("radius_m", 0.0, MAX_CORRIDOR_M),
         ("start_s", None, None),
         ("end_s", None, None),
     ):
@@ -112,11 +117,11 @@ def corridor_problems(mapping: dict[str, Any]) -> list[tuple[str, str]]:
         if not _number(value):
             problems.append((key, f"expected a finite number, got {value!r}"))
         elif (low is not None and not value > low) or (high is not None and value > high):
-            bound = f"> {low}" if high is None else f"in ({low}, {high}]"
+            bound = f"> {low:g}" if high is None else f"in ({low:g}, {high:g}]"
             problems.append((key, f"expected a number {bound}, got {value!r}"))
     axis = mapping.get("axis_ric", (0.0, 1.0, 0.0))
     ok = isinstance(axis, list | tuple) and len(axis) == 3 and all(_number(v) for v in axis)
-    if not ok or not np.linalg.norm(np.asarray(axis, dtype=float)) > 0:
+    if not ok or not np.max(np.abs(np.asarray(axis, dtype=float))) > 0:
         problems.append(("axis_ric", f"expected 3 finite numbers, not all 0, got {axis!r}"))
     start, end = mapping.get("start_s"), mapping.get("end_s")
     arc = mapping.get("planned_arc")
@@ -142,7 +147,17 @@ def arc_problems(arc: object) -> list[tuple[str, str]]:
         return [("planned_arc", "times (column 0) must increase")]
     if np.any(a[:, 4] < 0):
         return [("planned_arc", "tube radii (column 4) must be >= 0")]
+    if not np.all(np.abs(a[:, 1:]) <= MAX_CORRIDOR_M):
+        return [("planned_arc", f"positions and tube radii must be within {MAX_CORRIDOR_M:g} m")]
     return []
+
+
+def _unit(axis) -> np.ndarray:
+    """``axis`` scaled to unit length (by its largest component first: a direction given as
+    [1e300, 0, 0] or [1e-320, 0, 0] is +x, not an overflow or an underflow to 0)."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.max(np.abs(a))
+    return a / np.linalg.norm(a)
 
 
 def corridor_from_mapping(mapping: dict[str, Any]) -> CaptureCorridor:

@@ -139,7 +139,7 @@ central_body = "mars"
         ),
         (
             "[capture_corridor]\nlength_m = -1\nspeed = 2",
-            r"cfg.toml: \[capture_corridor\]: speed: unknown key; length_m: expected a number > 0",
+            r"cfg.toml: \[capture_corridor\]: speed: unknown key; length_m: expected a number in \(0, 1e\+08\]",
         ),
         ("[capture_corridor]\nstart_s = 0", r"\[capture_corridor\]: length_m: required"),
         (

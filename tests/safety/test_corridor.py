@@ -1,6 +1,7 @@
 """The capture corridor, the capture test with uncertainty, the new states' priorities and the
 severity order (rvops.safety.corridor, monitor.classify_states, states)."""
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 from rvops.errors import ConfigError
 from rvops.safety.assess import AssessmentConfig
 from rvops.safety.corridor import (
+    MAX_CORRIDOR_M,
     CaptureCorridor,
     capture_flags,
     corridor_from_mapping,
@@ -18,6 +20,7 @@ from rvops.safety.corridor import (
 from rvops.safety.monitor import captured_epochs, classify_states
 from rvops.safety.risk import goggin_window
 from rvops.safety.states import SEVERITY, STATE_NAMES, SafetyState, severity_rank, worst_state
+from rvops.telemetry.bounds import MAX_DISTANCE_M
 
 S = SafetyState
 R_M = 2.0
@@ -51,8 +54,35 @@ def test_corridor_problems_name_each_bad_key():
     assert corridor_problems({}) == [
         ("length_m", "required (a cone), or give planned_arc (a tube)")
     ]
-    with pytest.raises(ConfigError, match="capture corridor: length_m: expected a number > 0.0"):
+    with pytest.raises(
+        ConfigError, match=r"capture corridor: length_m: expected a number in \(0, 1e\+08\]"
+    ):
         corridor_from_mapping({"length_m": 0.0})
+
+
+def test_corridor_lengths_have_the_records_distance_bound():
+    """Past it the corridor's arithmetic overflowed (numpy warnings) and a planned arc of 1e300
+    m was accepted."""
+    assert MAX_CORRIDOR_M == MAX_DISTANCE_M  # one bound; this layer cannot import telemetry
+    problems = dict(corridor_problems({"length_m": 1e300, "radius_m": 2e8}))
+    assert problems == {
+        "length_m": "expected a number in (0, 1e+08], got 1e+300",
+        "radius_m": "expected a number in (0, 1e+08], got 200000000.0",
+    }
+    arc = [[0.0, 0.0, 1e300, 0.0, 0.0], [10.0, 0.0, 49.0, 0.0, 1.0]]
+    assert corridor_problems({"planned_arc": arc}) == [
+        ("planned_arc", "positions and tube radii must be within 1e+08 m")
+    ]
+
+
+@pytest.mark.parametrize("axis", [(1e300, 0.0, 0.0), (1e-320, 0.0, 0.0), (3.0, 0.0, 0.0)])
+def test_an_axis_of_any_length_is_its_direction(axis):
+    """Normalised by its largest component first: [1e300, 0, 0] overflowed to a zero axis (and
+    a silently wrong corridor), [1e-320, 0, 0] underflowed and was refused as zero."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        corridor = CaptureCorridor(axis_ric=axis, length_m=50.0)
+    assert corridor.axis_ric == (1.0, 0.0, 0.0)
 
 
 # A planned arc: from (0, 50, 0) at t = 100 s to the centre at t = 200 s, tube 0 -> 4 m.
