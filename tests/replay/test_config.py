@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import pytest
 
 from rvops.errors import ConfigError
@@ -15,7 +13,7 @@ from rvops.replay.stages import integrity_config, recovery_config
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA
 from rvops.telemetry.ros2 import DEFAULT_MANEUVER_SIGMAS
 from tests._support import passes
-from tests._support.cli import run_cli
+from tests._support.cli import run_cli_clean
 
 
 def write(tmp_path, text: str):
@@ -283,10 +281,7 @@ def test_a_config_at_its_physical_bounds_analyses_without_overflow(tmp_path, tex
     error; past them (the ConfigErrors above) 1e300 overflowed into warnings and tracebacks."""
     mcap = passes.write_pass(tmp_path / "p.mcap", n=30)
     cfg = write(tmp_path, passes.FAST_CONFIG + text)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        run = run_cli(["analyze", mcap, "-q", "--config", cfg])
-    assert [str(w.message) for w in caught] == []
+    run = run_cli_clean(["analyze", mcap, "-q", "--config", cfg])
     assert run.code in (0, 1), run.err
     assert all(line.startswith("rvops: ") for line in run.err_lines), run.err
     if run.code:

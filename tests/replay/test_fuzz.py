@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import random
-import warnings
 from collections import Counter
 
 import pytest
@@ -21,7 +20,7 @@ from rvops.sim.scenario import scenario_from_dict
 from rvops.sim.simulate import simulate
 from rvops.telemetry.mcap_io import RunWriter
 from tests._support import mcap_damage, passes
-from tests._support.cli import run_cli
+from tests._support.cli import run_cli_clean
 
 pytestmark = pytest.mark.slow
 
@@ -84,13 +83,9 @@ def test_damaged_passes_never_crash_leave_debris_or_lose_messages_silently(tmp_p
         folder.mkdir()
         (folder / "in.mcap").write_bytes(damaged)
         args = ["analyze", folder / "in.mcap", "-q", "--config", cfg]
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            run = run_cli([*args, "--recover"] if recover else args)
-        context = f"mutation #{k} ({kind}, {base}, recover={recover}): {run.err}"
-        assert run.code in (0, 1, 2), context
-        assert "Traceback" not in run.err, context
-        assert [str(w.message) for w in caught] == [], context
+        what = f"mutation #{k} ({kind}, {base}, recover={recover})"
+        run = run_cli_clean([*args, "--recover"] if recover else args, what)
+        context = f"{what}: {run.err}"
         if run.code == 0:
             if check_success(folder, run, n_measurements, recover):
                 outcomes["exit 0 with measurements lost (each counted)"] += 1

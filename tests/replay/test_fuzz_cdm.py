@@ -7,13 +7,12 @@ mean (no numpy warning)."""
 from __future__ import annotations
 
 import random
-import warnings
 from collections import Counter
 from pathlib import Path
 
 import pytest
 
-from tests._support.cli import run_cli
+from tests._support.cli import run_cli_clean
 
 pytestmark = pytest.mark.slow
 
@@ -54,13 +53,8 @@ def test_damaged_cdms_never_crash_or_warn(tmp_path):
             damage(lines, rng)
         cdm = tmp_path / f"c{k:03d}.cdm"
         cdm.write_text("\n".join(lines) + "\n")
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            run = run_cli(["conjunction", cdm, "--mc-samples", "0"])
+        run = run_cli_clean(["conjunction", cdm, "--mc-samples", "0"], cdm.name)
         context = f"{cdm.name}: {run.err}"
-        assert run.code in (0, 1, 2), context
-        assert "Traceback" not in run.err, context
-        assert [str(w.message) for w in caught] == [], context
         if run.code:
             assert len(run.err_lines) == 1, context
             assert run.err_lines[0].startswith("rvops: error: "), context

@@ -13,7 +13,6 @@ import copy
 import hashlib
 import json
 import random
-import warnings
 from collections import Counter
 
 import pytest
@@ -22,7 +21,7 @@ from rvops.sim.scenario import scenario_from_dict
 from rvops.sim.simulate import simulate
 from rvops.telemetry import schema as sch
 from tests._support import mcap_values, passes
-from tests._support.cli import run_cli
+from tests._support.cli import run_cli_clean
 
 pytestmark = pytest.mark.slow
 
@@ -66,13 +65,9 @@ def test_bad_message_content_never_crashes_leaves_debris_or_drops_fixes_silently
         path = mcap_values.write(folder / "in.mcap", metadata, messages)
         args = ["analyze", path, "-q", "--config", cfg]
         recover = rng.random() < 0.3
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            run = run_cli([*args, "--recover"] if recover else args)
-        context = f"pass #{k} ({', '.join(kinds)}, recover={recover}): {run.err}"
-        assert run.code in (0, 1, 2), context
-        assert "Traceback" not in run.err, context
-        assert [str(w.message) for w in caught] == [], context
+        what = f"pass #{k} ({', '.join(kinds)}, recover={recover})"
+        run = run_cli_clean([*args, "--recover"] if recover else args, what)
+        context = f"{what}: {run.err}"
         names = sorted(p.name for p in folder.iterdir())
         if run.code == 0:
             assert names == passes.FUZZ_OUTPUTS, context

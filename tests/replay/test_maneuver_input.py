@@ -6,7 +6,6 @@ pass whose navigation never became healthy."""
 from __future__ import annotations
 
 import json
-import warnings
 
 import pytest
 from mcap_ros2.writer import Writer as Ros2Writer
@@ -18,7 +17,7 @@ from rvops.replay.maneuver_file import load_maneuvers
 from rvops.telemetry.mcap_io import open_run
 from rvops.telemetry.records import RunMetadata
 from tests._support import passes, ros2_bag
-from tests._support.cli import run_cli
+from tests._support.cli import run_cli_clean
 from tests._support.ros2_msgdefs import POINT_MSGDEF
 
 FILE = """
@@ -107,10 +106,7 @@ def test_a_burn_at_the_bounds_of_a_maneuvers_file_analyses_without_overflow(tmp_
         ros2_bag.analysis_config(meta, prediction={"horizon_revs": 0.05, "grid_points": 16})
     )
     args = [tmp_path / "bag.mcap", "--topic", ros2_bag.POSE_TOPIC, "--config", cfg]
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        run = run_cli(["analyze", *args, "-q", "--maneuvers", burns])
-    assert [str(w.message) for w in caught] == []
+    run = run_cli_clean(["analyze", *args, "-q", "--maneuvers", burns])
     assert run.code in (0, 1), run.err
     assert all(line.startswith("rvops: ") for line in run.err_lines), run.err
 

@@ -258,13 +258,19 @@ def test_report_refuses_a_mixed_output_set(tmp_path, pass_and_cfg):
     for entry in summary["outputs"].values():
         entry["file"] = entry["file"].replace("a.", "b.", 1)
     (runs / "b.summary.json").write_text(json.dumps(summary))
-    run = run_cli(["report", runs, "-o", tmp_path / "report.html"])
-    assert run.code == 0, run.err
-    report = json.loads((tmp_path / "report.json").read_text())
-    assert [r["name"] for r in report["runs"]] == ["a"]
-    [refused] = report["failures"]
+    refused = _the_refused_run(runs, tmp_path / "report.html")
     assert refused["file"] == str(runs / "b.summary.json")
     assert "its recording b.rrd is not the file it was written with" in refused["error"]
+
+
+def _the_refused_run(runs, html) -> dict:
+    """The one failure of the report over ``runs``, whose only accepted run is ``a``."""
+    run = run_cli(["report", runs, "-o", html])
+    assert run.code == 0, run.err
+    report = json.loads(html.with_suffix(".json").read_text())
+    assert [r["name"] for r in report["runs"]] == ["a"]
+    [refused] = report["failures"]
+    return refused
 
 
 @pytest.mark.parametrize(
@@ -286,11 +292,7 @@ def test_report_refuses_a_summary_edited_out_of_its_schema(tmp_path, pass_and_cf
     summary = json.loads((runs / "b.summary.json").read_text())
     edit(summary)
     (runs / "b.summary.json").write_text(json.dumps(summary))
-    run = run_cli(["report", runs, "-o", tmp_path / "report.html"])
-    assert run.code == 0, run.err
-    report = json.loads((tmp_path / "report.json").read_text())
-    assert [r["name"] for r in report["runs"]] == ["a"]
-    [refused] = report["failures"]
+    refused = _the_refused_run(runs, tmp_path / "report.html")
     assert "does not match the summary schema" in refused["error"]
     assert problem in refused["error"]
 
