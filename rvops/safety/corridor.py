@@ -152,7 +152,7 @@ def arc_problems(arc: object) -> list[tuple[str, str]]:
     return []
 
 
-def _unit(axis) -> np.ndarray:
+def _unit(axis: tuple[float, float, float]) -> np.ndarray:
     """``axis`` scaled to unit length (by its largest component first: a direction given as
     [1e300, 0, 0] or [1e-320, 0, 0] is +x, not an overflow or an underflow to 0)."""
     a = np.asarray(axis, dtype=float)
