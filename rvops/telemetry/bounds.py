@@ -112,6 +112,14 @@ def state_limits(n: int) -> list[float]:
     return [MAX_SIGMA_M] * 3 + [MAX_SIGMA_MPS] * (n - 3)
 
 
+def state_problem(state: Sequence[float], prefix: str = "") -> str | None:
+    """Why a state [position (m), velocity (m/s)] holds a component no spacecraft has (NaN
+    included), or None; the problem names ``prefix`` + "position" or "velocity"."""
+    return vector_problem(f"{prefix}position", state[:3], MAX_DISTANCE_M, "m") or vector_problem(
+        f"{prefix}velocity", state[3:], MAX_SPEED_MPS, "m/s"
+    )
+
+
 def message_problem(topic: str, msg: dict) -> str | None:
     """Why a schema-valid message of ``topic`` holds values no spacecraft gives, or None."""
     if topic == sch.TOPIC_RELATIVE_POSITION:
@@ -133,11 +141,7 @@ def message_problem(topic: str, msg: dict) -> str | None:
             ),
         ]
     elif topic in (sch.TOPIC_TRUTH, sch.TOPIC_ONBOARD_ESTIMATE):
-        state = msg["state"] if topic == sch.TOPIC_TRUTH else msg["x"]
-        checks = [
-            vector_problem("position", state[:3], MAX_DISTANCE_M, "m"),
-            vector_problem("velocity", state[3:], MAX_SPEED_MPS, "m/s"),
-        ]
+        checks = [state_problem(msg["state"] if topic == sch.TOPIC_TRUTH else msg["x"])]
     else:
         checks = []
     return next((c for c in checks if c), None)

@@ -300,7 +300,7 @@ def read_cdm(path: Path) -> Conjunction:
         _check_object(obj, f"{path} {obj.which}")
     (tca,) = parse_ccsds_epochs([rel.tca], str(path))
     relative = _relative_state(rel.relative_state_vector)
-    problem = _state_problem("relative", relative)
+    problem = bounds.state_problem(relative, "relative ")
     if problem:
         raise InputError(f"{path}: {problem}")
     return Conjunction(
@@ -323,7 +323,7 @@ def _check_ephemeris(states: np.ndarray, covs: np.ndarray, where: str) -> None:
     """InputError naming the first state (or CovarianceError the first covariance) of an OEM
     segment beyond the physical bounds (NaN included), before any frame arithmetic."""
     for i, state in enumerate(states):
-        problem = _state_problem("state", state)
+        problem = bounds.state_problem(state, "state ")
         if problem:
             raise InputError(f"{where} state #{i + 1}: {problem}")
     limits = bounds.state_limits(6)
@@ -333,17 +333,10 @@ def _check_ephemeris(states: np.ndarray, covs: np.ndarray, where: str) -> None:
             raise CovarianceError(f"{where} covariance #{i + 1}: {problem}")
 
 
-def _state_problem(name: str, state: np.ndarray) -> str | None:
-    """Why a state (m, m/s) is no spacecraft's (``bounds``; NaN included), or None."""
-    return bounds.vector_problem(
-        f"{name} position", state[:3], bounds.MAX_DISTANCE_M, "m"
-    ) or bounds.vector_problem(f"{name} velocity", state[3:], bounds.MAX_SPEED_MPS, "m/s")
-
-
 def _check_object(obj: CdmObject, where: str) -> None:
     """InputError (CovarianceError) naming ``where`` unless the object's state is physical and
     its RTN covariance of physical size and positive semi-definite (what Pc needs)."""
-    problem = _state_problem("state", obj.state_m)
+    problem = bounds.state_problem(obj.state_m, "state ")
     if problem:
         raise InputError(f"{where}: {problem}")
     cov_problem = bounds.covariance_problem(
