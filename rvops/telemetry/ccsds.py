@@ -321,14 +321,21 @@ def read_cdm(path: Path) -> Conjunction:
 
 def _check_ephemeris(states: np.ndarray, covs: np.ndarray, where: str) -> None:
     """InputError naming the first state (or CovarianceError the first covariance) of an OEM
-    segment beyond the physical bounds (NaN included), before any frame arithmetic."""
-    for i, state in enumerate(states):
-        problem = bounds.state_problem(state, "state ")
+    segment beyond the physical bounds (NaN included), before any frame arithmetic. Screened
+    as whole arrays; only the rows the screen flags (a superset of the offenders) are
+    described one by one, in order."""
+    within = (np.abs(states[:, :3]) <= bounds.MAX_DISTANCE_M).all(1) & (
+        np.abs(states[:, 3:]) <= bounds.MAX_SPEED_MPS
+    ).all(1)
+    for i in np.flatnonzero(~within):
+        problem = bounds.state_problem(states[i], "state ")
         if problem:
             raise InputError(f"{where} state #{i + 1}: {problem}")
     limits = bounds.state_limits(6)
-    for i, cov in enumerate(covs):
-        problem = bounds.covariance_problem("covariance", cov.ravel().tolist(), 6, limits)
+    variances = np.diagonal(covs, axis1=1, axis2=2)
+    sized = (variances <= np.square(limits)).all(1) & (np.abs(covs) <= max(limits) ** 2).all((1, 2))
+    for i in np.flatnonzero(~sized):
+        problem = bounds.covariance_problem("covariance", covs[i].ravel().tolist(), 6, limits)
         if problem:
             raise CovarianceError(f"{where} covariance #{i + 1}: {problem}")
 
