@@ -80,8 +80,8 @@ def record_time_problem(log_time_ns: int, epoch_ns: int) -> str | None:
 
 
 def vector_problem(name: str, values: Sequence[float], limit: float, unit: str) -> str | None:
-    """Why a vector (or a one-value list) has a component beyond ``limit``, or None."""
-    worst = max((abs(float(v)) for v in values), default=0.0)
+    """Why a vector (or a one-value list) has a component beyond ``limit`` (or a NaN), or None."""
+    worst = _largest_magnitude(values)
     if not worst <= limit:
         u = f" {unit}" if unit else ""
         return f"{name} has a component of {worst:.9g}{u}, beyond {limit:g}{u}"
@@ -100,11 +100,19 @@ def covariance_problem(
                 f"{name}[{i}][{i}] = {variance:.6g} is a sigma beyond {sigma_limits[i]:g} "
                 "(larger than any orbit)"
             )
-    worst = max(abs(float(v)) for v in entries)
+    worst = _largest_magnitude(entries)
     largest = max(sigma_limits) ** 2
     if not worst <= largest:
         return f"{name} has an entry of {worst:.6g}, beyond {largest:g}"
     return None
+
+
+def _largest_magnitude(values: Sequence[float]) -> float:
+    """max |v|, NaN if any v is NaN (Python's max skips a NaN that is not first; their sum
+    does not)."""
+    magnitudes = list(map(abs, map(float, values)))
+    total = sum(magnitudes)
+    return max(magnitudes, default=0.0) if total == total else math.nan
 
 
 def state_limits(n: int) -> list[float]:
