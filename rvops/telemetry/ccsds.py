@@ -23,6 +23,7 @@ from rvops.atomic import atomic_path
 from rvops.errors import CovarianceError, InputError
 from rvops.linalg import check_covariance
 from rvops.telemetry import bounds
+from rvops.telemetry.messages import covariance_sizes_ok
 
 KM = 1000.0
 # CCSDS epochs (UTC, no zone suffix), to the microsecond.
@@ -332,9 +333,7 @@ def _check_ephemeris(states: np.ndarray, covs: np.ndarray, where: str) -> None:
         if problem:
             raise InputError(f"{where} state #{i + 1}: {problem}")
     limits = bounds.state_limits(6)
-    variances = np.diagonal(covs, axis1=1, axis2=2)
-    sized = (variances <= np.square(limits)).all(1) & (np.abs(covs) <= max(limits) ** 2).all((1, 2))
-    for i in np.flatnonzero(~sized):
+    for i in np.flatnonzero(~covariance_sizes_ok(covs, limits)):
         problem = bounds.covariance_problem("covariance", covs[i].ravel().tolist(), 6, limits)
         if problem:
             raise CovarianceError(f"{where} covariance #{i + 1}: {problem}")

@@ -170,10 +170,16 @@ def check_record_covariances(records: list[Record]) -> None:
 def _check_sizes(covs: np.ndarray, dim: int) -> None:
     """CovarianceError when any of (n, dim, dim) is beyond ``bounds`` (vectorised; the caller
     then finds the first offender with ``check_record_covariance``)."""
-    limits = np.square(_limits(dim))
-    variances = np.diagonal(covs, axis1=1, axis2=2)
-    if not (np.all(variances <= limits) and np.all(np.abs(covs) <= limits.max())):
+    if not np.all(covariance_sizes_ok(covs, _limits(dim))):
         raise CovarianceError("reader batch: a covariance beyond its physical bounds")
+
+
+def covariance_sizes_ok(covs: np.ndarray, sigma_limits) -> np.ndarray:
+    """(n,) bool: the (n, dim, dim) covariances within ``bounds.covariance_problem``'s sizes
+    (NaN fails), as whole arrays; a False row may still pass that exact check."""
+    limits = np.square(sigma_limits)
+    variances = np.diagonal(covs, axis1=1, axis2=2)
+    return (variances <= limits).all(1) & (np.abs(covs) <= limits.max()).all((1, 2))
 
 
 def batched_records(items: Iterable[tuple[str, dict, float, int, str]]) -> Iterator[Record]:
