@@ -13,6 +13,7 @@ absolute tolerance (10 nm), so metre-scale relative motion is not lost in the ro
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -64,6 +65,43 @@ class DragModel:
     def density(self, altitude_m: ArrayLike) -> np.ndarray:
         """Atmospheric density (kg/m^3) at ``altitude_m`` above the equatorial radius."""
         return self.rho0_kg_m3 * np.exp(-(np.asarray(altitude_m) - self.h0_m) / self.scale_height_m)
+
+
+# A drag deceleration of 1e-2 m/s^2 lowers a 400 km orbit by ~60 km an hour (da/dt =
+# -2 a^2 v a_D / mu): a re-entry within the pass, not a rendezvous. Beyond it the relative
+# motion is a decay the exponential atmosphere does not model, and the integration turns stiff.
+MAX_DRAG_ACCEL_MPS2 = 1e-2
+
+
+def perigee_drag_bound_mps2(drag: DragModel, chief: ChiefOrbit) -> float:
+    """An upper bound of the drag deceleration 1/2 B rho v^2 at ``chief``'s perigee: the larger
+    ballistic coefficient, at the perigee speed plus the air's rotation speed there (at least
+    the speed relative to the air); inf where it overflows."""
+    body, e = chief.body, float(chief.e)
+    perigee_m = float(chief.a_m) * (1.0 - e)
+    speed_mps = math.sqrt(body.mu_m3_s2 * (1.0 + e) / perigee_m)
+    speed_mps += body.rotation_rate_rad_s * perigee_m
+    b_m2_kg = max(drag.ballistic_coeff_chief_m2_kg, drag.ballistic_coeff_deputy_m2_kg)
+    if b_m2_kg == 0.0:
+        return 0.0
+    exponent = -(perigee_m - body.radius_m - drag.h0_m) / drag.scale_height_m
+    log_accel = math.log(0.5 * b_m2_kg * drag.rho0_kg_m3 * speed_mps**2) + exponent
+    return math.exp(log_accel) if log_accel < 700.0 else math.inf
+
+
+def drag_problem(drag: DragModel, chief: ChiefOrbit) -> str | None:
+    """Why ``drag`` cannot be the atmosphere of a pass about ``chief``, or None: the bound of
+    its deceleration at the perigee (``perigee_drag_bound_mps2``) above MAX_DRAG_ACCEL_MPS2."""
+    accel = perigee_drag_bound_mps2(drag, chief)
+    if accel <= MAX_DRAG_ACCEL_MPS2:
+        return None
+    altitude_km = (float(chief.a_m) * (1.0 - float(chief.e)) - chief.body.radius_m) / 1e3
+    return (
+        f"the drag deceleration at the chief's perigee ({altitude_km:.6g} km) is up to "
+        f"{'more than 1e300' if accel > 1e300 else f'{accel:.3g}'} m/s^2; rvops models at most "
+        f"{MAX_DRAG_ACCEL_MPS2:g} m/s^2 (more is a re-entry within the pass, not a rendezvous): "
+        "check rho0_kg_m3, h0_m, scale_height_m and the ballistic coefficients"
+    )
 
 
 def acceleration(

@@ -32,7 +32,7 @@ from rvops.dynamics.maneuvers import (
     DEFAULT_POINTING_SIGMA_RAD,
     ImpulsiveManeuver,
 )
-from rvops.dynamics.orbit import DragModel
+from rvops.dynamics.orbit import DragModel, drag_problem
 from rvops.errors import ConfigError, RvopsError
 from rvops.frames import to_ric
 from rvops.guidance.approach import ei_orbit_state
@@ -199,7 +199,7 @@ def scenario_from_dict(
     onboard = _onboard(top.child("onboard", {}), run.model)
     execution = _execution(top.child("execution", {}))
     drag_table, fault_table = top.optional_child("drag"), top.optional_child("fault")
-    drag = None if drag_table is None else _drag(drag_table)
+    drag = None if drag_table is None else _drag(drag_table, chief)
     safety = _safety(top.child("safety"))
     fault = None if fault_table is None else _fault(fault_table)
     phases = read_phases(top, chief.period_s)
@@ -435,16 +435,20 @@ def _execution(r: TableReader) -> ExecutionConfig:
     return cfg
 
 
-def _drag(r: TableReader) -> DragModel:
+def _drag(r: TableReader, chief: ChiefOrbit) -> DragModel:
     values = {k: r.number(k, positive=True) for k in ("rho0_kg_m3", "scale_height_m")}
     values["h0_m"] = r.number("h0_m", min_value=0.0)
     for k in ("ballistic_coeff_chief_m2_kg", "ballistic_coeff_deputy_m2_kg"):
         values[k] = r.number(k, min_value=0.0)
     r.finish()
     try:
-        return DragModel(**values)
+        drag = DragModel(**values)
     except RvopsError as exc:
         r.fail(None, str(exc))
+    problem = drag_problem(drag, chief)
+    if problem:
+        r.fail(None, problem)
+    return drag
 
 
 def _safety(r: TableReader) -> SafetyConfig:

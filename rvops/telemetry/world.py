@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from typing import NoReturn
 
-from rvops.dynamics.orbit import DragModel
+from rvops.dynamics.orbit import DragModel, drag_problem
 from rvops.errors import RvopsError, SchemaError
 from rvops.estimation.acceleration_budget import CW, Dynamics
 from rvops.telemetry.records import RunMetadata
@@ -43,10 +44,10 @@ def world_of(meta: RunMetadata, where: str) -> Dynamics:
     j2_text = extra.get(KEY_J2, "true")
     if j2_text not in ("true", "false"):
         _fail(where, KEY_J2, j2_text, "expected 'true' or 'false'")
-    return Dynamics("nonlinear", j2_text == "true", _drag(extra.get(KEY_DRAG), where))
+    return Dynamics("nonlinear", j2_text == "true", _drag(extra.get(KEY_DRAG), meta, where))
 
 
-def _drag(text: str | None, where: str) -> DragModel | None:
+def _drag(text: str | None, meta: RunMetadata, where: str) -> DragModel | None:
     if text is None:
         return None
     names = [f.name for f in dataclasses.fields(DragModel)]
@@ -54,10 +55,14 @@ def _drag(text: str | None, where: str) -> DragModel | None:
         values = json.loads(text)
         if not isinstance(values, dict) or sorted(values) != sorted(names):
             raise ValueError
-        return DragModel(**{k: float(values[k]) for k in names})
+        drag = DragModel(**{k: float(values[k]) for k in names})
     except (ValueError, TypeError, RvopsError):
         _fail(where, KEY_DRAG, text, f"expected a JSON object with the numbers {', '.join(names)}")
+    problem = drag_problem(drag, meta.chief_orbit())
+    if problem:
+        _fail(where, KEY_DRAG, text, problem)
+    return drag
 
 
-def _fail(where: str, key: str, value: str, expected: str):
+def _fail(where: str, key: str, value: str, expected: str) -> NoReturn:
     raise SchemaError(f"{where} metadata 'rvops.run': {key}={value!r}: {expected}")

@@ -11,9 +11,12 @@ from rvops.bodies import EARTH, MARS, ChiefOrbit
 from rvops.dynamics.cw import propagate_state
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.dynamics.orbit import (
+    MAX_DRAG_ACCEL_MPS2,
     DragModel,
     acceleration,
     chief_state_at,
+    drag_problem,
+    perigee_drag_bound_mps2,
     propagate_inertial,
     propagate_relative,
 )
@@ -94,6 +97,43 @@ def test_drag_decays_semi_major_axis_at_gauss_rate(rotating):
     a_t = -0.5 * 0.02 * 2e-11 * v_along**2
     expected = 2 * a_t / n * chief.period_s  # Gauss: da/dt = 2 a_T / n (circular)
     assert a[1] - a[0] == pytest.approx(expected, rel=DRAG_DECAY_REL)
+
+
+@pytest.mark.parametrize("e", [0.0, 0.1])
+@pytest.mark.parametrize("rotating", [False, True])
+def test_perigee_drag_bound_against_the_models_deceleration(e, rotating):
+    """The bound against the model's own drag acceleration at the perigee: equal without the
+    air's rotation, above it (by at most the ratio of the speeds squared) with it."""
+    body = EARTH if rotating else dataclasses.replace(EARTH, rotation_rate_rad_s=0.0)
+    a_m = (body.radius_m + 400e3) / (1.0 - e)
+    chief = ChiefOrbit(body, a_m, e, np.radians(51.6), 0.4, 0.0, 0.0)  # at perigee
+    drag = DragModel(3.7e-12, 400e3, 58e3, 0.005, 1.0)
+    r, v = chief.inertial_state()[:3], chief.inertial_state()[3:]
+    drag_accel = acceleration(body, r, v, False, drag, 1.0) - acceleration(body, r, v, False)
+    model = float(np.linalg.norm(drag_accel))
+    bound = perigee_drag_bound_mps2(drag, chief)
+    if not rotating:
+        assert bound == pytest.approx(model, rel=1e-9)
+        return
+    air = body.rotation_rate_rad_s * np.linalg.norm(r)
+    speed = np.linalg.norm(v)
+    assert model < bound <= model * ((speed + air) / (speed - air)) ** 2
+
+
+def test_drag_problem_flags_a_bound_above_the_limit_only():
+    chief = ChiefOrbit.circular(EARTH, 400e3)
+    unit = perigee_drag_bound_mps2(DragModel(3.7e-12, 400e3, 58e3, 0.0, 1.0), chief)
+    at = MAX_DRAG_ACCEL_MPS2 / unit  # the deputy's B at the limit
+
+    def problem(b_deputy):
+        return drag_problem(DragModel(3.7e-12, 400e3, 58e3, 0.005, b_deputy), chief)
+
+    assert problem(0.999 * at) is None
+    assert "(400 km) is up to 0.01 m/s^2" in problem(1.001 * at)
+    assert problem(0.0) is None
+    overflow = drag_problem(DragModel(3.7e-12, 900e3, 1.0, 0.01, 0.01), chief)
+    assert overflow
+    assert "more than 1e300 m/s^2" in overflow
 
 
 def _bounded_cw_state(n, sep):

@@ -220,6 +220,18 @@ def test_bad_override_paths(overrides, match):
         ({"fault": {"t_s": 5.0, "random": True}}, r"\[fault\]: give either t_s"),
         ({"maneuver": [{"t_s": 5.0}]}, r"\[\[maneuver\]\] #1 dv_ric_mps: required key is missing"),
         ({"drag": {"rho0_kg_m3": 1e-12}}, r"\[drag\] scale_height_m: required key is missing"),
+        (
+            {
+                "drag": {
+                    "rho0_kg_m3": 1e-6,
+                    "h0_m": 479e3,
+                    "scale_height_m": 1e4,
+                    "ballistic_coeff_chief_m2_kg": 0.01,
+                    "ballistic_coeff_deputy_m2_kg": 0.01,
+                }
+            },
+            r"\[drag\]: the drag deceleration at the chief's perigee \(479 km\) is up to 0\.0",
+        ),  # fmt: skip
         ({"extra": {}}, r"base\.toml: \[extra\]: unknown table"),
     ],
 )
