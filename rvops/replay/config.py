@@ -179,7 +179,9 @@ def _accelerations(value) -> tuple[float, float, float]:
 
 
 def _point_sigma(value) -> tuple[float, float, float]:
-    return expect_vector(value, 3, scalar_ok=True, low=0.0, low_open=True, high=bounds.MAX_SIGMA_M)
+    return expect_vector(
+        value, 3, scalar_ok=True, low=bounds.MIN_SIGMA_M, low_open=True, high=bounds.MAX_SIGMA_M
+    )
 
 
 def _corridor_table(reader: TableReader) -> dict[str, Any]:

@@ -50,6 +50,7 @@ from rvops.telemetry.bounds import (
     MAX_POINTING_SIGMA_RAD,
     MAX_SIGMA_M,
     MAX_SIGMA_MPS,
+    MIN_SIGMA_M,
     MIN_VELOCITY_SIGMA_MPS,
     parse_utc_ns,
     utc_problem,
@@ -346,6 +347,8 @@ def _chaser(r: TableReader, chief: ChiefOrbit) -> tuple[np.ndarray, EiOrbit | No
 def _sensor(r: TableReader) -> SensorConfig:
     rate = r.number("rate_hz", positive=True)
     sigma = r.vector("sigma_m", 3, scalar_ok=True, positive=True, max_value=MAX_SIGMA_M)
+    if np.any(sigma <= MIN_SIGMA_M):  # the readers' floor of a fix's sigma (telemetry.bounds)
+        r.fail("sigma_m", f"expected sigmas above {MIN_SIGMA_M:g} m, got {show(r.raw('sigma_m'))}")
     windows = r.raw("dropouts_s", [])
     if not isinstance(windows, list):
         r.fail("dropouts_s", f"expected a list of [t_start, t_end] pairs, got {show(windows)}")

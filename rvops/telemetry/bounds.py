@@ -29,6 +29,11 @@ MAX_DISTANCE_M = 1e8  # |position component|: beyond any orbit of Earth or Mars 
 MAX_SPEED_MPS = 1e5  # |velocity component|: beyond any relative speed of two orbiting bodies
 MAX_SIGMA_M = 1e8  # a position sigma larger than any orbit says nothing
 MAX_SIGMA_MPS = 1e5
+# A position fix's sigma along any axis: relative-navigation sensors measure to millimetres
+# at best, and below that the covariance-form filters lose the positive definiteness of their
+# covariance (the safety-circle hold's onboard filter at 1e-4 m, Goggin's ballistic pass's
+# analysis at 1e-7 m).
+MIN_SIGMA_M = 1e-3
 MIN_VELOCITY_SIGMA_MPS = 1e-9  # a velocity prior's sigma: no prior is tighter than 1 nm/s
 MAX_DV_MPS = 1e4  # one impulsive manoeuvre: beyond any chemical stage
 MAX_MAGNITUDE_SIGMA_FRAC = 1.0  # a burn's 1-sigma magnitude error of 100 %

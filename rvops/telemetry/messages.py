@@ -84,11 +84,31 @@ def record_to_message(record: Record) -> dict:
 
 def check_record_covariance(cov, where: str, name: str, dim: int = 3) -> np.ndarray:
     """A record's covariance (row-major list or array): of physical size (``bounds``: checked
-    first, so that the definiteness test cannot overflow), then ``linalg.check_covariance``."""
+    first, so that the definiteness test cannot overflow), then ``linalg.check_covariance``,
+    then, for a position fix (dim 3), no principal sigma at or below ``bounds.MIN_SIGMA_M``."""
     problem = bounds.covariance_problem(name, np.ravel(cov).tolist(), dim, _limits(dim))
     if problem:
         raise CovarianceError(f"{where}: {problem}")
-    return check_covariance(np.reshape(cov, (dim, dim)), where, name, dim=dim)
+    checked = check_covariance(np.reshape(cov, (dim, dim)), where, name, dim=dim)
+    if dim == 3 and not above_sigma_floor(checked[None]):
+        smallest = math.sqrt(max(float(np.linalg.eigvalsh(checked)[0]), 0.0))
+        raise CovarianceError(
+            f"{where}: {name} has a principal sigma of {smallest:.3g} m, not above "
+            f"{bounds.MIN_SIGMA_M:g} m (no relative-navigation sensor measures a position "
+            "that precisely)"
+        )
+    return checked
+
+
+def above_sigma_floor(covs: np.ndarray) -> bool:
+    """Has each of the symmetric (n, 3, 3) position covariances every principal sigma above
+    ``bounds.MIN_SIGMA_M`` (C - MIN_SIGMA_M^2 I positive definite: its Cholesky factorisation
+    succeeds)? The one test of the floor, for a reader's batch and for one record."""
+    try:
+        np.linalg.cholesky(covs - bounds.MIN_SIGMA_M**2 * np.eye(3))
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def _limits(dim: int) -> list[float]:
@@ -160,7 +180,9 @@ def check_record_covariances(records: list[Record]) -> None:
             if covs:
                 stack = np.stack(covs)
                 _check_sizes(stack, dim)
-                check_covariance(stack, "reader batch", name, dim=dim, batched=True)
+                checked = check_covariance(stack, "reader batch", name, dim=dim, batched=True)
+                if dim == 3 and not above_sigma_floor(checked):
+                    raise CovarianceError("reader batch: a sigma at or below the floor")
     except CovarianceError:
         for rec, (cov, name, dim) in found:
             check_record_covariance(cov, rec.record, name, dim=dim)

@@ -115,7 +115,11 @@ central_body = "mars"
         ("[ros2]\nmaneuver_pointing_sigma_rad = 4", r"expected a number in \[0, 3\.14159\]"),
         (
             "[ros2]\npoint_sigma_m = 1e9",
-            r"\[ros2\] point_sigma_m: expected a number in \(0, 1e\+08\]",
+            r"\[ros2\] point_sigma_m: expected a number in \(0\.001, 1e\+08\]",
+        ),
+        (
+            "[ros2]\npoint_sigma_m = 1e-4",
+            r"\[ros2\] point_sigma_m: expected a number in \(0\.001, 1e\+08\]",
         ),
         (
             "[target]\nbox_half_extents_m = [1, 2]",

@@ -5,14 +5,16 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests._support import passes, ros2_bags
-from tests._support.cli import assert_one_line_error, files_in, run_cli
+from tests._support.cli import assert_one_line_error, files_in, run_cli, run_cli_clean
 
 TOPIC = "/rvops/relative_position"
+SCENARIOS = Path(__file__).resolve().parents[2] / "pipelines" / "scenarios"
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +76,11 @@ def test_a_run_epoch_outside_utc_in_int64_ns_is_rejected(tmp_path, fast_cfg, epo
         ("covariance_m2", [1e300, 0, 0, 0, 1e300, 0, 0, 0, 1e300], "is a sigma beyond 1e+08"),
         ("covariance_m2", [0.01, 1e300, 0, 1e300, 0.01, 0, 0, 0, 0.01], "has an entry of 1e+300"),
         ("position_m", [0.0, 1e12, 0.0], "position_m has a component of 1e+12 m"),
+        (
+            "covariance_m2",
+            [0.01, 0, 0, 0, 1e-10, 0, 0, 0, 0.01],
+            "covariance_m2 has a principal sigma of 1e-05 m, not above 0.001 m",
+        ),
     ],
 )
 def test_a_fix_of_no_physical_size_is_rejected(tmp_path, fast_cfg, field, value, error):
@@ -126,3 +133,16 @@ def test_odd_but_possible_inputs_are_analysed_with_one_counted_line_each(tmp_pat
     summary = json.loads((tmp_path / "in.summary.json").read_text())
     assert summary["input_warnings"] == {"before_epoch": 1, "large_sigma": 1}
     assert summary["measurements"] == 13
+
+
+def test_fixes_just_above_the_sigma_floor_are_simulated_and_analysed_cleanly(tmp_path):
+    # below the floor the covariance-form filters fail: at 1e-4 m the safety-circle hold's
+    # onboard filter writes a covariance that is not positive definite, at 1e-7 m the
+    # ballistic pass's assessment fails on its own filter's
+    scenario = (SCENARIOS / "msr_ballistic.toml").read_text()
+    assert "\nsigma_m = 0.1\n" in scenario
+    path = tmp_path / "fine.toml"
+    path.write_text(scenario.replace("\nsigma_m = 0.1\n", "\nsigma_m = 1.01e-3\n"))
+    run_cli_clean(["simulate", path, "-o", tmp_path / "fine.mcap", "--quiet"])
+    run = run_cli_clean(["analyze", tmp_path / "fine.mcap", "-o", tmp_path / "out", "--quiet"])
+    assert run.code == 0, run.err

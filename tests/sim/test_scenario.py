@@ -154,6 +154,10 @@ def test_bad_override_paths(overrides, match):
         ),
         ({"sensor.rate_hz": "fast"}, r'\[sensor\] rate_hz: expected a number > 0, got "fast"'),
         (
+            {"sensor.sigma_m": [0.1, 1e-4, 0.1]},
+            r"\[sensor\] sigma_m: expected sigmas above 0\.001 m, got \[0\.1, 0\.0001, 0\.1\]",
+        ),
+        (
             {"sensor.sigma_m": [0.1, 0.2]},
             r"\[sensor\] sigma_m: expected a number in \(0, 1e\+08\] or a list of 3",
         ),

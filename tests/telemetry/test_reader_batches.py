@@ -17,9 +17,9 @@ from rvops.telemetry.records import MeasurementRecord, OnboardEstimateRecord
 NOT_PD = np.diag([1.0, 1.0, -1e-3])  # symmetric, one negative eigenvalue: schema-valid
 
 
-def _records(n, bad_measurement=None, bad_onboard=None):
+def _records(n, bad_measurement=None, bad_onboard=None, bad_cov=NOT_PD):
     for k in range(n):
-        cov = NOT_PD if k == bad_measurement else 0.01 * np.eye(3)
+        cov = bad_cov if k == bad_measurement else 0.01 * np.eye(3)
         yield MeasurementRecord(float(k), [0.0, 50.0 + k, 0.0], cov)
         P = np.eye(6) * 1e-2
         if k == bad_onboard:
@@ -31,7 +31,7 @@ def _records(n, bad_measurement=None, bad_onboard=None):
 def read_all(request, tmp_path, run_metadata):
     """read_all(n, ...): every record of ``_records(n, ...)`` as the reader yields them."""
 
-    def read(n, **bad):
+    def read(n, **bad):  # bad_measurement, bad_onboard: indices; bad_cov: the measurement's
         if request.param == "memory":
             return list(RecordStream(run_metadata, list(_records(n, **bad))))
         path = tmp_path / "pass.mcap"
@@ -58,6 +58,34 @@ def test_a_bad_covariance_past_the_first_batch_names_its_record(read_all):
         match=r"/rvops/relative_position #300: covariance_m2 is not positive definite",
     ):
         read_all(READ_BATCH + 40, bad_measurement=300)
+
+
+def _tilted(sigmas_m):
+    """A full covariance with principal sigmas ``sigmas_m`` about tilted axes."""
+    c, s = np.cos(0.3), np.sin(0.3)
+    axes = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array(
+        [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+    )
+    return axes @ np.diag(np.square(sigmas_m)) @ axes.T
+
+
+@pytest.mark.parametrize(
+    ("sigmas_m", "shown"), [((0.1, 0.1, 3e-5), "3e-05"), ((5.0, 0.2, 0.99e-3), "0.00099")]
+)
+def test_a_fix_with_a_principal_sigma_at_or_below_the_floor_is_refused(read_all, sigmas_m, shown):
+    # its smallest axis is along no RIC axis: the floor is on the principal sigmas, and a
+    # batch refuses exactly what the record-by-record check refuses
+    with pytest.raises(
+        CovarianceError,
+        match=rf"/rvops/relative_position #300: covariance_m2 has a principal sigma of {shown} m,"
+        r" not above 0\.001 m",
+    ):
+        read_all(READ_BATCH + 40, bad_measurement=300, bad_cov=_tilted(sigmas_m))
+
+
+def test_a_fix_just_above_the_floor_is_read(read_all):
+    records = read_all(40, bad_measurement=7, bad_cov=_tilted((0.1, 0.1, 1.0001e-3)))
+    assert np.allclose(records[14].covariance_m2, _tilted((0.1, 0.1, 1.0001e-3)))
 
 
 def test_the_first_bad_record_in_time_order_raises_whatever_its_kind(read_all):

@@ -200,6 +200,20 @@ def test_zero_covariance_without_sigma_is_rejected(tmp_path):
         list(run.iter_records())
 
 
+def test_a_pose_covariance_below_the_sigma_floor_is_rejected(tmp_path):
+    path = write_pose_file(tmp_path / "tiny.mcap", n=2, cov=lambda i: np.eye(6) * 1e-10)
+    with (
+        open_ros2_run(path, "/chaser/relpos", metadata=config_metadata()) as run,
+        pytest.raises(
+            CovarianceError,
+            match=r"tiny\.mcap /chaser/relpos #0: covariance_m2 has a principal sigma of 1e-05 m, "
+            r"not above 0\.001 m \(no relative-navigation sensor measures a position that "
+            r"precisely\) \(position block of pose\.covariance\)",
+        ),
+    ):
+        list(run.iter_records())
+
+
 def test_zero_covariance_with_sigma_uses_the_sigma(tmp_path):
     path = write_pose_file(tmp_path / "zero.mcap", n=2, cov=lambda i: np.zeros((6, 6)))
     with open_ros2_run(

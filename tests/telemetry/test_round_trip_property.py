@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rvops.bodies import EARTH, ChiefOrbit
-from rvops.telemetry.bounds import MAX_DISTANCE_M, MAX_DV_MPS
+from rvops.telemetry.bounds import MAX_DISTANCE_M, MAX_DV_MPS, MIN_SIGMA_M
 from rvops.telemetry.mcap_io import RunWriter, open_run
 from rvops.telemetry.records import EventRecord, ManeuverRecord, MeasurementRecord, RunMetadata
 
@@ -29,7 +29,9 @@ t_ms = st.integers(min_value=0, max_value=10**9)  # whole ms: exact in integer-n
 
 @st.composite
 def measurement(draw):
-    sig = draw(st.lists(st.floats(min_value=1e-6, max_value=1e6), min_size=3, max_size=3))
+    sig = draw(
+        st.lists(st.floats(min_value=1.001 * MIN_SIGMA_M, max_value=1e6), min_size=3, max_size=3)
+    )
     return MeasurementRecord(
         draw(t_ms) / 1e3,
         draw(st.lists(position, min_size=3, max_size=3)),
