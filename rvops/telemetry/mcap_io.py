@@ -20,7 +20,9 @@ from mcap.writer import CompressionType, Writer
 
 from rvops.atomic import atomic_path
 from rvops.errors import (
+    CovarianceError,
     MeasurementError,
+    RvopsError,
     SchemaError,
     TimeOrderError,
 )
@@ -29,10 +31,13 @@ from rvops.telemetry import schema as sch
 from rvops.telemetry.mcap_bytes import write_data_section_crc
 from rvops.telemetry.mcap_source import LossReport, McapSource, topic_counts
 from rvops.telemetry.messages import (
+    READ_BATCH,
     batched_records,
+    check_covariances,
     decode_json,
     label,
     log_time_ns,
+    record_covariance,
     record_to_message,
     record_topic,
 )
@@ -56,6 +61,9 @@ class RunWriter:
 
     The file appears under its final name only when the block ends without an exception.
     ``t_s`` is quantised to integer nanoseconds (log_time); the message's t_s is the quantised value.
+    Every record gets the reader's checks (a file the reader would refuse is not written): the
+    schema and the physical bounds as it is written, its covariance with the next READ_BATCH
+    (``check_covariances``, as the reader checks them) or when the block ends.
     """
 
     def __init__(
@@ -69,6 +77,7 @@ class RunWriter:
         self._channels: dict[str, int] = {}
         self._sequence: Counter = Counter()
         self._writer: Writer | None = None
+        self._unchecked: list[tuple] = []  # (covariance, name, dim, label) written, not checked
 
     def __enter__(self) -> RunWriter:
         self._tmp = self._stack.enter_context(atomic_path(self.path))
@@ -84,6 +93,7 @@ class RunWriter:
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is None:
             try:
+                self._check_covariances()
                 self._writer.finish()
                 self._stream.close()
                 write_data_section_crc(self._tmp)
@@ -105,13 +115,35 @@ class RunWriter:
         return self._channels[topic]
 
     def write(self, record: Record) -> None:
-        """Write any rvops record on its topic (validated against the schema and the physical
-        bounds first: a file the reader would refuse is not written)."""
+        """Write any rvops record on its topic (validated first: a file the reader would
+        refuse is not written; an earlier record's bad covariance is reported first)."""
         if self._writer is None:
             raise RuntimeError("RunWriter must be used as a context manager (with RunWriter(...))")
         topic = record_topic(record)
         log_time = log_time_ns(self._epoch_ns, record.t_s)
         where = f"{self.path} {topic} record at t = {record.t_s} s"
+        try:
+            data = self._message_bytes(record, topic, log_time, where)
+        except RvopsError:
+            self._check_covariances()
+            raise
+        covariance = record_covariance(record)
+        if covariance is not None:
+            self._unchecked.append((*covariance, where))
+            if len(self._unchecked) >= READ_BATCH:
+                self._check_covariances()
+        seq = self._sequence[topic]
+        self._sequence[topic] += 1
+        self._writer.add_message(
+            channel_id=self._channel(topic),
+            log_time=log_time,
+            data=data,
+            publish_time=log_time,
+            sequence=seq,
+        )
+
+    def _message_bytes(self, record: Record, topic: str, log_time: int, where: str) -> bytes:
+        """The JSON message of ``record``, if its time, schema and bounds are the reader's."""
         problem = bounds.record_time_problem(log_time, self._epoch_ns)
         if problem:
             raise TimeOrderError(f"{where}: {problem}")
@@ -128,15 +160,16 @@ class RunWriter:
         problem = bounds.message_problem(topic, msg)  # what the reader would refuse
         if problem:
             raise MeasurementError(f"{where}: {problem}, not written")
-        seq = self._sequence[topic]
-        self._sequence[topic] += 1
-        self._writer.add_message(
-            channel_id=self._channel(topic),
-            log_time=log_time,
-            data=data,
-            publish_time=log_time,
-            sequence=seq,
-        )
+        return data
+
+    def _check_covariances(self) -> None:
+        """The reader's covariance checks of the records written since the last call (an
+        error discards the file: it only appears when the block ends without one)."""
+        items, self._unchecked = self._unchecked, []
+        try:
+            check_covariances(items)
+        except CovarianceError as e:
+            raise CovarianceError(f"{e}, not written") from None
 
 
 # ---------------------------------------------------------------- reader

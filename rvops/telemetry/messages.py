@@ -160,7 +160,7 @@ def message_to_record(
 # Messages converted together by the reader: their covariances are checked in one call per kind.
 
 
-def _checked_covariance(rec: Record) -> tuple[np.ndarray, str, int] | None:
+def record_covariance(rec: Record) -> tuple[np.ndarray, str, int] | None:
     """(covariance, name, dim) of a record whose covariance the reader checks, else None."""
     if isinstance(rec, MeasurementRecord):
         return rec.covariance_m2, "covariance_m2", 3
@@ -170,13 +170,20 @@ def _checked_covariance(rec: Record) -> tuple[np.ndarray, str, int] | None:
 
 
 def check_record_covariances(records: list[Record]) -> None:
-    """The covariance check of ``message_to_record`` for many records: one batched
-    ``check_covariance`` per kind; on a failure the records are checked one by one, in order,
-    so the error is the one the first offending record raises alone."""
-    found = [(rec, c) for rec in records if (c := _checked_covariance(rec)) is not None]
+    """The covariance check of ``message_to_record`` for many records (``check_covariances``,
+    each record labelled by its own ``record``)."""
+    check_covariances(
+        [(*c, rec.record) for rec in records if (c := record_covariance(rec)) is not None]
+    )
+
+
+def check_covariances(items: list[tuple[np.ndarray, str, int, str]]) -> None:
+    """``check_record_covariance`` of many (covariance, name, dim, label) items: one batched
+    ``check_covariance`` per kind; on a failure the items are checked one by one, in order,
+    so the error is the one the first offending item raises alone."""
     try:
         for name, dim in (("covariance_m2", 3), ("P", 6)):
-            covs = [c[0] for _, c in found if c[1] == name]
+            covs = [item[0] for item in items if item[1] == name]
             if covs:
                 stack = np.stack(covs)
                 _check_sizes(stack, dim)
@@ -184,8 +191,8 @@ def check_record_covariances(records: list[Record]) -> None:
                 if dim == 3 and not above_sigma_floor(checked):
                     raise CovarianceError("reader batch: a sigma at or below the floor")
     except CovarianceError:
-        for rec, (cov, name, dim) in found:
-            check_record_covariance(cov, rec.record, name, dim=dim)
+        for cov, name, dim, where in items:
+            check_record_covariance(cov, where, name, dim=dim)
         raise
 
 

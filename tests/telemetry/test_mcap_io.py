@@ -21,6 +21,7 @@ from rvops.errors import (
 )
 from rvops.telemetry import schema as sch
 from rvops.telemetry.mcap_io import RunWriter, open_run
+from rvops.telemetry.messages import READ_BATCH
 from rvops.telemetry.records import MeasurementRecord
 
 EPOCH_NS = 1893456000 * 10**9  # 2030-01-01T00:00:00Z
@@ -148,6 +149,51 @@ def test_writer_refuses_what_the_reader_would_and_leaves_nothing(tmp_path, run_m
     beyond = r"t = 2\.0 s: position_m has a component of 200000000 m, beyond 1e\+08 m, not written"
     with pytest.raises(MeasurementError, match=beyond), RunWriter(final, run_metadata) as w:
         w.write(MeasurementRecord(2.0, [0.0, 2e8, 0.0], np.eye(3)))
+    assert os.listdir(tmp_path) == []
+
+
+def _fixes(n, bad=None, bad_cov=None):
+    return [
+        MeasurementRecord(float(k), [0.0, 50.0, 0.0], bad_cov if k == bad else 0.01 * np.eye(3))
+        for k in range(n)
+    ]
+
+
+def _write_all(path, metadata, records):
+    with RunWriter(path, metadata) as w:
+        for rec in records:
+            w.write(rec)
+
+
+@pytest.mark.parametrize(
+    ("bad_cov", "problem"),
+    [
+        (np.diag([1.0, 1.0, -1e-3]), r"covariance_m2 is not positive definite"),
+        (np.diag([1.0, 1.0, 1e-8]), r"covariance_m2 has a principal sigma of 0\.0001 m"),
+    ],
+)
+def test_writer_refuses_a_covariance_the_reader_would_and_leaves_nothing(
+    tmp_path, run_metadata, bad_cov, problem
+):
+    """Checked with its batch (past the first one here) or when the block ends, as the reader
+    checks them: a simulated onboard filter's covariance was written, then refused when read."""
+    for n, bad in ((READ_BATCH + 40, READ_BATCH + 20), (20, 19)):
+        with pytest.raises(
+            CovarianceError,
+            match=rf"run\.mcap /rvops/relative_position record at t = {bad}\.0 s: {problem}"
+            r".*, not written$",
+        ):
+            _write_all(tmp_path / "run.mcap", run_metadata, _fixes(n, bad, bad_cov))
+        assert os.listdir(tmp_path) == []
+
+
+def test_writer_reports_an_earlier_bad_covariance_before_a_later_records_error(
+    tmp_path, run_metadata
+):
+    records = _fixes(10, bad=3, bad_cov=np.diag([1.0, 1.0, -1e-3]))
+    records[6] = MeasurementRecord(6.0, [0.0, 2e8, 0.0], np.eye(3))  # beyond the bounds
+    with pytest.raises(CovarianceError, match=r"t = 3\.0 s: covariance_m2 is not positive"):
+        _write_all(tmp_path / "run.mcap", run_metadata, records)
     assert os.listdir(tmp_path) == []
 
 

@@ -9,10 +9,11 @@ import pytest
 
 from rvops.errors import CovarianceError, TimeOrderError
 from rvops.linalg import check_covariance
-from rvops.telemetry.mcap_io import RunWriter, open_run
+from rvops.telemetry.mcap_io import open_run
 from rvops.telemetry.memory import RecordStream
 from rvops.telemetry.messages import READ_BATCH
 from rvops.telemetry.records import MeasurementRecord, OnboardEstimateRecord
+from tests._support import mcap_values
 
 NOT_PD = np.diag([1.0, 1.0, -1e-3])  # symmetric, one negative eigenvalue: schema-valid
 
@@ -34,10 +35,9 @@ def read_all(request, tmp_path, run_metadata):
     def read(n, **bad):  # bad_measurement, bad_onboard: indices; bad_cov: the measurement's
         if request.param == "memory":
             return list(RecordStream(run_metadata, list(_records(n, **bad))))
-        path = tmp_path / "pass.mcap"
-        with RunWriter(path, run_metadata) as w:
-            for rec in _records(n, **bad):
-                w.write(rec)
+        # written as another producer would: RunWriter refuses these covariances itself
+        messages = mcap_values.messages_of(_records(n, **bad), run_metadata)
+        path = mcap_values.write(tmp_path / "pass.mcap", run_metadata, messages)
         with open_run(path) as reader:
             return list(reader.iter_records())
 
