@@ -143,6 +143,10 @@ class ChiefOrbit:
     def period_s(self) -> float:
         return float(orbital_period(self.body.mu_m3_s2, self.a_m))
 
+    @property
+    def perigee_radius_m(self) -> float:
+        return float(self.a_m) * (1.0 - float(self.e))
+
     def inertial_state(self) -> np.ndarray:
         """Inertial position and velocity (6,) of the chief at t = 0."""
         from rvops.frames import kepler_to_inertial

@@ -77,9 +77,8 @@ def perigee_drag_bound_mps2(drag: DragModel, chief: ChiefOrbit) -> float:
     """An upper bound of the drag deceleration 1/2 B rho v^2 at ``chief``'s perigee: the larger
     ballistic coefficient, at the perigee speed plus the air's rotation speed there (at least
     the speed relative to the air); inf where it overflows."""
-    body, e = chief.body, float(chief.e)
-    perigee_m = float(chief.a_m) * (1.0 - e)
-    speed_mps = math.sqrt(body.mu_m3_s2 * (1.0 + e) / perigee_m)
+    body, perigee_m = chief.body, chief.perigee_radius_m
+    speed_mps = math.sqrt(body.mu_m3_s2 * (1.0 + float(chief.e)) / perigee_m)  # vis-viva
     speed_mps += body.rotation_rate_rad_s * perigee_m
     b_m2_kg = max(drag.ballistic_coeff_chief_m2_kg, drag.ballistic_coeff_deputy_m2_kg)
     if b_m2_kg == 0.0:
@@ -95,7 +94,7 @@ def drag_problem(drag: DragModel, chief: ChiefOrbit) -> str | None:
     accel = perigee_drag_bound_mps2(drag, chief)
     if accel <= MAX_DRAG_ACCEL_MPS2:
         return None
-    altitude_km = (float(chief.a_m) * (1.0 - float(chief.e)) - chief.body.radius_m) / 1e3
+    altitude_km = (chief.perigee_radius_m - chief.body.radius_m) / 1e3
     return (
         f"the drag deceleration at the chief's perigee ({altitude_km:.6g} km) is up to "
         f"{'more than 1e300' if accel > 1e300 else f'{accel:.3g}'} m/s^2; rvops models at most "
