@@ -135,6 +135,7 @@ def test_odd_but_possible_inputs_are_analysed_with_one_counted_line_each(tmp_pat
     assert summary["measurements"] == 13
 
 
+@pytest.mark.slow
 def test_fixes_just_above_the_sigma_floor_are_simulated_and_analysed_cleanly(tmp_path):
     # below the floor the covariance-form filters fail: at 1e-4 m the safety-circle hold's
     # onboard filter writes a covariance that is not positive definite, at 1e-7 m the
