@@ -147,3 +147,19 @@ def test_fixes_just_above_the_sigma_floor_are_simulated_and_analysed_cleanly(tmp
     run_cli_clean(["simulate", path, "-o", tmp_path / "fine.mcap", "--quiet"])
     run = run_cli_clean(["analyze", tmp_path / "fine.mcap", "-o", tmp_path / "out", "--quiet"])
     assert run.code == 0, run.err
+
+
+def test_a_scenario_whose_drag_is_a_reentry_is_refused_in_one_line(tmp_path):
+    # a deputy B of 100 m^2/kg at 400 km: 0.0123 m/s^2 (1e4 took the simulation 44 s)
+    scenario = (SCENARIOS / "leo_far_range_ei_spiral.toml").read_text()
+    assert "\nballistic_coeff_deputy_m2_kg = 0.010\n" in scenario
+    path = tmp_path / "reentry.toml"
+    path.write_text(scenario.replace("deputy_m2_kg = 0.010\n", "deputy_m2_kg = 100.0\n"))
+    run = run_cli(["simulate", path, "-o", tmp_path / "x.mcap", "--quiet"])
+    assert_one_line_error(
+        run,
+        "reentry.toml: [drag]: the drag deceleration at the chief's perigee (400 km) is up to "
+        "0.0123 m/s^2; rvops models at most 0.01 m/s^2",
+        exit_code=2,
+    )
+    assert files_in(tmp_path) == ["reentry.toml"]
