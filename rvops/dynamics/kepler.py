@@ -7,13 +7,16 @@ exact linearisation of two-body relative motion about the chief's own elliptic o
 - ``kepler_propagate``: Lagrange f and g functions with the eccentric-anomaly difference
   dE as the variable (Battin 1999, sec. 4.5; Vallado 2013, alg. 8): no singular elements,
   so circular, equatorial and retrograde orbits need no special case;
+- ``inertial_stm``: the two-body STM d x(t) / d x0 as the exact derivative of that solution,
+  by the chain rule through it (dE by implicit differentiation of Kepler's equation in
+  Battin's form, eq. 4.43); the tests check it against complex-step differentiation of
+  ``kepler_propagate`` (Squire & Trapp 1998: derivative = Im f(x + i h) / h, exact to
+  rounding), which costs ~4x as much;
 - ``kepler_relative_stm``: Phi(t) of the relative RIC state (x radial, y in-track, z
   cross-track, velocities seen in the rotating frame) about the chief, from the inertial
-  two-body STM by complex-step differentiation of ``kepler_propagate`` (Squire & Trapp
-  1998: derivative = Im f(x + i h) / h, exact to rounding: no subtraction, no step-size
-  trade-off). This is the same linear model as the Yamanaka-Ankersen STM (JGCD 25(1),
-  2002), obtained without transcribing its closed form, and it reduces to the HCW matrix
-  for e = 0 (tested).
+  STM. This is the same linear model as the Yamanaka-Ankersen STM (JGCD 25(1), 2002),
+  obtained without transcribing its closed form, and it reduces to the HCW matrix for
+  e = 0 (tested).
 
 The relative state is a deputy's difference from the chief mapped into the chief's RIC frame
 (``rvops.frames.inertial_delta_to_ric``); linearisation neglects terms of order
@@ -21,6 +24,8 @@ The relative state is a deputy's difference from the chief mapped into the chief
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,7 +35,6 @@ from rvops.errors import InputError
 
 _NEWTON_STEPS = 30  # real Newton on dE from Danby's start: converged well before for e < 0.99
 _COMPLEX_STEPS = 3  # Newton steps in complex arithmetic: the derivative converges quadratically
-_STEP = 1e-30  # complex step (relative to the state's scale); any tiny value is exact
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -68,16 +72,26 @@ def _real_delta_e(
     return E + 2 * np.pi * turns - E0
 
 
-def kepler_propagate(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> np.ndarray:
-    """Two-body states (..., 6) after dt_s (...) s (either sign) from state0 (..., 6), m, m/s.
+class _Solution(NamedTuple):
+    """The intermediates of one two-body solve (shapes (...)), kept for the STM's chain rule."""
 
-    Elliptic orbits only (InputError otherwise). Accepts complex input for complex-step
-    differentiation.
-    """
-    state0 = np.asarray(state0)
-    dt = np.asarray(dt_s, dtype=float)
-    r0, v0 = state0[..., :3], state0[..., 3:]
-    a, rn, sigma0 = _elements(mu, r0, v0)
+    a: np.ndarray
+    rn: np.ndarray
+    sigma0: np.ndarray
+    n: np.ndarray
+    dE: np.ndarray
+    s: np.ndarray
+    c: np.ndarray
+    r: np.ndarray
+    f: np.ndarray
+    g: np.ndarray
+    fdot: np.ndarray
+    gdot: np.ndarray
+
+
+def _solve(mu: float, state0: np.ndarray, dt: np.ndarray) -> _Solution:
+    """dE and the Lagrange coefficients after dt (...) from state0 (..., 6); complex-capable."""
+    a, rn, sigma0 = _elements(mu, state0[..., :3], state0[..., 3:])
     if np.any(np.real(a) <= 0) or not np.all(np.isfinite(np.real(a))):
         raise InputError("kepler_propagate: the orbit is not elliptic (energy >= 0)")
     a, rn, sigma0 = (
@@ -97,9 +111,24 @@ def kepler_propagate(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> np.ndarra
     g = dt - np.sqrt(a**3 / mu) * (dE - s)
     fdot = -np.sqrt(mu * a) / (r * rn) * s
     gdot = 1.0 - a / r * (1.0 - c)
-    pos = f[..., None] * r0 + g[..., None] * v0
-    vel = fdot[..., None] * r0 + gdot[..., None] * v0
+    return _Solution(a, rn, sigma0, n, dE, s, c, r, f, g, fdot, gdot)
+
+
+def _states(sol: _Solution, state0: np.ndarray) -> np.ndarray:
+    r0, v0 = state0[..., :3], state0[..., 3:]
+    pos = sol.f[..., None] * r0 + sol.g[..., None] * v0
+    vel = sol.fdot[..., None] * r0 + sol.gdot[..., None] * v0
     return np.concatenate([pos, vel], axis=-1)
+
+
+def kepler_propagate(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> np.ndarray:
+    """Two-body states (..., 6) after dt_s (...) s (either sign) from state0 (..., 6), m, m/s.
+
+    Elliptic orbits only (InputError otherwise). Accepts complex input: complex-step
+    differentiation of it is the tests' independent check of ``inertial_stm``.
+    """
+    state0 = np.asarray(state0)
+    return _states(_solve(mu, state0, np.asarray(dt_s, dtype=float)), state0)
 
 
 def inertial_stm(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -109,15 +138,50 @@ def inertial_stm(mu: float, state0: ArrayLike, dt_s: ArrayLike) -> tuple[np.ndar
     dt = np.asarray(dt_s, dtype=float)
     shape = np.broadcast_shapes(state0.shape[:-1], dt.shape)
     state0, dt = np.broadcast_to(state0, shape + (6,)), np.broadcast_to(dt, shape)
-    scale = np.repeat(
-        np.stack([np.linalg.norm(state0[..., :3], axis=-1), np.linalg.norm(state0[..., 3:], axis=-1)], -1),
-        3, axis=-1,
+    sol = _solve(mu, state0, dt)
+    a, rn, sig, s, c, r = sol.a, sol.rn, sol.sigma0, sol.s, sol.c, sol.r
+    r0, v0 = state0[..., :3], state0[..., 3:]
+
+    def col(q: np.ndarray) -> np.ndarray:
+        return q[..., None]
+
+    # the chain rule through _solve, each gradient (..., 6) with respect to x0 = (r0, v0)
+    d_rn = np.concatenate([r0 / col(rn), np.zeros_like(v0)], axis=-1)
+    d_sig = np.concatenate([v0, r0], axis=-1) / np.sqrt(mu)
+    d_a = 2.0 * col(a) ** 2 * np.concatenate([r0 / col(rn) ** 3, v0 / mu], axis=-1)
+    sqa = np.sqrt(a)
+    # dE is implicit in Battin eq. 4.43, F(dE) = 0, whose derivative in dE is r / a
+    f_rn = s / a
+    f_a = -rn / a**2 * s - 0.5 * sig / (a * sqa) * (1.0 - c) + 1.5 * sol.n * dt / a
+    f_sig = (1.0 - c) / sqa
+    d_de = -col(a / r) * (col(f_rn) * d_rn + col(f_a) * d_a + col(f_sig) * d_sig)
+    d_r = (
+        col(1.0 - c + 0.5 * sig * s / sqa) * d_a + col(c) * d_rn + col(sqa * s) * d_sig
+        + col(sig * sqa * c - (rn - a) * s) * d_de
     )  # fmt: skip
-    h = _STEP * scale  # (..., 6)
-    perturbed = state0[..., None, :] + 1j * h[..., :, None] * np.eye(6)  # (..., 6 columns, 6)
-    states = kepler_propagate(mu, perturbed, dt[..., None])  # (..., 6 columns, 6)
-    phi = np.swapaxes(np.imag(states) / h[..., :, None], -1, -2)  # (..., 6 rows, 6 columns)
-    return np.real(states[..., 0, :]), phi
+    d_f = -col((1.0 - c) / rn) * (d_a - col(a / rn) * d_rn) - col(a / rn * s) * d_de
+    d_g = (
+        -col(1.5 * np.sqrt(a / mu) * (sol.dE - s)) * d_a
+        - col(np.sqrt(a**3 / mu) * (1.0 - c)) * d_de
+    )
+    d_fdot = (
+        col(sol.fdot) * (0.5 * d_a / col(a) - d_r / col(r) - d_rn / col(rn))
+        - col(np.sqrt(mu * a) / (r * rn) * c) * d_de
+    )
+    d_gdot = -col((1.0 - c) / r) * (d_a - col(a / r) * d_r) - col(a / r * s) * d_de
+
+    # x(t) = (f r0 + g v0, fdot r0 + gdot v0): Phi = the coefficients' identity blocks plus
+    # the outer products of r0 and v0 with the coefficients' gradients
+    phi = np.zeros(shape + (6, 6))
+    for rows, p, q in ((slice(0, 3), sol.f, sol.g), (slice(3, 6), sol.fdot, sol.gdot)):
+        for k in range(3):
+            phi[..., rows.start + k, k] = p
+            phi[..., rows.start + k, 3 + k] = q
+    for rows, dp, dq in ((slice(0, 3), d_f, d_g), (slice(3, 6), d_fdot, d_gdot)):
+        phi[..., rows, :] += (
+            r0[..., :, None] * dp[..., None, :] + v0[..., :, None] * dq[..., None, :]
+        )
+    return _states(sol, state0), phi
 
 
 def kepler_relative_stm(mu: float, chief_state0: ArrayLike, tau_s: ArrayLike) -> np.ndarray:
@@ -128,12 +192,9 @@ def kepler_relative_stm(mu: float, chief_state0: ArrayLike, tau_s: ArrayLike) ->
 
     chief_state0 = np.asarray(chief_state0, dtype=float)
     chief_t, phi_in = inertial_stm(mu, chief_state0, tau_s)
-    shape = chief_t.shape[:-1]
-    basis = np.broadcast_to(np.eye(6), np.broadcast_shapes(chief_state0.shape[:-1], shape) + (6, 6))
-    to_inertial = ric_to_inertial_delta(
-        np.broadcast_to(chief_state0, shape + (6,))[..., None, :], basis
-    )
-    columns = np.einsum("...ij,...kj->...ki", phi_in, to_inertial)  # (..., 6 inputs, 6 inertial)
+    # the RIC unit vectors at tau = 0 as inertial differences: once per chief state, not per tau
+    to_inertial = ric_to_inertial_delta(chief_state0[..., None, :], np.eye(6))  # (..., 6, 6)
+    columns = np.matmul(to_inertial, np.swapaxes(phi_in, -1, -2))  # (..., 6 inputs, 6 inertial)
     ric = inertial_delta_to_ric(chief_t[..., None, :], columns)  # (..., 6 inputs, 6 RIC)
     return np.swapaxes(ric, -1, -2)
 

@@ -183,7 +183,7 @@ def predict_roe(
     return means, cov
 
 
-_KEPLER_EPOCHS = 32  # epochs per two-body STM evaluation (complex-step temporaries ~ 20 MB)
+_KEPLER_EPOCHS = 32  # epochs per two-body STM evaluation (bounds its (32, G, 6, 6) temporaries)
 
 
 def predict_kepler(

@@ -1,7 +1,8 @@
 """Two-body propagation and the linearised relative STM on eccentric chiefs, against the HCW
 closed form (e = 0), scipy's DOP853 integration of the nonlinear two-body relative motion
-(``orbit.propagate_relative``) and conservation laws; the Kepler solve's early stop at a fixed
-point against every Newton step taken."""
+(``orbit.propagate_relative``) and conservation laws; the chain-rule STM against complex-step
+differentiation of the propagation; the Kepler solve's early stop at a fixed point against every
+Newton step taken."""
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.kepler import (
     _NEWTON_STEPS,
     _real_delta_e,
+    inertial_stm,
     kepler_propagate,
     kepler_relative_stm,
 )
@@ -50,6 +52,44 @@ def test_relative_stm_matches_nonlinear_integration(chief):
         scale = np.abs(reference[..., block]).max()
         np.testing.assert_allclose(ours[..., block], reference[..., block], rtol=0,
                                    atol=LINEAR_REL * scale)  # fmt: skip
+
+
+def complex_step_stm(mu, state0, dt):
+    """d x(t) / d x0 (..., 6, 6) as Im x(x0 + i h e_j) / h (Squire & Trapp 1998): no
+    subtraction, so exact to rounding for any tiny h; each column costs a complex solve."""
+    scale = np.repeat([np.linalg.norm(state0[:3]), np.linalg.norm(state0[3:])], 3)
+    h = 1e-30 * scale
+    perturbed = state0 + 1j * h[:, None] * np.eye(6)  # (6 columns, 6)
+    states = kepler_propagate(mu, perturbed, np.asarray(dt)[..., None])  # (..., 6 columns, 6)
+    return np.swapaxes(np.imag(states) / h[:, None], -1, -2)
+
+
+def elliptic_state(a, e, E0, rotation):
+    """Inertial state at eccentric anomaly E0 of an orbit (a, e) in the plane ``rotation``."""
+    p = a * (1 - e * e)
+    nu = 2 * np.arctan2(np.sqrt(1 + e) * np.sin(E0 / 2), np.sqrt(1 - e) * np.cos(E0 / 2))
+    r = a * (1 - e * np.cos(E0))
+    pos = r * np.array([np.cos(nu), np.sin(nu), 0.0])
+    vel = np.sqrt(MU / p) * np.array([-np.sin(nu), e + np.cos(nu), 0.0])
+    return np.concatenate([rotation @ pos, rotation @ vel])
+
+
+@pytest.mark.parametrize("e", [0.0, 0.012, 0.3, 0.74, 0.9, 0.99])
+def test_chain_rule_stm_equals_complex_step_differentiation(e):
+    rng = np.random.default_rng(int(e * 1000))
+    rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    a = 2.1e7
+    period = 2 * np.pi * np.sqrt(a**3 / MU)
+    dt = np.linspace(-2.3, 3.7, 41) * period  # both directions, several revolutions
+    for E0 in rng.uniform(-np.pi, np.pi, 3):
+        s0 = elliptic_state(a, e, E0, rotation)
+        states, phi = inertial_stm(MU, s0, dt)
+        reference = complex_step_stm(MU, s0, dt)
+        # both are exact to rounding; Phi's entries span ~1e4 (in s and 1/s), so each
+        # matrix is compared at its own largest entry, the rounding of the sums in it
+        scale = np.abs(reference).max(axis=(-1, -2), keepdims=True)
+        np.testing.assert_array_less(np.abs(phi - reference) / scale, 1e-13)
+        np.testing.assert_allclose(states, kepler_propagate(MU, s0, dt), rtol=0, atol=0)
 
 
 def test_backwards_and_forwards_agree_and_compose():
