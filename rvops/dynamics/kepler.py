@@ -63,12 +63,20 @@ def _real_delta_e(
     turns = np.floor(M / (2 * np.pi))
     m = M - 2 * np.pi * turns
     E = m + 0.85 * e * np.sign(np.sin(m))  # Danby 1988, eq. 6.6.7
-    for _ in range(_NEWTON_STEPS):
+    previous = None
+    for k in range(_NEWTON_STEPS):
         step = E - (E - e * np.sin(E) - m) / (1.0 - e * np.cos(E))
+        bits = step.view(np.int64)
         # a step that changes no bit is a fixed point: the remaining steps would repeat it
-        if np.array_equal(step.view(np.int64), E.view(np.int64)):
+        if np.array_equal(bits, E.view(np.int64)):
             break
-        E = step
+        # rounding can leave Newton alternating between two neighbouring values: the
+        # remaining steps would alternate too, so the last one is known from their parity
+        if previous is not None and np.array_equal(bits, previous.view(np.int64)):
+            if (_NEWTON_STEPS - k - 1) % 2 == 0:
+                E = step
+            break
+        previous, E = E, step
     return E + 2 * np.pi * turns - E0
 
 

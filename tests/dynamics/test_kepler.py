@@ -118,8 +118,9 @@ def test_hyperbolic_state_is_rejected():
 
 
 def test_kepler_solve_stops_at_a_fixed_point_with_the_bits_of_every_step():
-    # _real_delta_e stops once a Newton step changes no bit; the full _NEWTON_STEPS steps
-    # from Danby's start must give the same bits, for e from 0 to 0.99 and several revolutions
+    # _real_delta_e stops once a Newton step changes no bit, or once the steps alternate
+    # between two values (rounding); the full _NEWTON_STEPS steps from Danby's start must give
+    # the same bits, for e from 0 to 0.99 and several revolutions
     rng = np.random.default_rng(9)
     n = 4000
     a = 7e6 * 10.0 ** rng.uniform(0, 1, n)
@@ -134,9 +135,13 @@ def test_kepler_solve_stops_at_a_fixed_point_with_the_bits_of_every_step():
     turns = np.floor(M / (2 * np.pi))
     m = M - 2 * np.pi * turns
     E = m + 0.85 * ecc * np.sign(np.sin(m))
-    for _ in range(_NEWTON_STEPS):
+    for _ in range(_NEWTON_STEPS - 1):
         E = E - (E - ecc * np.sin(E) - m) / (1.0 - ecc * np.cos(E))
-    expected = E + 2 * np.pi * turns - E_start
-    for k in (slice(None), slice(0, 1), slice(20, 21)):  # all at once and one at a time
+    last = E - (E - ecc * np.sin(E) - m) / (1.0 - ecc * np.cos(E))
+    expected = last + 2 * np.pi * turns - E_start
+    alternating = np.flatnonzero(last != E)  # still alternating after all the steps
+    assert alternating.size >= 20
+    singles = [slice(k, k + 1) for k in (0, 20, *alternating[:10])]
+    for k in (slice(None), *singles):  # all at once and one at a time
         got = _real_delta_e(MU, a[k], rn[k], sigma0[k], dt[k])
         np.testing.assert_array_equal(got, expected[k])
