@@ -63,21 +63,35 @@ def _real_delta_e(
     turns = np.floor(M / (2 * np.pi))
     m = M - 2 * np.pi * turns
     E = m + 0.85 * e * np.sign(np.sin(m))  # Danby 1988, eq. 6.6.7
+    return _newton(E, e, m) + 2 * np.pi * turns - E0
+
+
+def _newton(E: np.ndarray, e: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The result of _NEWTON_STEPS Newton steps on Kepler's equation E - e sin E = m from E,
+    to the bit, stepping each element only until its last value is known: a step that
+    changes no bit is a fixed point, and rounding often leaves Newton alternating between
+    two neighbouring values, whose last one follows from the parity of the remaining steps.
+    Near perigee at high e a few elements wander over several values to the end."""
+    shape = np.broadcast_shapes(E.shape, e.shape, m.shape)
+    E, e, m = (np.broadcast_to(q, shape).ravel() for q in (E, e, m))
+    out = np.empty(E.size)
+    live = np.arange(E.size)  # the elements still stepping
     previous = None
     for k in range(_NEWTON_STEPS):
         step = E - (E - e * np.sin(E) - m) / (1.0 - e * np.cos(E))
         bits = step.view(np.int64)
-        # a step that changes no bit is a fixed point: the remaining steps would repeat it
-        if np.array_equal(bits, E.view(np.int64)):
-            break
-        # rounding can leave Newton alternating between two neighbouring values: the
-        # remaining steps would alternate too, so the last one is known from their parity
-        if previous is not None and np.array_equal(bits, previous.view(np.int64)):
-            if (_NEWTON_STEPS - k - 1) % 2 == 0:
-                E = step
-            break
-        previous, E = E, step
-    return E + 2 * np.pi * turns - E0
+        fixed = bits == E.view(np.int64)
+        settled = fixed if previous is None else fixed | (bits == previous.view(np.int64))
+        if (_NEWTON_STEPS - k - 1) % 2 == 0:  # an even number of steps left: step is last
+            out[live[settled]] = step[settled]
+        else:
+            out[live[settled]] = E[settled]
+        if settled.all():
+            return out.reshape(shape)
+        going = ~settled
+        live, previous, E, e, m = live[going], E[going], step[going], e[going], m[going]
+    out[live] = E
+    return out.reshape(shape)
 
 
 class _Solution(NamedTuple):

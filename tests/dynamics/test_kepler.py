@@ -118,30 +118,40 @@ def test_hyperbolic_state_is_rejected():
 
 
 def test_kepler_solve_stops_at_a_fixed_point_with_the_bits_of_every_step():
-    # _real_delta_e stops once a Newton step changes no bit, or once the steps alternate
-    # between two values (rounding); the full _NEWTON_STEPS steps from Danby's start must give
-    # the same bits, for e from 0 to 0.99 and several revolutions
+    # _real_delta_e steps each element until its last value is known (a fixed point, or two
+    # values alternating under rounding); the full _NEWTON_STEPS steps from Danby's start must
+    # give the same bits, for e from 0 to 0.99 and several revolutions, and near perigee at
+    # high e, where some elements still wander over several values after all the steps
     rng = np.random.default_rng(9)
-    n = 4000
-    a = 7e6 * 10.0 ** rng.uniform(0, 1, n)
-    e = np.concatenate([np.zeros(10), rng.uniform(0, 0.99, n - 10)])
-    E0 = rng.uniform(-np.pi, np.pi, n)
+    n, n_perigee = 4000, 1000
+    a = 7e6 * 10.0 ** rng.uniform(0, 1, n + n_perigee)
+    e = np.concatenate(
+        [np.zeros(10), rng.uniform(0, 0.99, n - 10), rng.uniform(0.85, 0.99, n_perigee)]
+    )
+    E0 = rng.uniform(-np.pi, np.pi, n + n_perigee)
     rn = a * (1 - e * np.cos(E0))
     sigma0 = e * np.sin(E0) * np.sqrt(a)
-    dt = rng.uniform(-5, 5, n) * 2 * np.pi * np.sqrt(a**3 / MU)
+    mean_motion = np.sqrt(MU / a**3)
+    revs = rng.uniform(-5, 5, n + n_perigee)
+    # the perigee population's mean anomaly at dt: within 0.05 rad of a whole revolution
+    M0 = E0 - e * np.sin(E0)
+    revs[n:] = np.round(revs[n:]) + (rng.uniform(-0.05, 0.05, n_perigee) - M0[n:]) / (2 * np.pi)
+    dt = revs * 2 * np.pi / mean_motion
     ecos0, esin0 = 1.0 - rn / a, sigma0 / np.sqrt(a)
     ecc, E_start = np.hypot(ecos0, esin0), np.arctan2(esin0, ecos0)
-    M = E_start - esin0 + np.sqrt(MU / a**3) * dt
+    M = E_start - esin0 + mean_motion * dt
     turns = np.floor(M / (2 * np.pi))
     m = M - 2 * np.pi * turns
-    E = m + 0.85 * ecc * np.sign(np.sin(m))
-    for _ in range(_NEWTON_STEPS - 1):
-        E = E - (E - ecc * np.sin(E) - m) / (1.0 - ecc * np.cos(E))
-    last = E - (E - ecc * np.sin(E) - m) / (1.0 - ecc * np.cos(E))
-    expected = last + 2 * np.pi * turns - E_start
-    alternating = np.flatnonzero(last != E)  # still alternating after all the steps
+    steps = [m + 0.85 * ecc * np.sign(np.sin(m))]
+    for _ in range(_NEWTON_STEPS):
+        E = steps[-1]
+        steps.append(E - (E - ecc * np.sin(E) - m) / (1.0 - ecc * np.cos(E)))
+    expected = steps[-1] + 2 * np.pi * turns - E_start
+    alternating = np.flatnonzero((steps[-1] != steps[-2]) & (steps[-1] == steps[-3]))
+    wandering = np.flatnonzero((steps[-1] != steps[-2]) & (steps[-1] != steps[-3]))
     assert alternating.size >= 20
-    singles = [slice(k, k + 1) for k in (0, 20, *alternating[:10])]
-    for k in (slice(None), *singles):  # all at once and one at a time
+    assert wandering.size >= 5
+    singles = [slice(k, k + 1) for k in (0, 20, *alternating[:6], *wandering[:6])]
+    for k in (slice(None), slice(n, None), *singles):  # all at once and one at a time
         got = _real_delta_e(MU, a[k], rn[k], sigma0[k], dt[k])
         np.testing.assert_array_equal(got, expected[k])
