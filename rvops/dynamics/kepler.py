@@ -34,7 +34,10 @@ from rvops.bodies import ChiefOrbit
 from rvops.errors import InputError
 
 _NEWTON_STEPS = 30  # real Newton on dE from Danby's start: converged well before for e < 0.99
-_COMPLEX_STEPS = 3  # Newton steps in complex arithmetic: the derivative converges quadratically
+# Newton steps on Battin's form (eq. 4.43) after the real solve: dE then solves the equation in
+# the state's own a, r0 and sigma0, as inertial_stm's implicit derivative assumes; on complex
+# input they carry the derivative, which converges quadratically
+_BATTIN_STEPS = 3
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -121,9 +124,7 @@ def _solve(mu: float, state0: np.ndarray, dt: np.ndarray) -> _Solution:
     )
     dE = _real_delta_e(mu, a, rn, sigma0, dt).astype(np.result_type(a, float))
     n = np.sqrt(mu / a**3)
-    for _ in range(
-        _COMPLEX_STEPS
-    ):  # Battin eq. 4.43: dM = dE - (1 - r0/a) sin dE + s0/sqrt(a) (1 - cos dE)
+    for _ in range(_BATTIN_STEPS):  # dM = dE - (1 - r0/a) sin dE + s0/sqrt(a) (1 - cos dE)
         s, c = np.sin(dE), np.cos(dE)
         f_dm = dE - (1.0 - rn / a) * s + sigma0 / np.sqrt(a) * (1.0 - c) - n * dt
         dE = dE - f_dm / (1.0 - (1.0 - rn / a) * c + sigma0 / np.sqrt(a) * s)
