@@ -64,25 +64,15 @@ def complex_step_stm(mu, state0, dt):
     return np.swapaxes(np.imag(states) / h[:, None], -1, -2)
 
 
-def elliptic_state(a, e, E0, rotation):
-    """Inertial state at eccentric anomaly E0 of an orbit (a, e) in the plane ``rotation``."""
-    p = a * (1 - e * e)
-    nu = 2 * np.arctan2(np.sqrt(1 + e) * np.sin(E0 / 2), np.sqrt(1 - e) * np.cos(E0 / 2))
-    r = a * (1 - e * np.cos(E0))
-    pos = r * np.array([np.cos(nu), np.sin(nu), 0.0])
-    vel = np.sqrt(MU / p) * np.array([-np.sin(nu), e + np.cos(nu), 0.0])
-    return np.concatenate([rotation @ pos, rotation @ vel])
-
-
 @pytest.mark.parametrize("e", [0.0, 0.012, 0.3, 0.74, 0.9, 0.99])
 def test_chain_rule_stm_equals_complex_step_differentiation(e):
     rng = np.random.default_rng(int(e * 1000))
-    rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     a = 2.1e7
     period = 2 * np.pi * np.sqrt(a**3 / MU)
     dt = np.linspace(-2.3, 3.7, 41) * period  # both directions, several revolutions
-    for E0 in rng.uniform(-np.pi, np.pi, 3):
-        s0 = elliptic_state(a, e, E0, rotation)
+    for nu0 in rng.uniform(-np.pi, np.pi, 3):
+        i, raan, argp = rng.uniform(0.0, np.pi), *rng.uniform(-np.pi, np.pi, 2)
+        s0 = ChiefOrbit(EARTH, a, e, i, raan, argp, nu0).inertial_state()
         states, phi = inertial_stm(MU, s0, dt)
         reference = complex_step_stm(MU, s0, dt)
         # both are exact to rounding; Phi's entries span ~1e4 (in s and 1/s), so each
