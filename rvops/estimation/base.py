@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import gammaincinv
 
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError, MeasurementError, TimeOrderError
+from rvops.estimation.chi_square import chi2_ppf
 from rvops.estimation.gauss_markov import GaussMarkovAcceleration
 from rvops.estimation.measurements import Measurement, validate_vector
 from rvops.estimation.process_noise import ProcessNoise, white_acceleration_q
@@ -49,7 +49,7 @@ def gate_threshold(gate_probability: float | None, dim: int = 3) -> float:
         return np.inf
     if not 0.0 < gate_probability < 1.0:
         raise ConfigError(f"filter: gate_probability must be in (0, 1), got {gate_probability}")
-    return float(2.0 * gammaincinv(0.5 * dim, gate_probability))  # chi2.ppf without scipy.stats
+    return float(chi2_ppf(gate_probability, dim))
 
 
 def prior_from_position(

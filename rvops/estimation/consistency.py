@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
+
+from rvops.estimation.chi_square import chi2_ppf
 
 
 def nees(error: ArrayLike, P: ArrayLike) -> np.ndarray:
@@ -25,7 +26,7 @@ def nees(error: ArrayLike, P: ArrayLike) -> np.ndarray:
 
 def chi2_bounds(dof: int, n_runs: int = 1, probability: float = 0.95) -> tuple[float, float]:
     """Two-sided ``probability`` interval of the average of ``n_runs`` chi2(dof) variables."""
-    lo, hi = chi2.ppf(
+    lo, hi = chi2_ppf(
         np.array([(1.0 - probability) / 2.0, (1.0 + probability) / 2.0]), n_runs * dof
     )
     return float(lo / n_runs), float(hi / n_runs)
@@ -54,8 +55,8 @@ def epoch_band(series: ArrayLike, dof: int, probability: float = 0.95) -> EpochB
     safe = np.maximum(runs, 1)
     with np.errstate(invalid="ignore"):
         avg = np.nansum(series, axis=0) / safe
-        lo = chi2.ppf((1.0 - probability) / 2.0, safe * dof) / safe
-        hi = chi2.ppf((1.0 + probability) / 2.0, safe * dof) / safe
+        lo = chi2_ppf((1.0 - probability) / 2.0, safe * dof) / safe
+        hi = chi2_ppf((1.0 + probability) / 2.0, safe * dof) / safe
     none = runs == 0
     avg[none], lo[none], hi[none] = np.nan, np.nan, np.nan
     return EpochBand(avg, runs, lo, hi)

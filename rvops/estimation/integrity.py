@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
 
 from rvops.errors import ConfigError
+from rvops.estimation.chi_square import chi2_isf
 
 NIS_HIGH = 1
 REJECTION_RUN = 2
@@ -70,7 +70,7 @@ class IntegrityConfig:
 @lru_cache(maxsize=4096)
 def window_limit(count: int, probability: float, dim: int = MEASUREMENT_DIM) -> float:
     """``nis_window_limit`` of one count >= 1 (cached: the filter loop asks at every fix)."""
-    return float(chi2.isf(probability, dim * count) / count)
+    return float(chi2_isf(probability, dim * count) / count)
 
 
 def nis_window_limit(

@@ -36,13 +36,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
 
 from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.maneuvers import ImpulsiveManeuver
 from rvops.errors import ConfigError
 from rvops.estimation.base import SequentialFilter
 from rvops.estimation.batch import Prior, WindowFit, fit_window
+from rvops.estimation.chi_square import chi2_isf
 from rvops.estimation.integrity import MEASUREMENT_DIM, IntegrityConfig, window_limit
 from rvops.estimation.measurements import Measurement
 from rvops.estimation.process_noise import white_acceleration_q
@@ -160,7 +160,7 @@ def reacquisition_fit(
     fit = fit_window(float(t[-1]), t, z, R, n_rad_s, burns, outlier_nis=gate)
     if fit is None:
         return None
-    if fit.dof > 0 and fit.cost > chi2.isf(cfg.reacquire_consistency_probability, fit.dof):
+    if fit.dof > 0 and fit.cost > chi2_isf(cfg.reacquire_consistency_probability, fit.dof):
         return None
     return fit
 
@@ -191,7 +191,7 @@ def detect_maneuver(
     if not fits:
         return None
     statistic = base.cost - min(f.cost for f in fits)
-    if not statistic > chi2.isf(cfg.maneuver_false_alarm_probability, MEASUREMENT_DIM):
+    if not statistic > chi2_isf(cfg.maneuver_false_alarm_probability, MEASUREMENT_DIM):
         return None
     merged, burn_t_s, dv, dv_cov = merge_burn_times(fits)
     return DetectedManeuver(burn_t_s, dv, dv_cov, t_ref, float(statistic)), merged
