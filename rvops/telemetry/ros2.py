@@ -18,6 +18,8 @@ model given by the caller (``maneuver_sigmas``: 1-sigma magnitude fraction, poin
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 from collections import Counter
 from collections.abc import Iterator
@@ -44,6 +46,7 @@ POSE_WITH_COVARIANCE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 POINT = "geometry_msgs/msg/PointStamped"
 SUPPORTED_TYPES = (POSE_WITH_COVARIANCE, POINT)
 VECTOR3 = "geometry_msgs/msg/Vector3Stamped"  # manoeuvre topic: delta-v, m/s
+ROS2MSG = "ros2msg"  # the schema encoding of .msg definitions (mcap-ros2-support reads no IDL)
 DEFAULT_MANEUVER_SIGMAS = (0.015, 0.015)  # Goggin Exhibit 4: 1.5 % magnitude, 0.015 rad
 
 # header.frame_id (lower-cased, leading '/' removed) -> rvops frame. LVLH is Posch's
@@ -68,6 +71,90 @@ def frame_from_id(frame_id: str, where: str) -> str:
             f"knows ({', '.join(sorted(FRAME_IDS))}); pass --frame RIC|LVLH"
         )
     return FRAME_IDS[key]
+
+
+_MISSING = object()
+_NS_PER_S = 1_000_000_000
+
+
+def _field(msg, path: str, kind: str, where: str):
+    """The field at dotted ``path`` of a decoded message; a SchemaError naming it where the
+    file's definition of ``kind`` has no such field (it is not the standard one)."""
+    value = msg
+    for name in path.split("."):
+        value = getattr(value, name, _MISSING)
+        if value is _MISSING:
+            raise SchemaError(
+                f"{where}: {kind} has no field {path} (the file's definition of {kind} "
+                f"is not the standard one)"
+            )
+    return value
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _number(msg, path: str, kind: str, where: str) -> float:
+    value = _field(msg, path, kind, where)
+    if not _is_number(value):
+        raise SchemaError(f"{where}: {kind} {path} is {type(value).__name__!r}, not a number")
+    return float(value)
+
+
+def _xyz(msg, path: str, kind: str, where: str) -> np.ndarray:
+    return np.array([_number(msg, f"{path}.{axis}", kind, where) for axis in "xyz"])
+
+
+def _stamp_ns(msg, kind: str, where: str) -> int:
+    """header.stamp in ns (0 for a zero stamp): builtin_interfaces/Time's integer sec and
+    nanosec in [0, 1e9)."""
+    sec = _field(msg, "header.stamp.sec", kind, where)
+    nanosec = _field(msg, "header.stamp.nanosec", kind, where)
+    for name, value in (("sec", sec), ("nanosec", nanosec)):
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise SchemaError(
+                f"{where}: {kind} header.stamp.{name} is {type(value).__name__!r}, not an integer"
+            )
+    if not 0 <= nanosec < _NS_PER_S:
+        raise TimeOrderError(
+            f"{where}: header.stamp.nanosec = {nanosec} is outside [0, 1e9) "
+            "(builtin_interfaces/Time)"
+        )
+    return sec * _NS_PER_S + nanosec
+
+
+def _frame_id(msg, kind: str, where: str) -> str:
+    frame_id = _field(msg, "header.frame_id", kind, where)
+    if not isinstance(frame_id, str):
+        raise SchemaError(
+            f"{where}: {kind} header.frame_id is {type(frame_id).__name__!r}, not a string"
+        )
+    return frame_id
+
+
+def _pose_covariance(msg, kind: str, where: str) -> np.ndarray:
+    """pose.covariance as (6, 6): 36 numbers, row-major."""
+    values = _field(msg, "pose.covariance", kind, where)
+    if not (isinstance(values, list | tuple) and len(values) == 36):
+        size = len(values) if isinstance(values, list | tuple) else type(values).__name__
+        raise SchemaError(f"{where}: {kind} pose.covariance has {size} entries, expected 36")
+    if not all(_is_number(v) for v in values):
+        raise SchemaError(f"{where}: {kind} pose.covariance holds a value that is not a number")
+    return np.asarray(values, dtype=float).reshape(6, 6)
+
+
+def _decoder(factory: DecoderFactory, schema, kind: str, where: str):
+    """The CDR decoder of a ros2msg definition (built once per schema by ``factory``); a
+    definition its parser refuses is a one-line SchemaError."""
+    with contextlib.redirect_stderr(io.StringIO()):  # the parser also prints its complaint
+        try:
+            return factory.decoder_for("cdr", schema)
+        except Exception as e:  # the parser's exception classes are private
+            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise SchemaError(
+                f"{where}: cannot parse the file's definition of {kind} ({reason})"
+            ) from None
 
 
 def _sigma_cov(point_sigma_m) -> np.ndarray:
@@ -144,6 +231,11 @@ class Ros2RunReader(RunReader):
 
     def _check_type(self, schema, channel) -> str:
         name = "" if schema is None else schema.name
+        if schema is not None and schema.encoding != ROS2MSG:
+            raise SchemaError(
+                f"{self.path} {channel.topic}: the definition of {name or '<unnamed>'!r} is "
+                f"{schema.encoding or '<no encoding>'!r}; rvops reads {ROS2MSG} definitions"
+            )
         if channel.topic == self.maneuver_topic:
             if channel.message_encoding != "cdr" or name != VECTOR3:
                 raise SchemaError(
@@ -225,16 +317,14 @@ class Ros2RunReader(RunReader):
             where = label(self.path, topic, index)
             count[topic] += 1
             kind = self._check_type(schema, channel)
+            decode = _decoder(factory, schema, kind, f"{self.path} {topic}")
             try:
-                ros_message = factory.decoder_for(channel.message_encoding, schema)(message.data)
+                ros_message = decode(message.data)
             except DAMAGE_ERRORS as e:
                 raise SchemaError(
                     f"{where}: cannot decode {kind} ({type(e).__name__}: {e})"
                 ) from None
-            stamp = (
-                ros_message.header.stamp.sec * 1_000_000_000 + ros_message.header.stamp.nanosec
-                or message.log_time
-            )
+            stamp = _stamp_ns(ros_message, kind, where) or message.log_time
             problem = bounds.record_time_problem(stamp, self._epoch_ns)
             if problem:
                 raise TimeOrderError(f"{where}: header.stamp: {problem}")
@@ -245,31 +335,29 @@ class Ros2RunReader(RunReader):
                 yield stamp, topic, self._measurement(kind, ros_message, t_s, index, where)
 
     def _maneuver(self, ros_message, t_s: float, index: int, where: str) -> ManeuverRecord:
-        v = ros_message.vector
-        dv = np.array([v.x, v.y, v.z], dtype=float)
+        dv = _xyz(ros_message, "vector", VECTOR3, where)
         if not np.all(np.isfinite(dv)):
             raise MeasurementError(f"{where}: non-finite delta-v")
         problem = bounds.vector_problem("delta-v", dv, bounds.MAX_DV_MPS, "m/s")
         if problem:
             raise MeasurementError(f"{where}: {problem}")
-        frame = self.frame or frame_from_id(ros_message.header.frame_id, where)
+        frame = self.frame or frame_from_id(_frame_id(ros_message, VECTOR3, where), where)
         mag, point = self.maneuver_sigmas
         return ManeuverRecord(t_s, dv, frame, mag, point, "other", True, None, index, where)
 
     def _measurement(
         self, kind: str, ros_message, t_s: float, index: int, where: str
     ) -> MeasurementRecord:
-        frame = self.frame or frame_from_id(ros_message.header.frame_id, where)
+        frame = self.frame or frame_from_id(_frame_id(ros_message, kind, where), where)
         if kind == POINT:
-            p = ros_message.point
+            position = _xyz(ros_message, "point", kind, where)
             cov = _sigma_cov(self.point_sigma_m)
         else:
-            p = ros_message.pose.pose.position
-            full = np.asarray(ros_message.pose.covariance, dtype=float).reshape(6, 6)
+            position = _xyz(ros_message, "pose.pose.position", kind, where)
+            full = _pose_covariance(ros_message, kind, where)
             cov = full[:3, :3]
             if not np.any(full) and self.point_sigma_m is not None:
                 cov = _sigma_cov(self.point_sigma_m)
-        position = np.array([p.x, p.y, p.z], dtype=float)
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(cov))):
             raise MeasurementError(f"{where}: non-finite position or covariance")
         problem = bounds.vector_problem("position", position, bounds.MAX_DISTANCE_M, "m")

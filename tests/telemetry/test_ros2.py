@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from rvops.errors import (
@@ -13,6 +14,7 @@ from rvops.errors import (
     CovarianceError,
     MissingTopicError,
     SchemaError,
+    TimeOrderError,
 )
 from rvops.telemetry.records import RunMetadata
 from rvops.telemetry.ros2 import open_ros2_run
@@ -230,3 +232,104 @@ def test_stamps_going_back_are_sorted_and_counted(tmp_path):
     assert [r.t_s for r in recs] == [0.0, 1.0, 2.0]
     assert [r.record.split()[-1] for r in recs] == ["#0", "#2", "#1"]
     assert run.skipped == {"reordered_stamps": 1}
+
+
+def _bad_pose_file(path: Path, definition: str, mutate) -> Path:
+    """A PoseWithCovarianceStamped file whose message definition (and messages) differ from
+    the standard ones; ``mutate(msg)`` edits each message to match ``definition``."""
+    with open(path, "wb") as f:
+        w = Ros2Writer(f)
+        schema = w.register_msgdef("geometry_msgs/msg/PoseWithCovarianceStamped", definition)
+        for i in range(3):
+            t_ns = EPOCH_NS + i * 10**9
+            msg = {
+                "header": header(t_ns, "ric"),
+                "pose": {
+                    "pose": {
+                        "position": {"x": 1.0, "y": 2.0, "z": 3.0},
+                        "orientation": {"x": 0, "y": 0, "z": 0, "w": 1},
+                    },
+                    "covariance": cov6(i).ravel().tolist(),
+                },
+            }
+            mutate(msg)
+            w.write_message("/chaser/relpos", schema, msg, log_time=t_ns, publish_time=t_ns)
+        w.finish()
+    return path
+
+
+def _set(path: str, value):
+    def mutate(msg):
+        *parents, leaf = path.split(".")
+        node = msg
+        for name in parents:
+            node = node[name]
+        if value is None:
+            del node[leaf]
+        else:
+            node[leaf] = value
+
+    return mutate
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "mutate", "match"),
+    [
+        ("float64[36] covariance", "float64[9] covariance",
+         _set("pose.covariance", [1.0] * 9), "pose.covariance has 9 entries, expected 36"),
+        ("float64[36] covariance", "float64[] covariance",
+         _set("pose.covariance", []), "pose.covariance has 0 entries, expected 36"),
+        ("float64 y\nfloat64 z\n", "float64 y\n",
+         _set("pose.pose.position.z", None), "has no field pose.pose.position.z"),
+        ("std_msgs/Header header\n", "",
+         _set("header", None), "has no field header.stamp.sec"),
+        ("string frame_id", "int32 frame_id",
+         _set("header.frame_id", 7), "header.frame_id is 'int', not a string"),
+        ("int32 sec", "float64 sec",
+         _set("header.stamp.sec", float(EPOCH_NS // 10**9)), "header.stamp.sec is 'float', not an integer"),
+        ("float64 x\nfloat64 y\nfloat64 z\n", "string x\nfloat64 y\nfloat64 z\n",
+         _set("pose.pose.position.x", "1"), "pose.pose.position.x is 'str', not a number"),
+    ],
+)  # fmt: skip
+def test_a_non_standard_definition_is_a_schema_error_naming_the_field(
+    tmp_path, old, new, mutate, match
+):
+    assert old in POSE_COV_DEF
+    path = _bad_pose_file(tmp_path / "bad.mcap", POSE_COV_DEF.replace(old, new, 1), mutate)
+    reader = open_ros2_run(path, "/chaser/relpos", metadata=config_metadata())
+    with pytest.raises(SchemaError, match=match):
+        list(reader.iter_records())
+
+
+def test_a_stamp_whose_nanosec_is_a_second_or_more_is_refused(tmp_path):
+    path = _bad_pose_file(
+        tmp_path / "ns.mcap", POSE_COV_DEF, _set("header.stamp.nanosec", 1_500_000_000)
+    )
+    reader = open_ros2_run(path, "/chaser/relpos", metadata=config_metadata())
+    with pytest.raises(TimeOrderError, match=r"nanosec = 1500000000 is outside \[0, 1e9\)"):
+        list(reader.iter_records())
+
+
+def _raw_pose_file(path: Path, definition: bytes, encoding: str = "ros2msg") -> Path:
+    with open(path, "wb") as f:
+        w = McapWriter(f)
+        w.start()
+        sid = w.register_schema("geometry_msgs/msg/PoseWithCovarianceStamped", encoding, definition)
+        cid = w.register_channel("/chaser/relpos", "cdr", sid)
+        w.add_message(cid, EPOCH_NS, b"\x00\x01\x00\x00" + bytes(300), EPOCH_NS, 0)
+        w.finish()
+    return path
+
+
+def test_an_unparseable_definition_is_one_schema_error_and_prints_nothing(tmp_path, capsys):
+    path = _raw_pose_file(tmp_path / "garbage.mcap", b"this is not ]] a message definition")
+    reader = open_ros2_run(path, "/chaser/relpos", metadata=config_metadata())
+    with pytest.raises(SchemaError, match="cannot parse the file's definition of geometry_msgs"):
+        list(reader.iter_records())
+    assert capsys.readouterr().err == ""  # the parser's own complaint is not printed
+
+
+def test_an_idl_definition_is_refused_on_opening(tmp_path):
+    path = _raw_pose_file(tmp_path / "idl.mcap", POSE_COV_DEF.encode(), encoding="ros2idl")
+    with pytest.raises(SchemaError, match="is 'ros2idl'; rvops reads ros2msg definitions"):
+        open_ros2_run(path, "/chaser/relpos", metadata=config_metadata())
