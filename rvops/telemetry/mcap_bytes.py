@@ -158,32 +158,84 @@ def split_records(data: bytes) -> list[McapRecord] | None:
     stream, ~3 us each); None unless every record is well formed (inside ``data``, a message
     at least its 22-byte header, a schema or channel ending where its length says), for the
     library to parse and report."""
+    records, whole = _well_formed_records(data)
+    return records if whole else None
+
+
+def _well_formed_records(data: bytes) -> tuple[list[McapRecord], bool]:
+    """The records of ``data`` up to the first one that is not well formed (``split_records``)
+    and whether that is all of ``data``."""
     records: list[McapRecord] = []
     pos, end = 0, len(data)
     while pos < end:
         if pos + _RECORD_HEADER.size > end:
-            return None
+            return records, False
         opcode, length = _RECORD_HEADER.unpack_from(data, pos)
-        body, pos = pos + _RECORD_HEADER.size, pos + _RECORD_HEADER.size + length
-        if pos > end:
-            return None
+        body, next_pos = pos + _RECORD_HEADER.size, pos + _RECORD_HEADER.size + length
+        if next_pos > end:
+            return records, False
         if opcode == Opcode.MESSAGE:
             if length < _MESSAGE_HEADER.size:
-                return None
+                return records, False
             channel_id, sequence, log_time, publish_time = _MESSAGE_HEADER.unpack_from(data, body)
             records.append(
                 Message(channel_id=channel_id, log_time=log_time, publish_time=publish_time,
-                        sequence=sequence, data=data[body + _MESSAGE_HEADER.size : pos])
+                        sequence=sequence, data=data[body + _MESSAGE_HEADER.size : next_pos])
             )  # fmt: skip
         elif opcode in _READ_BY_STREAM:
-            stream = ReadDataStream(io.BytesIO(data[body:pos]))
+            stream = ReadDataStream(io.BytesIO(data[body:next_pos]))
             try:
                 records.append(_READ_BY_STREAM[opcode].read(stream))
             except (McapError, struct.error, ValueError):
-                return None
+                return records, False
             if stream.count != length:
-                return None
-    return records
+                return records[:-1], False
+        pos = next_pos
+    return records, True
+
+
+@dataclasses.dataclass(frozen=True)
+class TruncatedChunk:
+    """The head of a chunk record that the end of the file cuts off: the records its
+    compressed prefix decompresses to, up to the last whole one (``truncated_chunk``)."""
+
+    start: int  # byte offset of the chunk record
+    records: list[McapRecord]
+
+
+_CHUNK_FIXED = struct.Struct("<QQQII")  # start and end times, uncompressed size, crc, len
+
+
+def truncated_chunk(f: BoundedFile, start: int) -> TruncatedChunk | None:
+    """The records at the head of the chunk record at byte ``start`` whose declared length
+    runs past the end of the file (a writer that stopped mid-chunk), or None if the record
+    there is not such a chunk. Compressed data decompresses block by block, so the prefix
+    in the file gives the records of its whole blocks; the chunk's CRC covers all of its
+    records and cannot be checked, so these are only as good as the checks of each message."""
+    if start + _RECORD_HEADER.size + _CHUNK_FIXED.size > f.size:
+        return None
+    f.seek(start)
+    raw = f.read(f.size - start)
+    opcode, length = _RECORD_HEADER.unpack_from(raw, 0)
+    if opcode != OPCODE_CHUNK or _RECORD_HEADER.size + length <= len(raw):
+        return None
+    t0, t1, size, crc, name_length = _CHUNK_FIXED.unpack_from(raw, _RECORD_HEADER.size)
+    at = _RECORD_HEADER.size + _CHUNK_FIXED.size + name_length
+    if at + 8 > len(raw) or size > MAX_CHUNK_BYTES:
+        return None
+    try:
+        compression = raw[at - name_length : at].decode()
+    except UnicodeDecodeError:
+        return None
+    head = Chunk(
+        compression=compression, data=raw[at + 8 :], message_end_time=t1,
+        message_start_time=t0, uncompressed_crc=crc, uncompressed_size=size,
+    )  # fmt: skip
+    try:
+        data = _decompress(head, size)
+    except (McapError, zstandard.ZstdError, RuntimeError):
+        return None
+    return TruncatedChunk(start, _well_formed_records(data[:size])[0])
 
 
 def _decompress(chunk: Chunk, size: int) -> bytes:

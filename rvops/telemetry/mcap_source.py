@@ -31,9 +31,11 @@ from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, StreamReader
 from rvops.errors import McapFormatError, TimeOrderError
 from rvops.telemetry.mcap_bytes import (
     BoundedFile,
+    TruncatedChunk,
     chunk_records,
     read_indexed_chunk,
     section_crc_problems,
+    truncated_chunk,
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -69,16 +71,26 @@ class LossReport:
     messages_lost: int | None = 0  # None: unknown (the summary was lost with the tail)
     chunks_skipped: int = 0
     detail: str = ""
+    truncated_chunk_at: int | None = None  # byte offset of a chunk the file's end cut off
+    messages_from_truncated_chunk: int = 0  # messages read from its head (no CRC to check)
 
     def describe(self) -> str:
         if not self.damaged:
             return "file intact, nothing lost"
         lost = "an unknown number of" if self.messages_lost is None else str(self.messages_lost)
         pct = 100.0 * (self.bytes_total - self.bytes_readable) / max(self.bytes_total, 1)
-        return (
+        text = (
             f"{self.detail}; recovered {self.messages_read} messages, lost {lost} messages "
             f"({self.bytes_total - self.bytes_readable} of {self.bytes_total} bytes, "
             f"{pct:.1f} % unreadable; {self.chunks_skipped} chunks skipped)"
+        )
+        if self.truncated_chunk_at is None:
+            return text
+        return (
+            f"{text}; the chunk at byte {self.truncated_chunk_at}, cut off by the file's end, "
+            f"counts as unreadable, but its whole compressed blocks gave "
+            f"{self.messages_from_truncated_chunk} messages of all topics (its CRC cannot be "
+            "checked)"
         )
 
 
@@ -227,19 +239,25 @@ class McapSource:
 
     def _scan(self, note_end: bool = False) -> Iterator:
         """Top-level records in file order (chunks not opened) up to the first damage (which
-        ends a salvage, else raises)."""
+        ends a salvage, else raises). A salvage ends with the head of a chunk the end of the
+        file cuts off (``TruncatedChunk``), if that is the damage."""
         self._file.seek(0)
         reader = StreamReader(self._file, emit_chunks=True, record_size_limit=self.size)
+        start = MAGIC_SIZE  # of the record being read
         try:
             for record in reader.records:
+                start = self._file.tell()
                 if note_end and self.salvage:
-                    self.loss.bytes_readable = self._file.tell()
+                    self.loss.bytes_readable = start
                 yield record
         except DAMAGE_ERRORS as e:
             what = f"corrupt record after byte {self._file.tell()} ({_why(e)})"
             if not self.recover:
                 raise _fail(self.path, what) from None
             self._note_unreadable_rest(what)
+            head = truncated_chunk(self._file, start)
+            if head is not None:
+                yield head
 
     # ------------------------------------------------------------------ messages
     def channel_topics(self) -> dict[int, str]:
@@ -406,6 +424,13 @@ class McapSource:
     def _file_order_records(self) -> Iterator:
         """Every record in file order, chunks opened (a damaged chunk ends a salvage)."""
         for record in self._scan(note_end=True):
+            if isinstance(record, TruncatedChunk):
+                self.loss.truncated_chunk_at = record.start
+                self.loss.messages_from_truncated_chunk = sum(
+                    isinstance(r, Message) for r in record.records
+                )
+                yield from record.records
+                continue
             if not isinstance(record, Chunk):
                 yield record
                 continue

@@ -309,6 +309,24 @@ def test_recover_salvages_a_truncated_prefix_and_reports_loss(tmp_path, run_meta
     assert re.search(rf"recovered {len(recs)} messages, lost an unknown number", loss.describe())
 
 
+def test_recover_reads_the_head_of_a_chunk_the_end_of_the_file_cuts_off(
+    tmp_path, run_metadata, record_factory
+):
+    # one 1 MiB chunk, as a writer's last: a cut anywhere in it used to lose all of it
+    records = record_factory(400, np.random.default_rng(5))
+    path = write_run(tmp_path / "run.mcap", run_metadata, records)
+    (chunk,) = chunk_indexes(path)
+    cut = truncated_copy(path, chunk.chunk_start_offset + int(0.7 * chunk.chunk_length))
+    recs, run = read_all(cut, recover=True)
+    assert 0.5 * len(records) < len(recs) < len(records)
+    assert recs == records[: len(recs)]  # a prefix: nothing guessed beyond the whole blocks
+    assert run.loss.truncated_chunk_at == chunk.chunk_start_offset
+    assert run.loss.messages_from_truncated_chunk >= len(recs)
+    assert f"the chunk at byte {chunk.chunk_start_offset}, cut off by the file's end" in (
+        run.loss.describe()
+    )
+
+
 def test_recover_with_only_the_footer_cut_gets_everything(tmp_path, run_metadata, records):
     path = write_run(tmp_path / "run.mcap", run_metadata, records, SMALL_CHUNK_B)
     recs, run = read_all(truncated_copy(path, path.stat().st_size - 8), recover=True)
