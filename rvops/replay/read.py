@@ -187,9 +187,19 @@ def require_data(pass_input: PassInput, options: AnalysisOptions) -> None:
             )
         return
     if not (telemetry.measurements or telemetry.streamed_measurements):
-        topic = options.topic or options.config.topic or schema.TOPIC_RELATIVE_POSITION
+        ros2_topic = options.topic or options.config.topic
+        topic = ros2_topic or schema.TOPIC_RELATIVE_POSITION
         lost = f" ({origin.recovered})" if origin.recovered else ""
-        raise MissingTopicError(f"{origin.path}: no measurements on {topic}{lost}")
+        others = sorted(
+            k.split(":", 1)[1] for k in origin.skipped if k.startswith("unknown_topic:")
+        )
+        hint = (
+            f"; its other topics: {', '.join(others)} (a ROS 2 bag: give its measurement "
+            "topic with --topic)"
+            if others and not ros2_topic
+            else ""
+        )
+        raise MissingTopicError(f"{origin.path}: no measurements on {topic}{lost}{hint}")
 
 
 def truth_at(telemetry: Telemetry, t_s: np.ndarray) -> np.ndarray | None:

@@ -10,6 +10,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from rvops.cli import main as cli_main
 from tests._support import passes
+from tests._support.cli import assert_one_line_error, run_cli
 from tests._support.ros2_msgdefs import POSE_COV_MSGDEF, pose_covariance
 
 N = 60
@@ -51,13 +52,7 @@ def write_bag(path):
     return path
 
 
-def test_ros2_pose_with_covariance_bag_is_analysed(tmp_path, capsys):
-    bag = write_bag(tmp_path / "bag.mcap")
-    cfg = tmp_path / "ros.toml"
-    cfg.write_text(
-        """
-[ros2]
-topic = "/chaser/relpos"
+CONFIG_WITHOUT_TOPIC = """
 [run]
 central_body = "mars"
 epoch_utc = 2030-01-01T00:00:00Z
@@ -68,7 +63,12 @@ p_fault_per_observation = 1e-4
 p_fault_per_maneuver = 1e-3
 scenario = "ros2 bag"
 """
-    )
+
+
+def test_ros2_pose_with_covariance_bag_is_analysed(tmp_path, capsys):
+    bag = write_bag(tmp_path / "bag.mcap")
+    cfg = tmp_path / "ros.toml"
+    cfg.write_text('[ros2]\ntopic = "/chaser/relpos"\n' + CONFIG_WITHOUT_TOPIC)
     try:
         cli_main(["analyze", str(bag), "--config", str(cfg), "--quiet"])
         code = 0
@@ -93,3 +93,16 @@ scenario = "ros2 bag"
     converged = df.tail(N // 2)
     assert converged["pc_max"].max() < 1e-9
     assert set(converged["state"].to_list()) == {"NOMINAL"}
+
+
+def test_a_bag_analysed_without_its_topic_names_its_topics_and_the_flag(tmp_path):
+    bag = write_bag(tmp_path / "bag.mcap")
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(CONFIG_WITHOUT_TOPIC)
+    run = run_cli(["analyze", bag, "--config", cfg, "--quiet"])
+    assert_one_line_error(
+        run,
+        "no measurements on /rvops/relative_position; its other topics: /chaser/relpos "
+        "(a ROS 2 bag: give its measurement topic with --topic)",
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag.mcap", "run.toml"]
