@@ -6,7 +6,8 @@ output that cannot be written (a full disk, a file-size limit, a read-only folde
 ``.NAME.rvops-tmp-PID.SUFFIX``; the next write into a folder removes those of processes that
 are no longer alive (a SIGKILL leaves them). ``check_outputs`` refuses, before any work, an
 output that is a folder, lies under a file, sits in a folder that cannot be written, or is one
-of the command's inputs.
+of the command's inputs, and an input or output whose path is not valid UTF-8 (rvops writes
+names into recordings, tables, summaries and reports, which hold text: ``undecodable_path``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from rvops.errors import OutputError
+from rvops.errors import InputError, OutputError
 
 TMP_MARK = ".rvops-tmp"
 _TMP_PID = re.compile(re.escape(TMP_MARK) + r"-(\d+)")
@@ -142,7 +143,13 @@ def check_outputs(
     """OutputError, before any work, for an output that cannot be written where it is asked
     for, or that would overwrite an input (same resolved path or same file: a hard link)."""
     inputs = [Path(p) for p in inputs if p is not None]
-    for out in (Path(p) for p in outputs):
+    outputs = [Path(p) for p in outputs]
+    for inp in inputs:
+        if shown := undecodable_path(inp):
+            raise InputError(f"{shown}: {NOT_UTF8}")
+    for out in outputs:
+        if shown := undecodable_path(out):
+            raise OutputError(f"{shown}: {NOT_UTF8}")
         if out.is_dir():
             raise OutputError(f"{out}: is a folder; give a file name for the output")
         above = _file_above(out)
@@ -155,6 +162,24 @@ def check_outputs(
                 raise OutputError(
                     f"{out}: would overwrite the input {inp}; give another output name"
                 )
+
+
+NOT_UTF8 = (
+    "the path is not valid UTF-8 (\\x.. marks the bytes that are not); rvops writes names "
+    "into its outputs, which hold text: rename it"
+)
+
+
+def undecodable_path(path: str | os.PathLike) -> str | None:
+    """The path as printable text, its bytes that are not UTF-8 as ``\\xNN``, if it has any
+    (Python keeps them as lone surrogates, which no UTF-8 output can hold); None if it is
+    valid UTF-8."""
+    text = os.fspath(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return os.fsencode(text).decode("utf-8", "backslashreplace")
+    return None
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -100,3 +100,17 @@ def test_view_screenshot_onto_the_recording(tmp_path, analysed):
     shutil.copy(folder / "run.rrd", rrd)
     before = rrd.read_bytes()
     assert_refused(run_cli(["view", rrd, "--screenshot", rrd]), rrd, before)
+
+
+def test_a_path_that_is_not_utf8_is_one_line_before_any_work(tmp_path, analysed):
+    _, mcap, cfg = analysed
+    odd = Path(os.fsdecode(bytes(tmp_path) + b"/r\xfeun.mcap"))
+    shutil.copy(mcap, odd)
+    for args, shown, code in (
+        ([odd], f"{tmp_path}/r\\xfeun.mcap: the path is not valid UTF-8", 1),
+        ([mcap, "-o", Path(os.fsdecode(bytes(tmp_path) + b"/o\xff.rrd"))],
+         f"{tmp_path}/o\\xff.rrd: the path is not valid UTF-8", 2),
+    ):  # fmt: skip
+        run = run_cli(["analyze", *args, "-q", "--config", cfg])
+        assert_one_line_error(run, shown, exit_code=code)
+    assert sorted(os.listdir(tmp_path)) == [os.fsdecode(b"r\xfeun.mcap")]

@@ -22,7 +22,13 @@ from concurrent.futures import BrokenExecutor, Executor, Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rvops.atomic import TMP_MARK, atomic_path, remove_stale_temporaries
+from rvops.atomic import (
+    NOT_UTF8,
+    TMP_MARK,
+    atomic_path,
+    remove_stale_temporaries,
+    undecodable_path,
+)
 from rvops.errors import ConfigError, InputError
 from rvops.nightly.config import NightlyConfig
 from rvops.nightly.history import append_history, history_row, read_history
@@ -69,13 +75,23 @@ def remove_stale(cfg: NightlyConfig) -> int:
 
 def find_inputs(cfg: NightlyConfig) -> tuple[list[Path], list[dict]]:
     """(the passes to consider, the refused ones as failures): a file that resolves outside
-    the incoming folder (a symlink out of the tree) is refused, not read."""
+    the incoming folder (a symlink out of the tree) is refused, not read, as are a link to
+    nothing and a path that is not valid UTF-8."""
     if not cfg.incoming.is_dir():
         raise ConfigError(f"{cfg.source}: incoming folder {cfg.incoming} does not exist")
     root = cfg.incoming.resolve()
     found, refused = [], []
     for p in sorted(cfg.incoming.glob(cfg.glob)):
-        if not p.is_file() or TMP_MARK in p.name:
+        if TMP_MARK in p.name:
+            continue
+        if p.is_symlink() and not p.exists():
+            shown = undecodable_path(p) or str(p)
+            refused.append({"file": shown, "error": f"{shown}: a link to nothing ({p.readlink()})"})
+            continue
+        if not p.is_file():
+            continue
+        if shown := undecodable_path(p):
+            refused.append({"file": shown, "error": f"{shown}: {NOT_UTF8}"})
             continue
         if not p.resolve().is_relative_to(root):
             refused.append(

@@ -10,6 +10,7 @@ killer), every time or only the first time.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import textwrap
 from pathlib import Path
@@ -131,3 +132,29 @@ def test_a_link_out_of_the_incoming_folder_is_refused(tmp_path, pass_files, make
     night = tmp_path / "recordings" / NIGHT
     assert not list(night.glob("linked.*"))
     assert [r["name"] for r in night_report(tmp_path)["runs"]] == [pass_files[0].stem]
+
+
+def test_a_name_that_is_not_utf8_and_a_link_to_nothing_are_refused_and_the_report_built(
+    tmp_path, pass_files, make_site
+):
+    cfg = make_site(tmp_path, pass_files[:1], workers=1, corrupt=False)
+    incoming = tmp_path / "incoming"
+    odd = Path(os.fsdecode(bytes(incoming) + b"/na\xffme.mcap"))
+    shutil.copy(pass_files[1], odd)
+    dangling = incoming / "gone.mcap"
+    dangling.symlink_to(tmp_path / "nowhere.mcap")
+    run = run_cli(["nightly", cfg, "--quiet"])
+    assert run.code == 1, run.err
+    assert "Traceback" not in run.err, run.err
+    failed = sorted(line for line in run.err_lines if line.startswith("rvops: failed: "))
+    assert failed == [
+        f"rvops: failed: {dangling}: a link to nothing ({tmp_path / 'nowhere.mcap'})",
+        f"rvops: failed: {incoming}/na\\xffme.mcap: the path is not valid UTF-8 (\\x.. marks "
+        "the bytes that are not); rvops writes names into its outputs, which hold text: "
+        "rename it",
+    ]
+    assert [r["name"] for r in night_report(tmp_path)["runs"]] == [pass_files[0].stem]
+    failures = json.loads((tmp_path / "recordings" / NIGHT / "failures.json").read_text())
+    assert sorted(f["file"] for f in failures["failures"]) == sorted(
+        [str(dangling), f"{incoming}/na\\xffme.mcap"]
+    )
