@@ -1,6 +1,7 @@
 """``rvops bench --only analyze``: the whole ``rvops analyze`` on a long pass, end to end.
 
-Targets: per epoch of the shipped sample pass (read -> write, simplified, stage by stage in
+Targets: per epoch of the shipped sample pass (read -> write, simplified, every stage
+``rvops analyze`` runs, the horizon Nc and the model comparison included, stage by stage in
 this process, CPU medians) <= 0.15 ms; the hifi assessment <= 5 ms per epoch; a 10,000-epoch
 pass (one-rev horizon, 1,000-point grid, simplified) end to end in <= 20 s, peak memory <= 1
 GB, .rrd <= 100 MB, in a fresh subprocess so that its peak RSS (``resource.getrusage``,
@@ -117,22 +118,22 @@ def measure_child(src: Path, out: Path, model: str, preload_outputs: bool = Fals
     return values
 
 
-def _stage_timings(path: Path, model: str, repeat: int) -> tuple[int, dict[str, Timing]]:
-    """Per-stage CPU/wall medians of analysing ``path`` in this process (warm)."""
-    from rvops.replay.assemble import build_result
+def _stage_timings(
+    path: Path, model: str, repeat: int
+) -> tuple[int, dict[str, Timing], dict[str, Timing]]:
+    """Per-stage CPU/wall medians of analysing ``path`` in this process (warm): the stages
+    ``rvops analyze`` runs, which sum to the whole (read, filter, every later stage as
+    ``analyze_pass`` runs them in one batch: assessment, monitor, horizon Nc, model
+    comparison, result; write), and two parts of the later stages timed on their own
+    (assessment, horizon Nc)."""
+    from rvops.replay.analyze import write_outputs
+    from rvops.replay.batches import Collector, PassBatches, filtered_in_memory
     from rvops.replay.options import AnalysisOptions
     from rvops.replay.read import read_file
-    from rvops.replay.stages import (
-        assess,
-        assessment_config_for,
-        estimate,
-        fault_exposure,
-        instantaneous_pc,
-        monitor,
-        risk,
-    )  # fmt: skip
+    from rvops.replay.stages import assess, assessment_config_for, estimate, horizon, monitor
+    from rvops.safety.states import after_capture
 
-    options = AnalysisOptions(model=model)
+    options = AnalysisOptions(model=model, quiet=True)
     box: dict = {}
 
     def read():
@@ -141,45 +142,46 @@ def _stage_timings(path: Path, model: str, repeat: int) -> tuple[int, dict[str, 
     def filt():
         box["est"] = estimate(box["pass"], options)
 
-    def assessment():
-        meta = box["pass"].metadata
-        box["cfg"] = assessment_config_for(meta, options)
-        box["a"] = assess(box["est"], meta.chief_orbit(), box["cfg"])
-
-    def rest():
-        meta, est, cfg, a = box["pass"].metadata, box["est"], box["cfg"], box["a"]
-        m = monitor(est, a, meta.chief_orbit(), cfg)
-        ex = fault_exposure(est, meta, options, cfg)
-        box["result"] = build_result(
-            box["pass"], options, estimates=est, assessment_config=cfg, assessment=a,
-            monitor_result=m, exposure=ex, total_risk=risk(instantaneous_pc(a.pc_max), ex),
-        )  # fmt: skip
+    def later():
+        fp = filtered_in_memory(box["pass"], box["est"], options.estimates == "reprocess")
+        batches = PassBatches(fp, options, True)
+        collector = Collector()
+        batches.run([collector], max(fp.epochs.rows, 1))
+        box["result"] = collector.result(batches)
 
     def write():
-        from rvops.replay.analyze import write_outputs
-
         with tempfile.TemporaryDirectory(prefix="rvops-bench-write-") as tmp:
             write_outputs(box["result"], Path(tmp) / "out.rrd")
 
-    stages = {
-        "read": read,
-        "filter": filt,
-        "assess": assessment,
-        "monitor+result": rest,
-        "write": write,
-    }
-    for fn in stages.values():
+    def assessment():
+        meta = box["pass"].metadata
+        box["cfg"] = assessment_config_for(meta, options)
+        a = assess(box["est"], meta.chief_orbit(), box["cfg"])
+        box["ended"] = after_capture(monitor(box["est"], a, meta.chief_orbit(), box["cfg"]).states)
+
+    def horizon_nc():  # as the pipeline runs it: not after the capture
+        chief = box["pass"].metadata.chief_orbit()
+        horizon(box["est"], chief, box["cfg"], options.config, skip=box["ended"])
+
+    stages = {"read": read, "filter": filt, "after the filter": later, "write": write}
+    parts = {"assess": assessment, "horizon Nc": horizon_nc}
+    for fn in [*stages.values(), *parts.values()]:
         fn()  # the pipeline once, in order, so every stage has its inputs
     timings = {name: measure(fn, repeat) for name, fn in stages.items()}
-    return box["est"].t_s.size, timings
+    details = {name: measure(fn, repeat) for name, fn in parts.items()}
+    return box["est"].t_s.size, timings, details
 
 
 def _per_epoch_rows(repeat: int, hifi_epochs: int) -> list[BenchRow]:
     progress("analyze: the sample pass, stage by stage")
-    n, t = _stage_timings(SAMPLE, "simplified", repeat)
+    n, t, part = _stage_timings(SAMPLE, "simplified", repeat)
     cpu = sum(x.cpu_s for x in t.values()) / n
     wall = sum(x.wall_s for x in t.values()) / n
-    parts = ", ".join(f"{k} {1e3 * v.cpu_s / n:.3f}" for k, v in t.items())
+    of_it = ", ".join(f"{k} {1e3 * v.cpu_s / n:.3f}" for k, v in part.items())
+    parts = ", ".join(
+        f"{k} {1e3 * v.cpu_s / n:.3f}" + (f" (of it: {of_it})" if k == "after the filter" else "")
+        for k, v in t.items()
+    )
     rows = [
         BenchRow("analyze", "per epoch, sample mix (read -> write, simplified)", cpu, wall, repeat,
                  f"<= {PER_EPOCH_TARGET_S * 1e3:g} ms CPU", verdict(cpu, PER_EPOCH_TARGET_S),
@@ -188,8 +190,8 @@ def _per_epoch_rows(repeat: int, hifi_epochs: int) -> list[BenchRow]:
     progress("analyze: hifi assessment")
     with tempfile.TemporaryDirectory(prefix="rvops-bench-hifi-") as tmp:
         src = write_long_pass(Path(tmp) / "hifi.mcap", hifi_epochs)
-        n, t = _stage_timings(src, "hifi", repeat)
-    a = t["assess"]
+        n, t, part = _stage_timings(src, "hifi", repeat)
+    a = part["assess"]
     rows.append(
         BenchRow("analyze", "hifi assessment per epoch", a.cpu_s / n, a.wall_s / n, repeat,
                  f"<= {HIFI_TARGET_S * 1e3:g} ms CPU", verdict(a.cpu_s / n, HIFI_TARGET_S),
