@@ -14,9 +14,9 @@ from scipy.special import chdtri, gammaincinv
 
 def chi2_ppf(probability: ArrayLike, dof: ArrayLike) -> np.ndarray:
     """x with P(chi2(dof) <= x) = ``probability`` (broadcast)."""
-    return 2.0 * gammaincinv(np.divide(dof, 2), probability)
+    return 2.0 * gammaincinv(np.asarray(dof, dtype=float) / 2.0, np.asarray(probability, float))
 
 
 def chi2_isf(probability: ArrayLike, dof: ArrayLike) -> np.ndarray:
     """x with P(chi2(dof) > x) = ``probability`` (broadcast)."""
-    return chdtri(dof, probability)
+    return chdtri(np.asarray(dof, dtype=float), np.asarray(probability, dtype=float))
