@@ -3,8 +3,8 @@
 Targets: per epoch of the shipped sample pass (read -> write, simplified, every stage
 ``rvops analyze`` runs, the horizon Nc and the model comparison included, stage by stage in
 this process, CPU medians) <= 0.15 ms; the hifi assessment <= 5 ms per epoch; a 10,000-epoch
-pass (one-rev horizon, 1,000-point grid, simplified) end to end in <= 20 s, peak memory <= 1
-GB, .rrd <= 100 MB, in a fresh subprocess so that its peak RSS (``resource.getrusage``,
+pass (one-rev horizon, 1,000-point grid, simplified) end to end in <= 20 CPU-s (the child's
+own, start-up included: the machine is shared, so not wall time), peak memory <= 1 GB, .rrd <= 100 MB, in a fresh subprocess so that its peak RSS (``resource.getrusage``,
 ru_maxrss) is its own and not this process's. The pass is a Goggin-like sequence written with
 rvops's RunWriter: a +50 m V-bar hold, a radial-impulse hop to the target (CW truth), 1 Hz
 fixes with 0.1 m noise, so every safety state and every recording entity is exercised.
@@ -119,13 +119,14 @@ def measure_child(src: Path, out: Path, model: str, preload_outputs: bool = Fals
 
 
 def _stage_timings(
-    path: Path, model: str, repeat: int
+    path: Path, model: str, repeat: int, whole: bool = True, parts_too: bool = True
 ) -> tuple[int, dict[str, Timing], dict[str, Timing]]:
     """Per-stage CPU/wall medians of analysing ``path`` in this process (warm): the stages
     ``rvops analyze`` runs, which sum to the whole (read, filter, every later stage as
     ``analyze_pass`` runs them in one batch: assessment, monitor, horizon Nc, model
     comparison, result; write), and two parts of the later stages timed on their own
-    (assessment, horizon Nc)."""
+    (assessment, horizon Nc; not without ``parts_too``). Without ``whole``: read, filter and
+    the assessment only."""
     from rvops.replay.analyze import write_outputs
     from rvops.replay.batches import Collector, PassBatches, filtered_in_memory
     from rvops.replay.options import AnalysisOptions
@@ -165,6 +166,10 @@ def _stage_timings(
 
     stages = {"read": read, "filter": filt, "after the filter": later, "write": write}
     parts = {"assess": assessment, "horizon Nc": horizon_nc}
+    if not whole:
+        stages, parts = {"read": read, "filter": filt}, {"assess": assessment}
+    elif not parts_too:
+        parts = {}
     for fn in [*stages.values(), *parts.values()]:
         fn()  # the pipeline once, in order, so every stage has its inputs
     timings = {name: measure(fn, repeat) for name, fn in stages.items()}
@@ -172,12 +177,13 @@ def _stage_timings(
     return box["est"].t_s.size, timings, details
 
 
-def _per_epoch_rows(repeat: int, hifi_epochs: int) -> list[BenchRow]:
+def _per_epoch_rows(repeat: int, hifi_epochs: int, quick: bool) -> list[BenchRow]:
     progress("analyze: the sample pass, stage by stage")
-    n, t, part = _stage_timings(SAMPLE, "simplified", repeat)
+    n, t, part = _stage_timings(SAMPLE, "simplified", repeat, parts_too=not quick)
     cpu = sum(x.cpu_s for x in t.values()) / n
     wall = sum(x.wall_s for x in t.values()) / n
     of_it = ", ".join(f"{k} {1e3 * v.cpu_s / n:.3f}" for k, v in part.items())
+    of_it = of_it or "its parts timed apart in a full run only"
     parts = ", ".join(
         f"{k} {1e3 * v.cpu_s / n:.3f}" + (f" (of it: {of_it})" if k == "after the filter" else "")
         for k, v in t.items()
@@ -190,7 +196,7 @@ def _per_epoch_rows(repeat: int, hifi_epochs: int) -> list[BenchRow]:
     progress("analyze: hifi assessment")
     with tempfile.TemporaryDirectory(prefix="rvops-bench-hifi-") as tmp:
         src = write_long_pass(Path(tmp) / "hifi.mcap", hifi_epochs)
-        n, t, part = _stage_timings(src, "hifi", repeat)
+        n, t, part = _stage_timings(src, "hifi", repeat, whole=False)
     a = part["assess"]
     rows.append(
         BenchRow("analyze", "hifi assessment per epoch", a.cpu_s / n, a.wall_s / n, repeat,
@@ -204,24 +210,24 @@ def _per_epoch_rows(repeat: int, hifi_epochs: int) -> list[BenchRow]:
 def run(quick: bool) -> list[BenchRow]:
     n_simple = 10_000
     if quick:
-        rows = _per_epoch_rows(QUICK_REPEAT, QUICK_HIFI_EPOCHS)
+        rows = _per_epoch_rows(QUICK_REPEAT, QUICK_HIFI_EPOCHS, quick=True)
         return rows + [full_run_only("analyze", f"simplified {n_simple} epochs end to end",
-                                     f"<= {TARGET_S:g} s wall")]  # fmt: skip
-    rows = _per_epoch_rows(5, HIFI_EPOCHS)
+                                     f"<= {TARGET_S:g} CPU-s")]  # fmt: skip
+    rows = _per_epoch_rows(5, HIFI_EPOCHS, quick=False)
     with tempfile.TemporaryDirectory(prefix="rvops-bench-analyze-") as tmp:
         tmp = Path(tmp)
         progress(f"analyze: a {n_simple}-epoch pass end to end (subprocess)")
         src = write_long_pass(tmp / "long.mcap", n_simple)
         m = measure_child(src, tmp / "simplified.rrd", "simplified")
         ok = (
-            m["wall_s"] <= TARGET_S
+            m["cpu_s"] <= TARGET_S
             and m["maxrss_mb"] <= TARGET_RSS_MB
             and m["rrd_mb"] <= TARGET_RRD_MB
         )
         rows.append(
             BenchRow(
                 "analyze", f"simplified {n_simple} epochs end to end", m["cpu_s"], m["wall_s"], 1,
-                target=f"<= {TARGET_S:g} s wall",
+                target=f"<= {TARGET_S:g} CPU-s",
                 verdict="PASS" if ok else "OVER",
                 note=(
                     f"analyse and write {m['total_s']:.2f} s (+ start-up), "

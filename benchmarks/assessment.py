@@ -14,6 +14,7 @@ mix (the shipped sample pass's filter estimates, every ``SAMPLE_STRIDE``-th epoc
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -82,53 +83,79 @@ def _ratio(name, slow, fast, target=None, note=""):
     )  # fmt: skip
 
 
-def compare(
-    label: str, chief, t, x, P, repeat: int, revs: float = 1.0, targets: dict | None = None
-):
-    """rvops (default and instants only) vs the baseline (grid and instants) and the numpy
-    floor on the same epochs, per epoch; ``targets``: {"default": s, "instants": s,
-    "ratio": x} where the rows have one."""
-    targets = targets or {}
-    B = t.size
+# rvops' side also integrates Posch's box Pc where the target lies inside the error ellipsoid
+# (rvops.safety.assess); the baseline does not, so the ratios are a little low for rvops.
+BOX_NOTE = "rvops also computes the box Pc of the epochs that hit the ellipsoid"
+
+
+def _configs(revs: float) -> tuple[AssessmentConfig, AssessmentConfig]:
+    """The default assessment (whole-grid check) and the indicator instants only."""
     cfg = AssessmentConfig(horizon_revs=revs, grid_points=1000, hardbody_radius_m=RADIUS_M)
-    instants = AssessmentConfig(
-        horizon_revs=revs, grid_points=1000, hardbody_radius_m=RADIUS_M, grid_check=False
-    )
-    phi = baseline.hcw_stm(chief.mean_motion_rad_s, baseline.grid_times(chief.period_s, revs, 1000))
+    return cfg, replace(cfg, grid_check=False)
+
+
+def _rvops_rows(label, chief, t, x, P, repeat, revs, targets) -> tuple[list[BenchRow], tuple]:
+    """rvops' rows (default and instants only, per epoch) and their timings."""
+    cfg, instants = _configs(revs)
     progress(f"assessment {label}: rvops")
     a = assess_epochs(t, x, P, chief, cfg)
     rv = measure(lambda: assess_epochs(t, x, P, chief, cfg), repeat)
     rv_i = measure(lambda: assess_epochs(t, x, P, chief, instants), repeat)
+    B = t.size
+    where = f"{B} epochs ({np.mean(a.pc_max > 1e-12):.0%} with Pc > 1e-12), {revs:g} rev, per epoch"
+    rows = [
+        _row(f"{label}: rvops default (whole-grid check)", rv, repeat, B, targets.get("default"),
+             f"{where}; {a.pc_evaluations.mean():.0f} pc_sphere calls/epoch"),
+        _row(f"{label}: rvops indicator instants only", rv_i, repeat, B, targets.get("instants"), where),
+    ]  # fmt: skip
+    return rows, (rv, rv_i)
+
+
+def compare(
+    label: str, chief, t, x, P, repeat: int, revs: float = 1.0, targets: dict | None = None,
+    baseline_epochs: int | None = None,
+):  # fmt: skip
+    """rvops (default and instants only) vs the baseline (grid and instants) and the numpy
+    floor on the same epochs, per epoch; ``targets``: {"default": s, "instants": s,
+    "ratio": x} where the rows have one. ``baseline_epochs`` (--quick): the baseline, the
+    floor and the ratios on the first that many epochs only, with rvops timed again on them
+    for the ratios, while rvops' own rows keep every epoch (a call's fixed cost spread over a
+    few epochs is not what a pass's batches cost)."""
+    targets = targets or {}
+    rows, (rv, rv_i) = _rvops_rows(label, chief, t, x, P, repeat, revs, targets)
+    if baseline_epochs is not None:
+        few = slice(0, baseline_epochs)
+        label = f"{label}, first {baseline_epochs} epochs"
+        t, x, P = t[few], x[few], P[few]
+        rv, rv_i = _rvops_rows(label, chief, t, x, P, repeat, revs, {})[1]
+    B = t.size
+    cfg = _configs(revs)[0]
+    phi = baseline.hcw_stm(chief.mean_motion_rad_s, baseline.grid_times(chief.period_s, revs, 1000))
     progress(f"assessment {label}: baseline")
     grid_evals = baseline.assess_grid(x, P, phi, RADIUS_M, cfg.check_floor)[2] / B
     bl = measure(lambda: baseline.assess_grid(x, P, phi, RADIUS_M, cfg.check_floor), repeat)
     bl_i = measure(lambda: baseline.assess_instants(x, P, phi, RADIUS_M), repeat)
     floor = measure(lambda: baseline.covariance_floor(P, phi), repeat)
-    evals = a.pc_evaluations.mean()
-    risky = np.mean(a.pc_max > 1e-12)
-    where = f"{B} epochs ({risky:.0%} with Pc > 1e-12), {revs:g} rev, per epoch"
-    return [
-        _row(f"{label}: rvops default (whole-grid check)", rv, repeat, B, targets.get("default"),
-             f"{where}; {evals:.0f} pc_sphere calls/epoch"),
-        _row(f"{label}: rvops indicator instants only", rv_i, repeat, B, targets.get("instants"), where),
+    return rows + [
         _row(f"{label}: baseline whole grid", bl, repeat, B, None,
              f"numpy 64x64 Gauss-Legendre Pc at the instants + {grid_evals:.0f} points/epoch a chi2 bound keeps"),
         _row(f"{label}: baseline indicator instants", bl_i, repeat, B, None, "numpy, the same instants"),
         _row(f"{label}: numpy floor", floor, repeat, B, None, "one einsum: Phi_r P Phi_r^T on the grid"),
         _ratio(f"{label}: baseline / rvops, default (same work)", bl, rv, targets.get("ratio"),
-               "CPU; whole-grid maximum on both sides"),
-        _ratio(f"{label}: baseline / rvops, instants only (same work)", bl_i, rv_i),
+               f"CPU; whole-grid maximum on both sides; {BOX_NOTE}"),
+        _ratio(f"{label}: baseline / rvops, instants only (same work)", bl_i, rv_i, None,
+               BOX_NOTE),
         _ratio(f"{label}: rvops default / numpy floor", rv, floor, None, "how far above the floor"),
     ]  # fmt: skip
 
 
 def run(quick: bool) -> list[BenchRow]:
-    repeat = 5  # --quick: fewer epochs, the same medians
-    batch = 6 if quick else 40
-    chief, t, x, P = benchmark_epochs(batch)
+    repeat = 5  # --quick: the baseline on fewer epochs, the same medians
+    chief, t, x, P = benchmark_epochs(40)
     rows = compare(
         "risky mix", chief, t, x, P, repeat,
         targets={"default": RISKY_TARGET_S, "instants": INSTANTS_TARGET_S[1], "ratio": RISKY_RATIO},
+        baseline_epochs=6 if quick else None,
     )  # fmt: skip
     if not quick:
         rows += compare(

@@ -46,9 +46,8 @@ def run(quick: bool) -> list[BenchRow]:
             "kf_step",
             t.cpu_s,
             t.wall_s,
-            number,
-            "tens of us",
-            note="CW KF predict + gated update, 5 s step",
+            repeat,
+            note=f"CW KF predict + gated update, 5 s step; medians of {number}-step runs",
         )
     )
     budget = _stepper(make_navigation_filter("kf", chief, Dynamics()), n_steps)
@@ -59,12 +58,12 @@ def run(quick: bool) -> list[BenchRow]:
             "kf_step_budget",
             t.cpu_s,
             t.wall_s,
-            number,
-            "",
-            note="CW KF step with the acceleration-budget process noise (what the pipelines run)",
+            repeat,
+            note="CW KF step with the acceleration-budget process noise (what the pipelines "
+            f"run); medians of {number}-step runs",
         )
     )
-    repeat, number = (3, 50) if quick else (7, 200)
+    repeat, number = (5, 50) if quick else (7, 200)
     ukf = _stepper(J2UnscentedFilter(chief), (repeat + 1) * number + 1)
     t = measure(ukf, repeat, number)
     rows.append(
@@ -73,8 +72,9 @@ def run(quick: bool) -> list[BenchRow]:
             "ukf_step",
             t.cpu_s,
             t.wall_s,
-            number,
-            note="J2 UKF: 13 sigma points RK4 (h <= 20 s) + gated update, 5 s step",
+            repeat,
+            note="J2 UKF: 13 sigma points RK4 (h <= 20 s) + gated update, 5 s step; medians of "
+            f"{number}-step runs",
         )
     )
     return rows

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import BenchRow, measure
+from benchmarks import QUICK_REPEAT, BenchRow, Timing, measure
 from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.kepler import kepler_relative_stm
 from rvops.safety.horizon import entries_monte_carlo
@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "tests/data/alfano_2009/cases.json"
 SAMPLE = ROOT / "recordings/sample_pass.mcap"
 GRID = 17
+QUICK_STRIDE = 6
 TARGET = "<= 50 ms a case; within 3 % of CARA's Monte Carlo (cases 1-8; 9-10 eccentric)"
 
 
@@ -67,23 +68,34 @@ def _case_rows(gm: float, case: dict, repeat: int) -> list[BenchRow]:
     return rows
 
 
-def _baseline(gm: float, case: dict, quick: bool) -> BenchRow:
+def _baseline(gm: float, case: dict, quick: bool, repeat: int) -> BenchRow:
     x, P = np.array(case["rel_ric_tca"]), np.array(case["P_ric_tca"])
     T, R = case["final_time_s"], case["hbr_m"]
     phi = kepler_relative_stm(gm, np.array(case["x1_eci"]), np.linspace(-T, T, 2000))[:, :3]
     samples = 5_000 if quick else 40_000  # 40k: 1 % standard error at Pc = 0.22
-    t0, c0 = time.perf_counter(), time.process_time()
-    mc = entries_monte_carlo(x, P, phi, R, samples, 1)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+
+    def mc_run():
+        return entries_monte_carlo(x, P, phi, R, samples, 1)
+
+    mc, timing = _one_run(mc_run)
+    # --quick: that one run (seconds each: medians do not fit its budget)
+    t = timing if quick else measure(mc_run, repeat)
     return BenchRow(
         suite=SUITE, name=f"Alfano {case['case']:2d}: baseline Monte Carlo of entries",
-        cpu_s=cpu, wall_s=wall, repeats=1,
+        cpu_s=t.cpu_s, wall_s=t.wall_s, repeats=1 if quick else repeat,
         note=f"{samples} samples x 2000-point two-body grid: mean entries "
         f"{mc.mean_entries[0]:.4g} +- {mc.mean_entries_se[0]:.2g}",
     )  # fmt: skip
 
 
-def _pass_rows(quick: bool) -> list[BenchRow]:
+def _one_run(fn):
+    """(fn(), its Timing) of one unwarmed call."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, Timing(time.process_time() - c0, time.perf_counter() - t0)
+
+
+def _pass_rows(quick: bool, repeat: int) -> list[BenchRow]:
     from rvops.replay.analyze import analyze_run
     from rvops.replay.config import AnalysisConfig
     from rvops.replay.options import AnalysisOptions
@@ -94,22 +106,23 @@ def _pass_rows(quick: bool) -> list[BenchRow]:
     result = analyze_run(SAMPLE, options)
     chief = read_file(SAMPLE, options).metadata.chief_orbit()
     e = result.epochs
-    n = len(e) if not quick else min(len(e), 300)
+    every = QUICK_STRIDE if quick else 1  # --quick: a sixth of the epochs, the same mix
+    t_s, x, P = e.t_s[::every], e.x[::every], e.P[::every]
+    n = t_s.size
 
     def run():
-        return horizon_over_epochs(
-            e.t_s[:n], e.x[:n], e.P[:n], chief, 1.0, result.hardbody_radius_m
-        )
+        return horizon_over_epochs(t_s, x, P, chief, 1.0, result.hardbody_radius_m)
 
-    t0, c0 = time.perf_counter(), time.process_time()
     out = run()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    t = measure(run, repeat)
+    which = "every epoch" if every == 1 else f"every {every}th epoch"
     return [
         BenchRow(
-            suite=SUITE, name="sample pass: horizon Nc per epoch (HCW, 1 rev)", cpu_s=cpu / n,
-            wall_s=wall / n, repeats=1,
-            note=f"{n} epochs in {wall:.2f} s wall, {cpu:.2f} s CPU; "
-            f"{out.n_rate_evals / n:.0f} rate evaluations per epoch; peak Nc {out.nc.max():.3g}",
+            suite=SUITE, name="sample pass: horizon Nc per epoch (HCW, 1 rev)",
+            cpu_s=t.cpu_s / n, wall_s=t.wall_s / n, repeats=repeat,
+            note=f"{which} ({n}) in {t.wall_s:.2f} s wall, {t.cpu_s:.2f} s CPU (the captured "
+            f"tail too); {out.n_rate_evals / n:.0f} rate evaluations per epoch; peak Nc "
+            f"{out.nc.max():.3g}",
         )
     ]  # fmt: skip
 
@@ -117,8 +130,8 @@ def _pass_rows(quick: bool) -> list[BenchRow]:
 def run(quick: bool = False) -> list[BenchRow]:
     data = json.loads(CASES.read_text())
     gm, cases = data["gm"], data["cases"]
-    repeat = 3 if quick else 7
+    repeat = QUICK_REPEAT if quick else 7
     rows = [r for case in cases for r in _case_rows(gm, case, repeat)]
-    rows.append(_baseline(gm, cases[0], quick))
-    rows += _pass_rows(quick)
+    rows.append(_baseline(gm, cases[0], quick, 3))
+    rows += _pass_rows(quick, QUICK_REPEAT)
     return rows

@@ -110,12 +110,19 @@ def _batch(root: Path, count: int, workers: int) -> dict:
     }
 
 
+# What ``rvops nightly`` imports before its batch starts (rvops.commands.nightly and the
+# modules ``run_nightly`` loads), which ``_batch`` has already imported when it starts its clock.
+_STARTUP = (
+    "import rvops.cli, rvops.commands.nightly, rvops.nightly.batch, rvops.nightly.config, "
+    "rvops.report.collect, rvops.report.build"
+)
+
+
 def _startup_s() -> float:
-    """Wall time of starting ``rvops nightly`` up to its argument parsing (imports)."""
+    """Wall time of starting ``rvops nightly`` up to its batch: the interpreter, the command
+    line and the modules the batch uses."""
     t0 = time.perf_counter()
-    subprocess.run(
-        [sys.executable, "-m", "rvops.cli", "nightly", "--help"], capture_output=True, check=True
-    )
+    subprocess.run([sys.executable, "-c", _STARTUP], capture_output=True, check=True)
     return time.perf_counter() - t0
 
 

@@ -80,7 +80,7 @@ def _realistic_rows(n: int, repeat: int) -> list[BenchRow]:
         rows.append(
             BenchRow(
                 SUITE, f"pc_sphere realistic CW drift, {name} x{len(means)} (per eval)",
-                ours.cpu_s / k, ours.wall_s / k, repeat, "20-50 us (mix)" if name.startswith("mix") else "",
+                ours.cpu_s / k, ours.wall_s / k, repeat, "",
                 note=f"baseline 64x64 Gauss-Legendre {theirs.cpu_s / k * 1e6:.1f} us/eval: "
                 f"{theirs.cpu_s / ours.cpu_s:.1f}x",
             )
@@ -95,7 +95,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     rows = [
         _per_eval("pc_sphere scalar", lambda: pc_sphere(mean[0], cov[0], 1.0), 1, repeat),
         _per_eval(f"pc_sphere batched x{n_batch} (per eval)", lambda: pc_sphere(mean, cov, 1.0),
-                  n_batch, repeat, "<= ~20 us"),
+                  n_batch, repeat),
         _per_eval(f"baseline 64x64 Gauss-Legendre batched x{n_batch} (per eval)",
                   lambda: baseline.pc_gl(mean, cov, 1.0), n_batch, repeat),
         _per_eval(f"pc_mad batched x{n_batch} (per eval)", lambda: pc_mad(mean, cov, 1.0), n_batch, repeat),
