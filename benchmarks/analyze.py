@@ -177,6 +177,33 @@ def _stage_timings(
     return box["est"].t_s.size, timings, details
 
 
+def _hifi_once_per_pass(path: Path) -> float:
+    """CPU seconds a pass's first hifi assessment adds to the warm ones: the chief's
+    trajectory chunks and the ROE latitude fit, which later calls take from their caches
+    (median of 3, the caches cleared before each)."""
+    from rvops.dynamics.orbit import _chief_chunk
+    from rvops.dynamics.roe import _fitted_latitude
+    from rvops.replay.options import AnalysisOptions
+    from rvops.replay.read import read_file
+    from rvops.replay.stages import assess, assessment_config_for, estimate
+
+    options = AnalysisOptions(model="hifi", quiet=True)
+    pass_input = read_file(path, options)
+    est = estimate(pass_input, options)
+    meta = pass_input.metadata
+    cfg = assessment_config_for(meta, options)
+
+    def cold() -> float:
+        _chief_chunk.cache_clear()
+        _fitted_latitude.cache_clear()
+        c0 = time.process_time()
+        assess(est, meta.chief_orbit(), cfg)
+        return time.process_time() - c0
+
+    warm = measure(lambda: assess(est, meta.chief_orbit(), cfg), 3).cpu_s
+    return max(float(np.median([cold() for _ in range(3)])) - warm, 0.0)
+
+
 def _per_epoch_rows(repeat: int, hifi_epochs: int, quick: bool) -> list[BenchRow]:
     progress("analyze: the sample pass, stage by stage")
     n, t, part = _stage_timings(SAMPLE, "simplified", repeat, parts_too=not quick)
@@ -197,12 +224,14 @@ def _per_epoch_rows(repeat: int, hifi_epochs: int, quick: bool) -> list[BenchRow
     with tempfile.TemporaryDirectory(prefix="rvops-bench-hifi-") as tmp:
         src = write_long_pass(Path(tmp) / "hifi.mcap", hifi_epochs)
         n, t, part = _stage_timings(src, "hifi", repeat, whole=False)
+        once = _hifi_once_per_pass(src)
     a = part["assess"]
     rows.append(
         BenchRow("analyze", "hifi assessment per epoch", a.cpu_s / n, a.wall_s / n, repeat,
                  f"<= {HIFI_TARGET_S * 1e3:g} ms CPU", verdict(a.cpu_s / n, HIFI_TARGET_S),
                  f"{n}-epoch hold-then-hop pass, ROE scan + UT re-evaluation (J2); filter "
-                 f"{1e3 * t['filter'].cpu_s / n:.2f} ms/epoch"),
+                 f"{1e3 * t['filter'].cpu_s / n:.2f} ms/epoch; warm: a pass's first assessment "
+                 f"also integrates the chief and fits its ROE drift once, {once:.2f} CPU-s"),
     )  # fmt: skip
     return rows
 
