@@ -237,10 +237,10 @@ class McapSource:
         except (*DAMAGE_ERRORS, StopIteration) as e:
             raise _fail(self.path, f"corrupt {what} ({_why(e)})") from None
 
-    def _scan(self, note_end: bool = False) -> Iterator:
+    def _scan(self, note_end: bool = False, heads: bool = False) -> Iterator:
         """Top-level records in file order (chunks not opened) up to the first damage (which
-        ends a salvage, else raises). A salvage ends with the head of a chunk the end of the
-        file cuts off (``TruncatedChunk``), if that is the damage."""
+        ends a salvage, else raises). With ``heads``, a salvage ends with the head of a chunk
+        the end of the file cuts off (``TruncatedChunk``), if that is the damage."""
         self._file.seek(0)
         reader = StreamReader(self._file, emit_chunks=True, record_size_limit=self.size)
         start = MAGIC_SIZE  # of the record being read
@@ -255,7 +255,7 @@ class McapSource:
             if not self.recover:
                 raise _fail(self.path, what) from None
             self._note_unreadable_rest(what)
-            head = truncated_chunk(self._file, start)
+            head = truncated_chunk(self._file, start) if heads else None
             if head is not None:
                 yield head
 
@@ -423,7 +423,7 @@ class McapSource:
 
     def _file_order_records(self) -> Iterator:
         """Every record in file order, chunks opened (a damaged chunk ends a salvage)."""
-        for record in self._scan(note_end=True):
+        for record in self._scan(note_end=True, heads=True):
             if isinstance(record, TruncatedChunk):
                 self.loss.truncated_chunk_at = record.start
                 self.loss.messages_from_truncated_chunk = sum(
