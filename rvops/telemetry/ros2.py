@@ -22,7 +22,7 @@ import contextlib
 import io
 import os
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from mcap_ros2.decoder import DecoderFactory
@@ -310,6 +310,7 @@ class Ros2RunReader(RunReader):
     def _read_topics(self, wanted: set) -> Iterator[tuple[int, str, MeasurementRecord]]:
         """(header.stamp ns, topic, record) of every message on ``wanted``, in log-time order."""
         factory = DecoderFactory()
+        decoders: dict[int, Callable] = {}  # by schema id: the definition parsed once
         count: Counter = Counter()
         for schema, channel, message in self.source.iter_raw(lambda c: c.topic in wanted):
             topic = channel.topic
@@ -317,7 +318,11 @@ class Ros2RunReader(RunReader):
             where = label(self.path, topic, index)
             count[topic] += 1
             kind = self._check_type(schema, channel)
-            decode = _decoder(factory, schema, kind, f"{self.path} {topic}")
+            decode = decoders.get(schema.id)
+            if decode is None:
+                decode = decoders[schema.id] = _decoder(
+                    factory, schema, kind, f"{self.path} {topic}"
+                )
             try:
                 ros_message = decode(message.data)
             except DAMAGE_ERRORS as e:
