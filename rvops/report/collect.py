@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from rvops.atomic import TMP_MARK
+from rvops.atomic import NOT_UTF8, TMP_MARK, undecodable_path
 from rvops.errors import InputError
 from rvops.replay.output_set import output_set_problem
 from rvops.report.consistency import NisConsistency, nis_consistency
@@ -63,7 +63,10 @@ def find_summaries(directory: Path) -> list[Path]:
 
 def load_run(directory: Path, summary_path: Path) -> RunEntry:
     """One analysed run; InputError when its output set is incomplete, mixed or damaged
-    (``replay.output_set``) or one of its files leads outside ``directory``."""
+    (``replay.output_set``), one of its files leads outside ``directory``, or its name is
+    not valid UTF-8."""
+    if shown := undecodable_path(summary_path):  # no HTML or JSON page can hold its name
+        raise InputError(f"{shown}: {NOT_UTF8}")
     stem = summary_path.name[: -len(SUMMARY_SUFFIX)]
     parquet = summary_path.with_name(stem + ".epochs.parquet")
     marker_path = summary_path.with_name(stem + MARKER_SUFFIX)
@@ -136,7 +139,8 @@ def collect_runs(directory: Path) -> tuple[list[RunEntry], list[dict]]:
         try:
             runs.append(load_run(directory, path))
         except InputError as exc:
-            refused.append({"file": str(path), "error": " ".join(str(exc).split())})
+            shown = undecodable_path(path) or str(path)
+            refused.append({"file": shown, "error": " ".join(str(exc).split())})
     return sorted(runs, key=risk_order), refused
 
 

@@ -207,3 +207,19 @@ def test_every_state_has_a_badge_colour(report):
     page = out.read_text()
     for name in STATE_NAMES:
         assert f".{name}{{background:{state_color(name)}}}" in page
+
+
+def test_a_run_whose_name_is_not_utf8_is_a_failure_and_the_page_is_written(analysed, tmp_path):
+    folder, _ = analysed
+    copy = tmp_path / "2026-12-01"
+    shutil.copytree(folder, copy)
+    odd = os.fsdecode(b"n\xffear")
+    for suffix in (".summary.json", ".epochs.parquet", ".rrd"):
+        (copy / f"near{suffix}").rename(copy / f"{odd}{suffix}")
+    data = build_report(copy, tmp_path / "r.html")
+    assert [r["name"] for r in data["runs"]] == ["far"]
+    shown = f"{copy}/n\\xffear.summary.json"
+    assert {"file": shown, "error": f"{shown}: the path is not valid UTF-8 (\\x.. marks the "
+            "bytes that are not); rvops writes names into its outputs, which hold text: "
+            "rename it"} in data["failures"]  # fmt: skip
+    assert (tmp_path / "r.html").is_file()
