@@ -4,8 +4,9 @@ Targets: per epoch of the shipped sample pass (read -> write, simplified, every 
 ``rvops analyze`` runs, the horizon Nc and the model comparison included, stage by stage in
 this process, CPU medians) <= 0.15 ms; the hifi assessment <= 5 ms per epoch; a 10,000-epoch
 pass (one-rev horizon, 1,000-point grid, simplified) end to end in <= 20 CPU-s (the child's
-own, start-up included: the machine is shared, so not wall time), peak memory <= 1 GB, .rrd <= 100 MB, in a fresh subprocess so that its peak RSS (``resource.getrusage``,
-ru_maxrss) is its own and not this process's. The pass is a Goggin-like sequence written with
+own, start-up included: the machine is shared, so not wall time), peak memory <= 1 GB, .rrd
+<= 100 MB, in a fresh subprocess so that its peak RSS (``resource.getrusage``, ru_maxrss) is
+its own and not this process's. The pass is a Goggin-like sequence written with
 rvops's RunWriter: a +50 m V-bar hold, a radial-impulse hop to the target (CW truth), 1 Hz
 fixes with 0.1 m noise, so every safety state and every recording entity is exercised.
 """
