@@ -61,6 +61,14 @@ class Ephemeris:
     cov_frames: tuple[str, ...] = ()  # COV_REF_FRAME per covariance
     time_system: str = "UTC"
     comments: tuple[str, ...] = ()
+    # USEABLE_START_TIME / USEABLE_STOP_TIME: the span the producer recommends using (the states
+    # beyond it support interpolation at its edges); None where the message does not say
+    useable_start_ns: int | None = None
+    useable_stop_ns: int | None = None
+
+
+def _optional_epoch(epoch_ns: int | None) -> str | None:
+    return None if epoch_ns is None else str(ccsds_epoch(epoch_ns))
 
 
 def _km_scale() -> np.ndarray:
@@ -92,6 +100,8 @@ def _oem(eph: Ephemeris, originator: str, creation_ns: int):
         center_name=eph.center,
         ref_frame=eph.frame,
         time_system=eph.time_system,
+        useable_start_time=_optional_epoch(eph.useable_start_ns),
+        useable_stop_time=_optional_epoch(eph.useable_stop_ns),
         comment=list(eph.comments) or None,
     )
     header = ccsds_ndm.OdmHeader(creation_date=ccsds_epoch(creation_ns), originator=originator)
@@ -187,9 +197,15 @@ def read_oem(path: Path) -> list[Ephemeris]:
                     str(c.cov_ref_frame or md.ref_frame) for c in data.covariance_matrix
                 ),
                 time_system=str(md.time_system),
+                useable_start_ns=_optional_epoch_ns(md.useable_start_time, where),
+                useable_stop_ns=_optional_epoch_ns(md.useable_stop_time, where),
             )
         )
     return out
+
+
+def _optional_epoch_ns(text, where: str) -> int | None:
+    return None if text is None else int(parse_ccsds_epochs([text], where)[0])
 
 
 # CDM covariance keywords in the order of the lower triangle of [R, T, N, Rdot, Tdot, Ndot].

@@ -141,7 +141,7 @@ def test_a_chief_too_sparse_to_interpolate_is_refused(tmp_path):
 def test_epochs_outside_the_chiefs_ephemeris_are_named(tmp_path):
     d, *_ = pair(tmp_path, n=6)  # deputy at 0, 10, ..., 50 s
     c = chief_oem(tmp_path, np.arange(8) * 5.0)  # chief 0 ... 35 s
-    with pytest.raises(InputError, match=r"no state at or around the epoch of deputy state #5"):
+    with pytest.raises(InputError, match=r"no segment holds the epoch of deputy state #5"):
         read_oem_pair(d, c, options(tmp_path))
 
 
