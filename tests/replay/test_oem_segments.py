@@ -221,3 +221,27 @@ def test_a_pair_of_one_object_twice_is_refused(tmp_path):
         "OBJECT_ID D)",
     )
     assert not list(tmp_path.glob("x*"))
+
+
+def test_a_deputy_split_at_a_burn_gives_one_fix_at_the_burn_from_the_later_segment(tmp_path):
+    # Both segments state the burn epoch, the later one with a larger covariance (the burn's
+    # execution error): one fix there, with the later segment's covariance.
+    d, c, rel, *_ = pair(tmp_path, n=120)
+    (seg,) = read_oem(d)
+    first = dataclasses.replace(
+        seg, epoch_ns=seg.epoch_ns[:61], states_m=seg.states_m[:61],
+        cov_epoch_ns=seg.cov_epoch_ns[:61], covs_m2=seg.covs_m2[:61], cov_frames=seg.cov_frames[:61],
+    )  # fmt: skip
+    covs = seg.covs_m2[60:].copy()
+    covs[0, :3, :3] *= 4.0
+    second = dataclasses.replace(
+        seg, epoch_ns=seg.epoch_ns[60:], states_m=seg.states_m[60:],
+        cov_epoch_ns=seg.cov_epoch_ns[60:], covs_m2=covs, cov_frames=seg.cov_frames[60:],
+    )  # fmt: skip
+    write_segments(d, first, second)
+    fixes = read_oem_pair(d, c, options(tmp_path)).telemetry.measurements
+    assert len(fixes) == 120
+    np.testing.assert_allclose([m.z for m in fixes], rel[:, :3], atol=POSITION_ATOL_M)
+    traces = np.array([np.trace(m.R) for m in fixes])
+    assert traces[60] > 2.0 * traces[59]
+    assert traces[61] == pytest.approx(traces[59], rel=1e-3)
