@@ -28,7 +28,7 @@ from rvops.dynamics.cw import cw_stm
 from rvops.dynamics.orbit import chief_state_at
 from rvops.errors import InputError
 from rvops.frames import ric_to_inertial
-from rvops.replay.analyze import output_paths
+from rvops.replay.output_set import output_paths, output_set_problem
 from rvops.replay.tables import covariance_column
 from rvops.safety.predictor import unscented_states
 from rvops.telemetry.ccsds import (
@@ -75,8 +75,15 @@ def load_analysed(path: Path, options=None) -> AnalysedRun:
             raise InputError(f"{path}: {p.name} is missing beside it (run rvops analyze)")
     try:
         doc = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read its outputs ({' '.join(str(exc).split())})") from exc
+    # the files as the summary was written with them (a damaged or mixed set is refused) and
+    # the summary's fields as its schema says: the messages take numbers from both
+    if problem := output_set_problem(summary_path, doc):
+        raise InputError(problem)
+    try:
         table = pl.read_parquet(parquet)
-    except (OSError, ValueError, pl.exceptions.PolarsError) as exc:
+    except (OSError, pl.exceptions.PolarsError) as exc:
         raise InputError(f"{path}: cannot read its outputs ({' '.join(str(exc).split())})") from exc
     if "epoch_utc" not in doc or covariance_column(0, 1) not in table.columns:
         raise InputError(

@@ -3,10 +3,10 @@
 
 The summary is written and renamed last (``rvops.atomic.atomic_group``) and its ``outputs``
 field records the name, size and sha256 of the other two as they were written. A reader
-(``rvops report``, ``rvops nightly``) accepts a set only when the files beside the summary
-still match: a kill between the renames, two analyses writing the same OUT at once, or a
-partial copy shows up as a named mismatch instead of a recording beside someone else's table;
-a summary edited since it was written shows up when a field no longer matches its JSON Schema
+(``rvops report``, ``rvops nightly``, ``rvops export``) accepts a set only when the files
+beside the summary still match: a kill between the renames, two analyses writing the same OUT
+at once, or a partial copy shows up as a named mismatch instead of a recording beside someone
+else's table; a summary edited since it was written shows up when a field no longer matches its JSON Schema
 (a field missing or unknown is no mismatch: summaries of older and newer rvops are read).
 Writers that stream (write a file in batches) keep this: they hash what they wrote before the
 summary is written.

@@ -4,6 +4,7 @@ episode, read back with the same library (its validate() is part of reading)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -129,3 +130,38 @@ def test_export_of_a_run_without_its_outputs_is_one_line(tmp_path):
         export.export_run(lone, tmp_path)
     with pytest.raises(InputError, match=r"expected an .mcap, .rrd"):
         export.export_run(tmp_path / "x.txt", tmp_path)
+
+
+def _flip_middle_byte(path):
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _edit_summary(path, key, value):
+    doc = json.loads(path.read_text())
+    doc[key] = value
+    path.write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        # a byte changed inside the table's data: read as given, a number in the OEM was wrong
+        (lambda rrd: _flip_middle_byte(rrd.with_name("synth.epochs.parquet")),
+         r"synth.summary.json: its epoch_table synth.epochs.parquet is not the file it was "
+         r"written with"),
+        # an epoch no longer ISO-8601: a ValueError traceback
+        (lambda rrd: _edit_summary(rrd.with_name("synth.summary.json"), "epoch_utc", "x"),
+         r"synth.summary.json: does not match the summary schema \(epoch_utc"),
+        # a negative hard-body radius went into the CDMs
+        (lambda rrd: _edit_summary(rrd.with_name("synth.summary.json"), "hardbody_radius_m", -1),
+         r"synth.summary.json: does not match the summary schema \(hardbody_radius_m"),
+    ],
+)  # fmt: skip
+def test_a_damaged_or_edited_output_set_is_not_exported(analysed, tmp_path, damage, match):
+    rrd, _ = analysed
+    damage(rrd)
+    with pytest.raises(InputError, match=match):
+        export.export_run(rrd, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
