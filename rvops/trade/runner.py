@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import signal
 import sys
@@ -35,7 +36,7 @@ from rvops.trade.table import (
     dedupe_tasks,
     empty_frame,
     point_aggregates,
-    read_fingerprint,
+    read_trade_table,
     rows_to_frame,
     write_parquet,
 )
@@ -45,6 +46,7 @@ BATCHES_PER_WORKER = 4  # enough batches for load balancing, few enough to amort
 MAX_AUTO_BATCH = 32
 MANIFEST = "manifest.json"
 PART_GLOB = "part-*.parquet"
+PART_NAME = re.compile(r"part-\d{6,}-[0-9a-f]{8}\.parquet")  # sequence, run id
 
 
 @dataclass
@@ -98,7 +100,7 @@ def _prepare_parts(spec: TradeSpec, parts: Path, resume: bool, overwrite: bool) 
             )
         shutil.rmtree(parts)
     if parts.exists():
-        manifest = json.loads((parts / MANIFEST).read_text()) if (parts / MANIFEST).exists() else {}
+        manifest = _read_manifest(parts / MANIFEST)
         if manifest.get("fingerprint") != fingerprint:
             raise ConfigError(
                 f"{parts}: written by a different trade (base scenario, fixed overrides, analysis "
@@ -110,16 +112,38 @@ def _prepare_parts(spec: TradeSpec, parts: Path, resume: bool, overwrite: bool) 
         tmp.write_text(json.dumps({"fingerprint": fingerprint, "trade": spec.name}) + "\n")
 
 
+def _read_manifest(path: Path) -> dict:
+    """The parts folder's manifest ({} when absent or not an object: no fingerprint then)."""
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(
+            f"{path}: unreadable ({' '.join(str(exc).split())}): use --overwrite to start over"
+        ) from None
+    return doc if isinstance(doc, dict) else {}
+
+
+def part_files(parts: Path) -> list[Path]:
+    """The part files in ``parts`` in write order; ConfigError naming a file whose name rvops
+    does not write (its sequence number orders the parts)."""
+    files = sorted(parts.glob(PART_GLOB))
+    for path in files:
+        if not PART_NAME.fullmatch(path.name):
+            raise ConfigError(
+                f"{path}: not a part file of rvops trade (part-NNNNNN-xxxxxxxx.parquet): "
+                "remove it, or use --overwrite to start over"
+            )
+    return files
+
+
 def _read_done(spec: TradeSpec, parts: Path, tasks_path: Path, resume: bool) -> pl.DataFrame:
     """Rows already on disk: the part files, and OUT.parquet of a finished earlier run."""
-    frames = [pl.read_parquet(p) for p in sorted(parts.glob(PART_GLOB))]
+    fingerprint = spec.fingerprint()
+    frames = [read_trade_table(p, fingerprint, "part file") for p in part_files(parts)]
     if resume and tasks_path.exists():
-        if read_fingerprint(tasks_path) != spec.fingerprint():
-            raise ConfigError(
-                f"{tasks_path}: written by a different trade: --resume cannot extend it; "
-                "use --overwrite"
-            )
-        frames.insert(0, pl.read_parquet(tasks_path))
+        frames.insert(0, read_trade_table(tasks_path, fingerprint, "trade table"))
     if not frames:
         return empty_frame(spec)
     return pl.concat(frames, how="vertical_relaxed")
@@ -131,7 +155,7 @@ class _PartWriter:
     def __init__(self, spec: TradeSpec, parts: Path, points: dict[int, dict]):
         self.spec, self.parts, self.points = spec, parts, points
         self.run_id = uuid.uuid4().hex[:8]
-        existing = [int(p.name.split("-")[1]) for p in parts.glob(PART_GLOB)]
+        existing = [int(p.name.split("-")[1]) for p in part_files(parts)]
         self.sequence = max(existing, default=-1) + 1
 
     def write(self, rows: list[dict]) -> None:

@@ -13,9 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import polars as pl
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rvops.atomic import atomic_path
+from rvops.errors import ConfigError
 from rvops.trade.spec import TradeSpec
 from rvops.trade.task import STATUS_OK, metric_names
 
@@ -112,3 +114,24 @@ def read_fingerprint(path: Path) -> str | None:
     meta = pq.read_schema(path).metadata or {}
     value = meta.get(FINGERPRINT_KEY)
     return value.decode() if value is not None else None
+
+
+def read_trade_table(path: Path, fingerprint: str, what: str) -> pl.DataFrame:
+    """A table an earlier run of this trade wrote (``what``: a part file, its OUT.parquet);
+    ConfigError when it cannot be read or another trade wrote it (its fingerprint: the task
+    ids hash only the point and the seed, so rows of a trade with another analysis or base
+    scenario would pass for this one's)."""
+    try:
+        found = read_fingerprint(path)
+        frame = pl.read_parquet(path)
+    except (OSError, ValueError, pa.ArrowException, pl.exceptions.PolarsError) as exc:
+        raise ConfigError(
+            f"{path}: not a readable {what} ({' '.join(str(exc).split())[:200]}): remove it, "
+            "or use --overwrite to start over"
+        ) from None
+    if found != fingerprint:
+        raise ConfigError(
+            f"{path}: a {what} of a different trade (base scenario, fixed overrides, analysis "
+            "or metrics): --resume cannot mix them; remove it, or use --overwrite"
+        )
+    return frame
