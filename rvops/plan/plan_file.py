@@ -75,6 +75,7 @@ def plan_from_dict(doc: dict, source: str = "PLAN.toml") -> PlanFile:
     top.finish()
     problem = PlanProblem(**values)
     _check_grid_size(problem, r["safety"])
+    _check_start_outside_target(problem, r["initial"])
     return PlanFile(problem, export)
 
 
@@ -235,6 +236,20 @@ def _export(r: TableReader) -> ScenarioExport:
     )
     r.finish()
     return out
+
+
+def _check_start_outside_target(p: PlanProblem, initial: TableReader) -> None:
+    """A chaser starting inside the target's box is in collision before any plan: the solver
+    still returns one (the keep-out constrains the aborts, not the start)."""
+    offset = np.abs(p.x0[:3] - p.target.center_m)
+    if np.all(offset <= p.target.half_extents_m):
+        key = "state_ric" if initial.has("state_ric") else "safety_circle_rho_m"
+        initial.fail(
+            key,
+            f"the initial position [{', '.join(f'{v:.6g}' for v in p.x0[:3])}] m is inside the "
+            f"target box (centre {p.target.center_m.tolist()} m, half extents "
+            f"{p.target.half_extents_m.tolist()} m): the chaser would start in collision",
+        )
 
 
 def _check_grid_size(p: PlanProblem, safety: TableReader) -> None:

@@ -60,6 +60,11 @@ def test_shipped_plans_load_with_their_export_options():
         ({"active.thruster_directions": ["x", "w"]}, r'\[active\] thruster_directions: expected "x", "y" or "z", got "w"'),
         ({"active.thruster_directions": ["x", {}]}, r'\[active\] thruster_directions: expected "x", "y" or "z", got \{\}'),
         ({"docking": 3}, r"\[docking\]: expected a table, got 3"),
+        # a chaser starting inside the target: the solver returned an "optimal" plan
+        ({"initial.safety_circle_rho_m": 1e-6},
+         r"\[initial\] safety_circle_rho_m: the initial position \[-5e-07, 1\.73205e-06, "
+         r"8\.66025e-07\] m is inside the target box \(centre \[0\.0, 0\.0, 0\.0\] m, half extents "
+         r"\[1\.0, 1\.0, 1\.0\] m\): the chaser would start in collision"),
     ],
 )  # fmt: skip
 def test_bad_plan_files_name_file_table_and_key(changes, match):
