@@ -152,7 +152,8 @@ def plan(
             remaining = min(remaining, p.iteration_time_limit_s)
         res = _budget_loop(program, base, cuts, remaining, budget)
         if res.status == 2:
-            detail = _diagnose(p, mode, families, strategy) if diagnose else "infeasible"
+            deadline = start + p.time_limit_s
+            detail = _diagnose(p, mode, families, strategy, deadline) if diagnose else "infeasible"
             raise InfeasibleError(detail)
         if strategy == "milp_incumbent" and res.x is None:
             return _fixed_faces_fallback(p, mode, families, start)
@@ -364,20 +365,43 @@ def _variable_bounds(
     return ub
 
 
-def _diagnose(p: PlanProblem, mode: Mode, families: tuple[str, ...], strategy: str) -> str:
-    """Relax one constraint family at a time; name those whose removal restores feasibility."""
-    culprits = []
+def _diagnose(
+    p: PlanProblem, mode: Mode, families: tuple[str, ...], strategy: str, deadline: float
+) -> str:
+    """Relax one constraint family at a time, within what is left of the solve's time limit
+    (``deadline``, perf_counter s); name those whose removal restores feasibility, and those
+    whose trial did not finish in time."""
+    culprits, undecided = [], []
     for fam in families:
+        left = deadline - time.perf_counter()
+        if left <= 0.0:
+            undecided.append(fam)
+            continue
         trial = tuple(f for f in families if f != fam)
         try:
-            plan(p, mode, families=trial, strategy=strategy, diagnose=False)
-        except (InfeasibleError, SolverError):
+            plan(p.with_(time_limit_s=left), mode, families=trial, strategy=strategy,
+                 diagnose=False)  # fmt: skip
+        except InfeasibleError:
+            continue
+        except SolverError:  # stopped (time limit, no convergence): no answer either way
+            undecided.append(fam)
             continue
         culprits.append(fam)
-    what = ", ".join(culprits) if culprits else "no single family (several conflict together)"
+    head = f"plan {p.name!r} mode {mode.name}: infeasible; "
+    late = f"not decided within time_limit_s = {p.time_limit_s:g} s: {', '.join(undecided)}"
+    if culprits:
+        tail = f" ({late})" if undecided else ""
+        return (
+            f"{head}relaxing one constraint family at a time makes it feasible only without: "
+            f"{', '.join(culprits)}{tail}"
+        )
+    if undecided:
+        cleared = [f for f in families if f not in undecided]
+        alone = f"none of {', '.join(cleared)} alone is at fault; " if cleared else ""
+        return f"{head}which constraint family is at fault: {alone}{late}"
     return (
-        f"plan {p.name!r} mode {mode.name}: infeasible; relaxing one constraint family at a time "
-        f"makes it feasible only without: {what}"
+        f"{head}relaxing one constraint family at a time makes it feasible only without: "
+        "no single family (several conflict together)"
     )
 
 

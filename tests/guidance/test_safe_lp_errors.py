@@ -1,5 +1,6 @@
 """Bad plans and solver failures raise the specific rvops errors with a useful message."""
 
+import time
 import tomllib
 from pathlib import Path
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from rvops.errors import ConfigError, InfeasibleError, SolverError
-from rvops.guidance.safe_lp import plan
+from rvops.guidance.safe_lp import _diagnose, plan
 from rvops.guidance.safe_modes import get_mode
 from rvops.plan.plan_file import load_problem, problem_from_dict
 
@@ -61,3 +62,19 @@ def test_accel_schedule_must_cover_the_plan():
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match=r"absent\.toml: plan file not found"):
         load_problem(tmp_path / "absent.toml")
+
+
+def test_the_infeasibility_diagnosis_keeps_within_the_time_limit(problem):
+    # Each trial solve took the whole time_limit_s again: a 10 s plan over a 1e6 m keep-out
+    # margin ran 38 s, and trials stopped by the limit were read as "not at fault".
+    weak = problem.with_(max_accel_mps2=np.full(problem.steps, 1e-7))
+    mode = get_mode("none")
+    families = ("input_bounds", "terminal")
+    with pytest.raises(InfeasibleError) as exc:
+        plan(weak, mode, families=families)
+    assert str(exc.value).endswith("feasible only without: input_bounds, terminal")
+    spent = _diagnose(weak, mode, families, "milp", deadline=time.perf_counter() - 1.0)
+    assert spent.endswith(
+        "infeasible; which constraint family is at fault: not decided within time_limit_s = "
+        f"{weak.time_limit_s:g} s: input_bounds, terminal"
+    )
