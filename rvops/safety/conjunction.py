@@ -41,7 +41,8 @@ CONJUNCTION_GAMMA = 1e-16  # Coppola's duration bound (UsageViolationPc2D ConjDu
 EXTENDED_CUTOFF = 0.02  # PcMultiStep Pc2DExtendedCutoff
 OFFSET_CUTOFF = 0.01  # PcMultiStep Pc2DOffsetCutoff
 INACCURATE_CUTOFF = 0.02  # PcMultiStep Pc2DInaccurateCutoff
-_FOSTER_NODES = 400  # Gauss-Legendre nodes in theta across the hard-body circle
+_FOSTER_NODES = 64  # Gauss-Legendre nodes in theta per piece of the hard-body circle
+FOSTER_SIGMAS = 12.0  # outer-axis density left out beyond this many sigmas (< 4e-32 of it)
 
 
 def rtn_to_inertial_cov(state: ArrayLike, cov_rtn: ArrayLike) -> np.ndarray:
@@ -91,19 +92,37 @@ def _any_normal(z: np.ndarray) -> np.ndarray:
 
 def _circle_probability(mean2: np.ndarray, cov2: np.ndarray, radius_m: float) -> float:
     """P(|x| <= R) for x ~ N(mean2, cov2) in 2D: in the principal axes, the inner axis in
-    closed form, the outer by Gauss-Legendre in theta with x1 = R sin(theta) (no sqrt kink)."""
+    closed form, the outer by composite Gauss-Legendre in theta with x1 = R sin(theta) (no
+    sqrt kink at the circle's ends), over the part of the circle within FOSTER_SIGMAS outer
+    sigmas of the mean, split at multiples of the outer sigma about the mean and where the
+    half-chord is the inner mean's distance + multiples of the inner sigma (the inner factor
+    steps there when that sigma is small): one rule over the whole circle misses a density
+    much narrower than R / _FOSTER_NODES (Pc 0 for a certain collision)."""
     lam, V = np.linalg.eigh(0.5 * (cov2 + cov2.T))
     if lam[0] <= 0:
         raise CovarianceError("2D Pc: the projected covariance is not positive definite")
     m = V.T @ mean2
     s1, s2 = np.sqrt(lam[1]), np.sqrt(lam[0])
+    R = float(radius_m)
+    lo, hi = max(-R, m[1] - FOSTER_SIGMAS * s1), min(R, m[1] + FOSTER_SIGMAS * s1)
+    if not lo < hi:
+        return 0.0
+    k = np.array([-6.0, -3.0, -1.0, 0.0, 1.0, 3.0, 6.0])
+    # where the circle's half-chord is the inner mean's distance + k inner sigmas
+    chord = np.abs(m[0]) + k * s2
+    chord = chord[(chord >= 0.0) & (chord < R)]
+    reach = np.sqrt(R * R - chord**2)
+    cuts = np.concatenate([[lo, hi], m[1] + k * s1, reach, -reach])
+    edges = np.arcsin(np.unique(np.clip(cuts, lo, hi)) / R)
+    a, width = edges[:-1, None], np.diff(edges)[:, None]
     t, w = np.polynomial.legendre.leggauss(_FOSTER_NODES)
-    theta, w = 0.5 * np.pi * t, 0.5 * np.pi * w  # theta in (-pi/2, pi/2)
-    x1 = radius_m * np.sin(theta)
-    half = radius_m * np.cos(theta)
+    theta = a + 0.5 * width * (t + 1.0)  # (pieces, nodes)
+    w = 0.5 * width * w
+    x1 = R * np.sin(theta)
+    half = R * np.cos(theta)
     p1 = np.exp(-0.5 * ((x1 - m[1]) / s1) ** 2) / (np.sqrt(2 * np.pi) * s1)
     inner = ndtr((half - m[0]) / s2) - ndtr((-half - m[0]) / s2)
-    return float(np.sum(w * p1 * inner * radius_m * np.cos(theta)))
+    return float(np.sum(w * p1 * inner * half))
 
 
 @dataclass(frozen=True)
