@@ -86,8 +86,8 @@ def table(result: AssessedCdm) -> str:
          f"{u.offset:.3g}, inaccurate {u.inaccurate:.3g})"),
         ("3D Pc, instantaneous maximum", _pc(a.pc_instant_max), f"at TCA {a.pc_instant_max_time_s:+.0f} s"),
         ("horizon Pc, deterministic (Hall Nc)", _pc(a.nc_entries),
-         f"expected entries; inside at start {_pc(a.pc_inside_start)}; peak rate at TCA "
-         f"{a.peak_rate_time_s:+.0f} s"),
+         f"+- {a.nc_entries_err:.2g} (error estimate) expected entries; inside at start "
+         f"{_pc(a.pc_inside_start)}; peak rate at TCA {a.peak_rate_time_s:+.0f} s"),
     ]  # fmt: skip
     if a.mc is not None:
         mc = a.mc

@@ -11,7 +11,10 @@ horizon Pc, because it integrates the curvilinear motion over time. Of the two h
 estimates the deterministic one (Hall's Nc) unless the Monte Carlo contradicts it: where the
 Monte Carlo's mean number of entries exceeds its probability of >= 1 entry (trajectories that
 enter twice: Nc over-counts) or the two differ by more than 4 standard errors (plus the Nc's
-0.2 % quadrature allowance), the Monte Carlo's P(>= 1 entry) is the answer.
+0.2 % quadrature allowance), the Monte Carlo's P(>= 1 entry) is the answer. So it is where the
+Nc's own error estimate exceeds NC_ERR_LIMIT of its value (above NC_ERR_FLOOR: a covariance
+far thinner than the hard-body radius, whose rate the sphere rules clip); without a Monte Carlo
+the reasons say that the Nc is uncertain.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from rvops.safety.conjunction import (
 )
 from rvops.safety.horizon import EntryMonteCarlo, entries_monte_carlo
 from rvops.safety.horizon_nc import Stm, expected_entries, shared_stm
+from rvops.safety.horizon_pass import NC_ERR_LIMIT
 from rvops.safety.probability import pc_sphere
 
 N_SE = 4.0  # Monte Carlo vs Nc: standard errors allowed
@@ -39,6 +43,7 @@ NC_QUADRATURE_REL = 2e-3
 INSTANT_GRID = 2001  # points over the window for the instantaneous maximum
 MC_GRID = 2000  # Monte Carlo track points over the window (chords between them)
 NC_GRID = 17
+NC_ERR_FLOOR = 1e-10  # an Nc error estimate below this says nothing against it
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,7 @@ class ConjunctionAssessment:
     pc_instant_max: float
     pc_instant_max_time_s: float
     nc_entries: float
+    nc_entries_err: float  # the Nc's absolute error estimate (``HorizonNc.nc_err``)
     pc_inside_start: float
     pc_horizon_nc: float
     peak_rate_time_s: float
@@ -123,20 +129,24 @@ def assess_conjunction(
     if mc_samples:
         phi = kepler_relative_stm(mu, s1, np.linspace(-half, half, MC_GRID))[:, :3]
         mc = entries_monte_carlo(x, P, phi, radius_m, mc_samples, seed)
-    choice, pc, reasons = recommend(pc2d, usage, inst, nc.nc[0], nc.p_inside_start[0], mc)
+    choice, pc, reasons = recommend(
+        pc2d, usage, inst, nc.nc[0], nc.p_inside_start[0], mc, float(nc.nc_err[0])
+    )
     return ConjunctionAssessment(
         (-half, half), float(np.linalg.norm(r)), float(np.linalg.norm(v)), pc2d, usage, inst,
-        inst_t, float(nc.nc[0]), float(nc.p_inside_start[0]), float(nc.pc_horizon[0]),
+        inst_t, float(nc.nc[0]), float(nc.nc_err[0]), float(nc.p_inside_start[0]),
+        float(nc.pc_horizon[0]),
         float(nc.peak_rate_tau_s[0]), mc, choice, pc, reasons,
     )  # fmt: skip
 
 
 def recommend(
     pc2d: float, usage: UsageViolations2D, inst: float, nc: float, p0: float,
-    mc: EntryMonteCarlo | None,
+    mc: EntryMonteCarlo | None, nc_err: float = 0.0,
 ) -> tuple[str, float, tuple[str, ...]]:  # fmt: skip
     """(method, its Pc, the reasons) as the module docstring says."""
     reasons = []
+    uncertain = nc_err > max(NC_ERR_LIMIT * nc, NC_ERR_FLOOR)
     if usage.violations:
         off = (
             ""
@@ -168,12 +178,13 @@ def recommend(
         spread = np.sqrt(min(nc, 1.0) * (1.0 - min(nc, 1.0)) / max(mc.n_samples, 1))
         tol = N_SE * max(float(mc.mean_entries_se[0]), spread) + NC_QUADRATURE_REL * nc
         reentries = float(mc.mean_entries[0] - mc.p_entered[0]) > N_SE * float(mc.p_entered_se[0])
-        if reentries or abs(nc - float(mc.mean_entries[0])) > tol:
-            why = (
-                "trajectories enter more than once (Nc counts each entry)"
-                if reentries
-                else ("the Monte Carlo and the deterministic Nc disagree beyond 4 standard errors")
-            )
+        if reentries or uncertain or abs(nc - float(mc.mean_entries[0])) > tol:
+            if reentries:
+                why = "trajectories enter more than once (Nc counts each entry)"
+            elif uncertain:
+                why = f"the horizon Nc's error estimate is {nc_err:.2g}, {_share(nc_err, nc)}"
+            else:
+                why = "the Monte Carlo and the deterministic Nc disagree beyond 4 standard errors"
             reasons.append(f"Monte Carlo preferred: {why}")
             return "monte_carlo", float(mc.p_entered[0]), tuple(reasons)
         reasons.append(
@@ -184,4 +195,14 @@ def recommend(
         reasons.append(
             "horizon Nc used: it integrates the curvilinear two-body motion over the window"
         )
+        if uncertain:
+            reasons.append(
+                f"horizon Nc uncertain: its error estimate is {nc_err:.2g}, "
+                f"{_share(nc_err, nc)}; a Monte Carlo (--mc-samples) checks it"
+            )
     return choice, float(value), tuple(reasons)
+
+
+def _share(err: float, value: float) -> str:
+    share = f"{err / value:.2g} of its value" if value > 0 else "with a value of 0"
+    return f"{share} (above {NC_ERR_LIMIT:g})"

@@ -9,6 +9,7 @@ CARA_Pc2D (``Pc2D_Foster``), CARA_Pc3D (``Pc3D_Hall``) and CARA_PcMC (1e8 trials
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -156,3 +157,37 @@ def test_a_cdm_without_a_usable_object_is_one_line_naming_file_and_object(
     assert err.startswith(f"rvops: error: {cdm}"), err
     assert text in err
     assert len(err.strip().splitlines()) == 1, err
+
+
+def _covariances_scaled(factor: float) -> str:
+    """Case 5's CDM with both objects' state covariances (CR_R ... CNDOT_NDOT) times
+    ``factor``."""
+    lines = (DATA / "AlfanoTestCase05.cdm").read_text().splitlines()
+    for k, line in enumerate(lines):
+        key, _, rest = line.partition("=")
+        name = key.strip()
+        if re.fullmatch(r"C[RTN](DOT)?_[RTN](DOT)?", name):
+            value, *unit = rest.split()
+            lines[k] = f"{key}= {float(value) * factor!r} {' '.join(unit)}"
+    return "\n".join(lines) + "\n"
+
+
+def test_an_nc_whose_own_error_estimate_is_large_is_not_trusted_alone(tmp_path, capsys):
+    # Covariances of micrometres (both scaled by 1e-12), the miss 2.45 m inside a 10 m radius:
+    # a certain collision. Hall's Nc comes out 0.965 with an error estimate as large (the
+    # sphere rules clip the covariance at 1e-4 R): it was trusted as 0.965 without a word.
+    cdm = tmp_path / "thin.cdm"
+    cdm.write_text(_covariances_scaled(1e-12))
+    a = assess_cdm(cdm, mc_samples=0).assessment
+    assert a.nc_entries_err > 0.1 * a.nc_entries
+    assert a.recommended == "horizon_nc"
+    assert any(r.startswith("horizon Nc uncertain: its error estimate is") for r in a.reasons)
+    assert "(error estimate)" in table(assess_cdm(cdm, mc_samples=0))
+    with_mc = assess_cdm(cdm, mc_samples=500, seed=1).assessment
+    assert with_mc.recommended == "monte_carlo"
+    assert with_mc.recommended_pc == 1.0
+    assert "Monte Carlo preferred: the horizon Nc's error estimate is" in " ".join(with_mc.reasons)
+    # a well-resolved case keeps its Nc trusted
+    ok = assess_cdm(DATA / "AlfanoTestCase02.cdm", mc_samples=0).assessment
+    assert ok.nc_entries_err < 0.01 * ok.nc_entries
+    assert not any("uncertain" in r for r in ok.reasons)
