@@ -190,13 +190,13 @@ def total_collision_probability(
     p_ct = first_fault * pc  # Goggin eq. 11
     with np.errstate(divide="ignore"):  # p_ct = 1 gives log 0 = -inf, and P_T = 1
         log_no = _running_sum(c.log_no_collision, np.log1p(-p_ct))
-    cum_goggin = -np.expm1(log_no)  # eq. 12, 1 - prod(1 - P_ct^j)
+    cum_goggin = 0.0 - np.expm1(log_no)  # eq. 12, 1 - prod(1 - P_ct^j) (0, not -0, at 0)
     cum_breger = _running_sum(c.breger, p_ct)  # Breger eq. 20
     over = _running_sum(c.overbound, np.where(counted & (pc > safe_pc), first_fault, 0.0))
     overbound = float(over[-1]) if n else c.overbound  # Breger eq. 22
     survive = float(np.cumprod(np.concatenate([[c.survive], 1.0 - pf]))[-1])
     return TotalRisk(
-        goggin_total=float(cum_goggin[-1]) if n else float(-np.expm1(c.log_no_collision)),
+        goggin_total=float(cum_goggin[-1]) if n else float(0.0 - np.expm1(c.log_no_collision)),
         breger_exact=float(cum_breger[-1]) if n else c.breger,
         breger_overbound=overbound,
         p_ct=p_ct,

@@ -1,6 +1,8 @@
 """Total collision probability: hand-computed 3-epoch examples (Goggin eq. 11-12, Breger
 eq. 20-22), first-order agreement of the two combinations for small P_F, windows."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,13 @@ def test_bad_inputs_raise():
         total_collision_probability([0.1], 0.1, [True])
     with pytest.raises(InputError, match="mask must have shape"):
         total_collision_probability([0.1, 0.2], 0.1, mask=[True])
+
+
+def test_a_pass_without_risk_totals_zero_not_minus_zero():
+    # 1 - prod(1 - 0) came out as -expm1(0) = -0.0: "total_collision_probability": -0.0 in the
+    # summary of a pass whose every Pc was 0
+    r = total_collision_probability(np.zeros(5), 1e-3)
+    assert math.copysign(1.0, r.goggin_total) == 1.0
+    assert not np.signbit(r.cumulative_goggin).any()
+    empty = total_collision_probability(np.zeros(0), 1e-3)
+    assert math.copysign(1.0, empty.goggin_total) == 1.0
