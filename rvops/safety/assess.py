@@ -23,7 +23,9 @@ from rvops.bodies import ChiefOrbit
 from rvops.errors import ConfigError, InputError
 from rvops.linalg import check_covariance
 from rvops.safety import horizon as horizon_mod
+from rvops.safety.between_points import chord_candidates, predict_at
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, CaptureCorridor
+from rvops.safety.eberly import ellipsoid_distance_at
 from rvops.safety.ellipsoid import K_3SIGMA_3D
 from rvops.safety.ellipsoid_bounds import min_ellipsoid_distance
 from rvops.safety.indicators import (
@@ -33,6 +35,7 @@ from rvops.safety.indicators import (
     IndicatorResult,
     evaluate_arc,
 )
+from rvops.safety.invariants import cov_to_pairs
 from rvops.safety.predictor import (
     PREDICTION_MODELS,
     PredictionGrid,
@@ -278,20 +281,24 @@ def _assess_batch(
     dmin, didx, hit = min_ellipsoid_distance(arc, cfg.ellipsoid_k, R)
     best = ind.pc_max_idx
     E = ell_idx.size
+    peak = _Peak(ind.pc_max.copy(), tau[best], ind.pc_max_indicator.copy(),
+                 arc.mean_at(b, best), arc.cov_at(b, best), ind.pc_max_upper.copy(),
+                 dmin.copy(), tau[didx], hit.copy())  # fmt: skip
+    _between_points(peak, arc, tau, t0, x, P, chief, cfg)
     values = {
-        "pc_max": ind.pc_max, "pc_max_tau_s": tau[best], "pc_max_indicator": ind.pc_max_indicator,
+        "pc_max": peak.pc, "pc_max_tau_s": peak.tau_s, "pc_max_indicator": peak.indicator,
         "indicator_pc_max": ind.indicator_pc_max, "grid_pc_max": ind.grid_pc_max,
-        "linear_pc_max": ind.pc_max, "projection_distance_sigma": ind.projection_distance_sigma,
+        "linear_pc_max": peak.pc, "projection_distance_sigma": ind.projection_distance_sigma,
         "projection_distance_tau_s": tau[ind.projection_distance_idx],
         "mahalanobis_distance": ind.mahalanobis_distance,
         "mahalanobis_distance_tau_s": tau[ind.mahalanobis_distance_idx], "pc_mad": ind.pc_mad,
         "pc_mad_tau_s": tau[ind.pc_mad_idx], "min_range_m": rng_m.min(1),
-        "min_range_tau_s": tau[rng_m.argmin(1)], "ellipsoid_distance_m": dmin,
-        "ellipsoid_distance_tau_s": tau[didx], "ellipsoid_hit": hit,
-        "arc_means": arc.means[:, arc_idx].astype(np.float32), "pc_max_mean": arc.mean_at(b, best),
-        "pc_max_cov": arc.cov_at(b, best), "ellipsoid_means": arc.means[:, ell_idx],
+        "min_range_tau_s": tau[rng_m.argmin(1)], "ellipsoid_distance_m": peak.distance_m,
+        "ellipsoid_distance_tau_s": peak.distance_tau_s, "ellipsoid_hit": peak.hit,
+        "arc_means": arc.means[:, arc_idx].astype(np.float32), "pc_max_mean": peak.mean,
+        "pc_max_cov": peak.cov, "ellipsoid_means": arc.means[:, ell_idx],
         "ellipsoid_covs": arc.cov_at(np.repeat(b, E), np.tile(ell_idx, b.size)).reshape(-1, E, 3, 3),
-        "pc_max_upper": ind.pc_max_upper,
+        "pc_max_upper": peak.upper,
     }  # fmt: skip
     if cfg.ut_reevaluation:
         values.update(_ut_reevaluate(t0, x, P, chief, tau, ind, cfg))
@@ -305,6 +312,58 @@ def _assess_batch(
         p, se = horizon_mod.horizon_probability(x, P, grid, R, cfg.horizon_mc_samples, rng)
         out["horizon_pc"][sl] = p
         out["horizon_pc_stderr"][sl] = se
+
+
+@dataclass
+class _Peak:
+    """A batch's maximum Pc and minimum ellipsoid distance (B,) with where they are."""
+
+    pc: np.ndarray
+    tau_s: np.ndarray
+    indicator: np.ndarray
+    mean: np.ndarray  # (B, 3)
+    cov: np.ndarray  # (B, 3, 3)
+    upper: np.ndarray
+    distance_m: np.ndarray
+    distance_tau_s: np.ndarray
+    hit: np.ndarray
+
+
+def _between_points(
+    peak: _Peak, arc: Arc, tau: np.ndarray, t0: np.ndarray, x: np.ndarray, P: np.ndarray,
+    chief: ChiefOrbit, cfg: AssessmentConfig,
+) -> None:  # fmt: skip
+    """Count the chords' closest approaches between grid points (``between_points``) like
+    grid points: the model evaluated there, their Pc and ellipsoid distance (in place)."""
+    R = cfg.hardbody_radius_m
+    owner, tau_c = chord_candidates(arc.means, arc.cov6, tau, R)
+    if owner.size == 0:
+        return
+    means, covs = predict_at(t0[owner], x[owner], P[owner], chief, tau_c, cfg.model)
+    pc = pc_sphere(means, covs, R)
+    cov6 = np.moveaxis(cov_to_pairs(covs), -1, 0)[None]  # one arc of C points: (1, 6, C)
+    idx = np.arange(owner.size)
+    dist = ellipsoid_distance_at(means[None], cov6, np.zeros_like(idx), idx, cfg.ellipsoid_k)
+    for value, better in ((pc, "pc"), (-dist, "distance")):
+        order = np.lexsort((-value, owner))  # by epoch, the best first
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+        e = owner[first]
+        if better == "pc":
+            up = pc[first] > peak.pc[e]
+            e, c = e[up], first[up]
+            peak.pc[e], peak.tau_s[e], peak.mean[e], peak.cov[e] = (
+                pc[c],
+                tau_c[c],
+                means[c],
+                covs[c],
+            )
+            peak.indicator[e] = INDICATOR_NAMES.index("between_points")
+            peak.upper[e] = np.maximum(peak.upper[e], pc[c])
+        else:
+            down = dist[first] < peak.distance_m[e]
+            e, c = e[down], first[down]
+            peak.distance_m[e], peak.distance_tau_s[e] = dist[c], tau_c[c]
+            peak.hit[e] |= dist[c] <= 0.0
 
 
 # Epochs per stacked UT integration (memory: epochs x 13 sigma points x instants x 6).

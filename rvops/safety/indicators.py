@@ -34,7 +34,8 @@ from rvops.safety.invariants import ArcInvariants, cov_to_pairs, pairs_to_cov
 from rvops.safety.pc_bounds import BOUND_INFLATION, cell_bound, fisher_from, pc_upper_bound
 from rvops.safety.probability import pc_sphere
 
-INDICATOR_NAMES = ("projection", "mahalanobis", "mad", "grid_check")
+# "between_points": the mean's closest approach between two grid points (``between_points``)
+INDICATOR_NAMES = ("projection", "mahalanobis", "mad", "grid_check", "between_points")
 PROJECTION, MAHALANOBIS, MAD, GRID_CHECK = range(4)
 # Below this the grid check does not refine: pc_sphere's own absolute accuracy is 1e-15.
 PC_FLOOR = 1e-15

@@ -1,0 +1,107 @@
+"""The closest approach of the predicted mean between two grid points.
+
+The assessment samples the free drift at ``grid_points`` instants over the horizon (~5.7 s
+apart on a LEO revolution at the default 1,000). A mean that crosses the hard-body sphere
+faster than that can pass the target between two instants: measured on HCW collision
+courses with 0.1 m sigmas, 1 m/s through a 0.5 m sphere or 3 m/s through a 2 m one gave a
+grid maximum Pc of 0 (and no ellipsoid hit) where the Pc at the crossing is 1.
+
+Over one step the mean moves nearly on the chord between its grid positions (the relative
+acceleration bends it by ~a dt^2 / 8: millimetres at metres per second). Where the chord dips
+towards the target well below both ends and comes within reach of the covariance, the instant
+of its closest approach is a candidate (``chord_candidates``); the assessment evaluates the
+prediction model there exactly (``predict_at``) and counts it like a grid point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rvops.bodies import ChiefOrbit
+from rvops.safety.jit import compiled_on_first_call
+
+# A chord is followed where its closest approach is within the radius + REACH_SIGMAS sigmas
+# (sqrt of the covariance trace, at least the largest sigma) of the target ...
+REACH_SIGMAS = 8.0
+# ... and below both of its ends by more than DIP_FRACTION of (radius + sigma): a resolved
+# encounter (the step small against the crossing) dips less, and its grid maximum stands.
+DIP_FRACTION = 0.05
+
+
+def chord_candidates(
+    means: np.ndarray, cov6: np.ndarray, tau_s: np.ndarray, radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(epoch index (C,), tau (C,) s) of the chords that pass the target between grid points.
+
+    means (B, G, 3) m and cov6 (B, 6, G) m^2 (``indicators.Arc``), tau_s (G,) the grid."""
+    B, G = means.shape[:2]
+    fraction = np.empty((B, max(G - 1, 0)))
+    _chord_fractions(means, cov6, float(radius_m), REACH_SIGMAS, DIP_FRACTION, fraction)
+    b, g = np.nonzero(fraction >= 0.0)
+    return b, tau_s[g] + fraction[b, g] * (tau_s[g + 1] - tau_s[g])
+
+
+@compiled_on_first_call(
+    "void(float64[:, :, :], float64[:, :, :], float64, float64, float64, float64[:, ::1])"
+)
+def _chord_fractions(
+    means: np.ndarray, cov6: np.ndarray, radius_m: float, reach_sigmas: float,
+    dip_fraction: float, out: np.ndarray,
+) -> None:  # fmt: skip
+    """out (B, G - 1): where chord g of epoch b is followed, the fraction s in (0, 1) along it
+    of its closest approach to the target; elsewhere -1. Sigma: sqrt of the larger end's
+    covariance trace (at least the largest principal sigma)."""
+    for b in range(means.shape[0]):
+        ax, ay, az = means[b, 0, 0], means[b, 0, 1], means[b, 0, 2]
+        ra2 = ax * ax + ay * ay + az * az
+        for g in range(means.shape[1] - 1):
+            bx, by, bz = means[b, g + 1, 0], means[b, g + 1, 1], means[b, g + 1, 2]
+            rb2 = bx * bx + by * by + bz * bz
+            out[b, g] = -1.0
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            length2 = dx * dx + dy * dy + dz * dz
+            along = -(ax * dx + ay * dy + az * dz)
+            # interior closest approaches only (0 < s < 1): at the range's local minima
+            if length2 > 0.0 and 0.0 < along < length2:
+                s = along / length2
+                cx, cy, cz = ax + s * dx, ay + s * dy, az + s * dz
+                closest = math.sqrt(cx * cx + cy * cy + cz * cz)
+                ta = cov6[b, 0, g] + cov6[b, 3, g] + cov6[b, 5, g]
+                tb = cov6[b, 0, g + 1] + cov6[b, 3, g + 1] + cov6[b, 5, g + 1]
+                sigma = math.sqrt(max(ta, tb, 0.0))
+                dip = closest + dip_fraction * (radius_m + sigma)
+                if closest <= radius_m + reach_sigmas * sigma and min(ra2, rb2) > dip * dip:
+                    out[b, g] = s
+            ax, ay, az, ra2 = bx, by, bz, rb2
+
+
+def predict_at(
+    t0_s: np.ndarray, x: np.ndarray, P: np.ndarray, chief: ChiefOrbit, tau_s: np.ndarray,
+    model: str,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The free drift of each row's estimate (x (C, 6), P (C, 6, 6) at t0_s (C,)) to its own
+    tau_s (C,) by the prediction model: mean positions (C, 3), position covariances (C, 3, 3)."""
+    if model == "roe":
+        from rvops.dynamics.roe import roe_predict
+
+        out = [
+            roe_predict(x[c], P[c], chief, t0_s[c] + tau_s[c : c + 1], t0_s[c], position_block=True)
+            for c in range(tau_s.size)
+        ]
+        means = np.array([m[0, :3] for m, _ in out]).reshape(-1, 3)
+        covs = np.array([c[0] for _, c in out]).reshape(-1, 3, 3)
+        return means, covs
+    if model == "kepler":
+        from rvops.dynamics.kepler import chief_two_body_state, kepler_relative_stm
+
+        chief_states = chief_two_body_state(chief, t0_s)
+        phi = kepler_relative_stm(chief.body.mu_m3_s2, chief_states, tau_s)
+    else:
+        from rvops.dynamics.cw import cw_stm
+
+        phi = cw_stm(chief.mean_motion_rad_s, tau_s)
+    phi_r = phi[:, :3, :]
+    covs = phi_r @ P @ np.swapaxes(phi_r, -1, -2)
+    return np.einsum("cij,cj->ci", phi_r, x), 0.5 * (covs + np.swapaxes(covs, -1, -2))

@@ -1,0 +1,106 @@
+"""The mean's closest approach between two grid points (``between_points``): a collision
+course that crosses the hard-body sphere faster than the grid step is assessed as a dense grid
+assesses it. Reference: the same assessment on 100,000 grid points (a 0.057 s step on the LEO
+revolution, against 5.7 s at the default 1,000)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rvops.bodies import EARTH, ChiefOrbit
+from rvops.dynamics.cw import cw_stm
+from rvops.safety.assess import AssessmentConfig, assess_epochs
+from rvops.safety.between_points import chord_candidates
+from rvops.safety.predictor import predict
+
+LEO = ChiefOrbit.circular(EARTH, 500e3, 0.9)
+DENSE = 100_000
+P_SMALL = np.diag([0.01, 0.01, 0.01, 1e-8, 1e-8, 1e-8])  # 0.1 m sigmas
+
+
+def course(speed_mps: float, at_s: float, miss_m: float = 0.0) -> np.ndarray:
+    """The HCW state whose free drift passes ``miss_m`` radially from the target at ``at_s``,
+    moving along-track at ``speed_mps`` there."""
+    there = np.array([miss_m, 0.0, 0.0, 0.0, speed_mps, 0.0])
+    return cw_stm(LEO.mean_motion_rad_s, -at_s) @ there
+
+
+def assess(x, P, radius_m, grid_points=1000, model="cw"):
+    cfg = dataclasses.replace(
+        AssessmentConfig(), grid_points=grid_points, hardbody_radius_m=radius_m, model=model
+    )
+    return assess_epochs([0.0], x[None], P[None], LEO, cfg)
+
+
+@pytest.mark.parametrize(
+    "speed_mps, radius_m",
+    # each gave a grid maximum Pc of 0 to 2e-7 (and no ellipsoid hit) at 1,000 points
+    [(1.0, 0.5), (0.5, 0.5), (3.0, 2.0), (3.0, 0.5)],
+)
+def test_a_collision_course_between_grid_points_is_found(speed_mps, radius_m):
+    x = course(speed_mps, at_s=100.3)
+    dense = assess(x, P_SMALL, radius_m, DENSE)
+    got = assess(x, P_SMALL, radius_m)
+    assert dense.pc_max[0] > 0.99
+    # at least the dense grid's maximum (that grid misses the peak by its own step)
+    assert got.pc_max[0] >= dense.pc_max[0] * (1 - 1e-9)
+    assert got.pc_max[0] == pytest.approx(dense.pc_max[0], rel=1e-4)
+    assert got.pc_max_tau_s[0] == pytest.approx(100.3, abs=0.05)
+    assert got.pc_max_indicator_name[0] == "between_points"
+    assert got.ellipsoid_hit[0]
+    assert got.ellipsoid_distance_m[0] < 0.0
+
+
+def test_a_fast_near_miss_between_grid_points_gets_its_peak():
+    # 3 m/s, passing 3 m from a 2 m sphere with 1 m sigmas: Pc ~ 0.1 at the crossing,
+    # a step of 17 m between grid points
+    P = np.diag([1.0, 1.0, 1.0, 1e-8, 1e-8, 1e-8])
+    x = course(3.0, at_s=203.7, miss_m=3.0)
+    dense = assess(x, P, 2.0, DENSE)
+    got = assess(x, P, 2.0)
+    assert 0.01 < dense.pc_max[0] < 0.5
+    # the chord's closest approach of the mean, not the Pc's own maximum: within 1 %
+    assert got.pc_max[0] == pytest.approx(dense.pc_max[0], rel=1e-2)
+    assert got.pc_max[0] <= dense.pc_max[0] * (1 + 1e-6)
+
+
+def test_the_two_body_model_is_evaluated_between_points_too():
+    x = course(3.0, at_s=100.3)
+    dense = assess(x, P_SMALL, 0.5, DENSE, model="kepler")
+    got = assess(x, P_SMALL, 0.5, model="kepler")
+    assert dense.pc_max[0] > 0.99
+    assert got.pc_max[0] >= dense.pc_max[0] * (1 - 1e-9)
+    assert got.pc_max[0] == pytest.approx(dense.pc_max[0], rel=1e-4)
+
+
+@pytest.mark.parametrize("model", ["cw", "kepler", "roe"])
+def test_predict_at_is_the_model_on_the_grid(model):
+    # each row its own epoch and instant: the same states as the model's whole-grid prediction
+    from rvops.safety.between_points import predict_at
+    from rvops.safety.predictor import prediction_grid
+
+    grid = prediction_grid(LEO, 1.0, 50)
+    rng = np.random.default_rng(7)
+    x = np.c_[rng.normal(size=(3, 3)) * 100, rng.normal(size=(3, 3)) * 0.1]
+    P = np.tile(np.diag([1.0, 4.0, 0.5, 1e-4, 1e-4, 1e-4]), (3, 1, 1))
+    t0 = np.array([0.0, 600.0, 1800.0])
+    means, covs = predict(t0, x, P, LEO, grid, model)
+    k = np.array([3, 17, 41])
+    m_at, c_at = predict_at(t0, x, P, LEO, grid.tau_s[k], model)
+    np.testing.assert_allclose(m_at, means[np.arange(3), k, :3], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(c_at, covs[np.arange(3), k], rtol=1e-9, atol=1e-12)
+
+
+def test_a_resolved_encounter_has_no_candidate():
+    # 5 cm/s: the mean moves 0.28 m a step past a 2 m sphere; the grid resolves it
+    x = course(0.05, at_s=100.3, miss_m=1.0)
+    cfg = AssessmentConfig()
+    from rvops.safety.predictor import prediction_grid
+
+    grid = prediction_grid(LEO, cfg.horizon_revs, cfg.grid_points)
+    means, cov6 = predict(np.zeros(1), x[None], P_SMALL[None], LEO, grid, arc_layout=True)
+    owner, _ = chord_candidates(means, cov6, grid.tau_s, 2.0)
+    assert owner.size == 0
