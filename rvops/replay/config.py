@@ -37,7 +37,7 @@ from rvops.config.table import (
 from rvops.config.toml_file import read_toml
 from rvops.dynamics.relative_models import MODEL_REQUESTS
 from rvops.errors import ConfigError
-from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, corridor_problems
+from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, MAX_CAPTURE_SIGMA, corridor_problems
 from rvops.safety.ellipsoid import K_3SIGMA_3D, MAX_ELLIPSOID_K
 from rvops.telemetry import bounds
 
@@ -292,7 +292,7 @@ _KEYS: dict[str, tuple[str, Callable[[Any], Any]]] = {
         "navigation",
         partial(expect_number, low=0.0, high=1.0, low_open=True, high_open=True),
     ),
-    "capture_sigma": ("monitor", partial(expect_number, low=0.0)),
+    "capture_sigma": ("monitor", partial(expect_number, low=0.0, high=MAX_CAPTURE_SIGMA)),
     "capture_corridor": ("capture_corridor", _optional(_corridor)),
     "arc_points": ("recording", partial(expect_integer, low=2, high=MAX_ARC_POINTS)),
     "max_arcs": ("recording", partial(expect_integer, low=0, high=MAX_ARCS)),

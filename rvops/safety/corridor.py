@@ -49,6 +49,10 @@ CONE_KEYS = ("axis_ric", "half_angle_deg", "length_m")
 ARC_COLUMNS = 5  # t_s, x_m, y_m, z_m, tube_m
 DEFAULT_HALF_ANGLE_DEG = 10.0
 DEFAULT_CAPTURE_SIGMA = 3.0
+# The capture test accepts a range up to capture_sigma sigmas above R: beyond 10 it declares
+# capture for chasers plainly outside the sphere (at 1e9 every corridor epoch was CAPTURED,
+# which ended the counted sequence at the corridor's entrance: a total risk of 8e-22)
+MAX_CAPTURE_SIGMA = 10.0
 
 
 @dataclass(frozen=True)

@@ -152,7 +152,15 @@ central_body = "mars"
             "[capture_corridor]\nplanned_arc = [[0, 0, 50, 0, 0], [10, 0, 49, 0, 1]]\nlength_m = 5",
             r"\[capture_corridor\]: length_m: not with planned_arc \(a tube\)",
         ),
-        ("[monitor]\ncapture_sigma = -1", r"\[monitor\] capture_sigma: expected a number >= 0"),
+        (
+            "[monitor]\ncapture_sigma = -1",
+            r"\[monitor\] capture_sigma: expected a number in \[0, 10\]",
+        ),
+        # at 1e9 every corridor epoch was CAPTURED: the counted sequence ended at its entrance
+        (
+            "[monitor]\ncapture_sigma = 1e9",
+            r"\[monitor\] capture_sigma: expected a number in \[0, 10\]",
+        ),
         (
             '[filter]\nmodel_compensation = "colored"',
             r'\[filter\] model_compensation: expected one of "white", "gauss_markov", got "colored"',
