@@ -23,7 +23,7 @@ from rvops.bodies import ChiefOrbit
 from rvops.errors import ConfigError, InputError
 from rvops.linalg import check_covariance
 from rvops.safety import horizon as horizon_mod
-from rvops.safety.between_points import chord_candidates, predict_at
+from rvops.safety.between_points import between_points
 from rvops.safety.corridor import DEFAULT_CAPTURE_SIGMA, CaptureCorridor
 from rvops.safety.eberly import ellipsoid_distance_at
 from rvops.safety.ellipsoid import K_3SIGMA_3D
@@ -335,12 +335,11 @@ def _between_points(
 ) -> None:  # fmt: skip
     """Count the chords' closest approaches between grid points (``between_points``) like
     grid points: the model evaluated there, their Pc and ellipsoid distance (in place)."""
-    R = cfg.hardbody_radius_m
-    owner, tau_c = chord_candidates(arc.means, arc.cov6, tau, R)
-    if owner.size == 0:
+    found = between_points(arc.means, arc.cov6, tau, t0, x, P, chief, cfg.model,
+                           cfg.hardbody_radius_m)  # fmt: skip
+    if found.owner.size == 0:
         return
-    means, covs = predict_at(t0[owner], x[owner], P[owner], chief, tau_c, cfg.model)
-    pc = pc_sphere(means, covs, R)
+    owner, tau_c, means, covs, pc = found.owner, found.tau_s, found.means, found.covs, found.pc
     cov6 = np.moveaxis(cov_to_pairs(covs), -1, 0)[None]  # one arc of C points: (1, 6, C)
     idx = np.arange(owner.size)
     dist = ellipsoid_distance_at(means[None], cov6, np.zeros_like(idx), idx, cfg.ellipsoid_k)

@@ -16,6 +16,7 @@ prediction model there exactly (``predict_at``) and counts it like a grid point.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +29,33 @@ REACH_SIGMAS = 8.0
 # ... and below both of its ends by more than DIP_FRACTION of (radius + sigma): a resolved
 # encounter (the step small against the crossing) dips less, and its grid maximum stands.
 DIP_FRACTION = 0.05
+
+
+@dataclass(frozen=True)
+class BetweenPoints:
+    """The chords' closest approaches of a batch of arcs (C,): the arc (row) each belongs to,
+    its instant, the model's mean position (C, 3), covariance (C, 3, 3) and Pc there."""
+
+    owner: np.ndarray
+    tau_s: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+    pc: np.ndarray
+
+
+def between_points(
+    means: np.ndarray, cov6: np.ndarray, tau_s: np.ndarray, t0_s: np.ndarray, x: np.ndarray,
+    P: np.ndarray, chief: ChiefOrbit, model: str, radius_m: float,
+) -> BetweenPoints:  # fmt: skip
+    """``chord_candidates`` of the arcs (means (B, G, 3), cov6 (B, 6, G) on tau_s (G,)) of the
+    estimates x (B, 6), P (B, 6, 6) at t0_s (B,), evaluated by the model (``predict_at``)."""
+    from rvops.safety.probability import pc_sphere
+
+    owner, tau_c = chord_candidates(means, cov6, tau_s, radius_m)
+    if owner.size == 0:
+        return BetweenPoints(owner, tau_c, np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0))
+    m, c = predict_at(t0_s[owner], x[owner], P[owner], chief, tau_c, model)
+    return BetweenPoints(owner, tau_c, m, c, pc_sphere(m, c, radius_m))
 
 
 def chord_candidates(

@@ -37,6 +37,7 @@ from rvops.bodies import ChiefOrbit
 from rvops.dynamics.maneuvers import execution_covariance_6x6
 from rvops.errors import InputError
 from rvops.safety.assess import AssessmentConfig, EpochAssessment
+from rvops.safety.between_points import between_points
 from rvops.safety.corridor import capture_flags, in_corridor
 from rvops.safety.indicators import PC_FLOOR, Arc, evaluate_arc, grid_bounds, grid_max_pc
 from rvops.safety.predictor import predict, prediction_grid, single_threaded_blas
@@ -302,6 +303,10 @@ def _recommend_chunk(
     # running maxima from the three indicator instants (one pc_sphere call for all rows)
     ind = evaluate_arc(arc, R, neighbours=0, grid_check=False)
     best_pc, best_idx = ind.pc_max.copy(), ind.pc_max_idx.copy()
+    # a candidate whose drift passes the target between grid points is not safe
+    found = between_points(means, cov6, grid.tau_s, np.repeat(t_s, K), xs, Ps, chief,
+                           cfg.model, R)  # fmt: skip
+    np.maximum.at(best_pc, found.owner, found.pc)
     chosen, pc_rows = _ladder_search(arc, R, thr, best_pc, best_idx, level_of, ladder.size, mag)
     out = []
     for e in range(E):

@@ -104,3 +104,21 @@ def test_a_resolved_encounter_has_no_candidate():
     means, cov6 = predict(np.zeros(1), x[None], P_SMALL[None], LEO, grid, arc_layout=True)
     owner, _ = chord_candidates(means, cov6, grid.tau_s, 2.0)
     assert owner.size == 0
+
+
+def test_an_abort_burn_whose_drift_still_passes_between_grid_points_is_not_recommended():
+    # On the 3 m/s course through a 0.5 m sphere, the smallest burns leave the drift on the
+    # target, crossing it between grid points: their grid maximum was 0, so one was
+    # recommended as safe. The recommended burn must be safe on the dense grid.
+    from rvops.dynamics.maneuvers import execution_covariance_6x6
+    from rvops.safety.monitor import recommend_abort
+
+    x = course(3.0, at_s=100.3)
+    cfg = dataclasses.replace(AssessmentConfig(), hardbody_radius_m=0.5)
+    rec = recommend_abort(0.0, x, P_SMALL, LEO, cfg)
+    assert rec.found
+    after = x + np.r_[np.zeros(3), rec.dv_ric_mps]
+    P_after = P_SMALL + execution_covariance_6x6(rec.dv_ric_mps[None, None])[0, 0]
+    dense = assess(after, P_after, 0.5, DENSE)
+    assert dense.pc_max[0] < cfg.warning_threshold
+    assert rec.predicted_pc_max < cfg.warning_threshold
