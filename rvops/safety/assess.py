@@ -301,7 +301,15 @@ def _assess_batch(
         "pc_max_upper": peak.upper,
     }  # fmt: skip
     if cfg.ut_reevaluation:
-        values.update(_ut_reevaluate(t0, x, P, chief, tau, ind, cfg))
+        ut = _ut_reevaluate(t0, x, P, chief, tau, ind, cfg)
+        # the UT re-evaluates the grid's instants only: a crossing between grid points keeps
+        # its (linear-model) maximum where that is higher
+        keep = (peak.indicator == INDICATOR_NAMES.index("between_points")) & (
+            peak.pc > ut["pc_max"]
+        )
+        for key in ut:
+            ut[key][keep] = values[key][keep]
+        values.update(ut)
     for key, value in values.items():
         out[key][sl] = value
     out["pc_evaluations"][sl] = ind.pc_evaluations // max(x.shape[0], 1)

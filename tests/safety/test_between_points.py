@@ -122,3 +122,15 @@ def test_an_abort_burn_whose_drift_still_passes_between_grid_points_is_not_recom
     dense = assess(after, P_after, 0.5, DENSE)
     assert dense.pc_max[0] < cfg.warning_threshold
     assert rec.predicted_pc_max < cfg.warning_threshold
+
+
+def test_the_unscented_re_evaluation_keeps_a_crossing_between_grid_points():
+    # hifi re-evaluates Pc at the grid's indicator instants through J2: it replaced the
+    # between-points maximum by the grid's
+    x = course(3.0, at_s=100.3)
+    cfg = dataclasses.replace(
+        AssessmentConfig(), hardbody_radius_m=0.5, ut_reevaluation=True, model="cw"
+    )
+    got = assess_epochs([0.0], x[None], P_SMALL[None], LEO, cfg)
+    assert got.pc_max[0] > 0.99
+    assert got.pc_max_indicator_name[0] == "between_points"
