@@ -351,26 +351,23 @@ def _between_points(
     cov6 = np.moveaxis(cov_to_pairs(covs), -1, 0)[None]  # one arc of C points: (1, 6, C)
     idx = np.arange(owner.size)
     dist = ellipsoid_distance_at(means[None], cov6, np.zeros_like(idx), idx, cfg.ellipsoid_k)
-    for value, better in ((pc, "pc"), (-dist, "distance")):
-        order = np.lexsort((-value, owner))  # by epoch, the best first
-        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
-        e = owner[first]
-        if better == "pc":
-            up = pc[first] > peak.pc[e]
-            e, c = e[up], first[up]
-            peak.pc[e], peak.tau_s[e], peak.mean[e], peak.cov[e] = (
-                pc[c],
-                tau_c[c],
-                means[c],
-                covs[c],
-            )
-            peak.indicator[e] = INDICATOR_NAMES.index("between_points")
-            peak.upper[e] = np.maximum(peak.upper[e], pc[c])
-        else:
-            down = dist[first] < peak.distance_m[e]
-            e, c = e[down], first[down]
-            peak.distance_m[e], peak.distance_tau_s[e] = dist[c], tau_c[c]
-            peak.hit[e] |= dist[c] <= 0.0
+    c = _largest_per_owner(owner, pc)
+    e = owner[c]
+    c, e = c[pc[c] > peak.pc[e]], e[pc[c] > peak.pc[e]]
+    peak.pc[e], peak.tau_s[e], peak.mean[e], peak.cov[e] = pc[c], tau_c[c], means[c], covs[c]
+    peak.indicator[e] = INDICATOR_NAMES.index("between_points")
+    peak.upper[e] = np.maximum(peak.upper[e], pc[c])
+    c = _largest_per_owner(owner, -dist)
+    e = owner[c]
+    c, e = c[dist[c] < peak.distance_m[e]], e[dist[c] < peak.distance_m[e]]
+    peak.distance_m[e], peak.distance_tau_s[e] = dist[c], tau_c[c]
+    peak.hit[e] |= dist[c] <= 0.0
+
+
+def _largest_per_owner(owner: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """The index of the largest ``value`` of each distinct ``owner``."""
+    order = np.lexsort((-value, owner))
+    return order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
 
 
 # Epochs per stacked UT integration (memory: epochs x 13 sigma points x instants x 6).
