@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rvops.dynamics.kepler import kepler_relative_stm
+from rvops.safety.between_points import chord_candidates
 from rvops.safety.conjunction import (
     UsageViolations2D,
     check_states,
@@ -36,6 +37,7 @@ from rvops.safety.conjunction import (
 from rvops.safety.horizon import EntryMonteCarlo, entries_monte_carlo
 from rvops.safety.horizon_nc import Stm, expected_entries, shared_stm
 from rvops.safety.horizon_pass import NC_ERR_LIMIT
+from rvops.safety.invariants import cov_to_pairs
 from rvops.safety.probability import pc_sphere
 
 N_SE = 4.0  # Monte Carlo vs Nc: standard errors allowed
@@ -92,6 +94,15 @@ def _instant_max(
     means = phi @ x
     covs = phi[:, :3] @ P @ np.swapaxes(phi[:, :3], -1, -2)
     pc = pc_sphere(means[:, :3], covs, radius_m)
+    # and where the drift passes the target between two grid instants (``between_points``)
+    _, tau_c = chord_candidates(
+        means[None, :, :3], np.moveaxis(cov_to_pairs(covs), -1, 0)[None], tau, radius_m
+    )
+    if tau_c.size:
+        phi_c = stm(np.zeros(tau_c.size, np.int64), tau_c)
+        covs_c = phi_c[:, :3] @ P @ np.swapaxes(phi_c[:, :3], -1, -2)
+        tau = np.concatenate([tau, tau_c])
+        pc = np.concatenate([pc, pc_sphere((phi_c @ x)[:, :3], covs_c, radius_m)])
     k = int(np.argmax(pc))
     return float(pc[k]), float(tau[k])
 

@@ -134,3 +134,20 @@ def test_the_unscented_re_evaluation_keeps_a_crossing_between_grid_points():
     got = assess_epochs([0.0], x[None], P_SMALL[None], LEO, cfg)
     assert got.pc_max[0] > 0.99
     assert got.pc_max_indicator_name[0] == "between_points"
+
+
+def test_a_conjunction_whose_closest_approach_falls_between_grid_instants_keeps_its_peak():
+    # Two LEO objects crossing at 7 km/s, the means' closest approach 1 s after the stated
+    # TCA: the instantaneous-maximum grid (2.8 s apart over half a period each side) sampled
+    # only points kilometres apart and found 0.
+    from rvops.dynamics.orbit import chief_state_at
+    from rvops.safety.conjunction_assess import assess_conjunction
+
+    s1 = chief_state_at(LEO, np.array([0.0]), j2=False)[0]
+    r_hat = s1[:3] / np.linalg.norm(s1[:3])
+    v_rel = 7000.0 * np.cross(r_hat, s1[3:] / np.linalg.norm(s1[3:]))  # cross-track
+    s2 = s1 + np.r_[-1.0 * v_rel + 5.0 * r_hat, v_rel]  # at the closest approach 1 s later
+    cov = np.diag([25.0, 25.0, 25.0, 1e-4, 1e-4, 1e-4])
+    a = assess_conjunction(LEO.body.mu_m3_s2, s1, s2, cov, cov, 20.0, mc_samples=0)
+    assert a.pc_instant_max > 0.5
+    assert a.pc_instant_max_time_s == pytest.approx(1.0, abs=0.01)
