@@ -175,9 +175,10 @@ def _forward_in_time(seg: Ephemeris, path: Path, number: int) -> tuple[Ephemeris
         )
     cov_step = np.diff(seg.cov_epoch_ns)
     cov_same = np.flatnonzero(cov_step == 0)
-    cov_differ = cov_same[np.any(seg.covs_m2[cov_same] != seg.covs_m2[cov_same + 1], (1, 2))]
-    if np.any(cov_step < 0) or cov_differ.size:
-        i = int(np.flatnonzero((cov_step < 0) | np.isin(np.arange(cov_step.size), cov_differ))[0])
+    bad = cov_step < 0
+    bad[cov_same[np.any(seg.covs_m2[cov_same] != seg.covs_m2[cov_same + 1], (1, 2))]] = True
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
         raise TimeOrderError(
             f"{where} covariance #{i + 2} ({ccsds_epoch(int(seg.cov_epoch_ns[i + 1]))}): "
             f"{'before' if cov_step[i] < 0 else 'at the epoch of, and different from,'} "
