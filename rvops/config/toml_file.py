@@ -3,6 +3,7 @@ file, and the small writer of the documents rvops exports (scenarios from ``rvop
 
 from __future__ import annotations
 
+import codecs
 import json
 import math
 import stat
@@ -21,12 +22,14 @@ def read_toml(path: str | Path, kind: str) -> dict[str, Any]:
     would block), unreadable, too large, not UTF-8, not TOML."""
     path = Path(path)
     data = _read_bytes(path, kind)
+    # editors on Windows start a text file with a byte-order mark, which tomllib refuses
+    bom = len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0
     try:
-        text = data.decode("utf-8")
+        text = data[bom:].decode("utf-8")
     except UnicodeDecodeError as exc:
+        at = bom + exc.start
         raise ConfigError(
-            f"{path}: {kind} file is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
-            f"{exc.start})"
+            f"{path}: {kind} file is not UTF-8 text (byte 0x{data[at]:02x} at offset {at})"
         ) from None
     try:
         return tomllib.loads(text)

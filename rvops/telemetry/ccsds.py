@@ -155,10 +155,11 @@ def _read(path: Path, kind: type):
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with _library_errors(path):
+        # utf-8-sig: editors on Windows start a text file with a byte-order mark
+        text = path.read_text(encoding="utf-8-sig")
         if kind is ccsds_ndm.Cdm:
-            message = ccsds_ndm.from_str(_without_nan_optionals(path.read_text(encoding="utf-8")))
-        else:
-            message = ccsds_ndm.from_file(str(path))
+            text = _without_nan_optionals(text)
+        message = ccsds_ndm.from_str(text)
         message.validate()
     if not isinstance(message, kind):
         raise InputError(

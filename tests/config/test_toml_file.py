@@ -44,6 +44,15 @@ def test_invalid_utf8_names_the_byte(tmp_path):
         read_toml(path, "plan")
 
 
+def test_a_byte_order_mark_is_read_past(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b'\xef\xbb\xbf[run]\nname = "x"\n')
+    assert read_toml(path, "scenario") == {"run": {"name": "x"}}
+    path.write_bytes(b'\xef\xbb\xbfname = "ok"\n\xff\n')
+    with pytest.raises(ConfigError, match=r"byte 0xff at offset 15\)"):
+        read_toml(path, "plan")
+
+
 def test_syntax_error_names_line_and_column(tmp_path):
     path = tmp_path / "t.toml"
     path.write_text("[run\n")

@@ -35,6 +35,31 @@ def test_oem_round_trip_keeps_states_covariances_and_frames(tmp_path):
     assert (back.center, back.frame, back.object_name) == ("EARTH", "EME2000", "SAT")
 
 
+def test_a_byte_order_mark_and_crlf_lines_are_read_past(tmp_path):
+    rng = np.random.default_rng(5)
+    t = EPOCH_NS + np.arange(4) * 10_000_000_000
+    states = rng.normal(size=(4, 6)) * [7e6, 7e6, 7e6, 7e3, 7e3, 7e3]
+    eph = ccsds.Ephemeris("SAT", "2030-001A", "EARTH", "EME2000", t, states, t[:0],
+                          np.zeros((0, 6, 6)), ())  # fmt: skip
+    path = tmp_path / "sat.oem"
+    ccsds.write_oem(path, eph, "TEST", EPOCH_NS)
+    text = path.read_text()
+    path.write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())
+    (back,) = ccsds.read_oem(path)
+    np.testing.assert_allclose(back.states_m, states, rtol=1e-15, atol=1e-9)
+    cdm = tmp_path / "c.cdm"
+    ccsds.write_cdm(cdm, conjunction(rng), "TEST", EPOCH_NS)
+    cdm.write_bytes(b"\xef\xbb\xbf" + cdm.read_bytes())
+    assert ccsds.read_cdm(cdm).hardbody_radius_m == 2.0
+
+
+def test_text_that_is_not_utf8_is_one_input_error(tmp_path):
+    bad = tmp_path / "bad.oem"
+    bad.write_bytes(b"CCSDS_OEM_VERS = 2.0\n\xff\n")
+    with pytest.raises(InputError, match=r"bad.oem: not a valid CCSDS message \(.*0xff"):
+        ccsds.read_oem(bad)
+
+
 def test_a_message_the_library_rejects_is_one_input_error(tmp_path):
     bad = tmp_path / "bad.oem"
     bad.write_text("CCSDS_OEM_VERS = 2.0\nCREATION_DATE = 2030-01-01T00:00:00\nMETA_START\n")
