@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rvops.dynamics.kepler import kepler_relative_stm
-from rvops.safety.between_points import chord_candidates
+from rvops.safety.between_points import chord_candidates, closest_instants
 from rvops.safety.conjunction import (
     UsageViolations2D,
     check_states,
@@ -99,6 +99,8 @@ def _instant_max(
         means[None, :, :3], np.moveaxis(cov_to_pairs(covs), -1, 0)[None], tau, radius_m
     )
     if tau_c.size:
+        refined = closest_instants(lambda t: stm(np.zeros(t.size, np.int64), t) @ x, tau_c, tau)
+        tau_c = np.concatenate([tau_c, refined])
         phi_c = stm(np.zeros(tau_c.size, np.int64), tau_c)
         covs_c = phi_c[:, :3] @ P @ np.swapaxes(phi_c[:, :3], -1, -2)
         tau = np.concatenate([tau, tau_c])

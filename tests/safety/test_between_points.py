@@ -67,6 +67,29 @@ def test_a_fast_near_miss_between_grid_points_gets_its_peak():
     assert got.pc_max[0] <= dense.pc_max[0] * (1 + 1e-6)
 
 
+@pytest.mark.parametrize("speed_mps", [300.0, 3000.0])
+@pytest.mark.parametrize("model", ["cw", "kepler"])
+def test_a_fast_course_whose_chord_sags_past_the_sphere_is_found(speed_mps, model):
+    # At km/s the Coriolis acceleration 2 n v (~6 m/s^2 at 3 km/s) bends the drift ~25 m off
+    # the chord over one 5.7 s step, far outside R + 8 sigma: the chord test screened the
+    # crossing out and pc_max read 0. Reference: the Pc at the crossing instant (the course
+    # is built through the target's centre at 100.3 s), from the state transition there and
+    # an independent quadrature (Ruben's series).
+    from tests._support.oracles import ruben_pc
+
+    x = course(speed_mps, at_s=100.3)
+    got = assess(x, P_SMALL, 1.0, model=model)
+    phi = cw_stm(LEO.mean_motion_rad_s, 100.3)[:3]
+    mean, cov = phi @ x, phi @ P_SMALL @ phi.T
+    if model == "cw":
+        assert np.linalg.norm(mean) < 1e-6
+    at_crossing = ruben_pc(mean, cov, 1.0) if model == "cw" else 0.99
+    assert got.pc_max[0] >= at_crossing * (1 - 1e-6)
+    assert got.pc_max_tau_s[0] == pytest.approx(100.3, abs=1e-3)
+    assert got.pc_max_indicator_name[0] == "between_points"
+    assert got.ellipsoid_hit[0]
+
+
 def test_the_two_body_model_is_evaluated_between_points_too():
     x = course(3.0, at_s=100.3)
     dense = assess(x, P_SMALL, 0.5, DENSE, model="kepler")
