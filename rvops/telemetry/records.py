@@ -299,10 +299,11 @@ def _check_ranges(v: dict, where: str) -> None:
         problems.append(
             f"hardbody_radius_m = {v['hardbody_radius_m']} must be in (0, {MAX_DISTANCE_M:g}]"
         )
-    if not all(0 <= h <= MAX_DISTANCE_M for h in v["target_box_half_extents_m"]):
+    # a flat box holds no volume: its Pc would be 0 whatever the drift
+    if not all(0 < h <= MAX_DISTANCE_M for h in v["target_box_half_extents_m"]):
         problems.append(
             f"target_box_half_extents_m = {v['target_box_half_extents_m']} must be in "
-            f"[0, {MAX_DISTANCE_M:g}]"
+            f"(0, {MAX_DISTANCE_M:g}]"
         )
     for key in ("p_fault_per_observation", "p_fault_per_maneuver"):
         if not 0.0 <= v[key] <= 1.0:

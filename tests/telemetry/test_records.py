@@ -69,7 +69,12 @@ def test_epoch_must_be_utc():
         (
             "target_box_half_extents_m",
             "[1.0, 1e300, 1.0]",
-            r"target_box_half_extents_m = \(1\.0, 1e\+300, 1\.0\) must be in \[0, 1e\+08\]",
+            r"target_box_half_extents_m = \(1\.0, 1e\+300, 1\.0\) must be in \(0, 1e\+08\]",
+        ),
+        (
+            "target_box_half_extents_m",
+            "[0.5, 0.5, 0]",
+            r"target_box_half_extents_m = \(0\.5, 0\.5, 0\.0\) must be in \(0, 1e\+08\]",
         ),
         ("p_fault_per_maneuver", "1.5", r"p_fault_per_maneuver = 1\.5 must be in \[0, 1\]"),
         (
