@@ -179,9 +179,13 @@ def _accelerations(value) -> tuple[float, float, float]:
 
 
 def _point_sigma(value) -> tuple[float, float, float]:
-    return expect_vector(
+    sigma = expect_vector(
         value, 3, scalar_ok=True, low=bounds.MIN_SIGMA_M, low_open=True, high=bounds.MAX_SIGMA_M
     )
+    problem = bounds.sigma_ratio_problem(sigma)
+    if problem:
+        raise Problem(problem)
+    return sigma
 
 
 def _corridor_table(reader: TableReader) -> dict[str, Any]:

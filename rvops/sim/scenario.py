@@ -53,6 +53,7 @@ from rvops.telemetry.bounds import (
     MIN_SIGMA_M,
     MIN_VELOCITY_SIGMA_MPS,
     parse_utc_ns,
+    sigma_ratio_problem,
     utc_problem,
 )
 
@@ -349,6 +350,8 @@ def _sensor(r: TableReader) -> SensorConfig:
     sigma = r.vector("sigma_m", 3, scalar_ok=True, positive=True, max_value=MAX_SIGMA_M)
     if np.any(sigma <= MIN_SIGMA_M):  # the readers' floor of a fix's sigma (telemetry.bounds)
         r.fail("sigma_m", f"expected sigmas above {MIN_SIGMA_M:g} m, got {show(r.raw('sigma_m'))}")
+    if problem := sigma_ratio_problem([float(v) for v in sigma]):
+        r.fail("sigma_m", problem)
     windows = r.raw("dropouts_s", [])
     if not isinstance(windows, list):
         r.fail("dropouts_s", f"expected a list of [t_start, t_end] pairs, got {show(windows)}")

@@ -34,6 +34,9 @@ MAX_SIGMA_MPS = 1e5
 # covariance (the safety-circle hold's onboard filter at 1e-4 m, Goggin's ballistic pass's
 # analysis at 1e-7 m).
 MIN_SIGMA_M = 1e-3
+# A fix's smallest principal sigma relative to sqrt(trace): below 1e-5 (a condition number
+# ~1e10) the filter's update rounds its covariance indefinite (measured from ~1e13).
+MIN_SIGMA_RATIO = 1e-5
 MIN_VELOCITY_SIGMA_MPS = 1e-9  # a velocity prior's sigma: no prior is tighter than 1 nm/s
 MAX_DV_MPS = 1e4  # one impulsive manoeuvre: beyond any chemical stage
 MAX_MAGNITUDE_SIGMA_FRAC = 1.0  # a burn's 1-sigma magnitude error of 100 %
@@ -43,6 +46,17 @@ MAX_ACCEL_PSD_M2_S3 = MAX_ACCEL_MPS2**2  # white acceleration of that RMS over o
 WARN_SIGMA_M = 1e4  # a fix with a 10 km sigma is odd for proximity operations, not impossible
 
 _UTC_RE = re.compile(r"^(\d{4})-(\d{2})-(\d{2})T(\d{2}):(\d{2}):(\d{2})(?:\.(\d{1,9}))?Z$")
+
+
+def sigma_ratio_problem(sigmas_m: Sequence[float]) -> str | None:
+    """Why a fix's per-axis sigmas are too ill-conditioned (``MIN_SIGMA_RATIO``), or None."""
+    norm = math.sqrt(sum(s * s for s in sigmas_m))
+    if min(sigmas_m) > MIN_SIGMA_RATIO * norm:
+        return None
+    return (
+        f"the smallest sigma must be above {MIN_SIGMA_RATIO:g} x their root sum of squares (the "
+        f"filter's update would lose its covariance's positive definiteness), got {list(sigmas_m)}"
+    )
 
 
 def parse_utc_ns(text: str) -> int:

@@ -91,21 +91,32 @@ def check_record_covariance(cov, where: str, name: str, dim: int = 3) -> np.ndar
         raise CovarianceError(f"{where}: {problem}")
     checked = check_covariance(np.reshape(cov, (dim, dim)), where, name, dim=dim)
     if dim == 3 and not above_sigma_floor(checked[None]):
-        smallest = math.sqrt(max(float(np.linalg.eigvalsh(checked)[0]), 0.0))
+        lam = np.linalg.eigvalsh(checked)
+        smallest = math.sqrt(max(float(lam[0]), 0.0))
+        if smallest <= bounds.MIN_SIGMA_M:
+            raise CovarianceError(
+                f"{where}: {name} has a principal sigma of {smallest:.3g} m, not above "
+                f"{bounds.MIN_SIGMA_M:g} m (no relative-navigation sensor measures a position "
+                "that precisely)"
+            )
         raise CovarianceError(
-            f"{where}: {name} has a principal sigma of {smallest:.3g} m, not above "
-            f"{bounds.MIN_SIGMA_M:g} m (no relative-navigation sensor measures a position "
-            "that precisely)"
+            f"{where}: {name} has principal sigmas from {smallest:.3g} m to "
+            f"{math.sqrt(float(lam[-1])):.3g} m, the smallest not above {bounds.MIN_SIGMA_RATIO:g}"
+            " x sqrt(trace) (so ill-conditioned that the filter's update would lose the "
+            "covariance's positive definiteness)"
         )
     return checked
 
 
 def above_sigma_floor(covs: np.ndarray) -> bool:
     """Has each of the symmetric (n, 3, 3) position covariances every principal sigma above
-    ``bounds.MIN_SIGMA_M`` (C - MIN_SIGMA_M^2 I positive definite: its Cholesky factorisation
-    succeeds)? The one test of the floor, for a reader's batch and for one record."""
+    ``bounds.MIN_SIGMA_M`` and above ``bounds.MIN_SIGMA_RATIO`` sqrt(trace) (C - floor I
+    positive definite: its Cholesky factorisation succeeds)? The one test of the floor, for a
+    reader's batch and for one record."""
+    trace = np.trace(covs, axis1=-2, axis2=-1)
+    floor = np.maximum(bounds.MIN_SIGMA_M**2, bounds.MIN_SIGMA_RATIO**2 * trace)
     try:
-        np.linalg.cholesky(covs - bounds.MIN_SIGMA_M**2 * np.eye(3))
+        np.linalg.cholesky(covs - floor[:, None, None] * np.eye(3))
     except np.linalg.LinAlgError:
         return False
     return True

@@ -158,6 +158,10 @@ def test_bad_override_paths(overrides, match):
             r"\[sensor\] sigma_m: expected sigmas above 0\.001 m, got \[0\.1, 0\.0001, 0\.1\]",
         ),
         (
+            {"sensor.sigma_m": [1e-2, 1e-2, 1e4]},
+            r"\[sensor\] sigma_m: the smallest sigma must be above 1e-05 x their root sum",
+        ),
+        (
             {"sensor.sigma_m": [0.1, 0.2]},
             r"\[sensor\] sigma_m: expected a number in \(0, 1e\+08\] or a list of 3",
         ),

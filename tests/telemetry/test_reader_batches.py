@@ -83,6 +83,21 @@ def test_a_fix_with_a_principal_sigma_at_or_below_the_floor_is_refused(read_all,
         read_all(READ_BATCH + 40, bad_measurement=300, bad_cov=_tilted(sigmas_m))
 
 
+def test_a_fix_too_ill_conditioned_for_the_filter_is_refused(read_all):
+    # every sigma above the floor, but 5e6 between them: the filter's update rounded such a
+    # fix's posterior indefinite (a negative Mahalanobis distance clipped to 0, an infinite
+    # ellipsoid distance, an internal "not positive semi-definite" error)
+    with pytest.raises(
+        CovarianceError,
+        match=r"/rvops/relative_position #300: covariance_m2 has principal sigmas from 0\.0015 m"
+        r" to 7\.5e\+03 m, the smallest not above 1e-05 x sqrt\(trace\)",
+    ):
+        read_all(READ_BATCH + 40, bad_measurement=300, bad_cov=_tilted((7.5e3, 50.0, 1.5e-3)))
+    # a spread of 1e4 (e.g. a 10 m range sigma beside 1 mm bearings) is read
+    records = read_all(40, bad_measurement=7, bad_cov=_tilted((10.0, 1.0, 1e-3 * 1.0001)))
+    assert np.allclose(records[14].covariance_m2, _tilted((10.0, 1.0, 1e-3 * 1.0001)))
+
+
 def test_a_fix_just_above_the_floor_is_read(read_all):
     records = read_all(40, bad_measurement=7, bad_cov=_tilted((0.1, 0.1, 1.0001e-3)))
     assert np.allclose(records[14].covariance_m2, _tilted((0.1, 0.1, 1.0001e-3)))

@@ -29,9 +29,10 @@ t_ms = st.integers(min_value=0, max_value=10**9)  # whole ms: exact in integer-n
 
 @st.composite
 def measurement(draw):
-    sig = draw(
-        st.lists(st.floats(min_value=1.001 * MIN_SIGMA_M, max_value=1e6), min_size=3, max_size=3)
-    )
+    # sigmas from the floor to 1e8 m, within 1e4 of each other (bounds.MIN_SIGMA_RATIO)
+    base = draw(st.floats(min_value=1.001 * MIN_SIGMA_M, max_value=1e4))
+    spread = st.floats(min_value=1.0, max_value=1e4)
+    sig = [base * f for f in draw(st.lists(spread, min_size=3, max_size=3))]
     return MeasurementRecord(
         draw(t_ms) / 1e3,
         draw(st.lists(position, min_size=3, max_size=3)),
