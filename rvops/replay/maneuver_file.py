@@ -71,4 +71,14 @@ def load_maneuvers(path: str | Path, cfg: AnalysisConfig) -> list[ManeuverRecord
             )
         )
         r.finish()
-    return sorted(out, key=lambda m: m.t_s)
+    out.sort(key=lambda m: m.t_s)
+    for first, second in zip(out, out[1:]):
+        # a burn listed twice would be applied twice: the file is refused, not guessed at
+        if first.t_s == second.t_s:
+            top.fail(
+                "[[maneuver]]",
+                f"{first.record.rsplit(' ', 1)[-1]} and {second.record.rsplit(' ', 1)[-1]} are "
+                f"both at t_s = {first.t_s:g} (one burn listed twice? give each burn once, its "
+                "dv_mps the total)",
+            )
+    return out

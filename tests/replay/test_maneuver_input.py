@@ -82,6 +82,12 @@ def test_maneuvers_file_reads_the_maneuver_records_in_time_order(tmp_path):
             "[[maneuver]]\nt_s = 1\ndv_mps = [0, 0, 0]\npointing_sigma_rad = 4",
             r"pointing_sigma_rad: expected a number in \[0, 3\.14159\], got 4",
         ),
+        # a burn listed twice (or two at one instant) was applied twice, without a word
+        (
+            "[[maneuver]]\nt_s = 5\ndv_mps = [0.02, 0, 0]\n[[maneuver]]\nt_s = 1\n"
+            "dv_mps = [0, 0, 0]\n[[maneuver]]\nt_s = 5\ndv_mps = [0.02, 0, 0]",
+            r"burns\.toml: \[\[maneuver\]\]: #1 and #3 are both at t_s = 5 \(one burn listed twice",
+        ),
     ],
 )
 def test_bad_maneuvers_file_is_one_config_error_naming_the_entry(tmp_path, text, match):
