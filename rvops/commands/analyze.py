@@ -46,7 +46,9 @@ TopicArg = Annotated[
 ]
 FrameArg = Annotated[
     str | None,
-    typer.Option("--frame", help="ROS 2 frame override: RIC or LVLH (else header.frame_id)."),
+    typer.Option(
+        "--frame", help="ROS 2: the frame (RIC or LVLH) of frame ids rvops does not know."
+    ),
 ]
 ManeuverTopicArg = Annotated[
     str | None,

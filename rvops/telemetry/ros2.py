@@ -63,14 +63,18 @@ FRAME_IDS = {
 }
 
 
-def frame_from_id(frame_id: str, where: str) -> str:
+def frame_from_id(frame_id: str, where: str, given: str | None = None) -> str:
+    """The frame a header.frame_id names; ``given`` (--frame) is the frame of the ids rvops
+    does not know, so that a fix and a burn named differently can both be read."""
     key = frame_id.strip().lstrip("/").lower()
-    if key not in FRAME_IDS:
-        raise SchemaError(
-            f"{where}: header.frame_id {frame_id!r} is not a relative frame rvops "
-            f"knows ({', '.join(sorted(FRAME_IDS))}); pass --frame RIC|LVLH"
-        )
-    return FRAME_IDS[key]
+    if key in FRAME_IDS:
+        return FRAME_IDS[key]
+    if given is not None:
+        return given
+    raise SchemaError(
+        f"{where}: header.frame_id {frame_id!r} is not a relative frame rvops "
+        f"knows ({', '.join(sorted(FRAME_IDS))}); pass --frame RIC|LVLH for it"
+    )
 
 
 _MISSING = object()
@@ -284,8 +288,19 @@ class Ros2RunReader(RunReader):
         if not wanted:
             return
         self.skipped = Counter()
+        self.skipped_topics = Counter()
         self.source.loss.messages_read = 0
-        read = list(self._read_topics(wanted))
+        seen: set[str] = set()
+        read = list(self._read_topics(wanted, seen, count_others=topics is None))
+        if self.source.dropped_out_of_order:
+            self.skipped["out_of_order"] = self.source.dropped_out_of_order
+        if self.maneuver_topic in wanted and self.maneuver_topic not in seen:
+            # a salvaged file has no channel list to check the name against beforehand
+            present = ", ".join(sorted(seen)) or "none"
+            raise MissingTopicError(
+                f"{self.path}: no topic {self.maneuver_topic!r} among the messages read "
+                f"(topics: {present})"
+            )
         last: dict[str, int] = {}
         for stamp, topic, _ in read:
             if stamp < last.get(topic, stamp):
@@ -307,13 +322,27 @@ class Ros2RunReader(RunReader):
             self.source.loss.messages_read += 1
             yield record
 
-    def _read_topics(self, wanted: set) -> Iterator[tuple[int, str, MeasurementRecord]]:
-        """(header.stamp ns, topic, record) of every message on ``wanted``, in log-time order."""
+    def _read_topics(
+        self, wanted: set, seen: set, count_others: bool
+    ) -> Iterator[tuple[int, str, MeasurementRecord]]:
+        """(header.stamp ns, topic, record) of every message on ``wanted``, in log-time order;
+        every channel's topic into ``seen``, and, with ``count_others``, the messages of the
+        other topics into ``skipped_topics`` (ignored and reported, as the native reader does)."""
         factory = DecoderFactory()
         decoders: dict[int, Callable] = {}  # by schema id: the definition parsed once
         count: Counter = Counter()
-        for schema, channel, message in self.source.iter_raw(lambda c: c.topic in wanted):
+        ours = {self.topic, self.maneuver_topic} - {None}
+
+        def want(channel) -> bool:
+            seen.add(channel.topic)
+            return channel.topic in wanted or (count_others and channel.topic not in ours)
+
+        for schema, channel, message in self.source.iter_raw(want):
             topic = channel.topic
+            if topic not in wanted:
+                self.skipped["unknown_topic"] += 1
+                self.skipped_topics[topic] += 1
+                continue
             index = count[topic]
             where = label(self.path, topic, index)
             count[topic] += 1
@@ -346,14 +375,14 @@ class Ros2RunReader(RunReader):
         problem = bounds.vector_problem("delta-v", dv, bounds.MAX_DV_MPS, "m/s")
         if problem:
             raise MeasurementError(f"{where}: {problem}")
-        frame = self.frame or frame_from_id(_frame_id(ros_message, VECTOR3, where), where)
+        frame = frame_from_id(_frame_id(ros_message, VECTOR3, where), where, self.frame)
         mag, point = self.maneuver_sigmas
         return ManeuverRecord(t_s, dv, frame, mag, point, "other", True, None, index, where)
 
     def _measurement(
         self, kind: str, ros_message, t_s: float, index: int, where: str
     ) -> MeasurementRecord:
-        frame = self.frame or frame_from_id(_frame_id(ros_message, kind, where), where)
+        frame = frame_from_id(_frame_id(ros_message, kind, where), where, self.frame)
         if kind == POINT:
             position = _xyz(ros_message, "point", kind, where)
             cov = _sigma_cov(self.point_sigma_m)

@@ -42,6 +42,24 @@ def test_a_stamp_going_back_is_sorted_and_counted(tmp_path, recover):
     np.testing.assert_array_equal(t, np.arange(N) * DT_NS / 1e9)
 
 
+def test_a_log_time_going_back_in_a_salvaged_bag_is_counted(tmp_path):
+    # read without its summary (--recover on a truncated bag), a message whose log time goes
+    # back is dropped by the salvage: it vanished without a count
+    log_times = passes.EPOCH_NS + np.arange(N) * DT_NS + 10**6
+    log_times[[4, 5]] = log_times[[5, 4]]
+    path = ros2_bags.write_pose_bag(
+        tmp_path / "in.mcap", passes.EPOCH_NS + np.arange(N) * DT_NS,
+        np.tile([0.0, 50.0, 0.0], (N, 1)), 0.1, log_times,
+    )  # fmt: skip
+    path.write_bytes(path.read_bytes()[:-40])
+    run = run_cli(
+        ["analyze", path, "-q", "--config", ros2_bags.write_config(tmp_path), "--recover"]
+    )
+    assert run.code == 0, run.err
+    summary = json.loads((tmp_path / "in.summary.json").read_text())
+    assert summary["skipped_records"]["out_of_order"] == N - summary["epochs"] >= 1
+
+
 def test_an_identical_repeat_is_dropped_and_counted(tmp_path):
     stamps = np.r_[np.arange(N) * DT_NS, 3 * DT_NS]  # fix #3 sent again at the end
     positions = np.tile([0.0, 50.0, 0.0], (N + 1, 1))

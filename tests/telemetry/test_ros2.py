@@ -165,6 +165,70 @@ def test_unknown_frame_id_asks_for_frame(tmp_path):
         list(run.iter_records())
 
 
+def test_a_known_frame_id_is_read_as_itself_and_frame_names_the_others(tmp_path):
+    # --frame overrode every frame_id: following the unknown-frame error's advice for a burn
+    # topic re-read the RIC fixes as LVLH, a silently wrong pass
+    path = write_pose_file(tmp_path / "p.mcap", frame_id="target_ric")
+    with open_ros2_run(path, "/chaser/relpos", metadata=config_metadata(), frame="lvlh") as run:
+        assert {r.frame for r in run.iter_records()} == {"RIC"}
+
+
+def _pose_and_point_file(path: Path, truncate: int = 0) -> Path:
+    """Five poses on /chaser/relpos and four points on /lidar/point, chunked; the last
+    ``truncate`` bytes cut off (its summary lost: read only with recover)."""
+    with open(path, "wb") as f:
+        w = Ros2Writer(f, chunk_size=256)
+        pose = w.register_msgdef("geometry_msgs/msg/PoseWithCovarianceStamped", POSE_COV_DEF)
+        point = w.register_msgdef("geometry_msgs/msg/PointStamped", POINT_DEF)
+        for i in range(5):
+            t_ns = EPOCH_NS + i * 10**9
+            msg = {
+                "header": header(t_ns, "ric"),
+                "pose": {
+                    "pose": {
+                        "position": {"x": 1.0, "y": 2.0, "z": 3.0},
+                        "orientation": {"x": 0, "y": 0, "z": 0, "w": 1},
+                    },
+                    "covariance": cov6(i).ravel().tolist(),
+                },
+            }
+            w.write_message("/chaser/relpos", pose, msg, log_time=t_ns, publish_time=t_ns)
+            if i < 4:
+                msg = {"header": header(t_ns + 1, "ric"), "point": {"x": 1.0, "y": 2.0, "z": 3.0}}
+                w.write_message("/lidar/point", point, msg, log_time=t_ns + 1, publish_time=t_ns)
+        w.finish()
+    if truncate:
+        data = path.read_bytes()
+        path.write_bytes(data[:-truncate])
+    return path
+
+
+def test_the_other_topics_are_counted_as_ignored(tmp_path):
+    path = _pose_and_point_file(tmp_path / "two.mcap")
+    with open_ros2_run(path, "/chaser/relpos", metadata=config_metadata()) as run:
+        assert len(list(run.iter_records())) == 5
+        assert run.skipped_topics == {"/lidar/point": 4}
+        assert run.skipped["unknown_topic"] == 4
+
+
+def test_a_misspelt_maneuver_topic_in_a_salvaged_bag_is_a_missing_topic(tmp_path):
+    # a salvaged file has no channel list to check the name against when it is opened: the
+    # burns were silently not applied
+    path = _pose_and_point_file(tmp_path / "cut.mcap", truncate=40)
+    with (
+        open_ros2_run(
+            path, "/chaser/relpos", metadata=config_metadata(), recover=True,
+            maneuver_topic="/chaser/deltav",
+        ) as run,
+        pytest.raises(
+            MissingTopicError,
+            match=r"cut\.mcap: no topic '/chaser/deltav' among the messages read \(topics: "
+            r"/chaser/relpos, /lidar/point\)",
+        ),
+    ):  # fmt: skip
+        list(run.iter_records())
+
+
 def test_point_stamped_without_sigma_is_a_config_error(tmp_path):
     path = write_point_file(tmp_path / "pt.mcap")
     with pytest.raises(
