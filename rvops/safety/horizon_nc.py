@@ -66,7 +66,10 @@ from rvops.safety.entry_rate import screened_rate
 # stm(epoch index (M,), tau (M,)) -> Phi (M, 6, 6); a node set is a dict of per-node arrays
 Stm = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Node = dict[str, np.ndarray]
-MAX_LEVELS = 15  # the pass's finest step: period / (16 * 2^15), ~0.014 s on a 2 h orbit
+# The finest step, period / (16 * 2^40), resolves any crossing: a 1 m sphere crossed at
+# 3 km/s for 0.3 ms needs ~25 levels on a LEO revolution (an interval that still needs
+# splitting at the last level is accepted with its whole value as its error)
+MAX_LEVELS = 40
 STEEP_RATIO = 1e3
 MAHALANOBIS_STEP = 6.0  # position sigmas the mean may move across an integrated interval
 RESOLVED_STEP = 4.0  # the same across an interval that matters
@@ -267,12 +270,16 @@ def expected_entries(
         # each interval may err by rtol of its own share, plus its share of a tenth of rtol
         # spread over the window: the total stays within 1.1 rtol Nc + nc_floor
         tol = rtol * np.abs(s2) + share(a["ep"]) * h
-        split = _needs_split((a, q1, m, q3, b), h, time_err, tol) & (level < MAX_LEVELS)
+        needs = _needs_split((a, q1, m, q3, b), h, time_err, tol)
+        split = needs & (level < MAX_LEVELS)
         done = ~split
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
         # the sphere rule's own error (its two embedded rules' difference), integrated alike
         rule_err = _composite_simpson(h, (a, q1, m, q3, b), "e")
-        np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
+        # an interval the last level leaves unresolved: its value, plus the rate bound at the
+        # smallest gap its mean can reach times its length (what the samples may have missed)
+        unresolved = np.where(needs & done, np.abs(s2) + _bound_between(a, q1, m, q3, b), 0.0)
+        np.add.at(nc_err, a["ep"][done], (time_err + rule_err + unresolved)[done])
         a, m, b, parent_d, pair = _halves(split, (a, q1, m, q3, b), s2 - s1)
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
 
@@ -288,12 +295,17 @@ def _inside_at_start(
     return pc_sphere(start[0][:, :3], start[1][:, :3, :3], radius_m)
 
 
+def _bound_between(a: dict, q1: dict, m: dict, q3: dict, b: dict) -> np.ndarray:
+    """(N,) ``_hidden_mass`` over both halves of each interval, whatever its nodes' rates."""
+    return _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b)
+
+
 def _hidden_unseen(nodes: tuple[dict, dict, dict, dict, dict]) -> np.ndarray:
     """(N,) where all five nodes of an interval are screened out, the bound on what could
     hide between them (``_hidden_mass`` on each half); 0 elsewhere."""
     a, q1, m, q3, b = nodes
     unseen = a["pruned"] & q1["pruned"] & m["pruned"] & q3["pruned"] & b["pruned"]
-    return np.where(unseen, _hidden_mass(a, q1, m) + _hidden_mass(m, q3, b), 0.0)
+    return np.where(unseen, _bound_between(a, q1, m, q3, b), 0.0)
 
 
 def _accept_unseen(

@@ -299,3 +299,47 @@ def test_the_bound_on_entries_hidden_between_screened_nodes_holds_against_dense_
         assert bound <= result.nc_err[0] * (1 + 1e-9)
         informative += bound > 1e-3 * result.nc_err[0] > 0
     assert informative >= 10  # cases where the bound is close to what it bounds
+
+
+@pytest.mark.parametrize("speed_mps", [300.0, 3000.0])
+@pytest.mark.parametrize("miss_m", [0.0, 0.8])
+def test_a_fast_crossing_integrates_to_the_encounter_planes_pc(speed_mps, miss_m):
+    # An entry at km/s lasts a fraction of a millisecond: the refinement stopped 0.014 s
+    # short of it and accepted Nc 0.24 +- 0.03 (300 m/s) and 0 (3 km/s) for a Pc of 0.97.
+    # Reference: for an isolated rectilinear encounter Nc = the 2D Pc in the encounter plane
+    # (Hall 2021), here by scipy's adaptive quadrature of that plane's Gaussian.
+    from scipy import integrate
+    from scipy.stats import multivariate_normal
+
+    from rvops.bodies import EARTH
+    from rvops.safety.horizon_pass import horizon_over_epochs
+
+    leo = ChiefOrbit.circular(EARTH, 500e3, 0.9)
+    n, at_s = leo.mean_motion_rad_s, 100.3
+    P = np.diag([0.01, 0.01, 0.01, 1e-8, 1e-8, 1e-8])
+    x = cw_stm(n, -at_s) @ np.array([miss_m, 0.0, 0.0, 0.0, speed_mps, 0.0])
+    got = horizon_over_epochs([0.0], x[None], P[None], leo, 1.0, 1.0)
+    phi = cw_stm(n, at_s)
+    mean, cov = (phi @ x)[[0, 2]], (phi @ P @ phi.T)[np.ix_([0, 2], [0, 2])]
+    density = multivariate_normal(mean, cov).pdf
+    pc_2d = integrate.dblquad(
+        lambda r, th: r * density([r * np.cos(th), r * np.sin(th)]), 0, 2 * np.pi, 0, 1.0,
+        epsabs=1e-10,
+    )[0]  # fmt: skip
+    assert got.nc[0] == pytest.approx(pc_2d, rel=3e-3)
+    assert got.nc_err[0] < 3e-3 * pc_2d
+
+
+def test_an_interval_still_unresolved_at_the_last_level_carries_its_value_as_error(monkeypatch):
+    # with too few levels for a 3 km/s crossing the value is wrong, and the error says so
+    from rvops.bodies import EARTH
+    from rvops.safety import horizon_nc
+    from rvops.safety.horizon_pass import horizon_over_epochs
+
+    leo = ChiefOrbit.circular(EARTH, 500e3, 0.9)
+    P = np.diag([0.01, 0.01, 0.01, 1e-8, 1e-8, 1e-8])
+    x = cw_stm(leo.mean_motion_rad_s, -100.3) @ np.array([0.0, 0.0, 0.0, 0.0, 3000.0, 0.0])
+    monkeypatch.setattr(horizon_nc, "MAX_LEVELS", 15)
+    got = horizon_over_epochs([0.0], x[None], P[None], leo, 1.0, 1.0)
+    assert abs(got.nc[0] - 1.0) > 0.1  # the crossing is not resolved
+    assert got.nc_err[0] >= abs(got.nc[0] - 1.0)
