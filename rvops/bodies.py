@@ -72,8 +72,8 @@ MAX_SEMI_MAJOR_AXIS_M = 1e9
 def chief_orbit_problems(body: Body, elements: Mapping[str, float]) -> list[tuple[str, str]]:
     """Why ``elements`` (ELEMENT_NAMES) cannot be a chief orbit about ``body``, as (element,
     problem) pairs; empty when they can. The one list of bounds every input format applies:
-    finite elements, a closed orbit (0 <= e < 1), a perigee a (1 - e) above the surface,
-    a <= MAX_SEMI_MAJOR_AXIS_M."""
+    finite elements, an inclination in [0, pi] and the other angles in [-2 pi, 2 pi], a closed
+    orbit (0 <= e < 1), a perigee a (1 - e) above the surface, a <= MAX_SEMI_MAJOR_AXIS_M."""
     bad = [
         (k, f"expected a finite number, got {elements[k]!r}")
         for k in ELEMENT_NAMES
@@ -81,6 +81,12 @@ def chief_orbit_problems(body: Body, elements: Mapping[str, float]) -> list[tupl
     ]
     if bad:
         return bad
+    # an inclination is in [0, pi]; the other angles within a turn either way
+    if not 0.0 <= elements["i_rad"] <= math.pi:
+        return [("i_rad", f"expected a number in [0, pi], got {elements['i_rad']!r}")]
+    for k in ("raan_rad", "argp_rad", "nu0_rad"):
+        if not abs(elements[k]) <= 2.0 * math.pi:
+            return [(k, f"expected a number in [-2 pi, 2 pi], got {elements[k]!r}")]
     a_m, e = float(elements["a_m"]), float(elements["e"])
     if not 0.0 <= e < 1.0:
         return [("e", f"expected a number in [0, 1) (a closed orbit), got {e!r}")]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -197,6 +198,7 @@ def scenario_from_dict(
     chief = _chief(top.child("chief"), model)
     run = _run(run_reader, model, chief.period_s)
     state, orbit = _chaser(top.child("chaser"), chief)
+    _above_the_surface(top.child("chaser"), chief, state)
     sensor = _sensor(top.child("sensor"))
     onboard = _onboard(top.child("onboard", {}), run.model)
     execution = _execution(top.child("execution", {}))
@@ -290,8 +292,12 @@ def _chief(r: TableReader, model: str) -> ChiefOrbit:
     e = r.number("e", 0.0, min_value=0.0, max_value=0.99)
     if model == "cw" and e != 0.0:
         r.fail("e", f"the cw model needs a circular chief (e = 0), got {e}")
-    i, raan, argp, u0 = (
-        float(np.radians(r.number(k, 0.0))) for k in ("i_deg", "raan_deg", "argp_deg", "u0_deg")
+    # an inclination is in [0, 180]; the other angles within a turn either way (a typo such
+    # as 720 or 1e300 would otherwise be read as some other orbit)
+    i = float(np.radians(r.number("i_deg", 0.0, min_value=0.0, max_value=180.0)))
+    raan, argp, u0 = (
+        float(np.radians(r.number(k, 0.0, min_value=-360.0, max_value=360.0)))
+        for k in ("raan_deg", "argp_deg", "u0_deg")
     )
     r.finish()
     chief = ChiefOrbit(body, a_m, e, i, raan, argp, u0 - argp)
@@ -308,6 +314,19 @@ def get_body_checked(r: TableReader):
         return get_body(name)
     except RvopsError as exc:
         r.fail("body", str(exc))
+
+
+def _above_the_surface(r: TableReader, chief: ChiefOrbit, state: np.ndarray) -> None:
+    """The chaser's initial position (RIC ``state``) must be outside the central body."""
+    radius = chief.a_m * (1.0 - chief.e**2) / (1.0 + chief.e * math.cos(chief.nu0_rad))
+    x, y, z = (float(v) for v in state[:3])
+    distance = math.sqrt((radius + x) ** 2 + y**2 + z**2)
+    if not distance > chief.body.radius_m:
+        r.fail(
+            None,
+            f"the chaser starts {distance:.6g} m from the centre of {chief.body.name}, inside "
+            f"it (radius {chief.body.radius_m:.6g} m)",
+        )
 
 
 def _chaser(r: TableReader, chief: ChiefOrbit) -> tuple[np.ndarray, EiOrbit | None]:

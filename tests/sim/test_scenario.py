@@ -177,6 +177,13 @@ def test_bad_override_paths(overrides, match):
         ({"run.epoch_utc": "yesterday"}, r"\[run\] epoch_utc: expected ISO-8601 UTC"),
         ({"run.duration_s": 10.0, "run.duration_revs": 1.0}, r"\[run\]: give exactly one of"),
         ({"chief.body": "pluto"}, r"\[chief\] body: unknown central body 'pluto'"),
+        # read as some other orbit before: a typo of a degree value, or a value of no turn
+        ({"chief.i_deg": 720.0}, r"\[chief\] i_deg: expected a number in \[0, 180\]"),
+        ({"chief.raan_deg": 1e300}, r"\[chief\] raan_deg: expected a number in \[-360, 360\]"),
+        (
+            {"chaser.position_m": [-1e6, 0.0, 0.0]},  # 1,000 km below a 479 km orbit
+            r"\[chaser\]: the chaser starts .* m from the centre of .*, inside it",
+        ),
         ({"chief.a_m": 7e6}, r"\[chief\]: give exactly one of altitude_m, a_m, mean_motion_rad_s"),
         ({"chief.e": 0.1}, r"\[chief\] e: the cw model needs a circular chief"),
         ({"chief.altitude_m": -4e6}, r"\[chief\] altitude_m: expected a number in \(0, 1e\+09\]"),

@@ -99,6 +99,16 @@ def test_epoch_must_be_utc():
         ),
         ("chief_orbit", '{"a_m": 1}', r"chief_orbit lacks e, i_rad"),
         (
+            "chief_orbit",
+            '{"a_m": 7e6, "e": 0, "i_rad": 4, "raan_rad": 0, "argp_rad": 0, "nu0_rad": 0}',
+            r"chief_orbit\.i_rad: expected a number in \[0, pi\], got 4",
+        ),
+        (
+            "chief_orbit",
+            '{"a_m": 7e6, "e": 0, "i_rad": 1, "raan_rad": 1e300, "argp_rad": 0, "nu0_rad": 0}',
+            r"chief_orbit\.raan_rad: expected a number in \[-2 pi, 2 pi\]",
+        ),
+        (
             "target_box_half_extents_m",
             "[1, 2]",
             r"target_box_half_extents_m must be a JSON list of 3",
