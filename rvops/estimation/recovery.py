@@ -12,10 +12,13 @@ Three actions, each logged as a ``NavigationEvent`` (docs/filters.md, "Integrity
   ``maneuver_window_fixes`` fixes" against "none" (Willsky & Jones 1976, in batch form: the
   prior is the filter's state before the window; every fix interval is a candidate with at
   least ``maneuver_min_fixes_after`` fixes after it, so that a single outlier cannot pass as a
-  burn). Above chi2.isf(p, 3) the filter restarts from the fit with the impulse, the fits of
-  all candidate times merged by their likelihoods (the fixes give the burn time only to within
-  a few fix intervals, and the covariance must say so), and the impulse (time, dv,
-  covariance) is recorded;
+  burn; each candidate's likelihood ratio compares the two fits on the same fixes). When the
+  largest of the m ratios is above chi2.isf(p / m, 3), which a window without a burn passes
+  with probability at most p (``maneuver_false_alarm_probability``, per window: the trigger
+  only chooses which windows are tested), the filter restarts from the fit with the impulse,
+  the fits of all candidate times merged by their likelihoods (the fixes give the burn time
+  only to within a few fix intervals, and the covariance must say so), and the impulse (time,
+  dv, covariance) is recorded;
 - **absorption of a burn sequence**: within ``maneuver_window_fixes`` fixes after a detected
   manoeuvre (a burn sequence, e.g. a straight-line approach that burns at every fix), a fix
   the gate rejects is taken as the next unknown impulse: the process noise of the last fix
@@ -112,7 +115,7 @@ class DetectedManeuver:
     dv_ric_mps: np.ndarray
     dv_cov: np.ndarray
     detected_t_s: float
-    statistic: float  # the likelihood-ratio statistic (chi-square, 3 dof, without a burn)
+    statistic: float  # the largest candidate's likelihood ratio (each chi2(3) without a burn)
 
 
 def fixes_arrays(
@@ -181,20 +184,76 @@ def detect_maneuver(
     if base is None:
         return None
     fits: list[WindowFit] = []
+    ratios: list[float] = []
+    base_costs: dict[bytes, float | None] = {}
     for j in range(0, t.size - cfg.maneuver_min_fixes_after + 1):
         t_burn = 0.5 * (t[j - 1] + t[j]) if j > 0 else t[0] - 0.5 * (t[1] - t[0])
         fit = fit_window(
             t_ref, t, z, R, n_rad_s, burns, prior=prior, burn_t_s=t_burn, outlier_nis=gate
         )
-        if fit is not None:
-            fits.append(fit)
-    if not fits:
+        if fit is None:
+            continue
+        fits.append(fit)
+        ratio = _likelihood_ratio(
+            t, z, R, n_rad_s, burns, prior, base, fit, t_burn, base_costs, cfg
+        )
+        if ratio is not None:
+            ratios.append(ratio)
+    if not ratios:
         return None
-    statistic = base.cost - min(f.cost for f in fits)
-    if not statistic > chi2_isf(cfg.maneuver_false_alarm_probability, MEASUREMENT_DIM):
+    statistic = max(ratios)
+    if not statistic > maneuver_threshold(cfg.maneuver_false_alarm_probability, len(ratios)):
         return None
     merged, burn_t_s, dv, dv_cov = merge_burn_times(fits)
     return DetectedManeuver(burn_t_s, dv, dv_cov, t_ref, float(statistic)), merged
+
+
+def maneuver_threshold(probability: float, candidates: int) -> float:
+    """The GLR threshold: the largest of ``candidates`` likelihood ratios, each chi2(3)
+    without a burn, exceeds it with probability at most ``probability`` (Bonferroni: their
+    strong correlation makes the bound loose, never wrong)."""
+    return float(chi2_isf(probability / max(candidates, 1), MEASUREMENT_DIM))
+
+
+def _likelihood_ratio(
+    t: np.ndarray,
+    z: np.ndarray,
+    R: np.ndarray,
+    n_rad_s: float,
+    burns: Sequence[ImpulsiveManeuver],
+    prior: Prior,
+    base: WindowFit,
+    fit: WindowFit,
+    t_burn: float,
+    base_costs: dict[bytes, float | None],
+    cfg: RecoveryConfig,
+) -> float | None:
+    """Cost without the impulse minus cost with it on the same fixes: those neither fit
+    dropped as an outlier (a fix dropped by one side only would count its own residual as
+    evidence for, or against, a burn). None when fewer than ``maneuver_min_fixes_after``
+    of them follow the burn."""
+    used = base.used & fit.used
+    if np.count_nonzero(t[used] > t_burn) < cfg.maneuver_min_fixes_after:
+        return None
+    t_ref, key = float(t[-1]), used.tobytes()
+    if key not in base_costs:
+        same = base if np.array_equal(used, base.used) else fit_window(
+            t_ref, t[used], z[used], R[used], n_rad_s, burns, prior=prior
+        )  # fmt: skip
+        base_costs[key] = None if same is None else same.cost
+    base_cost = base_costs[key]
+    if base_cost is None:
+        return None
+    if np.array_equal(used, fit.used):
+        cost = fit.cost
+    else:
+        refit = fit_window(
+            t_ref, t[used], z[used], R[used], n_rad_s, burns, prior=prior, burn_t_s=t_burn
+        )
+        if refit is None:
+            return None
+        cost = refit.cost
+    return base_cost - cost
 
 
 def merge_burn_times(

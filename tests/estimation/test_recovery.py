@@ -1,11 +1,12 @@
 """The filter loop's recovery (rvops.estimation.recovery) on CW truth: a lock-out is left by
 re-acquisition and the estimate is then consistent with the truth; an unknown impulse is
-detected and estimated within its covariance; consistent data raise no detection; the burn
-sequence absorption gives the expected NIS."""
+detected and estimated within its covariance; consistent data raise no detection, and the
+likelihood-ratio test passes on no more windows without a burn than its false-alarm probability
+says; the burn sequence absorption gives the expected NIS."""
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
+from scipy.stats import binom, chi2
 
 from rvops.dynamics.cw import cw_stm
 from rvops.estimation.filtering import run_filter
@@ -18,6 +19,8 @@ from rvops.estimation.recovery import (
     REACQUIRED,
     RecoveryConfig,
     absorbing_impulse_variance,
+    detect_maneuver,
+    propagate_prior,
 )
 
 N_RAD_S = 0.001  # Breger's orbit
@@ -34,6 +37,12 @@ HOP_T_S = 1005.0
 MAX_DETECTION_DELAY_S = 300.0  # 3 mm/s at 0.1 m noise: ~15 fixes for a 1e-6 false alarm test
 DV_INSIDE_MIN = 0.85  # of the runs with |dv error| inside the chi2(3) 99 % ellipsoid
 FALSE_ALARM_RUNS = 20
+# A long 1 Hz hold: every fix ends a window the test may run on, 60,000 of them; at the
+# default 1e-6 per window that is at most 0.06 false detections expected.
+QUIET_HOLD_FIXES = 10_000
+QUIET_HOLD_SEEDS = range(1000, 1006)
+# Measurable on 500 windows: a level where the bound can be checked, not just a zero count.
+CALIBRATION_PROBABILITY = 1e-2
 
 
 def fixes(truth, rng):
@@ -117,6 +126,41 @@ def test_consistent_data_raise_no_detection():
     for _ in range(FALSE_ALARM_RUNS):
         h = run_filter(CWKalmanFilter(N_RAD_S), fixes(truth, rng), recovery=cfg)
         assert h.detected_maneuvers == []
+
+
+def quiet_hold(seed, n_fixes):
+    """1 Hz fixes of the CW equilibrium 50 m along V-bar: consistent with the filter's model."""
+    rng = np.random.default_rng(seed)
+    z = np.array([0.0, 50.0, 0.0]) + rng.normal(0.0, SIGMA_M, (n_fixes, 3))
+    R = np.eye(3) * SIGMA_M**2
+    return [PositionMeasurement(float(k), zk, R, record=f"fix #{k}") for k, zk in enumerate(z)]
+
+
+@pytest.mark.slow
+def test_a_long_quiet_hold_raises_no_detection():
+    cfg = RecoveryConfig(detect_maneuvers=True)
+    for seed in QUIET_HOLD_SEEDS:
+        h = run_filter(CWKalmanFilter(N_RAD_S), quiet_hold(seed, QUIET_HOLD_FIXES), recovery=cfg)
+        assert h.detected_maneuvers == [], (seed, [e.text for e in h.nav_events])
+
+
+@pytest.mark.slow
+def test_the_test_passes_on_at_most_its_probability_of_windows_without_a_burn():
+    cfg = RecoveryConfig(
+        detect_maneuvers=True, maneuver_false_alarm_probability=CALIBRATION_PROBABILITY
+    )
+    meas = quiet_hold(0, QUIET_HOLD_FIXES)
+    f = CWKalmanFilter(N_RAD_S)
+    h = run_filter(f, meas)  # the filter's own states: no detection acts on them
+    n, w = f.mean_motion_rad_s, cfg.maneuver_window_fixes
+    passed = []
+    for k in range(2 * w, len(meas), w):  # disjoint windows, each with the navigator's prior
+        i0 = k - w
+        prior = propagate_prior(h.x[i0], h.P[i0], meas[i0].t_s, meas[k].t_s, n, f.q_m2_s3)
+        found = detect_maneuver(meas[i0 + 1 : k + 1], prior, n, (), f.gate, cfg)
+        passed.append(found is not None)
+    # a binomial(windows, p) count exceeds this with probability <= 1 %
+    assert sum(passed) <= binom.ppf(0.99, len(passed), CALIBRATION_PROBABILITY)
 
 
 @pytest.mark.parametrize("target", [3.0, 1.0])
