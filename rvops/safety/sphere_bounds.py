@@ -129,7 +129,8 @@ def max_eig_sym3(M: np.ndarray) -> np.ndarray:
     eigenvalue), where the change is <= 0.41 sqrt(eps_r) < 1e-7: a margin of 1e-6 p covers it,
     and 1e-12 (|q| + p) covers the rounding of q and p. b_max <= 2 always (sum b = 0, sum b^2 = 6).
     A compiled loop, the formula's operations in the order of its numpy form (the tests check
-    the bits agree): as whole-array numpy its ~30 temporaries cost ~5x the arithmetic.
+    they agree to the ulps by which numpy's SIMD cos and arccos differ from the C library's):
+    as whole-array numpy its ~30 temporaries cost ~5x the arithmetic.
     """
     out = np.empty(M.shape[0])
     if out.size:

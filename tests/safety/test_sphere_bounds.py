@@ -130,10 +130,20 @@ def _awkward_matrices(rng):
     return [X, -X, X @ np.swapaxes(X, 1, 2), 0.5 * (X + np.swapaxes(X, 1, 2))]
 
 
-def test_largest_eigenvalue_bound_is_the_numpy_closed_form_bit_for_bit():
+def test_largest_eigenvalue_bound_is_the_numpy_closed_form():
+    # to rounding: numpy's cos and arccos take SIMD paths on CPUs with AVX-512, which round
+    # differently from the C library the compiled loop calls; the result q + p b_max then
+    # differs by ulps of |q| + p (its own margin is 1e-12 of that). NaN and inf alike.
     with np.errstate(all="ignore"):
         for M in _awkward_matrices(np.random.default_rng(5)):
-            np.testing.assert_array_equal(max_eig_sym3(M), _smith_in_numpy(M))
+            got, want = max_eig_sym3(M), _smith_in_numpy(M)
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+            finite = np.isfinite(want)
+            np.testing.assert_array_equal(got[~finite & ~np.isnan(want)],
+                                          want[~finite & ~np.isnan(want)])  # fmt: skip
+            q = np.trace(M, axis1=1, axis2=2)[finite] / 3.0
+            scale = np.abs(q) + np.abs(want[finite] - q)
+            assert np.all(np.abs(got[finite] - want[finite]) <= 1e-14 * scale)
     assert max_eig_sym3(np.zeros((0, 3, 3))).shape == (0,)
 
 
