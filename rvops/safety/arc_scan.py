@@ -20,6 +20,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import erfc
 
+from rvops.safety.invariants import (
+    INVARIANT_ERR_DD,
+    INVARIANT_ERR_PLAIN,
+    INVARIANT_SWITCH,
+    INVARIANT_TRUST,
+    PC_ERR_COVERED,
+    error_sums,
+    two_prod,
+    two_sum,
+)
 from rvops.safety.jit import EXP_ZERO_BELOW, compiled_on_first_call, helper, nan_max, nan_min
 
 _MAX_FLOAT = float(np.finfo(float).max)
@@ -96,13 +106,84 @@ def _point(means: np.ndarray, cov6: np.ndarray, i: int, j: int) -> tuple[float, 
     )  # fmt: skip
 
 
+_two_prod, _two_sum, _error_sums = helper(two_prod), helper(two_sum), helper(error_sums)
+_EPS4 = 4.0 * float(np.finfo(float).eps)
+
+
+@helper
+def _ratio(s: float, x: float) -> float:
+    return s / abs(x) if s > 0 else 0.0
+
+
+@helper
+def _relative_error(
+    s_det: float, s_q: float, s_v: float, P00: float, P11: float, P22: float, s_quad: float,
+    det: float, q: float, v_norm: float, A00: float, A11: float, A22: float, quad: float,
+    tr: float, coeff: float,
+) -> tuple[float, float]:  # fmt: skip
+    """invariants.relative_error for scalars."""
+    minors = max(max(_ratio(P00, A00), _ratio(P11, A11)), _ratio(P22, A22))
+    cofactor = coeff * (s_det / abs(det) + _ratio(s_q, q) + _ratio(s_v, v_norm) + minors)
+    entries = INVARIANT_ERR_PLAIN * (
+        _ratio(s_quad, quad) + np.sqrt(tr * (A00 + A11 + A22) / abs(det))
+    )
+    return cofactor, cofactor + entries + _EPS4
+
+
+@helper
+def _dd_minor(x: float, y: float, z: float, w: float) -> tuple[float, float]:
+    """invariants.dd_minor."""
+    p1, e1 = _two_prod(x, y)
+    p2, e2 = _two_prod(z, w)
+    sh, sl = _two_sum(p1, -p2)
+    return _two_sum(sh, sl + (e1 - e2))
+
+
+@helper
+def _dd_dot(
+    x0: float, x1: float, x2: float, y0h: float, y0l: float, y1h: float, y1l: float,
+    y2h: float, y2l: float,
+) -> tuple[float, float]:  # fmt: skip
+    """invariants.dd_dot."""
+    sh, sl = _two_prod(y0h, x0)
+    sl = sl + y0l * x0
+    p, pe = _two_prod(y1h, x1)
+    sh, se = _two_sum(sh, p)
+    sl = sl + (se + (pe + y1l * x1))
+    p, pe = _two_prod(y2h, x2)
+    sh, se = _two_sum(sh, p)
+    sl = sl + (se + (pe + y2l * x2))
+    return _two_sum(sh, sl)
+
+
+@helper
+def dd_invariants(
+    m0: float, m1: float, m2: float, a: float, b: float, c: float, d: float, e: float, f: float
+) -> tuple[float, ...]:
+    """invariants.dd_invariants (the adjugate, det, adj rho and rho^T adj rho in
+    double-double, rounded)."""
+    A00h, A00l = _dd_minor(d, f, e, e)
+    A01h, A01l = _dd_minor(c, e, b, f)
+    A02h, A02l = _dd_minor(b, e, c, d)
+    A11h, A11l = _dd_minor(a, f, c, c)
+    A12h, A12l = _dd_minor(b, c, a, e)
+    A22h, A22l = _dd_minor(a, d, b, b)
+    det, _ = _dd_dot(a, b, c, A00h, A00l, A01h, A01l, A02h, A02l)
+    v0h, v0l = _dd_dot(m0, m1, m2, A00h, A00l, A01h, A01l, A02h, A02l)
+    v1h, v1l = _dd_dot(m0, m1, m2, A01h, A01l, A11h, A11l, A12h, A12l)
+    v2h, v2l = _dd_dot(m0, m1, m2, A02h, A02l, A12h, A12l, A22h, A22l)
+    q, _ = _dd_dot(m0, m1, m2, v0h, v0l, v1h, v1l, v2h, v2l)
+    return A00h, A01h, A02h, A11h, A12h, A22h, det, v0h, v1h, v2h, q
+
+
 @helper
 def _invariants(
     m0: float, m1: float, m2: float, a: float, b: float, c: float, d: float, e: float, f: float
 ) -> tuple[float, ...]:
     """The closed-form invariants of (rho, C) (invariants.ArcInvariants.build): adjugate
-    diagonal, det, v = adj rho, u = C rho, M^2 = rho^T C^-1 rho (clipped at 0, NaN kept),
-    |rho|^2 and rho^T C rho."""
+    (COV_PAIRS order), det, v = adj rho, u = C rho, M^2 = rho^T C^-1 rho (clipped at 0, NaN
+    kept), |rho|^2, rho^T C rho and the relative error bound ``err`` (recomputed in
+    double-double where the plain one exceeds ``INVARIANT_SWITCH``)."""
     A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
     A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
     det = a * A00 + b * A01 + c * A02
@@ -110,11 +191,33 @@ def _invariants(
     v1 = A01 * m0 + A11 * m1 + A12 * m2
     v2 = A02 * m0 + A12 * m1 + A22 * m2
     u0, u1, u2 = a * m0 + b * m1 + c * m2, b * m0 + d * m1 + e * m2, c * m0 + e * m1 + f * m2
-    q = (m0 * v0 + m1 * v1 + m2 * v2) / det
+    qq = m0 * v0 + m1 * v1 + m2 * v2
+    quad = m0 * u0 + m1 * u1 + m2 * u2
+    s_det, s_q, s_v, P00, P11, P22, s_quad = _error_sums(m0, m1, m2, a, b, c, d, e, f)
+    tr = a + d + f
+    v_norm = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    cofactor, err = _relative_error(s_det, s_q, s_v, P00, P11, P22, s_quad, det, qq, v_norm, A00,
+                                    A11, A22, quad, tr, INVARIANT_ERR_PLAIN)  # fmt: skip
+    if cofactor > INVARIANT_SWITCH:
+        A00, A01, A02, A11, A12, A22, det, v0, v1, v2, qq = dd_invariants(
+            m0, m1, m2, a, b, c, d, e, f
+        )
+        v_norm = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        _, err = _relative_error(s_det, s_q, s_v, P00, P11, P22, s_quad, det, qq, v_norm, A00,
+                                 A11, A22, quad, tr, INVARIANT_ERR_DD)  # fmt: skip
+    q = qq / det
     M2 = q if not (q < 0.0) else 0.0
     rho2 = m0 * m0 + m1 * m1 + m2 * m2
-    quad = m0 * u0 + m1 * u1 + m2 * u2
-    return A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad
+    return (A00, A01, A02, A11, A12, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad, err)
+
+
+@helper
+def _pc_factor(err: float, M2: float) -> float:
+    """invariants.ArcInvariants.pc_factor for a point."""
+    if err > INVARIANT_TRUST:
+        return math.inf
+    x = 4.0 * err * (M2 + 1.0)
+    return math.exp(x) if x > PC_ERR_COVERED else 1.0
 
 
 # Layout-free arrays (A): means may be a strided view (the positions of (B, G, 6) means from
@@ -126,11 +229,12 @@ _ARC = "float64[:, :, :], float64[:, :, :]"
 def _row_arithmetic(
     point: np.ndarray, R: float, k: float, sk: float, projection: np.ndarray,
     mahalanobis2: np.ndarray, range_m: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-    cube: np.ndarray, dof: np.ndarray, z: np.ndarray,
+    cube: np.ndarray, dof: np.ndarray, z: np.ndarray, fac: np.ndarray,
 ) -> None:  # fmt: skip
     """Every output of one arc row that needs no libm call, from its unit-stride ``point``
     (9, G) (mean and ``COV_PAIRS`` entries per point), and the arguments of the ones that do:
-    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``). Arithmetic and
+    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``, and its error
+    factor ``fac``, ``invariants.ArcInvariants.pc_factor``). Arithmetic and
     selects only, on unit-stride arrays: LLVM vectorises it (four points per AVX2
     instruction, the same IEEE operations, so the same bits as point by point)."""
     for gi in range(point.shape[1]):
@@ -144,7 +248,7 @@ def _row_arithmetic(
             point[8, gi],
         )
         # invariants (invariants.ArcInvariants.build)
-        A00, A11, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad = _invariants(
+        A00, _, _, A11, _, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad, err = _invariants(
             m0, m1, m2, a, b, c, d, e, f
         )
         tr = a + d + f
@@ -178,11 +282,19 @@ def _row_arithmetic(
         inside_lower = nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
         outside = sk < M
         inner = (M - sk) * sqrt_lam_min if outside else inside_lower
-        lower[gi] = nan_max(rho - np.sqrt(k * tr), inner)
-        upper[gi] = nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
+        lo = nan_max(rho - np.sqrt(k * tr), inner)
+        hi = nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
+        if err > INVARIANT_TRUST:  # only the bounds that need no det
+            lo = nan_max(rho - np.sqrt(k * tr), -np.sqrt(k * nan_min(nan_min(a, d), f)))
+            hi = math.inf
+        margin = 8.0 * err * (rho + np.sqrt(k * tr))  # ArcInvariants.distance_margin
+        if margin > 0.0:
+            lo, hi = lo - margin, hi + margin
+        lower[gi], upper[gi] = lo, hi
         # Pc bound (stage 0 of indicators.grid_bounds) up to its exp
         wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
         z[gi] = M - R * wn / M
+        fac[gi] = _pc_factor(err, M2)
 
 
 @compiled_on_first_call(f"void({_ARC}, float64, float64, float64, boolean, float64[:, :, ::1])")
@@ -198,7 +310,7 @@ def _scan(
     B, G = means.shape[0], means.shape[1]
     sk = np.sqrt(k)
     point = np.empty((9, G))
-    cube, dof, z = np.empty(G), np.empty(G), np.empty(G)
+    cube, dof, z, fac = np.empty(G), np.empty(G), np.empty(G), np.empty(G)
     for bi in range(B):
         for gi in range(G):  # the row at unit stride, whatever the layout of the inputs
             for q in range(3):
@@ -207,7 +319,7 @@ def _scan(
                 point[3 + q, gi] = cov6[bi, q, gi]
         _row_arithmetic(
             point, R, k, sk, out[0, bi], out[1, bi], out[3, bi], out[4, bi], out[5, bi], cube,
-            dof, z,
+            dof, z, fac,
         )  # fmt: skip
         for gi in range(G):
             n_dof = dof[gi]
@@ -217,10 +329,12 @@ def _scan(
             continue
         for gi in range(G):
             tail = -0.5 * z[gi] * z[gi]
-            if z[gi] > 0 and tail < EXP_ZERO_BELOW:
+            if fac[gi] == math.inf:  # invariants not trusted: no bound
+                bound = inflation + 1e-300
+            elif z[gi] > 0 and tail < EXP_ZERO_BELOW:
                 bound = 1e-300  # 0.5 exp(tail) = 0
             else:
-                bound = (0.5 * np.exp(tail) if z[gi] > 0 else 1.0) * inflation + 1e-300
+                bound = (0.5 * np.exp(tail) if z[gi] > 0 else 1.0) * inflation * fac[gi] + 1e-300
             out[6, bi, gi] = bound if abs(bound) <= _MAX_FLOAT else 1.0
 
 
@@ -256,11 +370,17 @@ def _plane(
     e: float,
     f: float,
     sk: float,
+    slack: float,
 ) -> float:
-    """(u . rho - sqrt(k u^T C u)) / |u|, NaN and +inf -> -inf."""
+    """(u . rho - sqrt(k u^T C u)) / |u|, NaN and +inf -> -inf; ``slack`` (0 or the rounding
+    allowance where the invariants are not trusted) widens both sums by slack |u| (|rho| +
+    tr C |u|), since |u|^T |C| |u| <= tr C |u|^2."""
     un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
     uCu = a * u0 * u0 + d * u1 * u1 + f * u2 * u2 + 2.0 * (b * u0 * u1 + c * u0 * u2 + e * u1 * u2)
     urho = u0 * m0 + u1 * m1 + u2 * m2
+    if slack > 0.0:
+        uCu = uCu + slack * (a + d + f) * un * un
+        urho = urho - slack * np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) * un
     plane = (urho - sk * np.sqrt(max(uCu, 0.0) if uCu == uCu else uCu)) / un
     if plane != plane or plane > _MAX_FLOAT:
         return -math.inf
@@ -275,13 +395,13 @@ def _planes(
     for n in range(bi.size):
         i, j = bi[n], gi[n]
         m0, m1, m2, a, b, c, d, e, f = _point(means, cov6, i, j)
-        _, _, _, _, v0, v1, v2, u0, u1, u2, M2, rho2, quad = _invariants(
-            m0, m1, m2, a, b, c, d, e, f
-        )
+        inv = _invariants(m0, m1, m2, a, b, c, d, e, f)
+        v0, v1, v2, u0, u1, u2, M2, rho2, quad, err = inv[7:]
         tr = a + d + f
+        sl = INVARIANT_ERR_PLAIN if err > INVARIANT_TRUST else 0.0
         best = -math.inf
         # u along rho (lambda = inf)
-        best = max(best, _plane(m0, m1, m2, m0, m1, m2, a, b, c, d, e, f, sk))
+        best = max(best, _plane(m0, m1, m2, m0, m1, m2, a, b, c, d, e, f, sk, sl))
         # u = adj(C + l I) rho at l = 0 and the two isotropic estimates of the multiplier
         s_rho, s_fis = quad / rho2, rho2 / M2
         for lam in (0.0, np.sqrt(s_rho * rho2 / k) - s_rho, np.sqrt(s_fis * rho2 / k) - s_fis):
@@ -289,8 +409,9 @@ def _planes(
             w0 = v0 + lam * (tr * m0 - u0) + lam * lam * m0
             w1 = v1 + lam * (tr * m1 - u1) + lam * lam * m1
             w2 = v2 + lam * (tr * m2 - u2) + lam * lam * m2
-            best = max(best, _plane(w0, w1, w2, m0, m1, m2, a, b, c, d, e, f, sk))
-        out[n] = best
+            best = max(best, _plane(w0, w1, w2, m0, m1, m2, a, b, c, d, e, f, sk, sl))
+        margin = 8.0 * err * (np.sqrt(rho2) + np.sqrt(k * tr)) if sl == 0.0 else 0.0
+        out[n] = best - margin if margin > 0.0 else best
 
 
 def bound_cascade_at(
@@ -358,34 +479,39 @@ def _cascade(
 ) -> None:  # fmt: skip
     for n in range(bi.size):
         m0, m1, m2, a, b, c, d, e, f = _point(means, cov6, bi[n], gi[n])
-        A00, A11, A22, det, v0, v1, v2, _, _, _, M2, rho2, quad = _invariants(
+        A00, A01, A02, A11, A12, A22, det, v0, v1, v2, _, _, _, M2, rho2, quad, err = _invariants(
             m0, m1, m2, a, b, c, d, e, f
         )
+        fac = _pc_factor(err, M2)
+        trusted = fac < math.inf
         M = math.sqrt(M2)
         wn = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
         fisher = _slab(M2 / wn, M / wn, R)
-        fisher = fisher if (M2 > 0.0 and abs(fisher) <= _MAX_FLOAT) else 1.0
-        fisher = min(max(fisher * infl + 1e-300, 0.0), 1.0)  # NaN-free here
+        fisher = fisher if (M2 > 0.0 and abs(fisher) <= _MAX_FLOAT and trusted) else 1.0
+        fisher = min(max(fisher * (fac if trusted else 1.0) * infl + 1e-300, 0.0), 1.0)
         bound = nan_min(first[n], fisher)
         if not bound > above[n]:
             out[n] = bound
             continue
-        # pc_bounds.pc_upper_bound
+        # pc_bounds.pc_upper_bound (the terms that need det only where trusted, inflated by fac)
         bound = fisher / infl
         slab0, slab1 = _slab(m0, math.sqrt(a), R), _slab(m1, math.sqrt(d), R)
         bound = nan_min(bound, slab0)
         bound = nan_min(bound, slab1)
         bound = nan_min(bound, _slab(m2, math.sqrt(f), R))
-        rho = math.sqrt(rho2)
-        bound = nan_min(bound, _slab(rho, math.sqrt(quad) / rho, R) if rho > 0.0 else 1.0)
-        A01, A02, A12 = c * e - b * f, b * e - c * d, b * c - a * e
-        lam_min = max(_nan_to_num(det / (A00 + A11 + A22), 0.0), 1e-300)
-        mm = nan_max(_clip0(rho - R) / math.sqrt(a + d + f), M - R / math.sqrt(lam_min))
-        density = (4.0 / 3.0) * math.pi * R**3 * (2.0 * math.pi) ** -1.5 / math.sqrt(det)
-        density = density * math.exp(-0.5 * mm * mm)
-        bound = nan_min(bound, density if det > 0.0 else 1.0)
-        # axis orders (0, 2, 1) and (1, 0, 2)
-        bound = nan_min(bound, _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R, slab0))
-        bound = nan_min(bound, _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R, slab1))
+        if trusted:
+            rho = math.sqrt(rho2)
+            along = _slab(rho, math.sqrt(quad) / rho, R) * fac if rho > 0.0 else 1.0
+            bound = nan_min(bound, along)
+            lam_min = max(_nan_to_num(det / (A00 + A11 + A22), 0.0), 1e-300)
+            mm = nan_max(_clip0(rho - R) / math.sqrt(a + d + f), M - R / math.sqrt(lam_min))
+            density = (4.0 / 3.0) * math.pi * R**3 * (2.0 * math.pi) ** -1.5 / math.sqrt(det)
+            density = density * math.exp(-0.5 * mm * mm) * fac
+            bound = nan_min(bound, density if det > 0.0 else 1.0)
+            # axis orders (0, 2, 1) and (1, 0, 2)
+            conj = _conjugate(m0, m2, a, c, f, A01, A11, A12, A11, det, v1, R, slab0) * fac
+            bound = nan_min(bound, conj)
+            conj = _conjugate(m1, m0, d, b, a, A02, A12, A22, A22, det, v2, R, slab1) * fac
+            bound = nan_min(bound, conj)
         bound = bound * infl + 1e-300
         out[n] = bound if bound != bound else min(max(bound, 0.0), 1.0)

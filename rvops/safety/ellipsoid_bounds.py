@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 from rvops.safety.arc_scan import supporting_planes_at
 from rvops.safety.eberly import ellipsoid_distance_at
 from rvops.safety.indicators import Arc
-from rvops.safety.invariants import ArcInvariants
+from rvops.safety.invariants import INVARIANT_ERR_PLAIN, ArcInvariants
 
 
 def ellipsoid_distance_bounds(
@@ -44,6 +44,9 @@ def ellipsoid_bounds_from(
     origin), d >= -sqrt(k min_i C_ii) (minor semi-axis, Rayleigh) and
     d <= -(sqrt k - M) sqrt(lambda_min); always |rho| - sqrt(k lambda_max) <= d <=
     |rho| - sqrt(k lambda_min) (the ellipsoid lies between the balls of radii sqrt(k lambda)).
+    Both are widened by the invariants' rounding error (``ArcInvariants.distance_margin``);
+    where it is not small (``ArcInvariants.trusted``) only |rho| - sqrt(k tr C) and
+    -sqrt(k min_i C_ii) remain below and nothing above.
     """
     rho = np.sqrt(invariants.rho2)
     M = np.sqrt(invariants.M2)
@@ -69,7 +72,13 @@ def ellipsoid_bounds_from(
         rho - np.sqrt(k * invariants.tr), np.where(outside, (M - sk) * sqrt_lam_min, inside_lower)
     )
     upper = np.minimum(np.where(outside, ray, -(sk - M) * sqrt_lam_min), rho - sk * sqrt_lam_min)
-    return lower, upper, M
+    # rounding of the invariants: widen by their error, or keep only the det-free bounds
+    trusted = invariants.trusted
+    lower = np.where(trusted, lower, np.maximum(
+        rho - np.sqrt(k * invariants.tr), -np.sqrt(k * invariants.min_diag)))  # fmt: skip
+    upper = np.where(trusted, upper, np.inf)
+    margin = invariants.distance_margin(k)
+    return lower - margin, upper + margin, M
 
 
 def supporting_planes(invariants: ArcInvariants, k: float) -> np.ndarray:
@@ -87,6 +96,9 @@ def supporting_planes(invariants: ArcInvariants, k: float) -> np.ndarray:
     rho2, M2 = invariants.rho2, invariants.M2
     a, b, c, d, e, f = invariants.c
     best = np.full(rho2.shape, -np.inf)
+    # where the invariants are not trusted, u^T C u and u . rho are widened by their rounding
+    # error (|u|^T |C| |u| <= tr C |u|^2), so any u still gives a bound
+    slack = np.where(invariants.trusted, 0.0, INVARIANT_ERR_PLAIN)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         s_rho = invariants.quad / rho2
         s_fis = rho2 / M2
@@ -104,9 +116,11 @@ def supporting_planes(invariants: ArcInvariants, k: float) -> np.ndarray:
             uCu = (a * u[0] * u[0] + d * u[1] * u[1] + f * u[2] * u[2]
                    + 2.0 * (b * u[0] * u[1] + c * u[0] * u[2] + e * u[1] * u[2]))  # fmt: skip
             urho = u[0] * invariants.m[0] + u[1] * invariants.m[1] + u[2] * invariants.m[2]
+            uCu = np.where(slack > 0, uCu + slack * invariants.tr * un * un, uCu)
+            urho = np.where(slack > 0, urho - slack * np.sqrt(rho2) * un, urho)
             plane = (urho - sk * np.sqrt(np.clip(uCu, 0.0, None))) / un
             best = np.maximum(best, np.nan_to_num(plane, nan=-np.inf, posinf=-np.inf))
-    return best
+    return best - np.where(slack > 0, 0.0, invariants.distance_margin(k))
 
 
 def _within(lower: np.ndarray, cutoff: np.ndarray) -> np.ndarray:

@@ -39,7 +39,9 @@ def fisher_from(invariants: ArcInvariants, radius_m: float) -> np.ndarray:
     wn = invariants.wn
     with np.errstate(divide="ignore", invalid="ignore"):
         b = _slab_probability(invariants.M2 / wn, np.sqrt(invariants.M2) / wn, float(radius_m))
-    b = np.where((invariants.M2 > 0) & np.isfinite(b), b, 1.0)
+    fac = invariants.pc_factor()
+    usable = np.isfinite(fac)
+    b = np.where((invariants.M2 > 0) & np.isfinite(b) & usable, b * np.where(usable, fac, 1.0), 1.0)
     return np.clip(b * BOUND_INFLATION + 1e-300, 0.0, 1.0)
 
 
@@ -58,6 +60,11 @@ def pc_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: float) -> np.ndarr
     m <= Mahalanobis distance from the mean to the sphere, m >= max(|rho| - R, 0) / sqrt(tr C)
     and m >= M - R / sqrt(lambda_min), lambda_min >= det(C) / tr(adj C). Last, products of
     slab probabilities along C-orthogonal directions (``_conjugate_slab_product``).
+
+    The bounds that need det, adj(C) or rho^T C rho are inflated by the invariants' rounding
+    error (``ArcInvariants.pc_factor``) and dropped where it is not small
+    (``ArcInvariants.trusted``: a needle-shaped C whose det even double-double does not get
+    right); the axis slabs need neither and always apply.
     """
     mean = np.asarray(mean, dtype=float)
     cov = np.asarray(cov, dtype=float)
@@ -70,7 +77,13 @@ def pc_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: float) -> np.ndarr
         bound = np.minimum(bound, _slab_probability(invariants.m[k], np.sqrt(ck), R))
     with np.errstate(divide="ignore", invalid="ignore"):
         along_rho = _slab_probability(rho, np.sqrt(invariants.quad) / rho, R)
-    bound = np.minimum(bound, np.where(rho > 0, along_rho, 1.0))
+    fac = invariants.pc_factor()
+    usable = np.isfinite(fac)
+
+    def inflated(x: np.ndarray) -> np.ndarray:
+        return np.where(usable, x * np.where(usable, fac, 1.0), 1.0)
+
+    bound = np.minimum(bound, inflated(np.where(rho > 0, along_rho, 1.0)))
     det = invariants.det
     with np.errstate(divide="ignore", invalid="ignore"):
         lam_min = np.clip(np.nan_to_num(det / invariants.tr_adj), 1e-300, None)
@@ -79,9 +92,9 @@ def pc_upper_bound(mean: ArrayLike, cov: ArrayLike, radius_m: float) -> np.ndarr
         density = (
             (4.0 / 3.0) * np.pi * R**3 * (2.0 * np.pi) ** -1.5 / np.sqrt(det) * np.exp(-0.5 * m**2)
         )
-    bound = np.minimum(bound, np.where(det > 0, density, 1.0))
+    bound = np.minimum(bound, inflated(np.where(det > 0, density, 1.0)))
     for order in ((0, 2, 1), (1, 0, 2)):
-        bound = np.minimum(bound, _conjugate_slab_product(invariants, R, order))
+        bound = np.minimum(bound, inflated(_conjugate_slab_product(invariants, R, order)))
     return np.clip(bound * BOUND_INFLATION + 1e-300, 0.0, 1.0)
 
 

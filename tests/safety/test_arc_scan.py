@@ -86,7 +86,10 @@ def test_scan_matches_numpy_reference(radius):
         _same(scan.ellipsoid_upper, upper)
         M = np.sqrt(inv.M2)
         z = M - radius * inv.wn / M
-        bound = np.where(z > 0, 0.5 * np.exp(-0.5 * z * z), 1.0) * BOUND_INFLATION + 1e-300
+        fac = inv.pc_factor()  # inf: the invariants are not trusted, no bound
+        usable = np.isfinite(fac)
+        bound = np.where(z > 0, 0.5 * np.exp(-0.5 * z * z), 1.0) * BOUND_INFLATION
+        bound = np.where(usable, bound * np.where(usable, fac, 1.0) + 1e-300, 1.0 + 1e-9)
         _same(scan.pc_bound, np.where(np.isfinite(bound), bound, 1.0))
 
 
