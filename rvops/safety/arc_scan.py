@@ -30,7 +30,14 @@ from rvops.safety.invariants import (
     two_prod,
     two_sum,
 )
-from rvops.safety.jit import EXP_ZERO_BELOW, compiled_on_first_call, helper, nan_max, nan_min
+from rvops.safety.jit import (
+    EXP_ZERO_BELOW,
+    compiled_on_first_call,
+    helper,
+    inlined_helper,
+    nan_max,
+    nan_min,
+)
 
 _MAX_FLOAT = float(np.finfo(float).max)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
@@ -177,13 +184,13 @@ def dd_invariants(
 
 
 @helper
-def _invariants(
+def _invariants_plain(
     m0: float, m1: float, m2: float, a: float, b: float, c: float, d: float, e: float, f: float
 ) -> tuple[float, ...]:
-    """The closed-form invariants of (rho, C) (invariants.ArcInvariants.build): adjugate
-    (COV_PAIRS order), det, v = adj rho, u = C rho, M^2 = rho^T C^-1 rho (clipped at 0, NaN
-    kept), |rho|^2, rho^T C rho and the relative error bound ``err`` (recomputed in
-    double-double where the plain one exceeds ``INVARIANT_SWITCH``)."""
+    """The closed-form invariants of (rho, C) (invariants.ArcInvariants.build) by plain
+    cofactor expansion: adjugate (COV_PAIRS order), det, v = adj rho, u = C rho, M^2 =
+    rho^T C^-1 rho (clipped at 0, NaN kept), |rho|^2, rho^T C rho, the relative error bound
+    ``err`` and its cofactor part (``invariants.relative_error``). Branch-free."""
     A00, A01, A02 = d * f - e * e, c * e - b * f, b * e - c * d
     A11, A12, A22 = a * f - c * c, b * c - a * e, a * d - b * b
     det = a * A00 + b * A01 + c * A02
@@ -194,21 +201,34 @@ def _invariants(
     qq = m0 * v0 + m1 * v1 + m2 * v2
     quad = m0 * u0 + m1 * u1 + m2 * u2
     s_det, s_q, s_v, P00, P11, P22, s_quad = _error_sums(m0, m1, m2, a, b, c, d, e, f)
-    tr = a + d + f
     v_norm = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     cofactor, err = _relative_error(s_det, s_q, s_v, P00, P11, P22, s_quad, det, qq, v_norm, A00,
-                                    A11, A22, quad, tr, INVARIANT_ERR_PLAIN)  # fmt: skip
-    if cofactor > INVARIANT_SWITCH:
-        A00, A01, A02, A11, A12, A22, det, v0, v1, v2, qq = dd_invariants(
-            m0, m1, m2, a, b, c, d, e, f
-        )
-        v_norm = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-        _, err = _relative_error(s_det, s_q, s_v, P00, P11, P22, s_quad, det, qq, v_norm, A00,
-                                 A11, A22, quad, tr, INVARIANT_ERR_DD)  # fmt: skip
+                                    A11, A22, quad, a + d + f, INVARIANT_ERR_PLAIN)  # fmt: skip
     q = qq / det
     M2 = q if not (q < 0.0) else 0.0
     rho2 = m0 * m0 + m1 * m1 + m2 * m2
-    return (A00, A01, A02, A11, A12, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad, err)
+    return (A00, A01, A02, A11, A12, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad, err,
+            cofactor)  # fmt: skip
+
+
+@helper
+def _invariants(
+    m0: float, m1: float, m2: float, a: float, b: float, c: float, d: float, e: float, f: float
+) -> tuple[float, ...]:
+    """``_invariants_plain`` without its last entry, recomputed in double-double where the
+    cofactor part of the error bound exceeds ``INVARIANT_SWITCH`` (as ArcInvariants.build)."""
+    inv = _invariants_plain(m0, m1, m2, a, b, c, d, e, f)
+    if not inv[17] > INVARIANT_SWITCH:
+        return inv[:17]
+    A00, A01, A02, A11, A12, A22, det, v0, v1, v2, qq = dd_invariants(m0, m1, m2, a, b, c, d, e, f)
+    u0, u1, u2, quad = inv[10], inv[11], inv[12], inv[15]
+    s_det, s_q, s_v, P00, P11, P22, s_quad = _error_sums(m0, m1, m2, a, b, c, d, e, f)
+    v_norm = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    _, err = _relative_error(s_det, s_q, s_v, P00, P11, P22, s_quad, det, qq, v_norm, A00, A11,
+                             A22, quad, a + d + f, INVARIANT_ERR_DD)  # fmt: skip
+    q = qq / det
+    M2 = q if not (q < 0.0) else 0.0
+    return (A00, A01, A02, A11, A12, A22, det, v0, v1, v2, u0, u1, u2, M2, inv[14], quad, err)
 
 
 @helper
@@ -225,76 +245,92 @@ def _pc_factor(err: float, M2: float) -> float:
 _ARC = "float64[:, :, :], float64[:, :, :]"
 
 
+@inlined_helper
+def _row_point(
+    gi: int, point: np.ndarray, inv: tuple, R: float, k: float, sk: float,
+    projection: np.ndarray, mahalanobis2: np.ndarray, range_m: np.ndarray, lower: np.ndarray,
+    upper: np.ndarray, cube: np.ndarray, dof: np.ndarray, z: np.ndarray, err_out: np.ndarray,
+) -> None:  # fmt: skip
+    """The outputs of ``_row_arithmetic`` at point ``gi`` from its invariants ``inv``."""
+    a, d, f = point[3, gi], point[6, gi], point[8, gi]
+    b, c, e = point[4, gi], point[5, gi], point[7, gi]
+    A00, A11, A22, det, v0, v1, v2 = inv[0], inv[3], inv[5], inv[6], inv[7], inv[8], inv[9]
+    u0, u1, u2, M2, rho2, quad, err = inv[10], inv[11], inv[12], inv[13], inv[14], inv[15], inv[16]
+    tr = a + d + f
+    tr_adj = A00 + A11 + A22
+    rho = np.sqrt(rho2)
+    M = np.sqrt(M2)
+    # projection (indicators.projection_from)
+    projection[gi] = rho2 / np.sqrt(quad) if rho2 > 0 else 0.0
+    mahalanobis2[gi] = M2
+    range_m[gi] = rho
+    # MAD (indicators.mad_from; Goggin eq. 3-9) up to its cube root
+    s00, s11, s22 = a * a + b * b + c * c, b * b + d * d + e * e, c * c + e * e + f * f
+    s01, s02, s12 = a * b + b * d + c * e, a * c + b * e + c * f, b * c + d * e + e * f
+    tr2 = s00 + s11 + s22
+    tr3 = a * s00 + d * s11 + f * s22 + 2.0 * (b * s01 + c * s02 + e * s12)
+    mu = tr + rho2
+    mu2 = 2.0 * (tr2 + 2.0 * quad)
+    mu3 = 8.0 * (tr3 + 3.0 * (u0 * u0 + u1 * u1 + u2 * u2))
+    n_dof = 8.0 * mu2**3 / (mu3 * mu3)
+    chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
+    cube[gi] = chi2 / n_dof
+    dof[gi] = n_dof
+    # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
+    sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
+    ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
+    inside_lower = nan_max(ray, -np.sqrt(k * nan_min(nan_min(a, d), f)))
+    slack = k - M2
+    slack = slack if not (slack < 0.0) else 0.0
+    inside_lower = nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
+    inside_lower = nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
+    inside_lower = nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
+    outside = sk < M
+    inner = (M - sk) * sqrt_lam_min if outside else inside_lower
+    lo = nan_max(rho - np.sqrt(k * tr), inner)
+    hi = nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
+    if err > INVARIANT_TRUST:  # only the bounds that need no det
+        lo = nan_max(rho - np.sqrt(k * tr), -np.sqrt(k * nan_min(nan_min(a, d), f)))
+        hi = math.inf
+    margin = 8.0 * err * (rho + np.sqrt(k * tr))  # ArcInvariants.distance_margin
+    if margin > 0.0:
+        lo, hi = lo - margin, hi + margin
+    lower[gi], upper[gi] = lo, hi
+    # Pc bound (stage 0 of indicators.grid_bounds) up to its exp
+    wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
+    z[gi] = M - R * wn / M
+    err_out[gi] = err
+
+
 @helper
 def _row_arithmetic(
     point: np.ndarray, R: float, k: float, sk: float, projection: np.ndarray,
     mahalanobis2: np.ndarray, range_m: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-    cube: np.ndarray, dof: np.ndarray, z: np.ndarray, fac: np.ndarray,
+    cube: np.ndarray, dof: np.ndarray, z: np.ndarray, err: np.ndarray, redo: np.ndarray,
 ) -> None:  # fmt: skip
     """Every output of one arc row that needs no libm call, from its unit-stride ``point``
     (9, G) (mean and ``COV_PAIRS`` entries per point), and the arguments of the ones that do:
-    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``, and its error
-    factor ``fac``, ``invariants.ArcInvariants.pc_factor``). Arithmetic and
-    selects only, on unit-stride arrays: LLVM vectorises it (four points per AVX2
-    instruction, the same IEEE operations, so the same bits as point by point)."""
+    MAD's cube root (``cube``, with ``dof``) and the Pc bound's exp (``z``, and the
+    invariants' error bound ``err`` its factor needs). Arithmetic and selects only, on
+    unit-stride arrays: LLVM vectorises it (four points per AVX2 instruction, the same IEEE
+    operations, so the same bits as point by point). The points whose cofactors cancel
+    (``INVARIANT_SWITCH``) are redone after, with the double-double invariants."""
     for gi in range(point.shape[1]):
-        m0, m1, m2 = point[0, gi], point[1, gi], point[2, gi]
-        a, b, c, d, e, f = (
-            point[3, gi],
-            point[4, gi],
-            point[5, gi],
-            point[6, gi],
-            point[7, gi],
-            point[8, gi],
-        )
-        # invariants (invariants.ArcInvariants.build)
-        A00, _, _, A11, _, A22, det, v0, v1, v2, u0, u1, u2, M2, rho2, quad, err = _invariants(
-            m0, m1, m2, a, b, c, d, e, f
-        )
-        tr = a + d + f
-        tr_adj = A00 + A11 + A22
-        rho = np.sqrt(rho2)
-        M = np.sqrt(M2)
-        # projection (indicators.projection_from)
-        projection[gi] = rho2 / np.sqrt(quad) if rho2 > 0 else 0.0
-        mahalanobis2[gi] = M2
-        range_m[gi] = rho
-        # MAD (indicators.mad_from; Goggin eq. 3-9) up to its cube root
-        s00, s11, s22 = a * a + b * b + c * c, b * b + d * d + e * e, c * c + e * e + f * f
-        s01, s02, s12 = a * b + b * d + c * e, a * c + b * e + c * f, b * c + d * e + e * f
-        tr2 = s00 + s11 + s22
-        tr3 = a * s00 + d * s11 + f * s22 + 2.0 * (b * s01 + c * s02 + e * s12)
-        mu = tr + rho2
-        mu2 = 2.0 * (tr2 + 2.0 * quad)
-        mu3 = 8.0 * (tr3 + 3.0 * (u0 * u0 + u1 * u1 + u2 * u2))
-        n_dof = 8.0 * mu2**3 / (mu3 * mu3)
-        chi2 = n_dof + np.sqrt(2.0 * n_dof / mu2) * (R * R - mu)
-        cube[gi] = chi2 / n_dof
-        dof[gi] = n_dof
-        # ellipsoid-distance bounds (ellipsoid_bounds.ellipsoid_bounds_from)
-        sqrt_lam_min = np.sqrt(max(_nan_to_num(det / tr_adj, 0.0), 0.0))
-        ray = rho * (1.0 - sk / M) if M > 0 else -math.inf
-        inside_lower = nan_max(ray, -np.sqrt(k * nan_min(nan_min(a, d), f)))
-        slack = k - M2
-        slack = slack if not (slack < 0.0) else 0.0
-        inside_lower = nan_max(inside_lower, _chord_bound(A00, v0, det, slack))
-        inside_lower = nan_max(inside_lower, _chord_bound(A11, v1, det, slack))
-        inside_lower = nan_max(inside_lower, _chord_bound(A22, v2, det, slack))
-        outside = sk < M
-        inner = (M - sk) * sqrt_lam_min if outside else inside_lower
-        lo = nan_max(rho - np.sqrt(k * tr), inner)
-        hi = nan_min(ray if outside else -(sk - M) * sqrt_lam_min, rho - sk * sqrt_lam_min)
-        if err > INVARIANT_TRUST:  # only the bounds that need no det
-            lo = nan_max(rho - np.sqrt(k * tr), -np.sqrt(k * nan_min(nan_min(a, d), f)))
-            hi = math.inf
-        margin = 8.0 * err * (rho + np.sqrt(k * tr))  # ArcInvariants.distance_margin
-        if margin > 0.0:
-            lo, hi = lo - margin, hi + margin
-        lower[gi], upper[gi] = lo, hi
-        # Pc bound (stage 0 of indicators.grid_bounds) up to its exp
-        wn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / abs(det)
-        z[gi] = M - R * wn / M
-        fac[gi] = _pc_factor(err, M2)
+        inv = _invariants_plain(
+            point[0, gi], point[1, gi], point[2, gi], point[3, gi], point[4, gi], point[5, gi],
+            point[6, gi], point[7, gi], point[8, gi],
+        )  # fmt: skip
+        redo[gi] = inv[17] > INVARIANT_SWITCH
+        _row_point(gi, point, inv, R, k, sk, projection, mahalanobis2, range_m, lower, upper,
+                   cube, dof, z, err)  # fmt: skip
+    for gi in range(point.shape[1]):
+        if redo[gi]:
+            inv = _invariants(
+                point[0, gi], point[1, gi], point[2, gi], point[3, gi], point[4, gi],
+                point[5, gi], point[6, gi], point[7, gi], point[8, gi],
+            )  # fmt: skip
+            _row_point(gi, point, inv, R, k, sk, projection, mahalanobis2, range_m, lower,
+                       upper, cube, dof, z, err)  # fmt: skip
 
 
 @compiled_on_first_call(f"void({_ARC}, float64, float64, float64, boolean, float64[:, :, ::1])")
@@ -310,7 +346,8 @@ def _scan(
     B, G = means.shape[0], means.shape[1]
     sk = np.sqrt(k)
     point = np.empty((9, G))
-    cube, dof, z, fac = np.empty(G), np.empty(G), np.empty(G), np.empty(G)
+    cube, dof, z, err = np.empty(G), np.empty(G), np.empty(G), np.empty(G)
+    redo = np.empty(G, np.bool_)
     for bi in range(B):
         for gi in range(G):  # the row at unit stride, whatever the layout of the inputs
             for q in range(3):
@@ -319,7 +356,7 @@ def _scan(
                 point[3 + q, gi] = cov6[bi, q, gi]
         _row_arithmetic(
             point, R, k, sk, out[0, bi], out[1, bi], out[3, bi], out[4, bi], out[5, bi], cube,
-            dof, z, fac,
+            dof, z, err, redo,
         )  # fmt: skip
         for gi in range(G):
             n_dof = dof[gi]
@@ -329,12 +366,13 @@ def _scan(
             continue
         for gi in range(G):
             tail = -0.5 * z[gi] * z[gi]
-            if fac[gi] == math.inf:  # invariants not trusted: no bound
+            fac = _pc_factor(err[gi], out[1, bi, gi])
+            if fac == math.inf:  # invariants not trusted: no bound
                 bound = inflation + 1e-300
             elif z[gi] > 0 and tail < EXP_ZERO_BELOW:
                 bound = 1e-300  # 0.5 exp(tail) = 0
             else:
-                bound = (0.5 * np.exp(tail) if z[gi] > 0 else 1.0) * inflation * fac[gi] + 1e-300
+                bound = (0.5 * np.exp(tail) if z[gi] > 0 else 1.0) * inflation * fac + 1e-300
             out[6, bi, gi] = bound if abs(bound) <= _MAX_FLOAT else 1.0
 
 

@@ -188,7 +188,7 @@ def error_sums(
     )
     s_quad = (n0 * (abs(a) * n0 + abs(b) * n1 + abs(c) * n2) + n1 * (abs(b) * n0 + abs(d) * n1
               + abs(e) * n2) + n2 * (abs(c) * n0 + abs(e) * n1 + abs(f) * n2))  # fmt: skip
-    s_v = (w0 * w0 + w1 * w1 + w2 * w2) ** 0.5
+    s_v = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     return s_det, n0 * w0 + n1 * w1 + n2 * w2, s_v, P00, P11, P22, s_quad
 
 
