@@ -90,7 +90,8 @@ class ArcInvariants:
         """Absolute error bound of the ellipsoid-distance bounds for the invariants' error
         (every term is <= |rho| + sqrt(k tr C) in size and has relative error <= ~2 r); 0
         where that is not positive (NaN kept out)."""
-        margin = 8.0 * self.err * (np.sqrt(self.rho2) + np.sqrt(k * self.tr))
+        with np.errstate(invalid="ignore"):
+            margin = 8.0 * self.err * (np.sqrt(self.rho2) + np.sqrt(k * self.tr))
         return np.where(margin > 0, margin, 0.0)
 
     @classmethod
