@@ -184,7 +184,9 @@ def _predict_states(
     return np.einsum("cij,cj->ci", _stm(t0_s, chief, tau_s, model), x)
 
 
-def _roe_rows(t0_s, x, P, chief: ChiefOrbit, tau_s: np.ndarray) -> list:
+def _roe_rows(
+    t0_s: np.ndarray, x: np.ndarray, P: np.ndarray, chief: ChiefOrbit, tau_s: np.ndarray
+) -> list:
     from rvops.dynamics.roe import roe_predict
 
     return [

@@ -5,6 +5,7 @@ covariances (``cov6`` arrays)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -13,6 +14,8 @@ from numpy.typing import ArrayLike
 # and the map back to the full matrix (row-major).
 COV_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 _FULL_FROM_PAIRS = (0, 1, 2, 1, 3, 4, 2, 4, 5)
+# scalars or arrays of the same shape (the reference arithmetic works on either)
+Values = TypeVar("Values", np.ndarray, float)
 
 _EPS = float(np.finfo(float).eps)
 # Rounding-error coefficients of the cofactor expansion (error <= coefficient x the sum of the
@@ -121,7 +124,7 @@ class ArcInvariants:
         quad = m0 * u[0] + m1 * u[1] + m2 * u[2]
         sums = error_sums(m0, m1, m2, a, b, c, d, e, f)
 
-        def error(A00, A11, A22, det, v, q, coeff):
+        def error(A00, A11, A22, det, v, q, coeff: float) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
             v_norm = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 return relative_error(sums, det, q, v_norm, A00, A11, A22, quad, a + d + f,
@@ -134,7 +137,11 @@ class ArcInvariants:
             _, err_dd = error(dd[0], dd[3], dd[5], dd[6], dd[7:10], dd[10], INVARIANT_ERR_DD)
             A00, A01, A02, A11, A12, A22, det = (np.where(redo, x, y) for x, y in zip(
                 dd[:7], (A00, A01, A02, A11, A12, A22, det)))  # fmt: skip
-            v = tuple(np.where(redo, x, y) for x, y in zip(dd[7:10], v))
+            v = (
+                np.where(redo, dd[7], v[0]),
+                np.where(redo, dd[8], v[1]),
+                np.where(redo, dd[9], v[2]),
+            )
             q = np.where(redo, dd[10], q)
             err = np.where(redo, err_dd, err)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -173,8 +180,9 @@ class ArcInvariants:
 
 
 def error_sums(
-    m0: float, m1: float, m2: float, a: float, b: float, c: float, d: float, e: float, f: float
-) -> tuple[float, ...]:
+    m0: Values, m1: Values, m2: Values, a: Values, b: Values, c: Values, d: Values, e: Values,
+    f: Values,
+) -> tuple[Values, ...]:  # fmt: skip
     """Sums of the absolute values of the products in the cofactor expansions (their rounding
     errors are <= a few eps times these; scalars or arrays): of det C, rho^T adj(C) rho, each
     entry of adj(C) rho (as a norm), the principal 2x2 minors, and rho^T C rho."""
@@ -193,11 +201,15 @@ def error_sums(
     return s_det, n0 * w0 + n1 * w1 + n2 * w2, s_v, P00, P11, P22, s_quad
 
 
-def _ratio(s, x):
+def _ratio(s: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.where(s > 0, s / abs(x), 0.0)
 
 
-def relative_error(sums, det, q, v_norm, A00, A11, A22, quad, tr, tr_adj, coeff):
+def relative_error(
+    sums: tuple[np.ndarray, ...], det: np.ndarray, q: np.ndarray, v_norm: np.ndarray,
+    A00: np.ndarray, A11: np.ndarray, A22: np.ndarray, quad: np.ndarray, tr: np.ndarray,
+    tr_adj: np.ndarray, coeff: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(bound on the relative rounding error of det, adj, v, M^2 from the cofactor expansion,
     in plain (``coeff`` INVARIANT_ERR_PLAIN) or double-double arithmetic; the same plus that of
     the sums the consumers form from the entries: rho^T C rho (a posteriori) and u^T C u,
@@ -211,7 +223,7 @@ def relative_error(sums, det, q, v_norm, A00, A11, A22, quad, tr, tr_adj, coeff)
     return cofactor, cofactor + entries + 4.0 * _EPS
 
 
-def two_prod(x, y):
+def two_prod(x: Values, y: Values) -> tuple[Values, Values]:
     """x y = p + e exactly (Dekker's product, no FMA; scalars or arrays)."""
     p = x * y
     t = 134217729.0 * x
@@ -223,14 +235,14 @@ def two_prod(x, y):
     return p, ((xh * yh - p) + xh * yl + xl * yh) + xl * yl
 
 
-def two_sum(x, y):
+def two_sum(x: Values, y: Values) -> tuple[Values, Values]:
     """x + y = s + e exactly (Knuth's branch-free sum)."""
     s = x + y
     bb = s - x
     return s, (x - (s - bb)) + (y - bb)
 
 
-def dd_minor(x, y, z, w):
+def dd_minor(x: Values, y: Values, z: Values, w: Values) -> tuple[Values, Values]:
     """x y - z w in double-double (hi, lo) from two exact products."""
     p1, e1 = two_prod(x, y)
     p2, e2 = two_prod(z, w)
@@ -238,7 +250,10 @@ def dd_minor(x, y, z, w):
     return two_sum(sh, sl + (e1 - e2))
 
 
-def dd_dot(x0, x1, x2, y0h, y0l, y1h, y1l, y2h, y2l):
+def dd_dot(
+    x0: Values, x1: Values, x2: Values, y0h: Values, y0l: Values, y1h: Values, y1l: Values,
+    y2h: Values, y2l: Values,
+) -> tuple[Values, Values]:  # fmt: skip
     """x . y for doubles x and double-doubles y, compensated (Ogita, Rump & Oishi 2005,
     Dot2), as (hi, lo)."""
     sh, sl = two_prod(y0h, x0)
@@ -252,7 +267,10 @@ def dd_dot(x0, x1, x2, y0h, y0l, y1h, y1l, y2h, y2l):
     return two_sum(sh, sl)
 
 
-def dd_invariants(m0, m1, m2, a, b, c, d, e, f):
+def dd_invariants(
+    m0: Values, m1: Values, m2: Values, a: Values, b: Values, c: Values, d: Values, e: Values,
+    f: Values,
+) -> tuple[Values, ...]:  # fmt: skip
     """(A00, A01, A02, A11, A12, A22, det, v0, v1, v2, q = rho^T adj rho) in double-double,
     rounded to double (arc_scan.dd_invariants is the compiled twin)."""
     A00h, A00l = dd_minor(d, f, e, e)
