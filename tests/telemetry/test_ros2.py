@@ -79,6 +79,20 @@ def cov6(i: int) -> np.ndarray:
     return a @ a.T + np.eye(6)
 
 
+def pose_message(t_ns: int, i: int, frame_id: str = "ric") -> dict:
+    """A PoseWithCovarianceStamped message at (1, 2, 3) m with covariance ``cov6(i)``."""
+    return {
+        "header": header(t_ns, frame_id),
+        "pose": {
+            "pose": {
+                "position": {"x": 1.0, "y": 2.0, "z": 3.0},
+                "orientation": {"x": 0, "y": 0, "z": 0, "w": 1},
+            },
+            "covariance": cov6(i).ravel().tolist(),
+        },
+    }
+
+
 def write_pose_file(path: Path, frame_id="target_lvlh", n=5, stamps=None, cov=cov6) -> Path:
     with open(path, "wb") as f:
         w = Ros2Writer(f)
@@ -182,16 +196,7 @@ def _pose_and_point_file(path: Path, truncate: int = 0) -> Path:
         point = w.register_msgdef("geometry_msgs/msg/PointStamped", POINT_DEF)
         for i in range(5):
             t_ns = EPOCH_NS + i * 10**9
-            msg = {
-                "header": header(t_ns, "ric"),
-                "pose": {
-                    "pose": {
-                        "position": {"x": 1.0, "y": 2.0, "z": 3.0},
-                        "orientation": {"x": 0, "y": 0, "z": 0, "w": 1},
-                    },
-                    "covariance": cov6(i).ravel().tolist(),
-                },
-            }
+            msg = pose_message(t_ns, i)
             w.write_message("/chaser/relpos", pose, msg, log_time=t_ns, publish_time=t_ns)
             if i < 4:
                 msg = {"header": header(t_ns + 1, "ric"), "point": {"x": 1.0, "y": 2.0, "z": 3.0}}
@@ -306,16 +311,7 @@ def _bad_pose_file(path: Path, definition: str, mutate) -> Path:
         schema = w.register_msgdef("geometry_msgs/msg/PoseWithCovarianceStamped", definition)
         for i in range(3):
             t_ns = EPOCH_NS + i * 10**9
-            msg = {
-                "header": header(t_ns, "ric"),
-                "pose": {
-                    "pose": {
-                        "position": {"x": 1.0, "y": 2.0, "z": 3.0},
-                        "orientation": {"x": 0, "y": 0, "z": 0, "w": 1},
-                    },
-                    "covariance": cov6(i).ravel().tolist(),
-                },
-            }
+            msg = pose_message(t_ns, i)
             mutate(msg)
             w.write_message("/chaser/relpos", schema, msg, log_time=t_ns, publish_time=t_ns)
         w.finish()
