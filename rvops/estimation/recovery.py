@@ -208,6 +208,31 @@ def detect_maneuver(
     return DetectedManeuver(burn_t_s, dv, dv_cov, t_ref, float(statistic)), merged
 
 
+# A re-acquired position this far (chi2(3) at this probability) from the dynamics' prediction
+# without a known burn is a fix bias or an unknown manoeuvre: the event says so.
+UNEXPLAINED_JUMP_PROBABILITY = 1e-6
+
+
+def position_jump(x_prior: np.ndarray, P_prior: np.ndarray, fit: WindowFit) -> tuple[float, float]:
+    """(metres, squared Mahalanobis distance in the summed position covariances) between the
+    filter's prediction and a re-acquisition fit at the same instant."""
+    d = fit.x[:3] - x_prior[:3]
+    S = P_prior[:3, :3] + fit.P[:3, :3]
+    return float(np.linalg.norm(d)), float(d @ np.linalg.solve(S, d))
+
+
+def unexplained_jump_text(jump: tuple[float, float]) -> str:
+    """The re-acquisition event's words on a jump no known burn explains ('' for none)."""
+    metres, d2 = jump
+    if not d2 > chi2_isf(UNEXPLAINED_JUMP_PROBABILITY, MEASUREMENT_DIM):
+        return ""
+    return (
+        f"; the fit is {metres:.3g} m ({math.sqrt(d2):.1f} sigma) off the prediction with no "
+        "burn known: a fix bias or an unknown manoeuvre (the fixes cannot tell which; if a "
+        "bias, the estimate is off by it)"
+    )
+
+
 def maneuver_threshold(probability: float, candidates: int) -> float:
     """The GLR threshold: the largest of ``candidates`` likelihood ratios, each chi2(3)
     without a burn, exceeds it with probability at most ``probability`` (Bonferroni: their
@@ -491,11 +516,13 @@ class Navigator:
         fit = reacquisition_fit(fixes, n, self.burns, gate, self.cfg)
         if fit is None:
             return False
+        jump = position_jump(self.filt.x, self.filt.P, fit)  # the rejected update left the prior
         self._restart(k, fit)
         sd = np.sqrt(np.diag(fit.P))
         self._event(k, REACQUIRED, (
             f"navigation re-acquired after {self.run} rejected fixes: batch fit of "
             f"t = {fixes[0].t_s:.1f}-{fixes[-1].t_s:.1f} s, position 1-sigma "
             f"{np.linalg.norm(sd[:3]):.3g} m, velocity 1-sigma {np.linalg.norm(sd[3:]):.3g} m/s"
+            + unexplained_jump_text(jump)
         ))  # fmt: skip
         return True

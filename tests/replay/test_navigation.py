@@ -74,6 +74,8 @@ def test_a_lock_out_is_nav_degraded_then_reacquired(unknown_burn):
     texts = [ev.text for ev in unknown_burn.events]
     assert any(t.startswith("navigation: navigation re-acquired after") for t in texts)
     assert any("-> NAV_DEGRADED" in t and "consecutive fixes rejected" in t for t in texts)
+    # an unknown burn and a fix bias look alike to the fixes: the event says so
+    assert "a fix bias or an unknown manoeuvre" in events[0].text
 
 
 def test_a_sensor_bias_step_is_nav_degraded_within_three_fix_intervals():
@@ -88,6 +90,11 @@ def test_a_sensor_bias_step_is_nav_degraded_within_three_fix_intervals():
     first = e.t_s[(e.t_s >= BIAS_STEP_T_S) & (state == "NAV_DEGRADED")][0]
     assert first - BIAS_STEP_T_S <= BIAS_DETECTION_S
     assert severity_rank(summary(result)["worst_state"]) >= severity_rank("NAV_DEGRADED")
+    # re-acquired onto the biased fixes: 1 m (10 sigma) off the prediction, without a burn
+    (event,) = [ev for ev in result.nav_events if ev.name == "reacquired"]
+    assert "a fix bias or an unknown manoeuvre" in event.text
+    metres = float(event.text.split("; the fit is ")[1].split(" m (")[0])
+    assert metres == pytest.approx(np.linalg.norm(BIAS_STEP_M), rel=0.3)
 
 
 @pytest.mark.slow
