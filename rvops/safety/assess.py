@@ -372,6 +372,10 @@ def _largest_per_owner(owner: np.ndarray, value: np.ndarray) -> np.ndarray:
 
 # Epochs per stacked UT integration (memory: epochs x 13 sigma points x instants x 6).
 UT_EPOCHS_PER_SOLVE = 32
+# Grid points either side of the linear maximum also re-evaluated: the nonlinear J2 drift
+# can cross the sphere a grid step away from where the linear model does (a 2 km LEO
+# collision course: 5.5 s later, where the linear instant alone gave Pc 7e-7 for 1).
+UT_NEIGHBOURS = 2
 
 
 def _ut_reevaluate(
@@ -383,13 +387,20 @@ def _ut_reevaluate(
     ind: IndicatorResult,
     cfg: AssessmentConfig,
 ) -> dict[str, np.ndarray]:
-    """Goggin: re-evaluate Pc by the unscented transform at the indicator instants (those of
-    every epoch of a chunk integrated together, one pc_sphere call for the batch). Returns the
-    batch's ``pc_max`` (+ ``_tau_s``, ``_mean``, ``_cov``) at the UT maximum."""
+    """Goggin: re-evaluate Pc by the unscented transform at the indicator instants and the
+    UT_NEIGHBOURS grid points either side of the linear maximum (those of every epoch of a
+    chunk integrated together, one pc_sphere call for the batch). Returns the batch's
+    ``pc_max`` (+ ``_tau_s``, ``_mean``, ``_cov``) at the UT maximum."""
+    near = [
+        np.clip(ind.pc_max_idx + d, 0, tau.size - 1)
+        for d in range(-UT_NEIGHBOURS, UT_NEIGHBOURS + 1)
+        if d
+    ]
     picks = np.stack(
-        [ind.projection_distance_idx, ind.mahalanobis_distance_idx, ind.pc_mad_idx, ind.pc_max_idx],
+        [ind.projection_distance_idx, ind.mahalanobis_distance_idx, ind.pc_mad_idx, ind.pc_max_idx,
+         *near],
         1,
-    )
+    )  # fmt: skip
     means, covs, owner, grid_idx = [], [], [], []
     for start in range(0, x.shape[0], UT_EPOCHS_PER_SOLVE):
         rows = np.arange(start, min(x.shape[0], start + UT_EPOCHS_PER_SOLVE))
