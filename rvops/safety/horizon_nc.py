@@ -201,6 +201,10 @@ def _take(node: Node, sel: np.ndarray | slice) -> Node:
     return {k: v[sel] for k, v in node.items()}
 
 
+def _take_all(nodes: tuple[Node, ...], sel: np.ndarray) -> tuple[Node, ...]:
+    return tuple(_take(n, sel) for n in nodes)
+
+
 def _join(x: Node, y: Node) -> Node:
     return {k: np.concatenate([x[k], y[k]]) for k in x}
 
@@ -276,10 +280,12 @@ def expected_entries(
         np.add.at(nc, a["ep"][done], (s2 + (s2 - s1) / 15.0)[done])
         # the sphere rule's own error (its two embedded rules' difference), integrated alike
         rule_err = _composite_simpson(h, (a, q1, m, q3, b), "e")
+        np.add.at(nc_err, a["ep"][done], (time_err + rule_err)[done])
         # an interval the last level leaves unresolved: its value, plus the rate bound at the
         # smallest gap its mean can reach times its length (what the samples may have missed)
-        unresolved = np.where(needs & done, np.abs(s2) + _bound_between(a, q1, m, q3, b), 0.0)
-        np.add.at(nc_err, a["ep"][done], (time_err + rule_err + unresolved)[done])
+        if level == MAX_LEVELS and np.any(needs):
+            last = _take_all((a, q1, m, q3, b), needs)
+            np.add.at(nc_err, a["ep"][needs], np.abs(s2[needs]) + _bound_between(*last))
         a, m, b, parent_d, pair = _halves(split, (a, q1, m, q3, b), s2 - s1)
     return HorizonNc(np.maximum(nc, 0.0), nc_err, p0, peak, peak_tau, n_evals)
 
